@@ -1,0 +1,1 @@
+"""The host: bus, clock, exchange loop, delay statistics, recording, study and reports."""

@@ -1,0 +1,1 @@
+"""The CAN contract shared by host and bench: one DBC file and its codec."""

@@ -1,0 +1,1 @@
+"""Recorders: HDF5 time series, Rerun streams, CAN frame logs."""

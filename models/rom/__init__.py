@@ -1,0 +1,1 @@
+"""Reduced-order models of the brakes: experimental design, PCE, FFNN, compiled evaluators."""
