@@ -1,0 +1,175 @@
+"""Building, caching and loading the brake ROMs; the `hil rom` commands.
+
+One experimental design per brake (Table 1 box, seeded LHS, FOM settled torques) trains,
+validates and tests both ROM kinds: a seeded split holds out the same test points for the PCE and
+the FFNN. The PCE fits on training + validation points (its validation is the analytic
+leave-one-out error); the FFNN trains on the training points and picks its size on the
+validation points. Artifacts are cached under ``--roms DIR`` keyed by the design hash, so a
+change of the brake FOM, the bounds, the seed or the design size rebuilds them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.errors import ConfigError
+
+METHODS = ("pce", "ffnn")
+BRAKES = ("front", "rear")
+#: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear)
+CONFIG_METHODS: dict[str, dict[str, str]] = {
+    "pce": {"front": "pce", "rear": "pce"},
+    "ffnn": {"front": "ffnn", "rear": "ffnn"},
+    "mixed": {"front": "ffnn", "rear": "pce"},
+}
+VAL_FRACTION = 0.15
+TEST_FRACTION = 0.15
+
+
+@dataclass
+class BuiltRom:
+    """A fitted ROM with the figures `hil rom build --json` reports."""
+
+    path: Path
+    summary: dict[str, Any]
+
+
+def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
+    """Where the artifact of one brake and method lives."""
+    return Path(roms_dir) / f"{brake}-{method}.rom.h5"
+
+
+def _brake_params(brake: str):
+    from models.brake import FRONT_BRAKE, REAR_BRAKE
+
+    return FRONT_BRAKE if brake == "front" else REAR_BRAKE
+
+
+def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
+              roms_dir: Path = Path("results/roms"), progress: bool = True) -> BuiltRom:
+    """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""
+    from models.rom.design import build_design, split_design
+    from models.rom.evaluator import time_evaluator_us
+    from models.rom.ffnn import BayesianFFNN
+    from models.rom.metrics import nrmse_pct
+    from models.rom.pce import PolynomialChaos
+    from models.rom.store import save_rom
+
+    if brake not in BRAKES:
+        raise ConfigError(f"expected one of {list(BRAKES)}, got {brake!r}", field="--brake")
+    if method not in METHODS:
+        raise ConfigError(f"expected one of {list(METHODS)}, got {method!r}", field="--method")
+    roms_dir = Path(roms_dir)
+    design = build_design(brake, n=points, seed=seed, cache_dir=roms_dir / "designs",
+                          progress=progress)
+    train, val, test = split_design(len(design.y), seed, VAL_FRACTION, TEST_FRACTION)
+    t0 = time.perf_counter()
+    if method == "pce":
+        fit_idx = np.concatenate([train, val])
+        estimator = PolynomialChaos(bounds=design.bounds).fit(design.X[fit_idx], design.y[fit_idx])
+        extra = {"degree": int(estimator.degree_), "loo_error": float(estimator.loo_error_),
+                 "n_terms": int(len(estimator.coef_))}
+        n_train, n_val = len(fit_idx), 0
+    else:
+        estimator = BayesianFFNN(seed=seed, bounds=design.bounds,
+                                 val_fraction=VAL_FRACTION, test_fraction=TEST_FRACTION)
+        estimator.fit(design.X, design.y)
+        extra = {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
+                 "val_error_pct": float(estimator.val_error_)}
+        n_train, n_val = len(train), len(val)
+    fit_s = time.perf_counter() - t0
+    test_nrmse = nrmse_pct(design.y[test], estimator.predict(design.X[test]))
+    packed = estimator.to_packed()
+    eval_us = time_evaluator_us(packed)
+    summary: dict[str, Any] = {
+        "method": method, "brake": brake, "n_train": int(n_train), "n_val": int(n_val),
+        "n_test": len(test), "test_nrmse_pct": float(test_nrmse), "fit_s": float(fit_s),
+        "eval_us": float(eval_us), **extra, "design_hash": design.hash, "points": int(points),
+        "seed": int(seed),
+    }
+    path = artifact_path(roms_dir, brake, method)
+    save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
+    summary["path"] = str(path)
+    return BuiltRom(path=path, summary=summary)
+
+
+def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, seed: int = 0,
+               progress: bool = True):
+    """Load the cached artifact when it matches the current FOM and design; else build it."""
+    from models.errors import ArtifactError
+    from models.rom.design import design_hash
+    from models.rom.store import load_rom
+
+    expected = design_hash(brake, n=points, seed=seed)
+    path = artifact_path(roms_dir, brake, method)
+    if path.exists():
+        try:
+            return load_rom(path, expect_brake=brake, expect_method=method,
+                            expect_design_hash=expected)
+        except ArtifactError as err:
+            if progress:
+                sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
+    build_rom(brake, method, points=points, seed=seed, roms_dir=roms_dir, progress=progress)
+    return load_rom(path, expect_brake=brake, expect_method=method, expect_design_hash=expected)
+
+
+def brake_slots(config: str, roms_dir: Path, *, progress: bool = True
+                ) -> tuple[tuple[str, Any], tuple[str, Any]]:
+    """The (front, rear) brake slots of a hybrid configuration: ("fom", None) or ("rom", packed)."""
+    if config == "fom":
+        return ("fom", None), ("fom", None)
+    if config not in CONFIG_METHODS:
+        raise ConfigError(f"expected one of ['fom', {', '.join(map(repr, CONFIG_METHODS))}], "
+                          f"got {config!r}", field="--brakes")
+    slots = []
+    for brake in BRAKES:
+        artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, progress=progress)
+        slots.append(("rom", artifact.packed))
+    return slots[0], slots[1]
+
+
+def rom_command(args: argparse.Namespace, emit: Callable[[dict[str, Any]], None]) -> int:
+    """`hil rom build` and `hil rom sobol`."""
+    if args.rom_command == "build":
+        built = build_rom(args.brake, args.method, points=args.points, seed=args.seed,
+                          roms_dir=args.out, progress=not args.quiet and sys.stderr.isatty())
+        if args.json:
+            emit(built.summary)
+        else:
+            s = built.summary
+            print(f"{s['brake']} {s['method']}: test NRMSE {s['test_nrmse_pct']:.3f} %, "
+                  f"fit {s['fit_s']:.2f} s, evaluator {s['eval_us']:.3f} us/call -> {built.path}")
+        return 0
+    if args.rom_command == "sobol":
+        from models.errors import ArtifactError
+        from models.rom.store import load_rom
+
+        try:
+            artifact = load_rom(args.file, expect_method="pce")
+        except ArtifactError as err:
+            raise ConfigError(str(err), field="FILE") from err
+        est = artifact.estimator
+        names = artifact.metadata.get("input_names", ["F_br", "omega"])
+        result = {"file": str(args.file), "brake": artifact.brake, "inputs": list(names),
+                  "mean": float(est.mean_), "variance": float(est.variance_),
+                  "sobol_first": dict(zip(names, map(float, est.sobol_first_), strict=True)),
+                  "sobol_total": dict(zip(names, map(float, est.sobol_total_), strict=True))}
+        if args.json:
+            emit(result)
+        else:
+            print(f"{artifact.brake} brake PCE: mean {result['mean']:.4g} N m, "
+                  f"variance {result['variance']:.4g} (N m)^2")
+            print(f"{'input':<10}{'first':>10}{'total':>10}")
+            for name in names:
+                print(f"{name:<10}{result['sobol_first'][name]:>10.4f}"
+                      f"{result['sobol_total'][name]:>10.4f}")
+        return 0
+    raise ConfigError(f"unknown rom command {args.rom_command!r}", field="rom")

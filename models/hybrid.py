@@ -1,0 +1,490 @@
+"""The host substructures (engine, body, front/rear brake as FOM or ROM) as one steppable model.
+
+Time stepping (docs/architecture.md): the host advances engine and body with RK4 at
+``host_step`` (0.1 ms); the brakes are evaluated once per host step with their inputs held
+(FOM: sub-stepped at its own step inside :func:`models.brake.brake_advance`; ROM: the static map
+:func:`models.rom.evaluator.evaluate_packed`), and their torque is held over that host step. The
+eCVT (the bench) is coupled every ``exchange_period`` (1 ms) by a zero-order hold, Jacobi scheme:
+
+    command_k  = host outputs at t_k   (tau_en, w_vd, thr)
+    feedback_k = eCVT outputs at t_k   (w_en, tau_vd)
+    host advances [t_k, t_k+1] with feedback_k held; eCVT advances [t_k, t_k+1] with command_k held
+
+Row k of a recording holds the signals at t_k (:data:`SIGNALS`): the host's state before the
+advance, the feedback it used, the command it produced and the brake torques of the first host
+step of the interval. A NaN/Inf anywhere in the host state or a brake torque stops the run and is
+reported (``counters[C_FAULT]``), never continued.
+
+Caching note: numba's on-disk cache of these kernels does not notice edits to the brake or ROM
+kernels they inline; clear ``models/__pycache__`` after changing those modules.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from models._typing import FloatArray, IntArray
+from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
+from models.body import N_STATES as BODY_STATES
+from models.brake import (
+    FRONT_BRAKE,
+    REAR_BRAKE,
+    BrakeParameters,
+    brake_advance,
+    brake_initial_state,
+    brake_n_states,
+)
+from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.engine import (
+    EngineParameters,
+    engine_dynamics,
+    engine_initial_state,
+    engine_torque,
+)
+from models.engine import N_STATES as ENGINE_STATES
+from models.errors import NumericalFault, ParameterError
+from models.integrate import rk4_workspace
+from models.parameters import PrototypeParameters
+from models.rom.evaluator import check_packed, evaluate_packed
+from models.scenario import brake_force, throttle
+
+#: recorded signals, in column order (docs/architecture.md)
+SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_en", "tau_vd",
+                            "tau_rw", "tau_fw", "thr", "F_br")
+(S_T, S_V, S_X, S_W_EN, S_W_VD, S_W_RW, S_W_FW, S_TAU_EN, S_TAU_VD, S_TAU_RW, S_TAU_FW, S_THR,
+ S_F_BR) = range(13)
+N_SIGNALS = len(SIGNALS)
+
+#: brake modes
+MODE_FOM = 0
+MODE_ROM = 1
+#: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
+C_CLAMP_FRONT = 0
+C_CLAMP_REAR = 1
+C_FAULT = 2
+C_FAULT_K = 3
+N_COUNTERS = 4
+
+_BODY_V = 7
+_BODY_X = 0
+_BODY_WF = 12
+_BODY_WR = 13
+
+
+@njit(cache=True)
+def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
+    """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
+    if mode == MODE_FOM:
+        return brake_advance(xb, pb, force, omega, h, wb)
+    tau, clamped = evaluate_packed(pb, force, omega)
+    if clamped == 1:
+        counters[slot] += 1
+    return tau
+
+
+@njit(cache=True)
+def _engine_step(t, x, u, p, h, work):
+    """One RK4 step of the engine (spelled out: numba cannot cache first-class kernels)."""
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    engine_dynamics(t, x, u, p, k1)
+    xt[0] = x[0] + 0.5 * h * k1[0]
+    engine_dynamics(t + 0.5 * h, xt, u, p, k2)
+    xt[0] = x[0] + 0.5 * h * k2[0]
+    engine_dynamics(t + 0.5 * h, xt, u, p, k3)
+    xt[0] = x[0] + h * k3[0]
+    engine_dynamics(t + h, xt, u, p, k4)
+    x[0] += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+
+
+@njit(cache=True)
+def _body_step(t, x, u, p, h, work):
+    """One RK4 step of the body (as models.integrate.rk4_step, specialised for caching)."""
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    n = x.shape[0]
+    body_dynamics(t, x, u, p, k1)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * h * k1[i]
+    body_dynamics(t + 0.5 * h, xt, u, p, k2)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * h * k2[i]
+    body_dynamics(t + 0.5 * h, xt, u, p, k3)
+    for i in range(n):
+        xt[i] = x[i] + h * k3[i]
+    body_dynamics(t + h, xt, u, p, k4)
+    for i in range(n):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0913
+                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters):
+    """Advance the host by one exchange period [t_k, t_k + n_sub h] with the feedback held.
+
+    Parameters (all float64 arrays unless stated; updated in place)
+    ----------
+    k : int
+        Exchange index; t_k = k n_sub h (from the counter, never a float sum).
+    n_sub, h : int, float
+        Host steps per exchange and the host step [s].
+    w_en, tau_vd : float
+        Held eCVT feedback: crank speed [rad/s] and output-shaft torque [N m].
+    xe, pe : engine state (1,) and parameters.
+    xb, pb : body state (14,) and parameters.
+    modes : int64 array (2,)
+        Brake modes [front, rear]: 0 FOM, 1 ROM.
+    pbf, xbf, wbf / pbr, xbr, wbr :
+        Front / rear brake: parameter or packed-ROM array, FOM state, FOM RK4 work (unused for
+        ROM; pass any small arrays).
+    work : (5, 14) RK4 stages; u : (3,) input buffer.
+    row : (13,) receives the signals at t_k (:data:`SIGNALS`).
+    counters : int64 (4,) accumulated ROM clamps, fault flag and fault index.
+
+    Returns
+    -------
+    bool
+        False when a NaN/Inf appeared (host state left as it was at the fault).
+    """
+    t_k = k * n_sub * h
+    v = xb[_BODY_V]
+    row[S_T] = t_k
+    row[S_V] = v
+    row[S_X] = xb[_BODY_X]
+    row[S_W_EN] = w_en
+    row[S_W_VD] = output_shaft_speed(xb, pb)
+    row[S_W_RW] = xb[_BODY_WR]
+    row[S_W_FW] = xb[_BODY_WF]
+    row[S_TAU_EN] = engine_torque(xe, w_en, pe)
+    row[S_TAU_VD] = tau_vd
+    row[S_THR] = throttle(t_k)
+    row[S_F_BR] = brake_force(t_k)
+    for j in range(n_sub):
+        t = (k * n_sub + j) * h
+        thr = throttle(t)
+        force = brake_force(t)
+        tau_f = _brake(modes[0], pbf, xbf, wbf, force, xb[_BODY_WF], h, counters, C_CLAMP_FRONT)
+        tau_r = _brake(modes[1], pbr, xbr, wbr, force, xb[_BODY_WR], h, counters, C_CLAMP_REAR)
+        if j == 0:
+            row[S_TAU_RW] = tau_r
+            row[S_TAU_FW] = tau_f
+        u[0] = w_en
+        u[1] = thr
+        _engine_step(t, xe, u, pe, h, work)
+        u[0] = tau_vd
+        u[1] = tau_r
+        u[2] = tau_f
+        _body_step(t, xb, u, pb, h, work)
+        s = xe[0] + tau_f + tau_r
+        for i in range(xb.shape[0]):
+            s += xb[i]
+        if not math.isfinite(s):
+            counters[C_FAULT] = 1
+            counters[C_FAULT_K] = k
+            return False
+    return True
+
+
+@njit(cache=True)
+def host_command(xe, pe, xb, pb, w_en, t):
+    """Command the host sends at time t: (tau_en [N m], w_vd [rad/s], thr [-])."""
+    return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), throttle(t)
+
+
+@njit(cache=True)
+def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
+                pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters):
+    """Offline Jacobi co-simulation of exchanges k0 <= k < k1, the eCVT kernel called directly.
+
+    ``xc, pc, hc, wc``: eCVT state, parameters, step [s] and work (:mod:`models.ecvt`);
+    ``fb`` (2,): feedback [w_en, tau_vd] at t_k0, updated to t_k1 on return (carry it between
+    chunks); ``record`` (k1 - k0, 13): row k - k0 receives the signals at t_k. Other arguments
+    as :func:`host_advance`. Returns the number of exchanges completed (< k1 - k0 on a fault).
+    """
+    dt = n_sub * h
+    for k in range(k0, k1):
+        row = record[k - k0]
+        ok = host_advance(k, n_sub, h, fb[0], fb[1], xe, pe, xb, pb, modes,
+                          pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters)
+        if not ok:
+            return k - k0
+        # command_k was written to the row by host_advance (host outputs at t_k)
+        tau_vd = ecvt_advance(xc, pc, row[S_TAU_EN], row[S_W_VD], row[S_THR], row[S_T], dt, hc,
+                              wc)
+        if not (math.isfinite(tau_vd) and math.isfinite(xc[0]) and math.isfinite(xc[1])):
+            counters[C_FAULT] = 1
+            counters[C_FAULT_K] = k
+            return k - k0
+        fb[0] = xc[0]
+        fb[1] = tau_vd
+    return k1 - k0
+
+
+BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
+
+
+class HybridModel:
+    """Engine + body + two brakes (FOM or ROM each), stepped against the eCVT.
+
+    Parameters
+    ----------
+    prototype : PrototypeParameters
+        Table 2 parameters (M, K/Z of tires and suspension, J, mu).
+    brakes_front, brakes_rear : (str, object)
+        ``("fom", None)`` (the preset :data:`models.brake.FRONT_BRAKE` / ``REAR_BRAKE``),
+        ``("fom", BrakeParameters)`` or ``("rom", packed)`` with a packed ROM array.
+    exchange_period : float
+        eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
+    host_step : float
+        Host RK4 step h [s] (default 0.1 ms), a multiple of the FOM brakes' own step.
+    engine, ecvt, body : EngineParameters, EcvtParameters, BodyParameters
+        Substructure constants (keyword-only; defaults are the calibrated ones).
+
+    Attributes
+    ----------
+    k : int
+        Index of the next exchange (time ``k T``).
+    ecvt : Ecvt
+        The offline bench model (used by :meth:`run`).
+
+    Examples
+    --------
+    >>> from models.parameters import PrototypeParameters
+    >>> m = HybridModel(PrototypeParameters.nominal(), ("rom", rom_f), ("rom", rom_r))
+    >>> rec = m.run(0.01)
+    >>> rec.shape
+    (11, 13)
+    """
+
+    def __init__(self, prototype: PrototypeParameters,  # noqa: PLR0913
+                 brakes_front: BrakeSpec = ("fom", None), brakes_rear: BrakeSpec = ("fom", None),
+                 exchange_period: float = 1e-3, host_step: float = 1e-4, *,
+                 engine: EngineParameters | None = None, ecvt: EcvtParameters | None = None,
+                 body: BodyParameters | None = None) -> None:
+        if not isinstance(prototype, PrototypeParameters):
+            raise TypeError(f"prototype: expected PrototypeParameters, got {type(prototype)!r}")
+        if not (isinstance(host_step, (int, float)) and math.isfinite(host_step)
+                and 1e-6 <= host_step <= 1e-3):
+            raise ValueError(f'"host_step": expected within [1e-06, 0.001] s, got {host_step!r}')
+        if not (isinstance(exchange_period, (int, float)) and math.isfinite(exchange_period)):
+            raise ValueError(f'"exchange_period": expected a finite number of seconds, got '
+                             f"{exchange_period!r}")
+        n_sub = round(exchange_period / host_step)
+        if n_sub < 1 or abs(n_sub * host_step - exchange_period) > 1e-9 * exchange_period:
+            raise ValueError(f'"exchange_period": expected a positive multiple of host_step='
+                             f"{host_step} s, got {exchange_period!r}")
+        self.prototype = prototype
+        self.host_step = float(host_step)
+        self.n_sub = int(n_sub)
+        self.exchange_period = self.n_sub * self.host_step
+        self.engine_params = engine or EngineParameters()
+        self.ecvt_params = ecvt or EcvtParameters()
+        self.body_params = body or BodyParameters()
+        self.pe = self.engine_params.as_array(prototype.mu)
+        self.pb = self.body_params.as_array(prototype)
+        self.modes = np.zeros(2, dtype=np.int64)
+        slots = []
+        for i, (name, spec, preset) in enumerate((("brakes_front", brakes_front, FRONT_BRAKE),
+                                                  ("brakes_rear", brakes_rear, REAR_BRAKE))):
+            mode, p = _brake_slot(name, spec, preset, self.host_step)
+            self.modes[i] = mode
+            slots.append(p)
+        self.pbf, self.pbr = slots
+        self.ecvt = Ecvt(self.ecvt_params, prototype.J, step=self.host_step)
+        self._work = rk4_workspace(BODY_STATES)
+        self._u = np.zeros(3)
+        self._row = np.zeros(N_SIGNALS)
+        self._fb = np.zeros(2)
+        self.counters: IntArray = np.zeros(N_COUNTERS, dtype=np.int64)
+        self.reset()
+        self._warm_up()
+
+    # -- state ----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to t = 0: idle engine, clutch open, body at static equilibrium, brakes released."""
+        self.xe = np.zeros(ENGINE_STATES)
+        self.xb = body_initial_state(self.pb)
+        self.xbf, self.wbf = _brake_state(self.modes[0], self.pbf)
+        self.xbr, self.wbr = _brake_state(self.modes[1], self.pbr)
+        self.ecvt.reset()
+        w_en, tau_vd = self.ecvt.outputs()
+        # settled idle torque: the governor's demand at the idle speed
+        self.xe[:] = engine_initial_state(self.pe, w_en)
+        self._fb[0] = w_en
+        self._fb[1] = tau_vd
+        self.counters[:] = 0
+        self.k = 0
+
+    def _warm_up(self) -> None:
+        """Compile (or load from cache) every kernel on throw-away copies of the state."""
+        rec = np.zeros((1, N_SIGNALS))
+        run_offline(0, 1, self.n_sub, self.host_step, self.xe.copy(), self.pe, self.xb.copy(),
+                    self.pb, self.modes, self.pbf, self.xbf.copy(), self.wbf.copy(), self.pbr,
+                    self.xbr.copy(), self.wbr.copy(), self._work, self._u,
+                    self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self.ecvt._work,
+                    self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64))
+        host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0)
+
+    @property
+    def time(self) -> float:
+        """Host time t_k = k T [s]."""
+        return self.k * self.n_sub * self.host_step
+
+    def counter_dict(self) -> dict[str, int]:
+        """``rom_clamps_front``, ``rom_clamps_rear`` (host steps with a clamped ROM input) and
+        ``fault`` (1 after a NaN/Inf)."""
+        c = self.counters
+        return {"rom_clamps_front": int(c[C_CLAMP_FRONT]), "rom_clamps_rear": int(c[C_CLAMP_REAR]),
+                "fault": int(c[C_FAULT])}
+
+    # -- real-time host path --------------------------------------------------------------------
+    def host_outputs(self) -> dict[str, float]:
+        """Body outputs at t_k: ``v`` [m/s], ``x`` [m], ``w_vd, w_rw, w_fw`` [rad/s]."""
+        xb = self.xb
+        return {"v": float(xb[_BODY_V]), "x": float(xb[_BODY_X]),
+                "w_vd": float(output_shaft_speed(xb, self.pb)), "w_rw": float(xb[_BODY_WR]),
+                "w_fw": float(xb[_BODY_WF])}
+
+    def host_command(self, w_en: float) -> tuple[float, float, float]:
+        """Command_k for the bench: ``(tau_en [N m], w_vd [rad/s], thr [-])`` at t_k, given the
+        crank speed feedback ``w_en`` [rad/s] (the engine torque feeds it through via mu)."""
+        tau_en, w_vd, thr = host_command(self.xe, self.pe, self.xb, self.pb, float(w_en),
+                                         self.time)
+        return float(tau_en), float(w_vd), float(thr)
+
+    def advance_host(self, w_en: float, tau_vd: float, k: int | None = None) -> FloatArray:
+        """Advance the host over [t_k, t_k+1] with feedback ``(w_en, tau_vd)`` held.
+
+        Returns the recorded row at t_k (shape (13,), :data:`SIGNALS`); the array is reused by
+        the next call (copy it to keep it). ``k`` defaults to the internal exchange counter; if
+        given it must equal it (a guard against skipped exchanges).
+
+        Raises
+        ------
+        ValueError
+            If ``k`` is not the next exchange index.
+        NumericalFault
+            If a NaN/Inf appeared in the host state (the model is then unusable until reset).
+        """
+        if k is not None and k != self.k:
+            raise ValueError(f'advance_host "k": expected the next exchange {self.k}, got {k}')
+        ok = host_advance(self.k, self.n_sub, self.host_step, float(w_en), float(tau_vd),
+                          self.xe, self.pe, self.xb, self.pb, self.modes, self.pbf, self.xbf,
+                          self.wbf, self.pbr, self.xbr, self.wbr, self._work, self._u, self._row,
+                          self.counters)
+        if not ok:
+            raise NumericalFault(f"host: non-finite state at exchange {self.k} "
+                                 f"(t = {self.time:.4f} s, feedback w_en={w_en!r}, "
+                                 f"tau_vd={tau_vd!r})")
+        self.k += 1
+        return self._row
+
+    # -- offline --------------------------------------------------------------------------------
+    def run(self, duration: float, record: FloatArray | None = None, *, chunk: float = 1.0,
+            on_chunk: Callable[[int, FloatArray], bool | None] | None = None) -> FloatArray:
+        """Offline hybrid simulation for ``duration`` [s] from the current state.
+
+        Parameters
+        ----------
+        duration : float
+            Simulated time [s], a multiple of the exchange period.
+        record : ndarray, shape (n + 1, 13), optional
+            Output buffer (n = duration / T); allocated when None.
+        chunk : float
+            Simulated seconds per compiled call (progress granularity).
+        on_chunk : callable(rows_done, record) -> bool | None, optional
+            Called after each chunk; returning True stops the run early (abort hook).
+
+        Returns
+        -------
+        ndarray, shape (n + 1, 13)
+            Row i holds the signals at t = (k_start + i) T; the last row is the state at the end.
+
+        Raises
+        ------
+        ValueError
+            Bad ``duration``/``chunk`` or a ``record`` of the wrong shape.
+        NumericalFault
+            NaN/Inf in the host or eCVT state; the message names the time.
+        """
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(f'run "duration": expected a positive number of seconds, got '
+                             f"{duration!r}")
+        n = round(duration / self.exchange_period)
+        if abs(n * self.exchange_period - duration) > 1e-9 * max(1.0, duration):
+            raise ValueError(f'run "duration": expected a multiple of the exchange period '
+                             f"{self.exchange_period} s, got {duration!r}")
+        if record is None:
+            record = np.zeros((n + 1, N_SIGNALS))
+        elif record.shape != (n + 1, N_SIGNALS) or record.dtype != np.float64:
+            raise ValueError(f'run "record": expected float64 shape {(n + 1, N_SIGNALS)}, got '
+                             f"{record.dtype} {record.shape}")
+        if not (isinstance(chunk, (int, float)) and chunk > 0):
+            raise ValueError(f'run "chunk": expected a positive number of seconds, got {chunk!r}')
+        per_chunk = max(1, round(chunk / self.exchange_period))
+        done = 0
+        while done < n:
+            m = min(per_chunk, n - done)
+            k0 = self.k
+            got = run_offline(k0, k0 + m, self.n_sub, self.host_step, self.xe, self.pe, self.xb,
+                              self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
+                              self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
+                              self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
+                              record[done:done + m], self.counters)
+            self.k += int(got)
+            done += int(got)
+            if got < m:
+                raise NumericalFault(f"hybrid run: non-finite state at exchange "
+                                     f"{int(self.counters[C_FAULT_K])} (t = "
+                                     f"{self.counters[C_FAULT_K] * self.exchange_period:.4f} s)")
+            if on_chunk is not None and on_chunk(done, record):
+                return record[:done]
+        # final row: the state at the end (no advance)
+        last = record[n]
+        last[:] = 0.0
+        last[S_T] = self.time
+        tau_en, w_vd, thr = self.host_command(self._fb[0])
+        out = self.host_outputs()
+        last[S_V], last[S_X] = out["v"], out["x"]
+        last[S_W_EN], last[S_W_VD] = self._fb[0], w_vd
+        last[S_W_RW], last[S_W_FW] = out["w_rw"], out["w_fw"]
+        last[S_TAU_EN], last[S_TAU_VD] = tau_en, self._fb[1]
+        last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
+        last[S_THR], last[S_F_BR] = thr, brake_force(self.time)
+        return record
+
+
+def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: float
+                ) -> tuple[int, FloatArray]:
+    """(mode, parameter-or-packed array) of one brake slot, checked."""
+    if not (isinstance(spec, tuple) and len(spec) == 2 and isinstance(spec[0], str)):
+        raise ValueError(f'"{name}": expected ("fom", None | BrakeParameters) or '
+                         f'("rom", packed), got {spec!r}')
+    kind, value = spec[0].lower(), spec[1]
+    if kind == "fom":
+        params = preset if value is None else value
+        if not isinstance(params, BrakeParameters):
+            raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
+                             f"{type(value).__name__}")
+        n = round(host_step / params.step)
+        if n < 1 or abs(n * params.step - host_step) > 1e-9 * host_step:
+            raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
+                                 f"brake FOM step {params.step} s", field="step")
+        return MODE_FOM, params.as_array()
+    if kind == "rom":
+        try:
+            packed = check_packed(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as err:
+            raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
+        return MODE_ROM, packed
+    raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
+                     f"['fom', 'rom']")
+
+
+def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    if mode == MODE_FOM:
+        x = brake_initial_state(p)
+        return x, rk4_workspace(int(brake_n_states(p)))
+    return np.zeros(1), np.zeros((5, 1))

@@ -1,0 +1,521 @@
+"""One-hidden-layer tanh network trained by Levenberg-Marquardt with Bayesian regularisation.
+
+The training reproduces MATLAB's ``trainbr`` (Foresee & Hagan 1997, MacKay 1992):
+
+* objective ``F = beta * E_D + alpha * E_W`` with ``E_D = sum(e^2)`` over the training targets
+  (scaled to [-1, 1]) and ``E_W = sum(w^2)`` over *all* weights and biases;
+* Gauss-Newton Hessian ``H = 2 beta J^T J + 2 alpha I``; a Levenberg-Marquardt step solves
+  ``(beta J^T J + (alpha + mu) I) dw = -(beta J^T e + alpha w)`` (the factor 2 cancels);
+  accepted if ``F`` decreases, then ``mu *= mu_dec`` (floored at 1e-20), else ``mu *= mu_inc``
+  and retried; training stops at ``max_epochs``, ``mu > mu_max`` or ``|grad F| < min_grad``;
+* after each accepted step, with the Jacobian and the (alpha, beta) of that step,
+  ``gamma = N_w - 2 alpha tr(H^-1) = N_w - alpha tr((beta J^T J + alpha I)^-1)``, then
+  ``alpha = gamma / (2 E_W)`` and ``beta = (n - gamma) / (2 E_D)`` with the new ``E_W, E_D``
+  (``alpha = 1`` if ``E_W = 0``, ``beta = 1`` if ``E_D = 0``); start ``alpha = 0, beta = 1``,
+  ``gamma = N_w``. Safeguard absent from trainbr: ``gamma`` is clipped to ``[0, N_w]`` and
+  ``n - gamma`` to at least ``1e-3 n``, which only acts when there are fewer targets than weights.
+
+Implementation: all (hidden size, initialisation) candidates are trained *simultaneously* as one
+batch in torch (float64), each network padded to the largest hidden size with all-zero units.
+A zero unit stays exactly zero (its Jacobian columns and its gradient vanish), so every network
+follows its own, unpadded trainbr trajectory; ``N_w`` and the trace count only its own weights.
+Finished networks drop out of the batch. The Jacobian is the closed-form one of a one-hidden-layer
+network. Weights start from Nguyen-Widrow (as MATLAB's ``initnw``), drawn from the seed.
+
+Data split: a seeded random permutation into training / validation / test (``dividerand``-like);
+the training set alone drives the optimisation (no validation stop: trainbr does not use one),
+the validation NRMSE selects the hidden size and initialisation, the test NRMSE is only reported.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.utils.validation import validate_data
+
+from models._typing import FloatArray
+from models.rom.metrics import nrmse_pct
+from models.rom.pce import check_fitted
+
+_DT = torch.float64
+#: hidden sizes trained together in one padded batch (bounds the padding waste)
+BUCKET = 4
+
+
+def _nguyen_widrow(
+    rng: np.random.Generator, hidden: int, n_inputs: int
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """Nguyen-Widrow initial weights for inputs in [-1, 1] (hidden layer) and a small output layer."""
+    scale = 0.7 * hidden ** (1.0 / n_inputs)
+    w1 = rng.uniform(-1.0, 1.0, size=(hidden, n_inputs))
+    w1 *= scale / np.linalg.norm(w1, axis=1, keepdims=True)
+    b1 = scale * rng.uniform(-1.0, 1.0, size=hidden)
+    w2 = rng.uniform(-0.5, 0.5, size=hidden)
+    b2 = float(rng.uniform(-0.5, 0.5))
+    return w1, b1, w2, b2
+
+
+class _Batch:
+    """Unpacks a (B, N_w) weight batch of networks padded to ``hidden`` units."""
+
+    def __init__(self, hidden: int, n_inputs: int) -> None:
+        self.h = hidden
+        self.m = n_inputs
+        self.n_w = hidden * (n_inputs + 2) + 1
+
+    def split(self, w: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        h, m = self.h, self.m
+        w1 = w[:, : h * m].reshape(-1, h, m)
+        b1 = w[:, h * m : h * m + h]
+        w2 = w[:, h * m + h : h * m + 2 * h]
+        b2 = w[:, -1]
+        return w1, b1, w2, b2
+
+    def forward(self, w: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Outputs (B, n) and hidden activations (B, n, H) for inputs u (n, M)."""
+        w1, b1, w2, b2 = self.split(w)
+        a = torch.tanh(torch.matmul(u, w1.transpose(1, 2)) + b1[:, None, :])
+        out = torch.matmul(a, w2[:, :, None])[:, :, 0] + b2[:, None]
+        return out, a
+
+    def jacobian(self, w: torch.Tensor, u: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """d out / d w, shape (B, n, N_w), closed form."""
+        _, _, w2, _ = self.split(w)
+        bsz, n, h = a.shape
+        d = (1.0 - a * a) * w2[:, None, :]  # (B, n, H): d out / d b1
+        dw1 = (d[:, :, :, None] * u[None, :, None, :]).reshape(bsz, n, h * self.m)
+        ones = torch.ones((bsz, n, 1), dtype=_DT)
+        return torch.cat([dw1, d, a, ones], dim=2)
+
+
+def _trainbr(  # noqa: PLR0913
+    batch: _Batch,
+    u: torch.Tensor,
+    t: torch.Tensor,
+    w0: torch.Tensor,
+    mask: torch.Tensor,
+    *,
+    max_epochs: int,
+    mu0: float,
+    mu_dec: float,
+    mu_inc: float,
+    mu_max: float,
+    min_grad: float,
+) -> dict[str, torch.Tensor]:
+    """Batched trainbr; returns final weights, alpha, beta, gamma, epochs per network.
+
+    One loop iteration is one LM trial for every unfinished network (a rejected trial is retried
+    with ``mu * mu_inc`` at the next iteration, with the same Jacobian, as trainbr's inner loop).
+    Updates are masked with ``torch.where`` rather than gathering active rows: cheaper in
+    dispatch overhead than it wastes in arithmetic for batches this small.
+    """
+    bsz, n_w = w0.shape
+    n = float(u.shape[0])
+    n_eff = mask.sum(dim=1)
+    pad = 1.0 - mask
+    eye = torch.eye(n_w, dtype=_DT)
+    w = w0.clone()
+    alpha = torch.zeros(bsz, dtype=_DT)
+    beta = torch.ones(bsz, dtype=_DT)
+    gamma = n_eff.clone()
+    mu = torch.full((bsz,), mu0, dtype=_DT)
+    epochs = torch.zeros(bsz, dtype=torch.int64)
+    done = torch.zeros(bsz, dtype=torch.bool)
+    out, a = batch.forward(w, u)
+    r = out - t[None, :]
+    perf = (r * r).sum(dim=1)  # beta = 1, alpha = 0
+    changed = True
+    while True:
+        if changed:
+            jac_r = torch.cat([batch.jacobian(w, u, a), r[:, :, None]], dim=2)
+            prod = jac_r.transpose(1, 2) @ jac_r  # [[J^T J, J^T r], [., r^T r]] in one product
+            jtj = prod[:, :n_w, :n_w]
+            jtr = prod[:, :n_w, n_w]
+            # gamma matrix of this Jacobian: beta J^T J + alpha I (+1 on the padded diagonal)
+            l_g, info_g = torch.linalg.cholesky_ex(
+                beta[:, None, None] * jtj + torch.diag_embed(alpha[:, None] + pad)
+            )
+            l_inv = torch.linalg.solve_triangular(l_g, eye.expand(bsz, n_w, n_w), upper=False)
+            tr = ((l_inv * l_inv).sum(dim=1) * mask).sum(dim=1)
+            tr = torch.where(info_g == 0, tr, torch.nan)
+            rhs = beta[:, None] * jtr + alpha[:, None] * w
+            small = torch.linalg.vector_norm(2.0 * rhs, dim=1) < min_grad
+            done |= small
+        if bool(done.all()):
+            break
+        l_s, info = torch.linalg.cholesky_ex(
+            beta[:, None, None] * jtj + (mu + alpha)[:, None, None] * eye
+        )
+        dw = -torch.cholesky_solve(rhs[:, :, None], l_s)[:, :, 0] * mask
+        w_new = w + dw
+        out_new, a_new = batch.forward(w_new, u)
+        r_new = out_new - t[None, :]
+        e_d = (r_new * r_new).sum(dim=1)
+        e_w = (w_new * w_new).sum(dim=1)
+        acc = (beta * e_d + alpha * e_w < perf) & ~done & (info == 0)
+        rej = ~acc & ~done
+        mu = torch.where(rej, mu * mu_inc, mu)
+        done |= rej & (mu > mu_max)
+        changed = bool(acc.any())
+        if changed:
+            g_new = torch.where(alpha > 0, n_eff - alpha * tr, n_eff)
+            g_new = torch.where(torch.isfinite(g_new), g_new, gamma)
+            g_new = torch.minimum(torch.clamp(g_new, min=0.0), n_eff)
+            al_new = torch.where(e_w > 0, g_new / (2.0 * e_w), torch.ones_like(e_w))
+            be_new = torch.where(
+                e_d > 0, torch.clamp(n - g_new, min=1e-3 * n) / (2.0 * e_d), torch.ones_like(e_d)
+            )
+            acc_c = acc[:, None]
+            w = torch.where(acc_c, w_new, w)
+            r = torch.where(acc_c, r_new, r)
+            a = torch.where(acc[:, None, None], a_new, a)
+            gamma = torch.where(acc, g_new, gamma)
+            alpha = torch.where(acc, al_new, alpha)
+            beta = torch.where(acc, be_new, beta)
+            perf = torch.where(acc, be_new * e_d + al_new * e_w, perf)
+            mu = torch.where(acc, torch.clamp(mu * mu_dec, min=1e-20), mu)
+            epochs = epochs + acc.to(torch.int64)
+            done |= epochs >= max_epochs
+    return {"w": w, "alpha": alpha, "beta": beta, "gamma": gamma, "epochs": epochs}
+
+
+class BayesianFFNN(RegressorMixin, BaseEstimator):
+    """One-hidden-layer tanh / linear network with trainbr Bayesian regularisation.
+
+    Parameters
+    ----------
+    hidden : int or None, default None
+        Fixed hidden size; None searches ``hidden_range``.
+    hidden_range : (int, int), default (2, 20)
+        Inclusive range of hidden sizes tried when ``hidden`` is None.
+    n_init : int, default 3
+        Random initialisations per hidden size.
+    seed : int, default 0
+        Seeds the data split and the initial weights (bit-reproducible fits).
+    max_epochs : int, default 200
+        trainbr ``epochs`` (accepted LM steps). MATLAB's default is 1000; 200 already gives
+        validation NRMSE ~0.01 % on smooth 2-D maps and keeps the 57-network search in seconds.
+    val_fraction, test_fraction : float, default 0.15
+        Shares of the data for validation (model selection) and test (report only).
+    bounds : array_like of shape (n_features, 2) or None, default None
+        Input scaling box mapped to [-1, 1] (and the evaluator's clamp box), e.g.
+        ``[[F_lo, F_hi], [w_lo, w_hi]]`` in N and rad/s; None uses the range of all ``X``.
+    mu, mu_dec, mu_inc, mu_max : float, default 0.005, 0.1, 10.0, 1e10
+        Levenberg-Marquardt damping schedule (trainbr defaults).
+    min_grad : float, default 1e-7
+        Stop when the gradient norm of ``F`` falls below it.
+
+    Attributes
+    ----------
+    hidden_ : int
+        Selected hidden size.
+    n_weights_ : int
+        ``N_w = hidden_ * (n_features + 2) + 1``.
+    gamma_, alpha_, beta_ : float
+        Effective number of parameters and the final regularisation hyperparameters.
+    epochs_ : int
+        Accepted LM steps of the selected network.
+    train_error_, val_error_, test_error_ : float
+        NRMSE [%] (:func:`models.rom.metrics.nrmse_pct`) on the three subsets, original units
+        (nan for an empty subset).
+    val_errors_ : ndarray, shape (n_hidden_candidates, n_init)
+        Validation NRMSE [%] of every candidate (rows: ``hidden_candidates_``).
+    hidden_candidates_ : ndarray of int64
+    W1_ : ndarray, shape (hidden_, n_features); b1_ : (hidden_,); W2_ : (hidden_,); b2_ : float
+        Weights acting on scaled inputs/outputs.
+    bounds_ : ndarray, shape (n_features, 2)
+    y_range_ : ndarray, shape (2,), [unit of y]
+        Output scaling: network output -1 / +1 maps to ``y_range_[0]`` / ``y_range_[1]``.
+    n_features_in_ : int
+    """
+
+    def __init__(  # noqa: PLR0913
+        self,
+        hidden: int | None = None,
+        hidden_range: tuple[int, int] = (2, 20),
+        n_init: int = 3,
+        seed: int = 0,
+        max_epochs: int = 200,
+        val_fraction: float = 0.15,
+        test_fraction: float = 0.15,
+        bounds: npt.ArrayLike | None = None,
+        mu: float = 0.005,
+        mu_dec: float = 0.1,
+        mu_inc: float = 10.0,
+        mu_max: float = 1e10,
+        min_grad: float = 1e-7,
+    ) -> None:
+        self.hidden = hidden
+        self.hidden_range = hidden_range
+        self.n_init = n_init
+        self.seed = seed
+        self.max_epochs = max_epochs
+        self.val_fraction = val_fraction
+        self.test_fraction = test_fraction
+        self.bounds = bounds
+        self.mu = mu
+        self.mu_dec = mu_dec
+        self.mu_inc = mu_inc
+        self.mu_max = mu_max
+        self.min_grad = min_grad
+
+    # -- validation ---------------------------------------------------------------------------
+    def _candidates(self, problems: list[str]) -> list[int]:
+        def is_int(v: object) -> bool:
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+        if self.hidden is not None:
+            if not (is_int(self.hidden) and self.hidden >= 1):
+                problems.append(f"hidden: expected None or an int >= 1, got {self.hidden!r}")
+                return []
+            return [int(self.hidden)]
+        hr = self.hidden_range
+        if not (
+            isinstance(hr, (tuple, list))
+            and len(hr) == 2
+            and all(is_int(v) for v in hr)
+            and 1 <= hr[0] <= hr[1]
+        ):
+            problems.append(f"hidden_range: expected (lo, hi) ints with 1 <= lo <= hi, got {hr!r}")
+            return []
+        return list(range(int(hr[0]), int(hr[1]) + 1))
+
+    def _check_params(self, n_features: int) -> list[int]:
+        problems: list[str] = []
+        candidates = self._candidates(problems)
+        for name in ("n_init", "max_epochs"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+                problems.append(f"{name}: expected an int >= 1, got {v!r}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
+            problems.append(f"seed: expected an int, got {self.seed!r}")
+        fr = (self.val_fraction, self.test_fraction)
+        if not (
+            all(isinstance(f, (int, float)) and 0.0 <= f < 1.0 for f in fr) and sum(fr) < 1.0
+        ):
+            problems.append(
+                f"val_fraction/test_fraction: expected values in [0, 1) summing to < 1, got {fr}"
+            )
+        for name in ("mu", "mu_dec", "mu_inc", "mu_max", "min_grad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                problems.append(f"{name}: expected a finite float > 0, got {v!r}")
+        if self.bounds is not None:
+            b = np.asarray(self.bounds, dtype=np.float64)
+            if b.shape != (n_features, 2):
+                problems.append(
+                    f"bounds: expected shape ({n_features}, 2) for X with {n_features} features,"
+                    f" got {b.shape}"
+                )
+            elif not (np.all(np.isfinite(b)) and np.all(b[:, 1] > b[:, 0])):
+                problems.append(f"bounds: expected finite rows with lo < hi, got {b.tolist()}")
+        if problems:
+            raise ValueError("BayesianFFNN: invalid parameters: " + "; ".join(problems))
+        return candidates
+
+    def _split(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        rng = np.random.default_rng([int(self.seed), 0])
+        perm = rng.permutation(n)
+        n_val = max(1, round(self.val_fraction * n)) if self.val_fraction > 0 else 0
+        n_test = max(1, round(self.test_fraction * n)) if self.test_fraction > 0 else 0
+        return perm[n_val + n_test :], perm[:n_val], perm[n_val : n_val + n_test]
+
+    # -- sklearn API ----------------------------------------------------------------------------
+    def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> BayesianFFNN:
+        """Split, train every candidate network, select by validation NRMSE.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features), [input units]
+        y : array_like, shape (n_samples,), [output unit]
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            Invalid parameters (all listed at once), bad data, or too few samples to split.
+        """
+        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        n, m = X.shape
+        candidates = self._check_params(m)
+        idx_tr, idx_val, idx_te = self._split(n)
+        if idx_tr.size < 2:
+            raise ValueError(
+                f"BayesianFFNN: n_samples = {n} leaves {idx_tr.size} training sample(s) after the "
+                f"validation/test split; at least 2 are needed"
+            )
+        if self.bounds is None:
+            lo, hi = X.min(axis=0), X.max(axis=0)
+            flat = hi <= lo
+            self.bounds_ = np.column_stack([np.where(flat, lo - 0.5, lo), np.where(flat, hi + 0.5, hi)])
+        else:
+            self.bounds_ = np.array(self.bounds, dtype=np.float64).reshape(m, 2)
+        y_tr = y[idx_tr]
+        y_lo, y_hi = float(y_tr.min()), float(y_tr.max())
+        if y_hi <= y_lo:
+            y_lo, y_hi = y_lo - 1.0, y_hi + 1.0
+        self.y_range_ = np.array([y_lo, y_hi])
+        u_all = self._scale_x(X)
+
+        rng = np.random.default_rng([int(self.seed), 1])
+        n_init = int(self.n_init)
+        inits = [_nguyen_widrow(rng, h, m) for h in candidates for _ in range(n_init)]
+        hs = [h for h in candidates for _ in range(n_init)]
+        u_tr = torch.from_numpy(u_all[idx_tr])
+        t_tr = torch.from_numpy(self._scale_y(y_tr))
+        nets: list[dict[str, object]] = []
+        for lo in range(0, len(candidates), BUCKET):
+            sel = [i for i, h in enumerate(hs) if h in candidates[lo : lo + BUCKET]]
+            nets.extend(self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr, t_tr))
+        pred_all = self._unscale_y(np.array([self._forward(net, u_all) for net in nets]))  # (B, n)
+        sel_idx = idx_val if idx_val.size else idx_tr
+        val = np.array([nrmse_pct(y[sel_idx], p[sel_idx]) for p in pred_all])
+        val = np.where(np.isfinite(val), val, np.inf)
+        best = int(np.argmin(val))
+        net = nets[best]
+        h = hs[best]
+        self.hidden_ = int(h)
+        self.hidden_candidates_ = np.asarray(candidates, dtype=np.int64)
+        self.val_errors_ = val.reshape(len(candidates), n_init)
+        self.W1_, self.b1_, self.W2_ = net["w1"], net["b1"], net["w2"]
+        self.b2_ = float(net["b2"])  # type: ignore[arg-type]
+        self.n_weights_ = int(h * (m + 2) + 1)
+        self.gamma_ = float(net["gamma"])  # type: ignore[arg-type]
+        self.alpha_ = float(net["alpha"])  # type: ignore[arg-type]
+        self.beta_ = float(net["beta"])  # type: ignore[arg-type]
+        self.epochs_ = int(net["epochs"])  # type: ignore[call-overload]
+        pred = pred_all[best]
+        self.train_error_ = nrmse_pct(y[idx_tr], pred[idx_tr])
+        self.val_error_ = nrmse_pct(y[idx_val], pred[idx_val]) if idx_val.size else math.nan
+        self.test_error_ = nrmse_pct(y[idx_te], pred[idx_te]) if idx_te.size else math.nan
+        return self
+
+    @staticmethod
+    def _forward(net: dict[str, object], u: FloatArray) -> FloatArray:
+        z = np.tanh(u @ net["w1"].T + net["b1"]) @ net["w2"] + net["b2"]  # type: ignore[union-attr, operator]
+        return np.asarray(z, dtype=np.float64)
+
+    def _train_bucket(
+        self,
+        hs: list[int],
+        inits: list[tuple[FloatArray, FloatArray, FloatArray, float]],
+        u_tr: torch.Tensor,
+        t_tr: torch.Tensor,
+    ) -> list[dict[str, object]]:
+        """Train networks of (possibly different) hidden sizes ``hs`` as one padded batch."""
+        m = u_tr.shape[1]
+        h_max = max(hs)
+        batch = _Batch(h_max, m)
+        w0 = np.zeros((len(hs), batch.n_w))
+        mask = np.zeros_like(w0)
+        o_b1, o_w2 = h_max * m, h_max * m + h_max
+        for row, (h, (w1, b1, w2, b2)) in enumerate(zip(hs, inits, strict=True)):
+            w1p = np.zeros((h_max, m))
+            w1p[:h] = w1
+            w0[row, :o_b1] = w1p.ravel()
+            w0[row, o_b1 : o_b1 + h] = b1
+            w0[row, o_w2 : o_w2 + h] = w2
+            w0[row, -1] = b2
+            mask[row, : h * m] = 1.0
+            mask[row, o_b1 : o_b1 + h] = 1.0
+            mask[row, o_w2 : o_w2 + h] = 1.0
+            mask[row, -1] = 1.0
+        with torch.no_grad():
+            res = _trainbr(
+                batch,
+                u_tr,
+                t_tr,
+                torch.from_numpy(w0),
+                torch.from_numpy(mask),
+                max_epochs=int(self.max_epochs),
+                mu0=float(self.mu),
+                mu_dec=float(self.mu_dec),
+                mu_inc=float(self.mu_inc),
+                mu_max=float(self.mu_max),
+                min_grad=float(self.min_grad),
+            )
+        w = res["w"].numpy()
+        nets = []
+        for row, h in enumerate(hs):
+            nets.append(
+                {
+                    "w1": w[row, :o_b1].reshape(h_max, m)[:h].copy(),
+                    "b1": w[row, o_b1 : o_b1 + h].copy(),
+                    "w2": w[row, o_w2 : o_w2 + h].copy(),
+                    "b2": float(w[row, -1]),
+                    "gamma": float(res["gamma"][row]),
+                    "alpha": float(res["alpha"][row]),
+                    "beta": float(res["beta"][row]),
+                    "epochs": int(res["epochs"][row]),
+                }
+            )
+        return nets
+
+    def _scale_x(self, X: FloatArray) -> FloatArray:
+        lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
+        return (2.0 * X - (lo + hi)) / (hi - lo)
+
+    def _scale_y(self, y: FloatArray) -> FloatArray:
+        lo, hi = self.y_range_
+        return (2.0 * y - (lo + hi)) / (hi - lo)
+
+    def _unscale_y(self, z: FloatArray) -> FloatArray:
+        lo, hi = self.y_range_
+        return lo + 0.5 * (z + 1.0) * (hi - lo)
+
+    def predict(self, X: npt.ArrayLike) -> FloatArray:
+        """Network output in the units of ``y``.
+
+        Parameters
+        ----------
+        X : array_like, shape (n_samples, n_features), [input units]
+
+        Returns
+        -------
+        ndarray, shape (n_samples,), [output unit]
+
+        Raises
+        ------
+        RomNotFittedError
+            Before ``fit`` (a :class:`models.errors.NotFittedError`).
+        """
+        check_fitted(self)
+        X = validate_data(self, X, dtype=np.float64, reset=False)
+        z = np.tanh(self._scale_x(X) @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_
+        return self._unscale_y(z)
+
+    def to_packed(self) -> FloatArray:
+        """Flat float64 array for :func:`models.rom.evaluator.evaluate_packed` (2 inputs only)."""
+        from models.rom.evaluator import pack_ffnn  # noqa: PLC0415  (evaluator owns the format)
+
+        check_fitted(self)
+        return pack_ffnn(
+            self.bounds_, (float(self.y_range_[0]), float(self.y_range_[1])),
+            self.W1_, self.b1_, self.W2_, self.b2_,
+        )
+
+    def to_torch(self) -> torch.nn.Module:
+        """Eager torch module (float64) computing :meth:`predict` on (n, n_features) tensors."""
+        check_fitted(self)
+        h, m = self.W1_.shape
+        lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
+        net = torch.nn.Sequential(
+            torch.nn.Linear(m, m), torch.nn.Linear(m, h), torch.nn.Tanh(), torch.nn.Linear(h, 1)
+        ).to(_DT)
+        with torch.no_grad():
+            net[0].weight.copy_(torch.from_numpy(np.diag(2.0 / (hi - lo))))
+            net[0].bias.copy_(torch.from_numpy(-(lo + hi) / (hi - lo)))
+            net[1].weight.copy_(torch.from_numpy(self.W1_))
+            net[1].bias.copy_(torch.from_numpy(self.b1_))
+            y_lo, y_hi = self.y_range_
+            half = 0.5 * (y_hi - y_lo)
+            net[3].weight.copy_(torch.from_numpy(half * self.W2_[None, :]))
+            net[3].bias.copy_(torch.tensor([y_lo + half * (self.b2_ + 1.0)], dtype=_DT))
+        return net.eval()

@@ -1,0 +1,46 @@
+"""Shared fixtures and guards: seeded RNG, no leaked threads or child processes."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+import psutil
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("RERUN", "off")
+
+
+@pytest.fixture(autouse=True)
+def _seeded_rng() -> None:
+    # Legacy global RNG seeded so that any stray np.random use stays reproducible.
+    np.random.seed(12345)
+
+
+@pytest.fixture(autouse=True)
+def _no_leaks():
+    threads_before = {t.ident for t in threading.enumerate()}
+    children_before = {p.pid for p in psutil.Process().children(recursive=True)}
+    yield
+    # Give closing threads a moment to finish.
+    for t in threading.enumerate():
+        if t.ident not in threads_before and t is not threading.current_thread():
+            t.join(timeout=5.0)
+    leaked_threads = [
+        t.name for t in threading.enumerate()
+        if t.ident not in threads_before and t.is_alive() and not t.daemon
+    ]
+    assert not leaked_threads, f"threads leaked by the test: {leaked_threads}"
+    leaked = []
+    for p in psutil.Process().children(recursive=True):
+        if p.pid in children_before:
+            continue
+        try:
+            p.wait(timeout=5.0)
+        except psutil.TimeoutExpired:
+            leaked.append(f"{p.pid} {' '.join(p.cmdline()[:3])}")
+        except psutil.NoSuchProcess:
+            pass
+    assert not leaked, f"child processes leaked by the test: {leaked}"

@@ -1,0 +1,239 @@
+"""The bench node: receive commands, step the eCVT, send feedback, guard with a watchdog.
+
+State machine (carried in the BenchStatus frame)::
+
+    INIT --configure--> READY --start--> RUNNING --stop--> READY
+                          ^                 | watchdog / invalid commands
+                          +-----reset-------+--> SAFE_STOP (output torque ramped to zero)
+
+``lockstep`` mode steps once per valid command and replies at once (deterministic, for
+validation). ``free`` mode steps on its own fixed-rate clock like a bench controller, always on the
+newest valid command. Every received frame is checked (length, CRC, alive counter, ranges, NaN
+code) and a rejected frame is counted and never applied.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import can
+
+from hil.contract import Check, Reason, Request, State, load_contract
+from models.ecvt import Ecvt, EcvtParameters
+from vps_emulator.watchdog import Watchdog
+
+logger = logging.getLogger(__name__)
+#: below DEBUG: per-frame logging must cost nothing unless asked for
+FRAME_LOGGING_LEVEL = 9
+
+#: the feedback sent on start answers "command -1" (seq = modulus - 1)
+INITIAL_SEQ = -1
+
+
+@dataclass
+class NodeCounters:
+    """What the bench saw and did (also summarised in its status frames)."""
+
+    received: int = 0
+    rejected: int = 0
+    applied: int = 0
+    sent: int = 0
+    steps: int = 0
+    checks: dict[str, int] = field(default_factory=dict)
+    safe_stops: int = 0
+
+
+class EcvtNode:
+    """The eCVT behind the bus.
+
+    Parameters
+    ----------
+    bus : an open python-can bus.
+    mode : "lockstep" or "free".
+    ecvt_params : eCVT constants (the bench hardware).
+    ramp_periods : periods over which the output torque ramps to zero in safe stop.
+    status_every : periods between two status frames.
+    """
+
+    def __init__(self, bus: can.BusABC, *, mode: str = "lockstep",
+                 ecvt_params: EcvtParameters | None = None, ramp_periods: int = 2,
+                 status_every: int = 10, injector=None) -> None:
+        if mode not in ("lockstep", "free"):
+            raise ValueError(f"mode: expected 'lockstep' or 'free', got {mode!r}")
+        self.bus = bus
+        self.mode = mode
+        self.contract = load_contract()
+        self.rx = self.contract.bench_receiver()
+        self._tx_feedback = self.contract.feedback.sender_state()
+        self._tx_status = self.contract.bench_status.sender_state()
+        self._seq_mod = 1 << self.contract.command.layouts["seq"].length
+        self.ecvt_params = ecvt_params or EcvtParameters()
+        self.ecvt: Ecvt | None = None
+        self.state = State.INIT
+        self.reason = Reason.POWER_ON
+        self.period_s = 1e-3
+        self.watchdog_periods = 3
+        self.watchdog: Watchdog | None = None
+        self.ramp_periods = max(1, int(ramp_periods))
+        self.status_every = max(1, int(status_every))
+        self.counters = NodeCounters()
+        self.injector = injector
+        self._heartbeat = 0
+        self._torque_scale = 1.0
+        self._latest: tuple[int, float, float, float] | None = None  # seq, tau_en, w_vd, thr
+        self._fresh = False
+        self._periods = 0
+        self.stop_requested = False
+        self.safe_stop_ns = 0
+
+    # -- frames -----------------------------------------------------------------------------
+    def _send(self, frame_id: int, data: bytes) -> None:
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        if self.injector is not None:
+            for m in self.injector.outgoing(msg, self.sim_time()):
+                self.bus.send(m)
+        else:
+            self.bus.send(msg)
+        self.counters.sent += 1
+
+    def sim_time(self) -> float:
+        """Bench time [s] from its step counter."""
+        return self.counters.steps * self.period_s
+
+    def send_status(self) -> None:
+        """Heartbeat/status frame (state, reason, counters modulo 256)."""
+        self._heartbeat = (self._heartbeat + 1) & 0xFFFF
+        data = self._tx_status.pack(int(self.state), int(self.reason), self._heartbeat,
+                                    self.counters.rejected & 0xFF, 0, self.rx.lost & 0xFF)
+        self._send(self.contract.bench_status.frame_id, data)
+
+    def _set_state(self, state: State, reason: Reason) -> None:
+        if state != self.state or reason != self.reason:
+            logger.info("bench: %s -> %s (%s)", self.state.name, state.name, reason.name)
+            self.state, self.reason = state, reason
+            self.send_status()
+
+    def on_message(self, msg: can.Message) -> None:
+        """Check one received frame and act on it (rejected frames are only counted)."""
+        self.counters.received += 1
+        check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
+        name = check.name.lower()
+        self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
+        if check > Check.SKIPPED_COUNTER:
+            self.counters.rejected += 1
+            logger.log(FRAME_LOGGING_LEVEL, "bench: rejected 0x%03X: %s",
+                       msg.arbitration_id, check.name)
+            return
+        if codec is self.contract.command:
+            self._on_command(values)
+        elif codec is self.contract.control:
+            self._on_control(values)
+        # HostStatus: informative (the host's own view); nothing to apply.
+
+    def _on_control(self, values) -> None:
+        request, inertia, period_us, watchdog_periods, version = values
+        request = Request(int(request))
+        if request == Request.CONFIGURE:
+            if int(version) != self.contract.version:
+                self._set_state(State.FAULT, Reason.CONTRACT_MISMATCH)
+                return
+            if not (math.isfinite(inertia) and inertia > 0 and period_us > 0):
+                self._set_state(State.FAULT, Reason.CONFIG_INVALID)
+                return
+            self.period_s = period_us * 1e-6
+            self.watchdog_periods = int(watchdog_periods)
+            self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
+            self._reset_run()
+            self._set_state(State.READY, Reason.HOST_REQUEST)
+        elif request == Request.START:
+            if self.state == State.READY and self.ecvt is not None:
+                self.watchdog = Watchdog(int(self.watchdog_periods * self.period_s * 1e9))
+                self._set_state(State.RUNNING, Reason.HOST_REQUEST)
+                self._send_feedback(INITIAL_SEQ)  # outputs at t_0 answer "command -1"
+            else:
+                self.send_status()
+        elif request == Request.STOP:
+            if self.state == State.RUNNING:
+                self._set_state(State.READY, Reason.HOST_REQUEST)
+            self.stop_requested = True
+            self.send_status()
+        elif request == Request.RESET:
+            if self.ecvt is not None:
+                self._reset_run()
+                self._set_state(State.READY, Reason.HOST_REQUEST)
+            else:
+                self._set_state(State.INIT, Reason.HOST_REQUEST)
+
+    def _reset_run(self) -> None:
+        assert self.ecvt is not None
+        self.ecvt.reset()
+        self.rx.reset()
+        self._tx_feedback.reset()
+        self._torque_scale = 1.0
+        self._latest = None
+        self._fresh = False
+        self.counters.steps = 0
+        self.stop_requested = False
+
+    def _on_command(self, values) -> None:
+        if self.state != State.RUNNING:
+            return
+        seq, tau_en, w_vd, thr = values
+        self.counters.applied += 1
+        self._latest = (int(seq), float(tau_en), float(w_vd), float(thr))
+        self._fresh = True
+        if self.watchdog is not None:
+            self.watchdog.feed()
+        if self.mode == "lockstep":
+            self.step()
+
+    # -- stepping ---------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance the eCVT one period on the newest valid command and send the feedback."""
+        if self._latest is None or self.ecvt is None:
+            return
+        seq, tau_en, w_vd, thr = self._latest
+        w_en, tau_vd = self.ecvt.advance(tau_en, w_vd, min(max(thr, 0.0), 1.0), self.period_s)
+        self.counters.steps += 1
+        self._fresh = False
+        self._periods += 1
+        self._send_feedback(seq, w_en, tau_vd)
+        if self._periods % self.status_every == 0:
+            self.send_status()
+
+    def _send_feedback(self, seq: int, w_en: float | None = None,
+                       tau_vd: float | None = None) -> None:
+        assert self.ecvt is not None
+        if w_en is None or tau_vd is None:
+            w_en, tau_vd = self.ecvt.outputs()
+        data = self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
+        self._send(self.contract.feedback.frame_id, data)
+
+    def check_watchdog(self) -> bool:
+        """Enter safe stop when commands stopped while running; True if it fired now."""
+        if self.state != State.RUNNING or self.watchdog is None:
+            return False
+        if self.watchdog.expired():
+            self.safe_stop_ns = time.perf_counter_ns()
+            self.counters.safe_stops += 1
+            self._set_state(State.SAFE_STOP, Reason.WATCHDOG)
+            return True
+        return False
+
+    def safe_stop_tick(self) -> None:
+        """In safe stop: ramp the output torque to zero over ``ramp_periods`` and report it."""
+        if self._torque_scale > 0.0:
+            self._torque_scale = max(0.0, self._torque_scale - 1.0 / self.ramp_periods)
+            if self.ecvt is not None:
+                self._send_feedback(self._latest[0] if self._latest else INITIAL_SEQ)
+        if self._torque_scale == 0.0 and self._periods % self.status_every == 0:
+            self.send_status()
+        self._periods += 1
+
+    @property
+    def output_torque_scale(self) -> float:
+        """1 while running normally, ramping to 0 in safe stop."""
+        return self._torque_scale
