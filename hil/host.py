@@ -43,6 +43,8 @@ DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
                                "compute_us": "us", "lateness_us": "us"}
 #: returned by Host._receive when no frame arrived in time
 NO_FRAME = object()
+#: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
+GIL_SWITCH_INTERVAL_S = 1e-4
 #: HDF5 rows are written in blocks of this many exchanges, between ticks
 HDF5_BLOCK = 1000
 
@@ -222,6 +224,10 @@ class Host:
         self.period_ns = round(1e9 / config.rate_hz)
         self.model = HybridModel(config.prototype, brakes_front=slots[0], brakes_rear=slots[1],
                                  exchange_period=config.period_s, host_step=config.host_step)
+        # Compile the per-exchange path now, not in the first tick (then back to t = 0).
+        self.model.host_command(0.0)
+        self.model.advance_host(0.0, 0.0, 0)
+        self.model.reset()
         self.signals = SIGNALS
         self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
         self.delay_series = np.full((self.n, len(DELAY_UNITS)), np.nan)
@@ -239,16 +245,15 @@ class Host:
         self.streamer = None
         try:
             if bus is None:
-                if config.spawn_vps:
-                    self._resolve_ctx = resolve_bus(config.bus)
-                    spec = self._resolve_ctx.__enter__()
-                    self.bus_spec = str(spec)
-                else:
-                    self.bus_spec = str(parse_bus_spec(config.bus))
                 try:
+                    if config.spawn_vps:
+                        self._resolve_ctx = resolve_bus(config.bus)
+                        self.bus_spec = str(self._resolve_ctx.__enter__())
+                    else:
+                        self.bus_spec = str(parse_bus_spec(config.bus))
                     bus = open_bus(self.bus_spec)
-                except Exception as err:
-                    raise ConfigError(f"cannot open bus {self.bus_spec!r}: {err}",
+                except Exception as err:  # python-can's message names the cause; keep it
+                    raise ConfigError(f"cannot open bus {config.bus!r}: {err}",
                                       field="--bus") from err
             else:
                 self.bus_spec = "<given>"
@@ -447,6 +452,10 @@ class Host:
         clock = RealtimeClock(self.period_ns, pacing=cfg.pacing,
                               realtime=cfg.pacing == "realtime")
         bar = _progress(self.n, cfg.progress)
+        # Other threads (Rerun logger, an in-process bench) may hold the GIL; the default 5 ms
+        # switch interval would let them delay a tick by that much.
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         lockstep_timeout = max(cfg.lockstep_timeout, 3 * cfg.period_s)
         k = 0
         try:
@@ -526,6 +535,7 @@ class Host:
         except NumericalFault as err:
             reason = f"NumericalFault: {err}"
         finally:
+            sys.setswitchinterval(switch_interval)
             if bar is not None:
                 bar.close()
         complete = not reason and self._rows_done == self.n

@@ -294,10 +294,12 @@ def run_study(cfg: StudyConfig, *,
 def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                  records: dict[tuple[int, str], RunRecord], reused: int, total: int,
                  get_executor: Callable[..., Any]) -> dict[str, Any]:
-    from tqdm import tqdm
+    bar = None
+    if cfg.progress:  # a disabled tqdm would still start its monitor thread
+        from tqdm import tqdm
 
-    bar = tqdm(total=total, initial=reused, desc="study", unit="run", file=sys.stderr,
-               disable=not cfg.progress, dynamic_ncols=True)
+        bar = tqdm(total=total, initial=reused, desc="study", unit="run", file=sys.stderr,
+                   dynamic_ncols=True)
     try:
         with get_executor(cfg.executor, jobs=cfg.jobs, scheduler=cfg.scheduler) as executor:
             info = executor.describe()
@@ -323,10 +325,12 @@ def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                 rec.measured_at = stamp["measured_at"]
                 records[task.index, task.config] = rec
                 failed += not rec.complete
-                bar.set_postfix(failed=failed, refresh=False)
-                bar.update(1)
+                if bar is not None:
+                    bar.set_postfix(failed=failed, refresh=False)
+                    bar.update(1)
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
     return info
 
 
@@ -445,11 +449,12 @@ def cross_check_via_bus(cfg: StudyConfig, *, prototypes: Sequence[int] = (0,),
     Raises
     ------
     NotImplementedError
-        Always, until ``hil/host.py`` provides the lockstep exchange loop.
+        Always, for now: ``hil.host`` is being written (no ``hil-host`` entry point yet) and
+        this hook is not wired to it; it will be once the bridge issue lands.
     """
     raise NotImplementedError(
         "study --via-bus: cross-checking runs over the bus needs hil-host --sync lockstep "
-        "(bridge issue); hil/host.py does not exist yet")
+        "(bridge issue); not wired into the study yet")
 
 
 # -- CLI --------------------------------------------------------------------------------------

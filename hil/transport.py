@@ -297,26 +297,13 @@ class LoopbackTransport:
 
 
 # ---------------------------------------------------------------------------- child process
-class _Stop(Exception):
-    pass
-
-
 def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
-    """Child main: serve a shared virtual bus on host:port until stdin EOF or SIGTERM."""
+    """Child main: serve a shared virtual bus on host:port until stdin EOF or SIGTERM/SIGINT."""
     import can_remote  # imported only in the child
 
     logging.basicConfig(format="%(asctime)s transport %(levelname)s %(message)s")
     logging.getLogger().setLevel(logging.WARNING)
     logging.getLogger("can").setLevel(logging.WARNING)
-
-    def on_term(signum: int, frame: object) -> None:
-        raise _Stop
-
-    if ignore_sigterm:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    else:
-        signal.signal(signal.SIGTERM, on_term)
-    signal.signal(signal.SIGINT, on_term)
 
     server = can_remote.RemoteServer(host, port, interface="virtual", channel="hil-loopback")
     bound_host, bound_port = server.server_address[:2]
@@ -324,22 +311,31 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
         server.server_close()
         return 2
 
+    def request_stop() -> None:
+        # serve_forever runs in the main thread: shut it down from another one
+        threading.Thread(target=server.shutdown, name="hil-transport-stop", daemon=True).start()
+
+    def on_signal(signum: int, frame: object) -> None:
+        request_stop()
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN if ignore_sigterm else on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
     def watch_stdin() -> None:
         # EOF on stdin: the parent closed it or died -> stop serving
         try:
             while sys.stdin.buffer.read(4096):
                 pass
-        finally:
-            if not ignore_sigterm:
-                server.shutdown()
+        except (OSError, ValueError):
+            pass
+        if not ignore_sigterm:
+            request_stop()
 
     threading.Thread(target=watch_stdin, name="hil-transport-stdin", daemon=True).start()
     sys.stdout.write(f"{_READY_PREFIX} {bound_host} {bound_port}\n")
     sys.stdout.flush()
     try:
-        server.serve_forever(poll_interval=0.2)
-    except _Stop:
-        pass
+        server.serve_forever(poll_interval=0.1)
     finally:
         server.server_close()
     return 0

@@ -63,8 +63,8 @@ X, Z, TH, ZF, ZR, PF, PR, V, DZ, DTH, DZF, DZR, WF, WR = range(14)
  P_KFT, P_ZFT, P_KRT, P_ZRT, P_KFS, P_ZFS, P_KRS, P_ZRS,
  P_FSF0, P_FSR0, P_FTF0, P_FTR0,
  P_B, P_C, P_D, P_E, P_VREG, P_PF, P_PR, P_VRR, P_RHO, P_CXA,
- P_IFD, P_ETAFD, P_WLOCK, P_ROAD) = range(38)
-N_P = 38
+ P_IFD, P_ETAFD, P_WLOCK, P_ROAD, P_IRW) = range(39)
+N_P = 39
 
 
 @dataclass(frozen=True)
@@ -116,14 +116,15 @@ class BodyParameters:
     mf_d: float = 1.0
     mf_e: float = 0.97
     slip_speed_regularisation: float = 1.0
-    pressure_front: float = 2.25
-    pressure_rear: float = 2.5
+    pressure_front: float = 2.5
+    pressure_rear: float = 2.9
     rolling_speed_regularisation: float = 0.1
     air_density: float = 1.2
     drag_area: float = 0.45
     final_drive: float = 7.4
     final_drive_efficiency: float = 0.97
     brake_lock_speed: float = 0.05
+    output_shaft_inertia: float = 0.005
     road: bool = True
 
     def __post_init__(self) -> None:
@@ -141,6 +142,7 @@ class BodyParameters:
             ("air_density", 0.0, 2.0, "kg/m^3"), ("drag_area", 0.0, 5.0, "m^2"),
             ("final_drive", 0.5, 30.0, "-"), ("final_drive_efficiency", 0.5, 1.0, "-"),
             ("brake_lock_speed", 1e-4, 10.0, "rad/s"),
+            ("output_shaft_inertia", 0.0, 0.1, "kg m^2"),
         )
         problems: list[str] = []
         first: str | None = None
@@ -214,6 +216,8 @@ class BodyParameters:
         p[P_ETAFD] = self.final_drive_efficiency
         p[P_WLOCK] = self.brake_lock_speed
         p[P_ROAD] = 1.0 if self.road else 0.0
+        # rear wheel + clutch drum / final drive reflected through i_final^2
+        p[P_IRW] = self.spin_inertia_rear + self.output_shaft_inertia * self.final_drive ** 2
         return p
 
 
@@ -292,7 +296,7 @@ def body_dynamics(t, x, u, p, dx):
     dx[DZF] = (ftf - fsf) / p[P_MUF] - GRAVITY
     dx[DZR] = (ftr - fsr) / p[P_MUR] - GRAVITY
     dx[WF] = (-brake_applied(u[2], x[WF], p[P_WLOCK]) - p[P_RF] * fxf) / p[P_IF]
-    dx[WR] = (drive - brake_applied(u[1], x[WR], p[P_WLOCK]) - p[P_RR] * fxr) / p[P_IR]
+    dx[WR] = (drive - brake_applied(u[1], x[WR], p[P_WLOCK]) - p[P_RR] * fxr) / p[P_IRW]
 
 
 @njit(cache=True)

@@ -8,7 +8,8 @@ subtracts it). ``docs/models_brake.md`` gives every equation, parameter value an
 Model (state ``x``, shape ``(2 N + 3,)``, ``N = n_segments``):
 
 * master cylinder, a pressure source: ``p_mc = max(0, F i_lever - F_pre) / A_mc`` [Pa]
-  (``F_pre`` is the return-spring preload at the piston: the small cut-off near F ~ 1 N);
+  (``F_pre`` is the return-spring preload at the piston; with the seal rollback it makes the
+  small cut-off: no torque below F ~ 1.6 N front, ~1.9 N rear);
 * line: N lumped segments, each an inertance ``I = rho L_s / A_l`` and a laminar
   (Hagen-Poiseuille) resistance ``R = 128 eta L_s / (pi d_l^4)`` carrying the flow ``q_k``
   [m^3/s] into a node of compliance ``C = A_l L_s / beta_eff`` (``beta_eff`` includes the hose
@@ -45,9 +46,9 @@ RK4 (real-axis stability limit ``h lambda < 2.785``) needs ``h`` of the order of
 The pad contact (|eigenvalue| ~3.3e4 1/s) and the line modes (~230-1900 rad/s) are far less
 stiff. ``step = 1e-6 s`` (``BrakeParameters.step``) is chosen by the convergence study in
 ``tests/models/test_brake.py``: halving it changes the settled torque by ~1e-13 and a braking
-transient by <= 1e-4 (relative), 2x it is stable with 3 % margin only at the top speed, 4x
-diverges for |omega| > ~27 rad/s. The FOM therefore costs 100 RK4 steps per 0.1 ms host step
-(~31 us compiled, ``docs/models_brake.md``).
+transient by <= 1e-4 (relative); 2x it is stable with only 3 % margin at the front top
+speed; 4x diverges for |omega| > ~27 rad/s. The FOM therefore costs 100 RK4 steps per
+0.1 ms host step (~31 us compiled, ``docs/models_brake.md``).
 
 Release: the torque is exactly 0 once the pad lifts off (``x_p <= c``); after a step release
 from 50 N that takes ~8 ms (front) / ~12 ms (rear), and on the scenario's ramp the torque
@@ -69,6 +70,8 @@ from models.integrate import rk4_workspace
 __all__ = [
     "FRONT_BRAKE",
     "FRONT_DESIGN_BOUNDS",
+    "MAX_FORCE_N",
+    "N_PARAMS",
     "REAR_BRAKE",
     "REAR_DESIGN_BOUNDS",
     "RK4_REAL_STABILITY_LIMIT",
@@ -282,8 +285,8 @@ class BrakeParameters:
 
 
 _MAY_BE_ZERO = frozenset(
-    {"mc_preload", "fitting_resistance", "hose_retardation_time", "caliper_volume", "seal_damping", "running_clearance",
-     "pad_damping", "sigma1", "sigma2"}
+    {"mc_preload", "fitting_resistance", "hose_retardation_time", "caliper_volume",
+     "seal_damping", "running_clearance", "pad_damping", "sigma1", "sigma2"}
 )
 _MAX_SEGMENTS = 64
 
@@ -498,10 +501,12 @@ def brake_advance(x, p, force, omega, dt, work):  # noqa: PLR0913
 
 
 @njit(cache=True)
-def _settle(p, force, omega, window_steps, max_windows, rtol, horizon, x, work, dx):  # noqa: PLR0913
+def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: PLR0913
+            x, work, dx):
     """Advance from ``x`` in windows until settled; returns (torque, n_windows, status).
 
-    status 0: settled; 1: not settled after ``max_windows``; 2: non-finite state.
+    status 0: settled; 1: not settled after ``max_windows``; 2: non-finite state. The
+    criterion is documented in :func:`settled_torque`.
     """
     h = p[_STEP]
     n = int(p[_NSEG])

@@ -48,9 +48,9 @@ from models.errors import ParameterError
 from models.parameters import RPM_TO_RAD_S
 
 #: number of eCVT states
-N_STATES = 3
+N_STATES = 4
 #: width of the work array rows (>= N_STATES and >= the 3 inputs)
-_WORK_WIDTH = 3
+_WORK_WIDTH = 4
 
 I_J_TOTAL = 0
 I_ETA = 1
@@ -67,7 +67,8 @@ I_C_OVER = 11
 I_DW_REG = 12
 I_J_PRI = 13
 I_TARGET_EXP = 14
-N_P = 15
+I_TAU_FILT = 15
+N_P = 16
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,8 @@ class EcvtParameters:
     clutch_capacity: float = 120.0
     overrun_capacity: float = 0.5
     slip_regularisation: float = 10.0
-    target_exponent: float = 0.5
+    target_exponent: float = 0.6
+    speed_filter_time_constant: float = 0.1
 
     def __post_init__(self) -> None:
         ranges = (
@@ -129,6 +131,7 @@ class EcvtParameters:
             ("overrun_capacity", 0.0, 1000.0, "N m"),
             ("slip_regularisation", 0.1, 50.0, "rad/s"),
             ("target_exponent", 0.1, 3.0, "-"),
+            ("speed_filter_time_constant", 1e-3, 2.0, "s"),
         )
         problems: list[str] = []
         first: str | None = None
@@ -180,6 +183,7 @@ class EcvtParameters:
         p[I_DW_REG] = self.slip_regularisation
         p[I_J_PRI] = self.primary_inertia
         p[I_TARGET_EXP] = self.target_exponent
+        p[I_TAU_FILT] = self.speed_filter_time_constant
         return p
 
 
@@ -231,7 +235,7 @@ def ecvt_dynamics(t, x, u, p, dx):
     else:
         tau_pri = eta * tau_c / i
     dx[0] = (u[0] - tau_pri) / p[I_J_TOTAL]
-    rate = (ratio_command(u[2], u[1], p) - i) / p[I_TAU_ACT]
+    rate = (ratio_command(u[2], x[3], p) - i) / p[I_TAU_ACT]
     if rate > p[I_RATE]:
         rate = p[I_RATE]
     elif rate < -p[I_RATE]:
@@ -242,6 +246,7 @@ def ecvt_dynamics(t, x, u, p, dx):
     dx[1] = rate
     # losses: primary power - secondary power (belt) + clutch slip power
     dx[2] = (tau_pri * w_en - tau_c * w_en / i) + tau_c * (w_en / i - u[1])
+    dx[3] = (u[1] - x[3]) / p[I_TAU_FILT]
 
 
 @njit(cache=True)

@@ -14,7 +14,7 @@ A ~300 cc scooter single described by a mean-value torque map (no crank-angle re
   adds *on top of* Table 2's ``mu w`` (which is the prototype parameter and is kept separate).
 * ``g(thr)`` is the throttle map (fraction of the full-load torque rise), progressive for a
   butterfly throttle: ``g = (1 - exp(k thr)) / (1 - exp(k))`` with ``k >= 0`` (``k -> 0`` linear).
-* ``T_gov(w) = mu w_idle + K_gov (w_idle - w)`` clipped to ``[0, T_gov_max]``: a proportional
+* ``T_gov(w) = mu w_idle + K_gov (w_idle - w)``, capped at ``T_gov_max``: a proportional
   idle-speed controller with the friction feed-forward ``mu w_idle``, so that the unloaded engine
   idles exactly at ``w_idle`` for every prototype (no droop) and cannot stall at zero throttle.
 
@@ -88,7 +88,7 @@ class EngineParameters:
     wot_torque: tuple[float, ...] = WOT_TORQUE_NM
     motoring_c0: float = 0.6
     motoring_c2: float = 2.0e-6
-    throttle_progression: float = -1.0
+    throttle_progression: float = -1.85
     torque_lag: float = 0.05
     idle_speed: float = 1600.0 * RPM_TO_RAD_S
     governor_gain: float = 0.3
@@ -155,7 +155,7 @@ def wot_torque(w, p):
     n = int(p[I_N_KNOTS])
     k0 = I_TABLE
     if w <= p[k0]:
-        return p[I_TABLE + n]  # first coefficient block evaluated at its left knot = y0
+        return p[I_TABLE + n + 3]  # first segment evaluated at its left knot = y0
     if w >= p[k0 + n - 1]:
         # right end value: evaluate the last segment at its right knot
         s = n - 2
@@ -200,10 +200,9 @@ def torque_demand(w, thr, p):
     if w > p[I_W_LIMIT]:
         return t_mot  # fuel cut
     t_map = t_mot + (wot_torque(w, p) - t_mot) * throttle_map(thr, p[I_K_THR])
+    # governor: only ever raises the demand (above idle its request falls below the map)
     t_gov = p[I_MU] * p[I_W_IDLE] + p[I_K_GOV] * (p[I_W_IDLE] - w)
-    if t_gov < 0.0:
-        t_gov = 0.0
-    elif t_gov > p[I_T_GOV_MAX]:
+    if t_gov > p[I_T_GOV_MAX]:
         t_gov = p[I_T_GOV_MAX]
     return t_map if t_map > t_gov else t_gov
 

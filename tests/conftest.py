@@ -10,7 +10,6 @@ import psutil
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("RERUN", "off")
 
 
 @pytest.fixture(autouse=True)
@@ -44,3 +43,23 @@ def _no_leaks():
         except psutil.NoSuchProcess:
             pass
     assert not leaked, f"child processes leaked by the test: {leaked}"
+
+
+@pytest.fixture(scope="session")
+def linear_rom_slots():
+    """Cheap stand-in ROM brakes: degree-1 PCEs of a linear torque map (no FOM evaluations).
+
+    For tests of the plumbing (buses, clocks, recorders) that need ROM-cost brakes; the real
+    ROMs are built and checked in tests/models/rom and tests/hil/test_roms.py.
+    """
+    from models.brake import FRONT_DESIGN_BOUNDS, REAR_DESIGN_BOUNDS
+    from models.rom.pce import PolynomialChaos
+
+    rng = np.random.default_rng(0)
+    slots = []
+    for bounds, gain in ((FRONT_DESIGN_BOUNDS, 0.68), (REAR_DESIGN_BOUNDS, 0.48)):
+        b = np.asarray(bounds)
+        X = b[:, 0] + rng.random((20, 2)) * (b[:, 1] - b[:, 0])
+        pce = PolynomialChaos(bounds=b, degree=1).fit(X, gain * X[:, 0])
+        slots.append(("rom", pce.to_packed()))
+    return tuple(slots)

@@ -29,6 +29,8 @@ logger = logging.getLogger(__name__)
 #: below DEBUG: per-frame logging must cost nothing unless asked for
 FRAME_LOGGING_LEVEL = 9
 
+#: how long a started bench waits for the host's first command before safe stop [s]
+START_GRACE_S = 2.0
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
 
@@ -150,7 +152,8 @@ class EcvtNode:
             self._set_state(State.READY, Reason.HOST_REQUEST)
         elif request == Request.START:
             if self.state == State.READY and self.ecvt is not None:
-                self.watchdog = Watchdog(int(self.watchdog_periods * self.period_s * 1e9))
+                # Armed with a start grace; tightened to watchdog_periods by the first command.
+                self.watchdog = Watchdog(int(START_GRACE_S * 1e9))
                 self._set_state(State.RUNNING, Reason.HOST_REQUEST)
                 self._send_feedback(INITIAL_SEQ)  # outputs at t_0 answer "command -1"
             else:
@@ -187,6 +190,8 @@ class EcvtNode:
         self._fresh = True
         if self.watchdog is not None:
             self.watchdog.feed()
+            if self.mode == "free":
+                self.watchdog.timeout_ns = int(self.watchdog_periods * self.period_s * 1e9)
         if self.mode == "lockstep":
             self.step()
 

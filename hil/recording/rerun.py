@@ -119,15 +119,18 @@ class RerunStreamer:
         if upto <= first:
             return
         index = np.arange(first, upto, self._decimate)
-        times = self._rr.TimeColumn("sim_time", duration=self._time[index])
         for source in self._sources:
+            rows = index[index < source.array.shape[0]]  # sources may be shorter (n vs n + 1)
+            if rows.size == 0:
+                continue
+            times = self._rr.TimeColumn("sim_time", duration=self._time[rows])
             for j, name in enumerate(source.names):
                 entity = self._entity_of.get(name)
                 if entity is None:
                     continue
                 self._rr.send_columns(entity, indexes=[times],
                                       columns=self._rr.Scalars.columns(
-                                          scalars=source.array[index, j]),
+                                          scalars=source.array[rows, j]),
                                       recording=self.rec)
         self._sent = upto
 

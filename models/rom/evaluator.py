@@ -63,7 +63,9 @@ def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: in
     return head
 
 
-def pack_pce(bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike) -> FloatArray:
+def pack_pce(
+    bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike
+) -> FloatArray:
     """Packed array of a 2-input orthonormal-Legendre PCE.
 
     Parameters
@@ -77,11 +79,13 @@ def pack_pce(bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.Arra
     -------
     ndarray, shape (10 + 3 P,)
     """
+    _header(KIND_PCE, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     alphas = np.asarray(multi_indices, dtype=np.int64)
     c = np.asarray(coef, dtype=np.float64)
     if alphas.ndim != 2 or alphas.shape[1] != 2 or c.shape != (alphas.shape[0],):
         raise ValueError(
-            f"pack_pce: expected multi_indices (P, 2) and coef (P,), got {alphas.shape} and {c.shape}"
+            f"pack_pce: expected multi_indices (P, 2) and coef (P,), got {alphas.shape} and "
+            f"{c.shape}"
         )
     order = np.lexsort((alphas[:, 1], alphas[:, 0]))
     a = alphas[order]
@@ -114,6 +118,7 @@ def pack_ffnn(  # noqa: PLR0913
     -------
     ndarray, shape (10 + 2 + 4 H + 1,)
     """
+    _header(KIND_FFNN, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     w1a = np.asarray(w1, dtype=np.float64)
     hidden = w1a.shape[0]
     b1a = np.asarray(b1, dtype=np.float64).reshape(-1)
@@ -144,20 +149,26 @@ def check_packed(packed: npt.ArrayLike) -> FloatArray:
         )
     kind = int(arr[0])
     if kind not in KIND_NAMES or arr[0] != kind:
-        raise ValueError(f"packed ROM: expected kind in {sorted(KIND_NAMES)}, got {arr[0]!r}")
+        raise ValueError(
+            f"packed ROM: expected kind in {sorted(KIND_NAMES)}, got {float(arr[0])!r}"
+        )
     if arr[1] != PACKED_VERSION:
-        raise ValueError(f"packed ROM: expected layout version {PACKED_VERSION}, got {arr[1]!r}")
+        raise ValueError(
+            f"packed ROM: expected layout version {PACKED_VERSION}, got {float(arr[1]):g}"
+        )
     if arr[2] != 2:
-        raise ValueError(f"packed ROM: expected n_inputs 2, got {arr[2]!r}")
+        raise ValueError(f"packed ROM: expected n_inputs 2, got {float(arr[2]):g}")
     lo, hi = arr[3:7:2], arr[4:7:2]
     if not (np.all(np.isfinite(arr[3:7])) and np.all(hi > lo)):
-        raise ValueError(f"packed ROM: expected finite bounds with lo < hi, got {arr[3:7].tolist()}")
+        raise ValueError(
+            f"packed ROM: expected finite bounds with lo < hi, got {arr[3:7].tolist()}"
+        )
     size1 = int(arr[7])
     expected = HEADER + (3 * size1 if kind == KIND_PCE else 2 + 4 * size1 + 1)
     if arr[9] != arr.size or arr.size != expected:
         raise ValueError(
             f"packed ROM ({KIND_NAMES[kind]}): expected length {expected} (header says "
-            f"{arr[9]!r}), got {arr.size}"
+            f"{float(arr[9]):g}), got {arr.size}"
         )
     if not np.all(np.isfinite(arr[HEADER:])):
         raise ValueError(f"packed ROM ({KIND_NAMES[kind]}): non-finite values in the data")
@@ -346,3 +357,34 @@ class Evaluator:
         flags = np.empty(x.shape[0], dtype=np.int64)
         evaluate_packed_batch(self.packed, x, out, flags)
         return (out, flags) if return_clamped else out
+
+
+def time_evaluator_us(
+    packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7, seed: int = 0
+) -> float:
+    """Median cost of one :func:`evaluate_packed` call [us], measured inside a compiled loop.
+
+    ``n_calls`` random points in the design box per repeat (``gc`` disabled while timing).
+    """
+    import gc  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    arr = check_packed(packed)
+    lo, hi = arr[3:7:2], arr[4:7:2]
+    X = np.random.default_rng(seed).uniform(lo, hi, size=(int(n_calls), 2))
+    out = np.empty(X.shape[0])
+    flags = np.empty(X.shape[0], dtype=np.int64)
+    evaluate_packed_batch(arr, X, out, flags)  # compile / warm
+    per_call = []
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(int(repeats)):
+            t0 = time.perf_counter_ns()
+            evaluate_packed_batch(arr, X, out, flags)
+            per_call.append((time.perf_counter_ns() - t0) / X.shape[0] / 1e3)
+    finally:
+        if was_enabled:
+            gc.enable()
+    return float(np.median(per_call))
+

@@ -37,7 +37,7 @@ import torch
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import validate_data
 
-from models._typing import FloatArray
+from models._typing import FloatArray, IntArray
 from models.rom.metrics import nrmse_pct
 from models.rom.pce import check_fitted
 
@@ -49,7 +49,7 @@ BUCKET = 4
 def _nguyen_widrow(
     rng: np.random.Generator, hidden: int, n_inputs: int
 ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    """Nguyen-Widrow initial weights for inputs in [-1, 1] (hidden layer) and a small output layer."""
+    """Nguyen-Widrow hidden weights for inputs in [-1, 1], small uniform output weights."""
     scale = 0.7 * hidden ** (1.0 / n_inputs)
     w1 = rng.uniform(-1.0, 1.0, size=(hidden, n_inputs))
     w1 *= scale / np.linalg.norm(w1, axis=1, keepdims=True)
@@ -118,6 +118,8 @@ def _trainbr(  # noqa: PLR0913
     n_eff = mask.sum(dim=1)
     pad = 1.0 - mask
     eye = torch.eye(n_w, dtype=_DT)
+    eye_b = eye.expand(bsz, n_w, n_w)
+    pad_diag = torch.diag_embed(pad)
     w = w0.clone()
     alpha = torch.zeros(bsz, dtype=_DT)
     beta = torch.ones(bsz, dtype=_DT)
@@ -136,10 +138,9 @@ def _trainbr(  # noqa: PLR0913
             jtj = prod[:, :n_w, :n_w]
             jtr = prod[:, :n_w, n_w]
             # gamma matrix of this Jacobian: beta J^T J + alpha I (+1 on the padded diagonal)
-            l_g, info_g = torch.linalg.cholesky_ex(
-                beta[:, None, None] * jtj + torch.diag_embed(alpha[:, None] + pad)
-            )
-            l_inv = torch.linalg.solve_triangular(l_g, eye.expand(bsz, n_w, n_w), upper=False)
+            bjtj = beta[:, None, None] * jtj
+            l_g, info_g = torch.linalg.cholesky_ex(bjtj + alpha[:, None, None] * eye + pad_diag)
+            l_inv = torch.linalg.solve_triangular(l_g, eye_b, upper=False)
             tr = ((l_inv * l_inv).sum(dim=1) * mask).sum(dim=1)
             tr = torch.where(info_g == 0, tr, torch.nan)
             rhs = beta[:, None] * jtr + alpha[:, None] * w
@@ -147,9 +148,7 @@ def _trainbr(  # noqa: PLR0913
             done |= small
         if bool(done.all()):
             break
-        l_s, info = torch.linalg.cholesky_ex(
-            beta[:, None, None] * jtj + (mu + alpha)[:, None, None] * eye
-        )
+        l_s, info = torch.linalg.cholesky_ex(bjtj + (mu + alpha)[:, None, None] * eye)
         dw = -torch.cholesky_solve(rhs[:, :, None], l_s)[:, :, 0] * mask
         w_new = w + dw
         out_new, a_new = batch.forward(w_new, u)
@@ -317,12 +316,10 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             raise ValueError("BayesianFFNN: invalid parameters: " + "; ".join(problems))
         return candidates
 
-    def _split(self, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-        rng = np.random.default_rng([int(self.seed), 0])
-        perm = rng.permutation(n)
-        n_val = max(1, round(self.val_fraction * n)) if self.val_fraction > 0 else 0
-        n_test = max(1, round(self.test_fraction * n)) if self.test_fraction > 0 else 0
-        return perm[n_val + n_test :], perm[:n_val], perm[n_val : n_val + n_test]
+    def _split(self, n: int) -> tuple[IntArray, IntArray, IntArray]:
+        from models.rom.design import split_design  # noqa: PLC0415
+
+        return split_design(n, int(self.seed), self.val_fraction, self.test_fraction)
 
     # -- sklearn API ----------------------------------------------------------------------------
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> BayesianFFNN:
@@ -354,7 +351,9 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         if self.bounds is None:
             lo, hi = X.min(axis=0), X.max(axis=0)
             flat = hi <= lo
-            self.bounds_ = np.column_stack([np.where(flat, lo - 0.5, lo), np.where(flat, hi + 0.5, hi)])
+            self.bounds_ = np.column_stack(
+                [np.where(flat, lo - 0.5, lo), np.where(flat, hi + 0.5, hi)]
+            )
         else:
             self.bounds_ = np.array(self.bounds, dtype=np.float64).reshape(m, 2)
         y_tr = y[idx_tr]
@@ -373,7 +372,9 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         nets: list[dict[str, object]] = []
         for lo in range(0, len(candidates), BUCKET):
             sel = [i for i, h in enumerate(hs) if h in candidates[lo : lo + BUCKET]]
-            nets.extend(self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr, t_tr))
+            nets.extend(
+                self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr, t_tr)
+            )
         pred_all = self._unscale_y(np.array([self._forward(net, u_all) for net in nets]))  # (B, n)
         sel_idx = idx_val if idx_val.size else idx_tr
         val = np.array([nrmse_pct(y[sel_idx], p[sel_idx]) for p in pred_all])
@@ -399,7 +400,8 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
 
     @staticmethod
     def _forward(net: dict[str, object], u: FloatArray) -> FloatArray:
-        z = np.tanh(u @ net["w1"].T + net["b1"]) @ net["w2"] + net["b2"]  # type: ignore[union-attr, operator]
+        w1, b1, w2, b2 = net["w1"], net["b1"], net["w2"], net["b2"]
+        z = np.tanh(u @ w1.T + b1) @ w2 + b2  # type: ignore[union-attr, operator]
         return np.asarray(z, dtype=np.float64)
 
     def _train_bucket(

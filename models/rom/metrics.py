@@ -9,8 +9,8 @@ import numpy.typing as npt
 def nrmse_pct(reference: npt.ArrayLike, other: npt.ArrayLike) -> float:
     """NRMSE of ``other`` against ``reference`` in percent.
 
-    ``NRMSE = RMSE(reference, other) / (max(reference) - min(reference)) * 100``, the definition used
-    for every table of the project (source study, Tables 3-4).
+    ``NRMSE = RMSE(reference, other) / (max(reference) - min(reference)) * 100``, the definition
+    used for every table of the project (source study, Tables 3-4).
 
     Parameters
     ----------
@@ -32,14 +32,15 @@ def nrmse_pct(reference: npt.ArrayLike, other: npt.ArrayLike) -> float:
 
     Examples
     --------
-    >>> nrmse_pct([0.0, 1.0, 2.0], [0.0, 1.0, 2.3])
-    8.660254037844386
+    >>> round(nrmse_pct([0.0, 1.0, 2.0], [0.0, 1.0, 2.3]), 6)
+    8.660254
     """
     ref = np.asarray(reference, dtype=np.float64).ravel()
     oth = np.asarray(other, dtype=np.float64).ravel()
     if ref.shape != oth.shape:
         raise ValueError(
-            f"nrmse_pct: reference and other must have the same shape, got {ref.shape} and {oth.shape}"
+            f"nrmse_pct: reference and other must have the same shape, got {ref.shape} and "
+            f"{oth.shape}"
         )
     if ref.size == 0:
         return float("nan")

@@ -179,6 +179,18 @@ def test_transport_binds_loopback_only_and_stops():
 
 
 @pytest.mark.timeout(60)
+def test_clients_close_cleanly_after_transport_died():
+    transport = LoopbackTransport().start()
+    a, b = open_bus(transport.spec), open_bus(transport.spec)
+    a.send(can.Message(arbitration_id=1, data=b"1", is_extended_id=False))
+    assert b.recv(5.0) is not None
+    transport.close()  # server gone first (crash, or wrong close order)
+    a.shutdown()
+    b.shutdown()
+    b.shutdown()
+
+
+@pytest.mark.timeout(60)
 def test_transport_sigkill_when_sigterm_ignored():
     transport = LoopbackTransport(ignore_sigterm=True, stop_timeout=0.5).start()
     pid = transport.pid
