@@ -49,6 +49,10 @@ GIL_SWITCH_INTERVAL_S = 1e-4
 HDF5_BLOCK = 1000
 
 
+class BusLostError(HilError, ConnectionError):
+    """A bus operation failed (server gone, interface down): the run cannot go on."""
+
+
 class BenchLostError(HilError, RuntimeError):
     """The bench stopped answering, left RUNNING, or its feedback was invalid for too long."""
 
@@ -77,7 +81,10 @@ class HostConfig:
     rerun_connect: str | None = None
     log_frames: Path | None = None
     roms_dir: Path = Path("results/roms")
+    #: N: the run ends at the exchange where N exchanges in a row lacked fresh valid feedback
+    #: (the last valid value is held over the first N - 1 of them)
     max_feedback_loss: int = 3
+    #: the bench's watchdog: N of its periods in a row without a fresh valid command -> safe stop
     watchdog_periods: int = 3
     lockstep_timeout: float = 1.0
     start_timeout: float = 30.0
@@ -86,6 +93,9 @@ class HostConfig:
     inject_bench: str = ""
     seed: int = 0
     progress: bool = False
+    #: upper bound of ``duration`` [s]: the 45 s scenario; only the soak (bench/soak.py) raises
+    #: it (after 45 s the scenario idles: no throttle, no brake); the CLI keeps --duration <= 45
+    duration_limit: float = 45.0
 
     @property
     def period_s(self) -> float:
@@ -102,8 +112,9 @@ class HostConfig:
         problems: list[tuple[str, str]] = []
         if self.brakes not in ("fom", "pce", "ffnn", "mixed"):
             problems.append(("--brakes", f"expected fom|pce|ffnn|mixed, got {self.brakes!r}"))
-        if not 0.0 < self.duration <= 45.0:
-            problems.append(("--duration", f"expected (0, 45] s, got {self.duration}"))
+        if not 0.0 < self.duration <= self.duration_limit:
+            problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
+                                           f"{self.duration}"))
         if not 10.0 <= self.rate_hz <= 10000.0:
             problems.append(("--rate", f"expected [10, 10000] Hz, got {self.rate_hz}"))
         else:
@@ -125,6 +136,25 @@ class HostConfig:
         if not 1 <= self.max_feedback_loss <= 1000:
             problems.append(("--max-feedback-loss", f"expected [1, 1000] periods, got "
                                                     f"{self.max_feedback_loss}"))
+        if not 1 <= self.watchdog_periods <= 255:
+            problems.append(("--watchdog-periods", f"expected [1, 255] periods, got "
+                                                   f"{self.watchdog_periods}"))
+        if not 0.0 < self.lockstep_timeout <= 60.0:
+            problems.append(("--lockstep-timeout", f"expected (0, 60] s, got "
+                                                   f"{self.lockstep_timeout}"))
+        if not 0.0 < self.start_timeout <= 600.0:
+            problems.append(("start_timeout", f"expected (0, 600] s, got {self.start_timeout}"))
+        for name, spec in (("--inject", self.inject), ("--inject-vps", self.inject_bench)):
+            if spec:
+                from hil.faults import FaultInjector
+
+                try:
+                    FaultInjector.from_spec(spec, seed=self.seed)
+                except ValueError as err:
+                    problems.append((name, str(err)))
+        if self.inject_bench and not self.spawn_vps:
+            problems.append(("--inject-vps", "needs --spawn-vps (pass --inject to your own "
+                                             "vps-emulator instead)"))
         for name, path in (("--out", self.out), ("--rerun", self.rerun_file),
                            ("--log-frames", self.log_frames)):
             if path is not None and not _writable(Path(path)):
@@ -172,6 +202,14 @@ class HostResult:
     signals: dict[str, np.ndarray]
     detection_periods: int = 0
     bench_state: str = ""
+    #: last exchange whose command got a valid feedback (-1: none)
+    last_answered: int = -1
+    #: exchange at which the loop stopped (n when complete)
+    stop_exchange: int = 0
+    #: the feedback stream as the host saw it: received (after host-side injection), accepted,
+    #: rejected (by E2E verdict), plus injected faults
+    feedback: dict[str, int] = field(default_factory=dict)
+    faults: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -195,6 +233,12 @@ class HostResult:
             "lateness_us": d["lateness_us"],
             "counters": self.counters,
             "bench_state": self.bench_state,
+            "detection_periods": self.detection_periods,
+            "last_answered_exchange": self.last_answered,
+            "stop_exchange": self.stop_exchange,
+            "feedback": self.feedback,
+            "checks": d["checks"],
+            **({"faults": self.faults} if self.faults else {}),
         }
 
 
@@ -219,6 +263,11 @@ class Host:
         self._tx_ctl = self.contract.control.sender_state()
         self._tx_status = self.contract.host_status.sender_state()
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
+        self._fb_id = self.contract.feedback.frame_id
+        if injector is None and config.inject:
+            from hil.faults import FaultInjector
+
+            injector = FaultInjector.from_spec(config.inject, seed=config.seed)
         self.injector = injector
         self.n = round(config.duration * config.rate_hz)
         self.period_ns = round(1e9 / config.rate_hz)
@@ -234,6 +283,10 @@ class Host:
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
         self.frames_sent = 0
         self.frames_received = 0
+        #: feedback frames received (after host-side injection), accepted, rejected
+        self.fb_received = 0
+        self.fb_accepted = 0
+        self.fb_rejected = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
         self._closed = False
@@ -271,6 +324,8 @@ class Host:
         cmd = [sys.executable, "-m", "vps_emulator", "--bus", self.bus_spec, "--mode", mode,
                "--exit-on-stop", "--idle-timeout", "30",
                "--lockstep-timeout", str(self.config.lockstep_timeout)]
+        if self.config.pacing == "fast":
+            cmd += ["--pacing", "fast"]
         if self.config.inject_bench:
             cmd += ["--inject", self.config.inject_bench, "--seed", str(self.config.seed)]
         self._child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
@@ -321,12 +376,23 @@ class Host:
             self.recorder.close(complete=complete, reason=reason)
         if self.streamer is not None:
             self.streamer.publish(rows)
+            if not complete:
+                try:  # the reason next to the streamer's own "run/status" entity
+                    import rerun as rr
+
+                    rr.log("run/reason", rr.TextLog(reason or "run ended before its end time"),
+                           recording=self.streamer.rec, static=True)
+                except Exception as err:
+                    errors.append(err)
             try:
                 self.streamer.close(complete=complete)
             except Exception as err:
                 errors.append(err)
         if self._frame_log is not None:
-            self._frame_log.stop()
+            try:
+                self._frame_log.stop()
+            except Exception as err:
+                errors.append(err)
         if self._child is not None:
             try:
                 self._child.wait(timeout=5.0)
@@ -355,11 +421,15 @@ class Host:
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
                           timestamp=time.time())
-        if self.injector is not None:
-            for m in self.injector.outgoing(msg, t_sim):
-                self.bus.send(m)
-        else:
-            self.bus.send(msg)
+        try:
+            if self.injector is not None:
+                for m in self.injector.outgoing(msg, t_sim):
+                    self.bus.send(m)
+            else:
+                self.bus.send(msg)
+        except Exception as err:  # python-can, socket or websocket error: the bus is gone
+            raise BusLostError(f"bus {self.bus_spec}: send failed: "
+                               f"{type(err).__name__}: {err}") from err
         self.frames_sent += 1
         if self._frame_log is not None:
             self._frame_log(msg)
@@ -376,7 +446,11 @@ class Host:
         Returns :data:`NO_FRAME` when nothing arrived, ``(j, w_en, tau_vd)`` for an accepted
         feedback answering command j, and None for any other frame (status, rejected).
         """
-        msg = self.bus.recv(timeout)
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as err:  # python-can, socket or websocket error: the bus is gone
+            raise BusLostError(f"bus {self.bus_spec}: receive failed: "
+                               f"{type(err).__name__}: {err}") from err
         if msg is None:
             return NO_FRAME
         if self.injector is not None:
@@ -389,9 +463,15 @@ class Host:
             self._frame_log(msg)
         check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
         self.stats.on_check(check)
+        is_feedback = msg.arbitration_id == self._fb_id
+        if is_feedback:
+            self.fb_received += 1
         if check > Check.SKIPPED_COUNTER:
+            if is_feedback:
+                self.fb_rejected += 1
             return None
         if codec is self.contract.feedback:
+            self.fb_accepted += 1
             seq, w_en, tau_vd = values
             j = self.stats.on_feedback(int(seq), now, k_now)
             if j == -1 and int(seq) == self._seq_mod - 1 and k_now == 0:
@@ -534,10 +614,14 @@ class Host:
                     k = self.n
         except NumericalFault as err:
             reason = f"NumericalFault: {err}"
+        except BusLostError as err:
+            reason = f"{err} at exchange {k}: bus lost"
+            detection = k - 1 - fb_j
         finally:
             sys.setswitchinterval(switch_interval)
             if bar is not None:
                 bar.close()
+        reason = " ".join(reason.split())  # one line
         complete = not reason and self._rows_done == self.n
         if complete:
             self._final_row()
@@ -551,7 +635,11 @@ class Host:
             pacing=cfg.pacing, brakes=cfg.brakes, counters=model.counter_dict(),
             signals={s: rec[:self._rows_done + (1 if complete else 0), j].copy()
                      for j, s in enumerate(self.signals)},
-            detection_periods=int(detection), bench_state=self.bench_state.name.lower())
+            detection_periods=int(detection), bench_state=self.bench_state.name.lower(),
+            last_answered=int(fb_j), stop_exchange=int(k),
+            feedback={"received": self.fb_received, "accepted": self.fb_accepted,
+                      "rejected": self.fb_rejected},
+            faults=_fault_summary(self.injector))
 
     def _await_reply(self, k: int, timeout: float) -> tuple[int, float, float] | None:
         deadline = time.perf_counter() + timeout
@@ -589,6 +677,12 @@ class Host:
             for j, name in enumerate(DELAY_UNITS)})
         self.recorder.flush()
         self._flushed = rows
+
+
+def _fault_summary(injector: Any) -> dict[str, Any]:
+    """The injector's counts (any object with ``outgoing``/``incoming`` may be an injector)."""
+    summary = getattr(injector, "summary", None)
+    return summary() if callable(summary) else {}
 
 
 def _progress(total: int, enabled: bool):

@@ -1,7 +1,8 @@
 """`hil-host`: engine, body and brakes on a fixed clock, exchanging with the eCVT bench over CAN.
 
-Exit codes: 0 complete; 1 the run ended early (bench lost, fault; outputs flushed and marked
-incomplete, one-line reason on stderr); 2 configuration error before anything started.
+Exit codes: 0 complete; 1 the run ended early (bench lost, bus lost, numerical fault; outputs
+flushed and marked incomplete, one-line reason on stderr); 2 configuration error before anything
+started (the message names the option and what is allowed); 130 interrupted (SIGINT/SIGTERM).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from hil.cli import DEFAULT_ROMS_DIR, _positive_float
 from hil.errors import ConfigError, HilError
-from models.errors import ParameterError
+from models.errors import ModelError, ParameterError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,9 +45,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-frames", type=Path, default=None,
                    help="record every frame (.blf or .asc, python-can loggers)")
     p.add_argument("--max-feedback-loss", type=int, default=3,
-                   help="consecutive periods without fresh valid feedback before safe stop")
-    p.add_argument("--inject", default="", help="fault injection on the host side")
-    p.add_argument("--inject-vps", default="", help="fault injection passed to a spawned bench")
+                   help="N: the run stops at the N-th exchange in a row without fresh valid "
+                        "feedback (the last valid value is held over the first N-1; free sync)")
+    p.add_argument("--watchdog-periods", type=int, default=3,
+                   help="the bench's watchdog: N of its periods without a valid command -> "
+                        "safe stop (sent in HostControl)")
+    p.add_argument("--lockstep-timeout", type=float, default=1.0,
+                   help="lockstep sync: seconds to wait for the bench's reply before stopping")
+    p.add_argument("--inject", default="",
+                   help="fault injection on the host side, e.g. drop=0.01,corrupt=0.001 "
+                        "(docs/faults.md); seeded by --seed")
+    p.add_argument("--inject-vps", default="",
+                   help="fault injection passed to the spawned bench (with --spawn-vps)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--verbose", "-v", action="count", default=0)
@@ -73,22 +83,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
             out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
             log_frames=args.log_frames, roms_dir=args.roms,
-            max_feedback_loss=args.max_feedback_loss, inject=args.inject,
+            max_feedback_loss=args.max_feedback_loss, watchdog_periods=args.watchdog_periods,
+            lockstep_timeout=args.lockstep_timeout, inject=args.inject,
             inject_bench=args.inject_vps, seed=args.seed,
             progress=not args.quiet and sys.stderr.isatty())
         config.validate()
-        injector = None
-        if args.inject:
-            from hil.faults import FaultInjector
-
-            try:
-                injector = FaultInjector.from_spec(args.inject, seed=args.seed)
-            except ValueError as err:
-                raise ConfigError(str(err), field="--inject") from err
-        slots = brake_slots(args.brakes, args.roms, progress=config.progress)
-        host = Host(config, slots, injector=injector)
+        try:
+            slots = brake_slots(args.brakes, args.roms, progress=config.progress)
+        except (ModelError, OSError) as err:  # missing/corrupt artifact that cannot be rebuilt
+            raise ConfigError(f"cannot load the {args.brakes} brake ROMs from {args.roms}: "
+                              f"{err}", field="--roms") from err
+        host = Host(config, slots)
     except ConfigError as err:
-        sys.stderr.write(f"hil-host: error: {err}\n")
+        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
         return 2
     try:
         with host:
@@ -96,8 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("hil-host: interrupted; outputs flushed and marked incomplete\n")
         return 130
-    except HilError as err:
-        sys.stderr.write(f"hil-host: error: {err}\n")
+    except HilError as err:  # before the loop: bench absent or faulted during the handshake
+        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
         return 1
     if args.json:
         sys.stdout.write(json.dumps(result.summary()) + "\n")

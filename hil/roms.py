@@ -30,6 +30,11 @@ CONFIG_METHODS: dict[str, dict[str, str]] = {
     "ffnn": {"front": "ffnn", "rear": "ffnn"},
     "mixed": {"front": "ffnn", "rear": "pce"},
 }
+#: brake torque cannot be negative for omega >= 0: the dead zone below the master cylinder's
+#: cut-off is reproduced exactly (models.rom.floor)
+OUTPUT_FLOOR_NM = 0.0
+#: version of the training recipe below; a cached artifact of another recipe is rebuilt
+ROM_RECIPE = 2
 VAL_FRACTION = 0.15
 TEST_FRACTION = 0.15
 
@@ -44,7 +49,7 @@ class BuiltRom:
 
 def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
     """Where the artifact of one brake and method lives."""
-    return Path(roms_dir) / f"{brake}-{method}.rom.h5"
+    return Path(roms_dir) / f"{brake}-{method}.rom.npz"
 
 
 def _brake_params(brake: str):
@@ -74,12 +79,13 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     t0 = time.perf_counter()
     if method == "pce":
         fit_idx = np.concatenate([train, val])
-        estimator = PolynomialChaos(bounds=design.bounds).fit(design.X[fit_idx], design.y[fit_idx])
+        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM)
+        estimator.fit(design.X[fit_idx], design.y[fit_idx])
         extra = {"degree": int(estimator.degree_), "loo_error": float(estimator.loo_error_),
                  "n_terms": int(len(estimator.coef_))}
         n_train, n_val = len(fit_idx), 0
     else:
-        estimator = BayesianFFNN(seed=seed, bounds=design.bounds,
+        estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
                                  val_fraction=VAL_FRACTION, test_fraction=TEST_FRACTION)
         estimator.fit(design.X, design.y)
         extra = {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
@@ -93,7 +99,7 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
         "method": method, "brake": brake, "n_train": int(n_train), "n_val": int(n_val),
         "n_test": len(test), "test_nrmse_pct": float(test_nrmse), "fit_s": float(fit_s),
         "eval_us": float(eval_us), **extra, "design_hash": design.hash, "points": int(points),
-        "seed": int(seed),
+        "seed": int(seed), "recipe": ROM_RECIPE,
     }
     path = artifact_path(roms_dir, brake, method)
     save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
@@ -112,8 +118,14 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
     path = artifact_path(roms_dir, brake, method)
     if path.exists():
         try:
-            return load_rom(path, expect_brake=brake, expect_method=method,
-                            expect_design_hash=expected)
+            artifact = load_rom(path, expect_brake=brake, expect_method=method,
+                                expect_design_hash=expected)
+            recipe = artifact.metadata.get("metrics", {}).get("recipe")
+            if recipe == ROM_RECIPE:
+                return artifact
+            if progress:
+                sys.stderr.write(f"hil: rebuilding {path.name}: training recipe {recipe}, "
+                                 f"expected {ROM_RECIPE}\n")
         except ArtifactError as err:
             if progress:
                 sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
@@ -121,7 +133,7 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
     return load_rom(path, expect_brake=brake, expect_method=method, expect_design_hash=expected)
 
 
-def brake_slots(config: str, roms_dir: Path, *, progress: bool = True
+def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True
                 ) -> tuple[tuple[str, Any], tuple[str, Any]]:
     """The (front, rear) brake slots of a hybrid configuration: ("fom", None) or ("rom", packed)."""
     if config == "fom":
@@ -131,7 +143,8 @@ def brake_slots(config: str, roms_dir: Path, *, progress: bool = True
                           f"got {config!r}", field="--brakes")
     slots = []
     for brake in BRAKES:
-        artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, progress=progress)
+        artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, points=points,
+                              progress=progress)
         slots.append(("rom", artifact.packed))
     return slots[0], slots[1]
 

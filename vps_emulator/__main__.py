@@ -9,11 +9,15 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from hil.bus import open_bus
 from hil.clock import RealtimeClock
 from hil.contract import State
 from vps_emulator.node import EcvtNode
+
+if TYPE_CHECKING:
+    from hil.faults import FaultInjector
 
 logger = logging.getLogger("vps_emulator")
 
@@ -35,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="exit after this many seconds without any valid frame (0: never)")
     parser.add_argument("--inject", default="", help="fault injection, e.g. drop=0.01,crash@12s")
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    parser.add_argument("--ramp-periods", type=int, default=2,
+                        help="safe stop: periods over which the output torque ramps to zero")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on exit")
     parser.add_argument("--verbose", "-v", action="count", default=0)
     return parser
@@ -50,37 +56,48 @@ class _Stop:
 
 def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: bool,
         idle_timeout: float, stop: _Stop) -> None:
-    """Serve until stopped (signal, host STOP with ``exit_on_stop``, or idle timeout)."""
+    """Serve until stopped (signal, host STOP with ``exit_on_stop``, or idle timeout).
+
+    Free mode keeps its own clock while RUNNING and in SAFE_STOP (one :meth:`EcvtNode.free_tick`
+    per period: the watchdog counts periods, the safe-stop ramp advances one step per period).
+    Lockstep mode waits on the bus; in SAFE_STOP it ramps one step per period on a deadline.
+    Bus errors propagate (python-can / socket / websocket exceptions).
+    """
     last_valid = time.monotonic()
     clock: RealtimeClock | None = None
+    next_tick = 0.0
     try:
         while not stop.requested:
             if node.stop_requested and exit_on_stop:
                 return
-            running = node.state == State.RUNNING
-            if node.mode == "free" and running:
+            ticking = node.state in (State.RUNNING, State.SAFE_STOP)
+            if node.mode == "free" and ticking:
                 if clock is None:
                     clock = RealtimeClock(round(node.period_s * 1e9),
                                           pacing=pacing, realtime=pacing == "realtime").start()
                 clock.wait()
                 msg = node.bus.recv(0.0)
                 while msg is not None:
+                    before = node.counters.rejected
                     node.on_message(msg)
+                    if node.counters.rejected == before:
+                        last_valid = time.monotonic()
                     msg = node.bus.recv(0.0)
-                if node.check_watchdog():
-                    continue
-                if node.state == State.RUNNING:
-                    node.step()
+                node.free_tick()
                 continue
             if clock is not None:
                 clock.close()
                 clock = None
             if node.state == State.SAFE_STOP:
-                node.safe_stop_tick()
-                timeout = node.period_s
+                now = time.monotonic()
+                if now >= next_tick:
+                    node.safe_stop_tick()
+                    next_tick = now + node.period_s
+                timeout = max(0.0, next_tick - now)
             else:
                 timeout = 0.05
-            if node.mode == "lockstep" and running and node.watchdog is not None:
+            if node.mode == "lockstep" and node.state == State.RUNNING and \
+                    node.watchdog is not None and node._latest is not None:
                 node.watchdog.timeout_ns = int(lockstep_timeout * 1e9)
             msg = node.bus.recv(timeout)
             if msg is not None:
@@ -88,8 +105,8 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
                 node.on_message(msg)
                 if node.counters.rejected == before:
                     last_valid = time.monotonic()
-            else:
-                node.check_watchdog()
+            if node.check_watchdog():
+                next_tick = 0.0
             if idle_timeout > 0 and time.monotonic() - last_valid > idle_timeout:
                 logger.info("bench: idle for %.1f s, exiting", idle_timeout)
                 return
@@ -98,10 +115,41 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
             clock.close()
 
 
+def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, Any]:
+    """The ``--json`` object: state, counters, watchdog figures, injected faults."""
+    c = node.counters
+    out: dict[str, Any] = {
+        "state": node.state.name.lower(), "reason": node.reason.name.lower(),
+        "received": c.received, "rejected": c.rejected, "applied": c.applied,
+        "sent": c.sent, "steps": c.steps, "safe_stops": c.safe_stops,
+        "safe_stop_periods": c.safe_stop_periods, "ramp_done_periods": c.ramp_done_periods,
+        "torque_scale": node.output_torque_scale,
+        "feedback_sent": c.feedback_sent, "commands_received": c.commands_received,
+        "commands_rejected": c.commands_rejected,
+        "lost": node.rx.lost, "checks": c.checks}
+    if injector is not None:
+        out["faults"] = injector.summary()
+    return out
+
+
+def _validate(args: argparse.Namespace) -> list[str]:
+    problems = []
+    if not 0.0 < args.lockstep_timeout <= 60.0:
+        problems.append(f"--lockstep-timeout: expected (0, 60] s, got {args.lockstep_timeout}")
+    if not 0.0 <= args.idle_timeout <= 86400.0:
+        problems.append(f"--idle-timeout: expected [0, 86400] s (0: never), got "
+                        f"{args.idle_timeout}")
+    if not 1 <= args.ramp_periods <= 1000:
+        problems.append(f"--ramp-periods: expected [1, 1000] periods, got {args.ramp_periods}")
+    return problems
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Exit codes: 0 stopped normally; 1 the bus failed during the run; 2 configuration error."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s vps-emulator %(levelname)s %(message)s")
+    problems = _validate(args)
     injector = None
     if args.inject:
         from hil.faults import FaultInjector
@@ -109,29 +157,35 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             injector = FaultInjector.from_spec(args.inject, seed=args.seed)
         except ValueError as err:
-            sys.stderr.write(f"vps-emulator: error: --inject: {err}\n")
-            return 2
+            problems.append(f"--inject: {err}")
+    if problems:
+        sys.stderr.write(f"vps-emulator: error: {'; '.join(problems)}\n")
+        return 2
     stop = _Stop()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
         bus = open_bus(args.bus)
     except Exception as err:  # python-can's own errors name the interface; keep them
-        sys.stderr.write(f"vps-emulator: error: --bus {args.bus}: {err}\n")
+        sys.stderr.write(f"vps-emulator: error: --bus {args.bus}: "
+                         f"{' '.join(str(err).split())}\n")
         return 2
+    code = 0
     with bus:
-        node = EcvtNode(bus, mode=args.mode, injector=injector)
-        node.send_status()
-        run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
-            exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop)
-        c = node.counters
+        node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods)
+        try:
+            node.send_status()
+            run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
+                exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop)
+        except Exception as err:  # the bus went away under us: report it in one line
+            sys.stderr.write(f"vps-emulator: error: bus {args.bus} lost in state "
+                             f"{node.state.name.lower()}: {type(err).__name__}: "
+                             f"{' '.join(str(err).split())}\n")
+            code = 1
         if args.json:
-            sys.stdout.write(json.dumps({
-                "state": node.state.name.lower(), "reason": node.reason.name.lower(),
-                "received": c.received, "rejected": c.rejected, "applied": c.applied,
-                "sent": c.sent, "steps": c.steps, "safe_stops": c.safe_stops,
-                "lost": node.rx.lost, "checks": c.checks}) + "\n")
-    return 0
+            sys.stdout.write(json.dumps(summary(node, injector)) + "\n")
+            sys.stdout.flush()
+    return code
 
 
 if __name__ == "__main__":

@@ -10,6 +10,12 @@ State machine (carried in the BenchStatus frame)::
 validation). ``free`` mode steps on its own fixed-rate clock like a bench controller, always on the
 newest valid command. Every received frame is checked (length, CRC, alive counter, ranges, NaN
 code) and a rejected frame is counted and never applied.
+
+Watchdog: in ``free`` mode, ``watchdog_periods`` (from HostControl) bench periods in a row without
+a fresh valid command enter SAFE_STOP (reason ``watchdog``) at that period; the output torque is
+then ramped to zero over ``ramp_periods`` periods, the first ramp step in the detecting period.
+Before the first command of a run a start grace (:data:`START_GRACE_S`) applies; in ``lockstep``
+mode the wall-clock ``--lockstep-timeout``.
 """
 
 from __future__ import annotations
@@ -46,6 +52,14 @@ class NodeCounters:
     steps: int = 0
     checks: dict[str, int] = field(default_factory=dict)
     safe_stops: int = 0
+    #: feedback frames produced (before any injection) and commands received (checked)
+    feedback_sent: int = 0
+    commands_received: int = 0
+    commands_rejected: int = 0
+    #: periods without a fresh valid command when the last safe stop was entered
+    safe_stop_periods: int = 0
+    #: periods from entering safe stop until the output torque was zero
+    ramp_done_periods: int = -1
 
 
 class EcvtNode:
@@ -72,6 +86,7 @@ class EcvtNode:
         self._tx_feedback = self.contract.feedback.sender_state()
         self._tx_status = self.contract.bench_status.sender_state()
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
+        self._cmd_id = self.contract.command.frame_id
         self.ecvt_params = ecvt_params or EcvtParameters()
         self.ecvt: Ecvt | None = None
         self.state = State.INIT
@@ -88,6 +103,8 @@ class EcvtNode:
         self._latest: tuple[int, float, float, float] | None = None  # seq, tau_en, w_vd, thr
         self._fresh = False
         self._periods = 0
+        self._missed = 0
+        self._ramp_ticks = 0
         self.stop_requested = False
         self.safe_stop_ns = 0
 
@@ -124,8 +141,13 @@ class EcvtNode:
         check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
         name = check.name.lower()
         self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
+        is_command = msg.arbitration_id == self._cmd_id
+        if is_command:
+            self.counters.commands_received += 1
         if check > Check.SKIPPED_COUNTER:
             self.counters.rejected += 1
+            if is_command:
+                self.counters.commands_rejected += 1
             logger.log(FRAME_LOGGING_LEVEL, "bench: rejected 0x%03X: %s",
                        msg.arbitration_id, check.name)
             return
@@ -146,7 +168,7 @@ class EcvtNode:
                 self._set_state(State.FAULT, Reason.CONFIG_INVALID)
                 return
             self.period_s = period_us * 1e-6
-            self.watchdog_periods = int(watchdog_periods)
+            self.watchdog_periods = max(1, int(watchdog_periods))
             self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
             self._reset_run()
             self._set_state(State.READY, Reason.HOST_REQUEST)
@@ -178,6 +200,8 @@ class EcvtNode:
         self._torque_scale = 1.0
         self._latest = None
         self._fresh = False
+        self._missed = 0
+        self._ramp_ticks = 0
         self.counters.steps = 0
         self.stop_requested = False
 
@@ -215,26 +239,67 @@ class EcvtNode:
         if w_en is None or tau_vd is None:
             w_en, tau_vd = self.ecvt.outputs()
         data = self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
+        self.counters.feedback_sent += 1
         self._send(self.contract.feedback.frame_id, data)
 
     def check_watchdog(self) -> bool:
-        """Enter safe stop when commands stopped while running; True if it fired now."""
+        """Enter safe stop when commands stopped while running; True if it fired now.
+
+        Wall-clock check (lockstep mode, and the start grace before the first command).
+        """
         if self.state != State.RUNNING or self.watchdog is None:
             return False
         if self.watchdog.expired():
-            self.safe_stop_ns = time.perf_counter_ns()
-            self.counters.safe_stops += 1
-            self._set_state(State.SAFE_STOP, Reason.WATCHDOG)
+            self._enter_safe_stop()
             return True
         return False
+
+    def free_tick(self) -> None:
+        """One period of free mode, after the received frames were handled.
+
+        Counts periods without a fresh valid command; ``watchdog_periods`` in a row enter safe
+        stop in this period (first ramp step included); otherwise steps on the newest command.
+        """
+        if self.state == State.SAFE_STOP:
+            self.safe_stop_tick()
+            return
+        if self.state != State.RUNNING:
+            return
+        if self._latest is None:  # start grace: no command yet in this run
+            if not self.check_watchdog():
+                self._periods += 1
+            else:
+                self.safe_stop_tick()
+            return
+        if self._fresh:
+            self._missed = 0
+        else:
+            self._missed += 1
+            if self._missed >= self.watchdog_periods:
+                self._enter_safe_stop()
+                self.safe_stop_tick()
+                return
+        self.step()
+
+    def _enter_safe_stop(self) -> None:
+        self.safe_stop_ns = time.perf_counter_ns()
+        self.counters.safe_stops += 1
+        self.counters.safe_stop_periods = self._missed
+        self.counters.ramp_done_periods = -1
+        self._ramp_ticks = 0
+        self._set_state(State.SAFE_STOP, Reason.WATCHDOG)
 
     def safe_stop_tick(self) -> None:
         """In safe stop: ramp the output torque to zero over ``ramp_periods`` and report it."""
         if self._torque_scale > 0.0:
             self._torque_scale = max(0.0, self._torque_scale - 1.0 / self.ramp_periods)
+            self._ramp_ticks += 1
             if self.ecvt is not None:
                 self._send_feedback(self._latest[0] if self._latest else INITIAL_SEQ)
-        if self._torque_scale == 0.0 and self._periods % self.status_every == 0:
+            if self._torque_scale == 0.0:
+                self.counters.ramp_done_periods = self._ramp_ticks
+                self.send_status()  # torque is zero now: say so at once
+        elif self._periods % self.status_every == 0:
             self.send_status()
         self._periods += 1
 

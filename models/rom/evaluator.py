@@ -13,7 +13,9 @@ Packed layout (all float64; integers stored exactly as floats)::
     [7] size1           PCE: number of terms P          FFNN: hidden units H
     [8] size2           PCE: total degree p             FFNN: 0
     [9] length          total length of the array (integrity check)
-    [10:] data
+    [10] has_floor      1 if the output is floored (see models.rom.floor), else 0
+    [11] floor          output floor [N m] (ignored when has_floor is 0)
+    [12:] data
         PCE:  P rows (a_F, a_w, c) sorted by (a_F, a_w); c = coef * sqrt(2 a_F + 1) sqrt(2 a_w + 1)
               multiplies the *plain* Legendre product P_aF(u_F) P_aw(u_w), evaluated by the
               three-term recurrence (k+1) P_{k+1} = (2k+1) u P_k - k P_{k-1}.
@@ -42,14 +44,15 @@ from models._typing import FloatArray, IntArray
 KIND_PCE = 1
 KIND_FFNN = 2
 KIND_NAMES = {KIND_PCE: "pce", KIND_FFNN: "ffnn"}
-PACKED_VERSION = 1
-HEADER = 10
+PACKED_VERSION = 2
+HEADER = 12
 
 
 # ---------------------------------------------------------------------------------------------
 # packing (Python side)
 # ---------------------------------------------------------------------------------------------
-def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int) -> FloatArray:
+def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int,  # noqa: PLR0913
+            floor: float | None = None) -> FloatArray:
     b = np.asarray(bounds, dtype=np.float64)
     if b.shape != (2, 2):
         raise ValueError(
@@ -60,11 +63,14 @@ def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: in
     head[0], head[1], head[2] = kind, PACKED_VERSION, 2
     head[3:7] = b.ravel()
     head[7], head[8], head[9] = size1, size2, HEADER + n_data
+    if floor is not None:
+        head[10], head[11] = 1.0, float(floor)
     return head
 
 
 def pack_pce(
-    bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike
+    bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike,
+    floor: float | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input orthonormal-Legendre PCE.
 
@@ -74,10 +80,12 @@ def pack_pce(
     multi_indices : array_like of int, shape (P, 2)
     coef : array_like, shape (P,), [N m]
         Coefficients of the *orthonormal* basis.
+    floor : float or None, [N m]
+        Output floor (``output_floor`` of the estimator).
 
     Returns
     -------
-    ndarray, shape (10 + 3 P,)
+    ndarray, shape (12 + 3 P,)
     """
     _header(KIND_PCE, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     alphas = np.asarray(multi_indices, dtype=np.int64)
@@ -92,7 +100,7 @@ def pack_pce(
     scaled = c[order] * np.sqrt(2.0 * a[:, 0] + 1.0) * np.sqrt(2.0 * a[:, 1] + 1.0)
     data = np.column_stack([a.astype(np.float64), scaled]).ravel()
     degree = int(a.sum(axis=1).max()) if a.size else 0
-    return np.concatenate([_header(KIND_PCE, bounds, a.shape[0], degree, data.size), data])
+    return np.concatenate([_header(KIND_PCE, bounds, a.shape[0], degree, data.size, floor), data])
 
 
 def pack_ffnn(  # noqa: PLR0913
@@ -102,6 +110,7 @@ def pack_ffnn(  # noqa: PLR0913
     b1: npt.ArrayLike,
     w2: npt.ArrayLike,
     b2: float,
+    floor: float | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input, one-hidden-layer tanh network with [-1, 1] scalings.
 
@@ -113,10 +122,12 @@ def pack_ffnn(  # noqa: PLR0913
         Output scaling: the network output -1 maps to ``y_range[0]``, +1 to ``y_range[1]``.
     w1 : array_like, shape (H, 2); b1 : shape (H,); w2 : shape (H,); b2 : float
         Weights in scaled units.
+    floor : float or None, [N m]
+        Output floor (``output_floor`` of the estimator).
 
     Returns
     -------
-    ndarray, shape (10 + 2 + 4 H + 1,)
+    ndarray, shape (12 + 2 + 4 H + 1,)
     """
     _header(KIND_FFNN, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     w1a = np.asarray(w1, dtype=np.float64)
@@ -131,7 +142,7 @@ def pack_ffnn(  # noqa: PLR0913
     data = np.concatenate(
         [np.asarray(y_range, dtype=np.float64).reshape(2), w1a.ravel(), b1a, w2a, [float(b2)]]
     )
-    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size), data])
+    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size, floor), data])
 
 
 def check_packed(packed: npt.ArrayLike) -> FloatArray:
@@ -271,8 +282,12 @@ def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[flo
     u0 = (2.0 * force - (f_lo + f_hi)) / (f_hi - f_lo)
     u1 = (2.0 * omega - (w_lo + w_hi)) / (w_hi - w_lo)
     if packed[0] == KIND_PCE:
-        return _pce_kernel(packed, u0, u1), clamped
-    return _ffnn_kernel(packed, u0, u1), clamped
+        torque = _pce_kernel(packed, u0, u1)
+    else:
+        torque = _ffnn_kernel(packed, u0, u1)
+    if packed[10] != 0.0 and torque < packed[11]:
+        torque = packed[11]
+    return torque, clamped
 
 
 @njit(cache=True)

@@ -37,6 +37,7 @@ import torch
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import validate_data
 
+from models.rom.floor import active_mask, apply_floor
 from models._typing import FloatArray, IntArray
 from models.rom.metrics import nrmse_pct
 from models.rom.pce import check_fitted
@@ -207,6 +208,10 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         Levenberg-Marquardt damping schedule (trainbr defaults).
     min_grad : float, default 1e-7
         Stop when the gradient norm of ``F`` falls below it.
+    output_floor : float or None, default None
+        Train only on the samples with ``y > output_floor`` and predict
+        ``max(output_floor, network)`` (a dead zone reproduced exactly, see
+        :mod:`models.rom.floor`); validation and test errors are those of the floored output.
 
     Attributes
     ----------
@@ -247,6 +252,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         mu_inc: float = 10.0,
         mu_max: float = 1e10,
         min_grad: float = 1e-7,
+        output_floor: float | None = None,
     ) -> None:
         self.hidden = hidden
         self.hidden_range = hidden_range
@@ -261,6 +267,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         self.mu_inc = mu_inc
         self.mu_max = mu_max
         self.min_grad = min_grad
+        self.output_floor = output_floor
 
     # -- validation ---------------------------------------------------------------------------
     def _candidates(self, problems: list[str]) -> list[int]:
@@ -356,6 +363,8 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             )
         else:
             self.bounds_ = np.array(self.bounds, dtype=np.float64).reshape(m, 2)
+        # the dead zone is left to the floor: train on the active samples only
+        idx_tr = idx_tr[active_mask(y[idx_tr], self.output_floor, "BayesianFFNN")]
         y_tr = y[idx_tr]
         y_lo, y_hi = float(y_tr.min()), float(y_tr.max())
         if y_hi <= y_lo:
@@ -375,7 +384,10 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             nets.extend(
                 self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr, t_tr)
             )
-        pred_all = self._unscale_y(np.array([self._forward(net, u_all) for net in nets]))  # (B, n)
+        pred_all = apply_floor(
+            self._unscale_y(np.array([self._forward(net, u_all) for net in nets])),  # (B, n)
+            self.output_floor,
+        )
         sel_idx = idx_val if idx_val.size else idx_tr
         val = np.array([nrmse_pct(y[sel_idx], p[sel_idx]) for p in pred_all])
         val = np.where(np.isfinite(val), val, np.inf)
@@ -491,7 +503,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         check_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
         z = np.tanh(self._scale_x(X) @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_
-        return self._unscale_y(z)
+        return apply_floor(self._unscale_y(z), self.output_floor)
 
     def to_packed(self) -> FloatArray:
         """Flat float64 array for :func:`models.rom.evaluator.evaluate_packed` (2 inputs only)."""
@@ -500,7 +512,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         check_fitted(self)
         return pack_ffnn(
             self.bounds_, (float(self.y_range_[0]), float(self.y_range_[1])),
-            self.W1_, self.b1_, self.W2_, self.b2_,
+            self.W1_, self.b1_, self.W2_, self.b2_, self.output_floor,
         )
 
     def to_torch(self) -> torch.nn.Module:
@@ -520,4 +532,6 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             half = 0.5 * (y_hi - y_lo)
             net[3].weight.copy_(torch.from_numpy(half * self.W2_[None, :]))
             net[3].bias.copy_(torch.tensor([y_lo + half * (self.b2_ + 1.0)], dtype=_DT))
+        if self.output_floor is not None:
+            net.append(torch.nn.Threshold(float(self.output_floor), float(self.output_floor)))
         return net.eval()

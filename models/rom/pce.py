@@ -11,6 +11,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import NotFittedError as _SkNotFittedError
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from models.rom.floor import active_mask, apply_floor
 from models._typing import FloatArray, IntArray
 from models.errors import NotFittedError
 
@@ -181,6 +182,10 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         Upper bound of the automatic search (None: 25). Ignored when ``degree`` is given.
     solver : {"ols"}, default "ols"
         Coefficient solver: ordinary least squares (SVD-based ``lstsq``).
+    output_floor : float or None, default None
+        Fit only the samples with ``y > output_floor`` and predict ``max(output_floor, PCE)``
+        (a dead zone reproduced exactly, see :mod:`models.rom.floor`). The moments and Sobol'
+        indices are then those of the polynomial, i.e. of the active map.
 
     Attributes
     ----------
@@ -222,12 +227,14 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         q_norm: float = 1.0,
         max_degree: int | None = None,
         solver: str = "ols",
+        output_floor: float | None = None,
     ) -> None:
         self.bounds = bounds
         self.degree = degree
         self.q_norm = q_norm
         self.max_degree = max_degree
         self.solver = solver
+        self.output_floor = output_floor
 
     # -- validation ---------------------------------------------------------------------------
     def _check_params(self, n_features: int) -> list[str]:
@@ -292,6 +299,9 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
             if self.bounds is None
             else np.array(self.bounds, dtype=np.float64).reshape(m, 2)
         )
+        active = active_mask(y, self.output_floor, "PolynomialChaos")
+        X, y = X[active], y[active]
+        n = X.shape[0]
         u = self._standardise(X)
         q = float(self.q_norm)
         if self.degree is not None:
@@ -354,11 +364,12 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         """
         check_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
-        return design_matrix(self._standardise(X), self.multi_indices_) @ self.coef_
+        raw = design_matrix(self._standardise(X), self.multi_indices_) @ self.coef_
+        return apply_floor(raw, self.output_floor)
 
     def to_packed(self) -> FloatArray:
         """Flat float64 array for :func:`models.rom.evaluator.evaluate_packed` (2 inputs only)."""
         from models.rom.evaluator import pack_pce  # noqa: PLC0415  (evaluator owns the format)
 
         check_fitted(self)
-        return pack_pce(self.bounds_, self.multi_indices_, self.coef_)
+        return pack_pce(self.bounds_, self.multi_indices_, self.coef_, self.output_floor)

@@ -91,7 +91,7 @@ def test_check_packed_rejects_bad_arrays(estimator) -> None:
         check_packed(bad)
     bad = packed.copy()
     bad[1] = 99
-    with pytest.raises(ValueError, match="layout version 1, got 99"):
+    with pytest.raises(ValueError, match="layout version 2, got 99"):
         check_packed(bad)
     with pytest.raises(ValueError, match="exactly 2 inputs"):
         pack_pce(np.zeros((3, 2)), np.zeros((1, 3), dtype=int), [1.0])

@@ -1,0 +1,196 @@
+"""Shared helpers of the bench scripts: run metadata, load sampling, percentiles, JSON output.
+
+Every script in ``bench/`` is standalone (``python bench/bench_X.py [--quick]``) and writes
+``bench/results/X.json`` (``X.quick.json`` with ``--quick``, so that a short run never replaces
+the full figures). Each JSON holds a ``meta`` block (command, date, git commit, Python / numba /
+numpy versions, CPU count, load average at start and end) and, next to every figure, the
+``os.getloadavg()`` sampled when that figure was measured: the machine is shared, the numbers
+are only comparable to ones measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as _dt
+import gc
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: repository root (bench/..)
+ROOT = Path(__file__).resolve().parent.parent
+#: where the JSON results go
+RESULTS_DIR = ROOT / "bench" / "results"
+#: the ROM artifacts the benches use (the CLI default, relative to the repository root)
+ROMS_DIR = ROOT / "results" / "roms"
+#: percentiles reported for distributions
+PERCENTILES: tuple[float, ...] = (50.0, 90.0, 99.0, 99.9)
+
+if str(ROOT) not in sys.path:  # running `python bench/bench_X.py` without an installed package
+    sys.path.insert(0, str(ROOT))
+
+
+def loadavg() -> list[float]:
+    """``os.getloadavg()`` rounded to 2 decimals: [1 min, 5 min, 15 min]."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:  # not available on this platform
+        return [float("nan")] * 3
+
+
+def _git(*args: str) -> str:
+    try:
+        out = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                             timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return out.stdout.strip()
+
+
+def _versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "numpy": np.__version__}
+    for name in ("numba", "scipy", "torch", "chaospy", "can", "cantools", "can_remote"):
+        mod = sys.modules.get(name)
+        if mod is not None:
+            versions[name] = str(getattr(mod, "__version__", "?"))
+    return versions
+
+
+def run_meta(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Metadata of this bench run (versions are completed by :func:`finish_meta`)."""
+    argv = list(sys.argv if argv is None else argv)
+    script = Path(argv[0]) if argv else Path("?")
+    try:
+        script_txt = str(script.resolve().relative_to(ROOT))
+    except ValueError:
+        script_txt = str(script)
+    status = _git("status", "--porcelain", "--", "bench", "models", "hil", "vps_emulator")
+    return {
+        "command": " ".join(["python", script_txt, *argv[1:]]),
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "git_commit": _git("rev-parse", "HEAD"),
+        "git_dirty": bool(status),
+        "host": platform.node(),
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE"),  # recorded, never changed
+        "loadavg_start": loadavg(),
+        "t_start": time.time(),
+        "note": "shared 2-core machine: figures are only comparable within one run; "
+                "loadavg = os.getloadavg() [1, 5, 15 min] sampled next to every figure",
+    }
+
+
+def finish_meta(meta: dict[str, Any]) -> dict[str, Any]:
+    """Add end-of-run load, wall time and the versions of the modules that got imported."""
+    meta["loadavg_end"] = loadavg()
+    meta["wall_s"] = round(time.time() - meta.pop("t_start", time.time()), 1)
+    meta["versions"] = _versions()
+    return meta
+
+
+def dist(values: Sequence[float] | np.ndarray, *, digits: int = 4) -> dict[str, float | int]:
+    """n, min, median (p50), p90, p99, p99.9, max and mean of a sample (same unit as input)."""
+    a = np.asarray(values, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"n": 0}
+    out: dict[str, float | int] = {"n": int(a.size), "min": float(a.min())}
+    for q in PERCENTILES:
+        out[f"p{q:g}"] = float(np.percentile(a, q))
+    out["max"] = float(a.max())
+    out["mean"] = float(a.mean())
+    return {k: (round(v, digits) if isinstance(v, float) else v) for k, v in out.items()}
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Disable the cyclic garbage collector inside the block (restored after)."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+def time_batches(fn: Callable[[], Any], n_batches: int, per_batch: int) -> np.ndarray:
+    """Time ``fn()`` (which runs ``per_batch`` calls, e.g. a compiled loop) ``n_batches`` times.
+
+    Returns the per-call cost of each batch [us] (batch time / ``per_batch``): a distribution
+    over batches of batch-averaged costs, not of single calls.
+    """
+    fn()  # warm (compile, caches)
+    out = np.empty(n_batches)
+    clock = time.perf_counter_ns
+    with gc_paused():
+        for i in range(n_batches):
+            t0 = clock()
+            fn()
+            out[i] = (clock() - t0) / per_batch / 1e3
+    return out
+
+
+def time_calls(fn: Callable[..., Any], args: Sequence[tuple[Any, ...]]) -> np.ndarray:
+    """Time each single call ``fn(*args[i])`` with ``perf_counter_ns`` [us]."""
+    fn(*args[0])
+    out = np.empty(len(args))
+    clock = time.perf_counter_ns
+    with gc_paused():
+        for i, a in enumerate(args):
+            t0 = clock()
+            fn(*a)
+            out[i] = (clock() - t0) / 1e3
+    return out
+
+
+def figure(samples_us: Sequence[float] | np.ndarray, load: list[float], **extra: Any
+           ) -> dict[str, Any]:
+    """One measured figure: its distribution [us], the load average sampled with it, extras."""
+    return {**extra, "us": dist(samples_us), "loadavg": load}
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    """The common command line: ``--quick`` and ``--out``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="shorter variant (fewer samples)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="JSON output (default bench/results/<name>.json, <name>.quick.json "
+                        "with --quick)")
+    return p
+
+
+def result_path(name: str, quick: bool, out: Path | None = None) -> Path:
+    """Default output file of a bench."""
+    if out is not None:
+        return Path(out)
+    return RESULTS_DIR / (f"{name}.quick.json" if quick else f"{name}.json")
+
+
+def write_result(path: Path, meta: dict[str, Any], results: dict[str, Any]) -> Path:
+    """Write ``{"meta": ..., "results": ...}`` as indented JSON; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"meta": finish_meta(meta), "results": results}
+    path.write_text(json.dumps(payload, indent=1, allow_nan=True) + "\n")
+    print(f"wrote {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
+    return path
+
+
+def scenario_slots(config: str) -> tuple[tuple[str, Any], tuple[str, Any]]:
+    """(front, rear) brake slots of a configuration (ROMs from ``results/roms``, built once)."""
+    from hil.roms import brake_slots
+
+    return brake_slots(config, ROMS_DIR, progress=False)

@@ -1,0 +1,104 @@
+"""The bench killed (SIGKILL), frozen (SIGSTOP) or its bus gone, across two real processes.
+
+The emulator runs as a subprocess over the loopback transport (free mode, its own real-time
+clock); the host runs in this process (real-time pacing, free sync, ROM-cost brakes) with every
+output on. The host must stop within 3 exchange periods of the last answered exchange, integrate
+nothing after, and leave every output flushed, readable and marked incomplete.
+
+Rate: 200 Hz. The loopback transport (a Python websocket relay on 2 shared cores) has ms-scale
+jitter; at 1 kHz three periods (3 ms) are within that jitter and a healthy run would be declared
+lost (measured: spurious stops within 1 s at 1 kHz). Detection is counted in periods, so the
+check is the same at any rate.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from hil.host import Host, HostConfig
+from tests.faults.conftest import PROJECT_ROOT, after_exchange, assert_outputs_incomplete
+
+RATE_HZ = 200.0
+#: exchange after which the fault is applied (1 s at 200 Hz)
+FAULT_AT = 200
+
+
+def _config(spec: str, tmp_path) -> HostConfig:
+    return HostConfig(bus=spec, brakes="pce", duration=4.0, rate_hz=RATE_HZ, pacing="realtime",
+                      sync="free", out=tmp_path / "run.h5", rerun_file=tmp_path / "run.rrd",
+                      log_frames=tmp_path / "frames.blf")
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("fault", ["sigkill", "sigstop", "bus_gone"])
+def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tmp_path,
+                                 record_property) -> None:
+    emu = emulator("--bus", loopback.spec, "--mode", "free", "--json", "--idle-timeout", "30")
+    fault_k: list[int] = []
+
+    def apply_fault() -> None:
+        fault_k.append(host._rows_done)
+        if fault == "sigkill":
+            emu.signal(signal.SIGKILL)
+        elif fault == "sigstop":
+            emu.signal(signal.SIGSTOP)
+        else:  # the bus server process dies: every client's connection drops
+            os.kill(loopback.pid, signal.SIGKILL)
+
+    with Host(_config(loopback.spec, tmp_path), linear_rom_slots) as host:
+        with after_exchange(host, FAULT_AT, apply_fault):
+            result = host.run()
+    assert fault_k, "the fault was never applied"
+    assert not result.complete
+    assert result.stop_exchange >= fault_k[0], f"stopped before the fault: {result.reason}"
+    # detection, counted in exchange periods from the last answered exchange
+    periods = result.stop_exchange - result.last_answered - 1
+    record_property("detection_periods", result.detection_periods)
+    record_property("periods_after_fault", result.stop_exchange - fault_k[0])
+    if fault == "bus_gone":
+        assert "bus lost" in result.reason
+        assert 0 <= result.detection_periods <= 3
+    else:
+        assert "bench lost" in result.reason and "no valid feedback for 3 periods" in result.reason
+        assert result.detection_periods == 3
+    assert periods == result.detection_periods
+    assert result.steps == result.stop_exchange  # nothing integrated after the detection
+    assert_outputs_incomplete(result, tmp_path / "run.h5", tmp_path / "run.rrd",
+                              tmp_path / "frames.blf")
+    code = emu.finish()
+    if fault == "sigkill":
+        assert code == -signal.SIGKILL
+    elif fault == "bus_gone":
+        assert code == 1 and "lost" in emu.stderr
+
+
+@pytest.mark.timeout(90)
+def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
+    """`hil-host --spawn-vps --inject-vps crash@1s`: exit 1, one-line reason, outputs marked."""
+    out, rrd, blf = tmp_path / "run.h5", tmp_path / "run.rrd", tmp_path / "frames.blf"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.host_cli", "--bus", "auto", "--spawn-vps", "--brakes", "fom",
+         "--rate", str(RATE_HZ), "--duration", "4", "--inject-vps", "crash@1s", "--out", str(out),
+         "--rerun", str(rrd), "--log-frames", str(blf), "--json", "--quiet"],
+        capture_output=True, text=True, timeout=80, check=False, cwd=PROJECT_ROOT)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hil-host: run incomplete: no valid feedback")
+    summary = json.loads(proc.stdout)
+    assert summary["complete"] is False and summary["detection_periods"] == 3
+    assert summary["stop_exchange"] - summary["last_answered_exchange"] - 1 == 3
+    # the bench crashed at its simulated 1 s, i.e. around exchange 200
+    assert 190 <= summary["stop_exchange"] <= 215
+
+    class _R:  # the fields assert_outputs_incomplete reads
+        reason = summary["reason"]
+        steps = summary["steps"]
+        frames_sent = summary["frames_sent"]
+
+    assert_outputs_incomplete(_R, out, rrd, blf)
