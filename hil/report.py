@@ -526,6 +526,17 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
         lines.append("")
     else:
         lines += ["No ROM configuration was run: no NRMSE tables.", ""]
+    if result.via_bus is not None:
+        vb = result.via_bus
+        lines += ["## Cross-check over the bus", "",
+                  f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
+                  f" model re-run through `hil-host --sync lockstep` against the bench emulator "
+                  f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
+                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
+                  f" (max {vb['max_nrmse_pct']:.2g} %).", "",
+                  "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
+        lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
+        lines.append("")
     lines += ["## Timing", ""]
     lines += _timing_table(result)
     lines += ["", report["timing_note"], ""]

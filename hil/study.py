@@ -181,11 +181,14 @@ class StudyResult:
     fom_histories: dict[str, FloatArray]
     conditions: list[dict[str, Any]]
     executor: dict[str, Any]
+    #: the ``--via-bus`` cross-check (:func:`cross_check_via_bus`), when it was run
+    via_bus: dict[str, Any] | None = None
 
     @property
     def complete(self) -> bool:
-        """Every run complete and compared: nothing failed."""
-        return not self.failed and all(r.complete for r in self.runs)
+        """Every run complete and compared, and the bus cross-check (if run) passed."""
+        bus_ok = self.via_bus is None or bool(self.via_bus.get("passed"))
+        return not self.failed and all(r.complete for r in self.runs) and bus_ok
 
     def summary(self) -> dict[str, Any]:
         """The `hil study --json` object."""
@@ -201,6 +204,7 @@ class StudyResult:
                      "run": sum(not r.reused for r in self.runs)},
             "failed": self.failed,
             "executor": self.executor,
+            **({"via_bus": self.via_bus} if self.via_bus is not None else {}),
         }
 
 
@@ -434,27 +438,64 @@ def _timing(cfg: StudyConfig, runs: list[RunRecord]) -> dict[str, dict[str, floa
 
 # -- the bus cross-check hook ---------------------------------------------------------------
 
-def cross_check_via_bus(cfg: StudyConfig, *, prototypes: Sequence[int] = (0,),
-                        configs: Sequence[str] = ("fom",)) -> dict[str, Any]:
+#: prototypes re-run over the bus by ``--via-bus`` and the bound their NRMSE must stay under
+VIA_BUS_PROTOTYPES = 3
+VIA_BUS_LIMIT_PCT = 0.1
+
+
+def cross_check_via_bus(cfg: StudyConfig, result: StudyResult, *, bus: str = "auto",
+                        n_prototypes: int = VIA_BUS_PROTOTYPES,
+                        build_slots: Callable[[str], Slots] | None = None) -> dict[str, Any]:
     """Re-run a subset of the study over the bus and compare it with the offline runs.
 
-    Hook for ``hil study --via-bus``; called before any run starts, so an unavailable bus path
-    stops the study at once (CLI exit 2) instead of after the offline runs. Nothing is faked.
+    The first ``n_prototypes`` prototypes, with one ROM configuration (``mixed`` if studied, else
+    the last one; the FOM if no ROM configuration was studied), run through the host in
+    lockstep against the bench emulator as a separate process (``hil-host --sync lockstep
+    --spawn-vps``), on ``bus`` (default: vcan0 if present, else the loopback transport). In
+    lockstep the exchange scheme is the offline one, so only the contract's quantisation
+    differs: every compared signal must stay below ``VIA_BUS_LIMIT_PCT`` NRMSE.
 
-    Planned: for each selected prototype x config, start the bench (vps-emulator) and run
-    ``hil-host --sync lockstep`` with the same prototype, brakes, duration and exchange period;
-    in lockstep the bus run must equal the offline run sample for sample (the exchange scheme of
-    docs/architecture.md), so the comparison is exact, not an NRMSE.
-
-    Raises
-    ------
-    NotImplementedError
-        Always, for now: ``hil.host`` is being written (no ``hil-host`` entry point yet) and
-        this hook is not wired to it; it will be once the bridge issue lands.
+    Returns
+    -------
+    dict
+        ``config``, ``prototypes``, ``nrmse_pct`` {signal: max over the subset},
+        ``max_nrmse_pct``, ``limit_pct``, ``passed``, ``runs`` (per prototype: NRMSE, rtt p50).
     """
-    raise NotImplementedError(
-        "study --via-bus: cross-checking runs over the bus needs hil-host --sync lockstep "
-        "(bridge issue); not wired into the study yet")
+    from hil.host import Host, HostConfig
+    from hil.roms import brake_slots
+    from models.parameters import PrototypeParameters
+    from models.rom.metrics import nrmse_pct
+
+    roms = [c for c in cfg.configs if c != "fom"]
+    config = "mixed" if "mixed" in roms else (roms[-1] if roms else "fom")
+    slots = (build_slots(config) if build_slots is not None
+             else brake_slots(config, cfg.roms_dir, progress=cfg.progress))
+    worst: dict[str, float] = {}
+    per_run = []
+    for record in result.runs:
+        if record.config != config or record.index >= n_prototypes or not record.complete:
+            continue
+        offline = _load(record.path, COMPARED_SIGNALS)
+        host_cfg = HostConfig(
+            bus=bus, brakes=config, duration=cfg.duration, rate_hz=1.0 / cfg.exchange_period,
+            pacing="fast", sync="lockstep", spawn_vps=True,
+            prototype=PrototypeParameters.from_dict(result.prototypes[record.index]),
+            out=Path(cfg.out) / "via_bus" / run_name(record.index, config))
+        with Host(host_cfg, slots) as host:
+            bus_run = host.run()
+        if not bus_run.complete:
+            raise RuntimeError(f"study --via-bus: prototype {record.index} ({config}) over the "
+                               f"bus ended early: {bus_run.reason}")
+        errors = {name: nrmse_pct(offline[name], bus_run.signals[name])
+                  for name in COMPARED_SIGNALS}
+        for name, value in errors.items():
+            worst[name] = max(worst.get(name, 0.0), value)
+        per_run.append({"prototype": record.index, "nrmse_pct": errors,
+                        "rtt_us_p50": bus_run.delays["rtt_us"]["p50"]})
+    top = max(worst.values()) if worst else math.nan
+    return {"config": config, "bus": bus, "prototypes": [r["prototype"] for r in per_run],
+            "nrmse_pct": worst, "max_nrmse_pct": top, "limit_pct": VIA_BUS_LIMIT_PCT,
+            "passed": bool(per_run) and top < VIA_BUS_LIMIT_PCT, "runs": per_run}
 
 
 # -- CLI --------------------------------------------------------------------------------------
@@ -487,12 +528,9 @@ def study_command(args: argparse.Namespace, emit: Callable[[dict[str, Any]], Non
     cfg = StudyConfig(prototypes=args.prototypes, seed=args.seed, configs=configs, out=out,
                       jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
                       duration=args.duration, roms_dir=args.roms, progress=show)
-    if args.via_bus:
-        try:
-            cross_check_via_bus(cfg)
-        except NotImplementedError as err:
-            raise ConfigError(str(err), field="--via-bus") from err
     result = run_study(cfg)
+    if args.via_bus:
+        result.via_bus = cross_check_via_bus(cfg, result)
     paths = write_report(result, out)
     if args.json:
         emit({**result.summary(), "report": {k: str(v) for k, v in paths.items()}})

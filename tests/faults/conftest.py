@@ -153,8 +153,12 @@ class Emulator:
         if self.proc.poll() is None:
             os.kill(self.proc.pid, sig)
 
-    def finish(self, timeout: float = 10.0) -> int:
-        """SIGCONT + SIGTERM (if still running), collect output; SIGKILL as the last resort."""
+    def finish(self, timeout: float = 10.0, *, exit_within: float = 0.0) -> int:
+        """Wait ``exit_within`` s for it to exit by itself, else SIGCONT + SIGTERM; collect the
+        output; SIGKILL as the last resort."""
+        if exit_within > 0:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=exit_within)
         if self.proc.poll() is None:
             self.signal(signal.SIGCONT)
             self.signal(signal.SIGTERM)

@@ -71,7 +71,7 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
     assert result.steps == result.stop_exchange  # nothing integrated after the detection
     assert_outputs_incomplete(result, tmp_path / "run.h5", tmp_path / "run.rrd",
                               tmp_path / "frames.blf")
-    code = emu.finish()
+    code = emu.finish(exit_within=10.0 if fault == "bus_gone" else 0.0)
     if fault == "sigkill":
         assert code == -signal.SIGKILL
     elif fault == "bus_gone":

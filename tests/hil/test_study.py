@@ -252,3 +252,24 @@ def test_bad_options_exit_2_naming_the_field(tmp_path, capsys, argv, field, text
     assert rc == 2
     assert f"hil: error: {field}:" in err and text in err
     assert not list((tmp_path / "s" / "runs").glob("*.h5"))
+
+
+@pytest.mark.timeout(300)
+def test_via_bus_cross_check_matches_offline(tmp_path, linear_rom_slots) -> None:
+    """Two prototypes re-run through hil-host --sync lockstep and a bench process."""
+    from hil.study import StudyConfig, cross_check_via_bus, run_study
+
+    fom = (("fom", None), ("fom", None))
+    cfg = StudyConfig(prototypes=2, seed=1, configs=("fom", "pce"), out=tmp_path, jobs=1,
+                      duration=8.0)
+
+    def slots(config: str):
+        return fom if config == "fom" else linear_rom_slots
+
+    result = run_study(cfg, build_slots=slots)
+    check = cross_check_via_bus(cfg, result, n_prototypes=2, build_slots=slots)
+    assert check["config"] == "pce" and check["prototypes"] == [0, 1]
+    assert check["passed"], check["nrmse_pct"]
+    assert 0.0 < check["max_nrmse_pct"] < 0.1  # quantisation only: small but not zero
+    result.via_bus = check
+    assert result.summary()["via_bus"]["passed"] is True

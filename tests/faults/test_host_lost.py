@@ -1,0 +1,86 @@
+"""The host killed (SIGKILL) or frozen (SIGSTOP): the bench's watchdog enters safe stop within
+3 of its periods, ramps the output torque to zero and says so in its BenchStatus frames.
+
+Three processes on the loopback transport: `vps-emulator` (free mode), `hil-host` (subprocess,
+200 Hz, see test_bench_lost.py for the rate) and an observer bus client in this test that records
+every frame.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from hil.contract import Reason, State, load_contract
+from tests.faults.conftest import PROJECT_ROOT, BusObserver, wait_for
+
+RATE_HZ = 200.0
+
+
+def _host(spec: str, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "hil.host_cli", "--bus", spec, "--brakes", "fom", "--rate",
+         str(RATE_HZ), "--duration", "5", "--quiet", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+        cwd=PROJECT_ROOT)
+
+
+def _safe_stop_figures(obs: BusObserver) -> dict[str, object]:
+    """From the frames on the bus: bench periods between the host's last command and the
+    SAFE_STOP status, and the torque ramp after it."""
+    c = load_contract()
+    frames = list(obs.frames)
+    last_cmd = max(i for i, f in enumerate(frames) if f[1] == c.command.frame_id)
+    stop_at = next(i for i, f in enumerate(frames) if f[1] == c.bench_status.frame_id
+                   and f[3] is not None and f[3][0] == State.SAFE_STOP)
+    between = [f for f in frames[last_cmd + 1:stop_at] if f[1] == c.feedback.frame_id]
+    after = [f[3][2] for f in frames[stop_at:] if f[1] == c.feedback.frame_id][:4]
+    return {"periods_to_safe_stop": len(between), "reason": Reason(frames[stop_at][3][1]),
+            "ramp_tau_vd": after, "before_tau_vd": between[-1][3][2] if between else None}
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("fault", ["sigkill", "sigstop"])
+def test_bench_safe_stops_when_host_lost(fault, loopback, emulator, record_property) -> None:
+    c = load_contract()
+    emu = emulator("--bus", loopback.spec, "--mode", "free", "--json")
+    with BusObserver(loopback.spec) as obs:
+        extra = ("--inject", "crash@1s") if fault == "sigkill" else ()
+        host = _host(loopback.spec, *extra)
+        try:
+            if fault == "sigstop":
+                assert wait_for(lambda: len(obs.of(c.command.frame_id)) >= 200, 40.0)
+                host.send_signal(signal.SIGSTOP)
+            else:
+                host.wait(timeout=40.0)
+                assert host.returncode == -signal.SIGKILL, host.communicate()  # died by SIGKILL
+            assert wait_for(lambda: any(f[3] is not None and f[3][0] == State.SAFE_STOP
+                                        for f in obs.of(c.bench_status.frame_id)), 5.0)
+            assert wait_for(lambda: len(obs.of(c.feedback.frame_id)) and
+                            obs.of(c.feedback.frame_id)[-1][3][2] == 0.0, 2.0)
+            figures = _safe_stop_figures(obs)
+            if fault == "sigstop":  # the host resumes, sees the bench in safe stop and stops
+                host.send_signal(signal.SIGCONT)
+                _, stderr = host.communicate(timeout=30.0)
+                assert host.returncode == 1
+                lines = stderr.strip().splitlines()
+                assert len(lines) == 1 and "bench entered safe_stop (watchdog)" in lines[0]
+        finally:
+            if host.poll() is None:
+                host.send_signal(signal.SIGCONT)
+                host.kill()
+            host.communicate()
+    emu.finish()
+    summary = emu.summary()
+    record_property("bench_safe_stop_periods", summary["safe_stop_periods"])
+    record_property("bus_periods_to_safe_stop", figures["periods_to_safe_stop"])
+    assert figures["reason"] == Reason.WATCHDOG
+    assert figures["periods_to_safe_stop"] <= 3
+    assert summary["state"] == "safe_stop" and summary["reason"] == "watchdog"
+    assert summary["safe_stop_periods"] == 3  # its own count of periods without a command
+    assert summary["ramp_done_periods"] == 2 and summary["torque_scale"] == 0.0
+    ramp = figures["ramp_tau_vd"]
+    assert ramp[1] == 0.0 and abs(ramp[0]) <= abs(figures["before_tau_vd"]) / 2 + 1e-3
