@@ -47,6 +47,7 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray
+from models._validation import range_problems
 from models.errors import ParameterError
 from models.parameters import PrototypeParameters
 from models.scenario import road_height, road_slope
@@ -144,15 +145,7 @@ class BodyParameters:
             ("brake_lock_speed", 1e-4, 10.0, "rad/s"),
             ("output_shaft_inertia", 0.0, 0.1, "kg m^2"),
         )
-        problems: list[str] = []
-        first: str | None = None
-        for name, low, high, unit in ranges:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)
-                    and low <= value <= high):
-                problems.append(f'body parameter "{name}": expected within [{low}, {high}] '
-                                f"{unit}, got {value!r}")
-                first = first or name
+        problems, first = range_problems("body", self, ranges)
         if not problems and self.cog_behind_front >= self.wheelbase:
             problems.append(f'body parameter "cog_behind_front": expected < wheelbase '
                             f"({self.wheelbase} m), got {self.cog_behind_front}")

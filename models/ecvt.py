@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray
+from models._validation import range_problems
 from models.errors import ParameterError
 from models.parameters import RPM_TO_RAD_S
 
@@ -133,15 +134,7 @@ class EcvtParameters:
             ("target_exponent", 0.1, 3.0, "-"),
             ("speed_filter_time_constant", 1e-3, 2.0, "s"),
         )
-        problems: list[str] = []
-        first: str | None = None
-        for name, low, high, unit in ranges:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)
-                    and low <= value <= high):
-                problems.append(f'eCVT parameter "{name}": expected within [{low}, {high}] {unit}, '
-                                f"got {value!r}")
-                first = first or name
+        problems, first = range_problems("eCVT", self, ranges)
         if not problems:
             if self.ratio_overdrive >= self.ratio_low:
                 problems.append(f'eCVT parameter "ratio_overdrive": expected < ratio_low '

@@ -32,6 +32,7 @@ from numba import njit
 from scipy.interpolate import PchipInterpolator
 
 from models._typing import FloatArray
+from models._validation import range_problems
 from models.errors import ParameterError
 from models.parameters import RPM_TO_RAD_S
 
@@ -113,7 +114,7 @@ class EngineParameters:
             bad("wot_speed_rpm", "expected finite, strictly increasing speeds")
         elif not np.all(np.isfinite(torques)) or np.any(torques < 0.0):
             bad("wot_torque", "expected finite torques >= 0 N m")
-        for name, low, high, unit in (
+        ranged, first_ranged = range_problems("engine", self, (
             ("motoring_c0", 0.0, 20.0, "N m"),
             ("motoring_c2", 0.0, 1e-4, "N m s^2/rad^2"),
             ("throttle_progression", -10.0, 10.0, "-"),
@@ -122,11 +123,9 @@ class EngineParameters:
             ("governor_gain", 0.0, 10.0, "N m s/rad"),
             ("governor_max_torque", 0.0, 50.0, "N m"),
             ("rev_limit", 200.0, 1500.0, "rad/s"),
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)
-                    and low <= value <= high):
-                bad(name, f"expected within [{low}, {high}] {unit}, got {value!r}")
+        ))
+        problems += ranged
+        first = first or first_ranged
         if problems:
             raise ParameterError("; ".join(problems), field=first)
 
