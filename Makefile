@@ -27,5 +27,8 @@ demo: setup
 bench: setup
 	$(BIN)/python bench/run_all.py
 
+soak: setup
+	$(BIN)/python bench/soak.py
+
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -57,11 +57,16 @@ def _git(*args: str) -> str:
 
 
 def _versions() -> dict[str, str]:
-    versions = {"python": platform.python_version(), "numpy": np.__version__}
-    for name in ("numba", "scipy", "torch", "chaospy", "can", "cantools", "can_remote"):
-        mod = sys.modules.get(name)
-        if mod is not None:
-            versions[name] = str(getattr(mod, "__version__", "?"))
+    """Installed versions (package metadata: nothing gets imported for it)."""
+    from importlib import metadata
+
+    versions = {"python": platform.python_version()}
+    for name in ("numpy", "numba", "scipy", "torch", "chaospy", "python-can", "cantools",
+                 "python-can-remote"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
     return versions
 
 
@@ -92,7 +97,7 @@ def run_meta(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
 
 def finish_meta(meta: dict[str, Any]) -> dict[str, Any]:
-    """Add end-of-run load, wall time and the versions of the modules that got imported."""
+    """Add end-of-run load, wall time and the installed package versions."""
     meta["loadavg_end"] = loadavg()
     meta["wall_s"] = round(time.time() - meta.pop("t_start", time.time()), 1)
     meta["versions"] = _versions()

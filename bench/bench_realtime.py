@@ -10,7 +10,8 @@ the reason of an early end, deadline misses, host compute per exchange (p50/p99/
 1 ms budget, clock lateness, round trip, feedback age, frames lost / rejected / late, scheduler
 policy, and the host's whole ``--json`` summary. Targets with ROM brakes: zero deadline misses and
 compute p99 < 20 % of the period. The FOM run is reported as it happens under the same clock (the
-host's bench-loss detection may end it early: exit code and reason are the result).
+host's bench-loss detection may end it early: exit code and reason are the result). A fourth,
+diagnostic run repeats the mixed ROM run with the loss limits raised (see ``RUNS``).
 ``--quick``: 10 s runs instead of the 45 s scenario.
 
     python bench/bench_realtime.py [--quick]
@@ -28,7 +29,16 @@ from typing import Any
 
 import _timing as T  # noqa: N812
 
-CONFIGS = ("mixed", "pce", "fom")
+#: label -> (brakes, extra hil-host arguments); the first three are the defaults the targets are
+#: about; ``mixed_relaxed`` is a diagnostic (not the default configuration): the same ROM run with
+#: the host's feedback-loss limit and the bench watchdog raised from 3 to 20 periods, to separate
+#: "the exchange cannot keep up" from "the loss detection trips on transport jitter"
+RUNS: dict[str, tuple[str, list[str]]] = {
+    "mixed": ("mixed", []),
+    "pce": ("pce", []),
+    "fom": ("fom", []),
+    "mixed_relaxed": ("mixed", ["--max-feedback-loss", "20", "--watchdog-periods", "20"]),
+}
 DURATION_S = {"full": 45.0, "quick": 10.0}
 PERIOD_US = 1000.0
 COMPUTE_P99_TARGET = 0.2 * PERIOD_US
@@ -45,9 +55,9 @@ def host_command() -> list[str]:
     return [found] if found else [sys.executable, "-m", "hil.host_cli"]
 
 
-def run_one(config: str, duration: float) -> dict[str, Any]:
+def run_one(config: str, duration: float, extra: list[str] | None = None) -> dict[str, Any]:
     cmd = [*host_command(), "--spawn-vps", "--brakes", config, "--pacing", "realtime", "--json",
-           "--duration", f"{duration:g}", "--quiet"]
+           "--duration", f"{duration:g}", "--quiet", *(extra or [])]
     shown = " ".join(["hil-host", *cmd[len(host_command()):]])
     load = T.loadavg()
     t0 = time.perf_counter()
@@ -116,12 +126,14 @@ def main() -> int:
     results: dict[str, Any] = {"quick": args.quick, "duration_s": duration,
                                "period_us": PERIOD_US, "compute_p99_target_us": COMPUTE_P99_TARGET,
                                "runs": {}}
-    for config in CONFIGS:
-        print(f"  {config}: {duration:g} s real-time run ...", flush=True)
-        e = run_one(config, duration)
-        results["runs"][config] = e
+    for label, (config, extra) in RUNS.items():
+        print(f"  {label}: {duration:g} s real-time run ...", flush=True)
+        e = run_one(config, duration, extra)
+        e["brakes"] = config
+        e["diagnostic"] = bool(extra)
+        results["runs"][label] = e
         comp = e.get("compute_us") or {}
-        print(f"  {config:<6} exit {e['exit_code']} complete {e['complete']} steps "
+        print(f"  {label:<6} exit {e['exit_code']} complete {e['complete']} steps "
               f"{e.get('steps')} misses {e.get('deadline_misses')} compute p50/p99/max "
               f"{comp.get('p50')}/{comp.get('p99')}/{comp.get('max')} us  "
               f"(load {e['loadavg_start'][0]}->{e['loadavg_end'][0]})"

@@ -202,13 +202,14 @@ def table_realtime(d: dict[str, Any]) -> str:
                      f"{_f(age.get('p50'), 0)} / {_f(age.get('max'), 0)}",
                      f"{_f(e.get('frames_lost'))} / {_f(e.get('frames_rejected'))} / "
                      f"{_f(e.get('frames_late'))}",
-                     "-" if c == "fom" else _f(e.get("meets_targets")),
+                     "-" if c == "fom" else (_f(e.get("meets_targets"))
+                                             + (" (diagnostic)" if e.get("diagnostic") else "")),
                      f"{e['loadavg_start'][0]:.2f} -> {e['loadavg_end'][0]:.2f}"])
     t = _table(["brakes", "exit", "exchanges done", "deadline misses",
                 "compute p50 / p99 / max [us]", "p99 / period", "lateness p99 / max [us]",
                 "rtt p50 / p99 / max [us]", "feedback age p50 / max", "lost / rejected / late",
                 "targets met", "load 1 min"], rows)
-    reasons = [f"- **{c}**: exit {e['exit_code']}, "
+    reasons = [f"- **{c}** (`{e['command']}`): exit {e['exit_code']}, "
                + (f"ended early: {e['reason']}" if e.get("reason") else "complete")
                + (f" ({e.get('sched')})" if e.get("sched") else "")
                for c, e in r["runs"].items()]

@@ -34,6 +34,28 @@ def _set_timerslack(ns: int) -> bool:
         return False
 
 
+#: SCHED_FIFO priority of the I/O path (transport server, bus client threads): below the loop
+IO_PRIORITY = 40
+
+
+def request_realtime_io(priority: int = IO_PRIORITY) -> str:
+    """Ask SCHED_FIFO ``priority`` for the calling thread *and the threads it creates later*.
+
+    The bus clients (python-can-remote's websocket reader, a socket's receive thread) and the
+    loopback transport server hand frames over in threads of their own; under load, a normal
+    priority there adds milliseconds of queueing that no loop clock can win back. Linux threads
+    inherit their creator's policy, so call this before opening the bus. Returns what was
+    obtained (``"SCHED_FIFO:<prio>"`` or ``"SCHED_OTHER (...)"``); never raises.
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return "SCHED_OTHER (SCHED_FIFO not supported on this platform)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as err:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {err.strerror or err})"
+    return f"SCHED_FIFO:{priority}"
+
+
 class RealtimeClock:
     """Tick source on absolute integer deadlines ``due_k = t0_ns + k * period_ns``.
 

@@ -11,14 +11,23 @@ uses at exchange k+1: the Jacobi scheme of the offline simulator, so a lockstep 
 reproduces `hil simulate` up to the contract's quantisation.
 
 Nothing in the tick allocates, logs or touches a file: recorders read the preallocated arrays
-behind a watermark (Rerun from its own thread; HDF5 in blocks between ticks).
+behind a watermark (Rerun from its own thread; HDF5 blocks and the frame log from the
+``host-outputs`` thread).
+
+Fault handling (docs/faults.md): invalid frames are rejected and counted, never applied; in free
+sync a missing feedback is held and aged, and the N-th exchange in a row without fresh feedback
+(``max_feedback_loss = N``, ``missing >= N``) ends the run before integrating that exchange; a bus
+error ends it at once (:class:`BusLostError`); a NaN in the host state ends it
+(``NumericalFault``). Every way out closes the outputs marked ``complete = False`` with the reason.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,8 +54,10 @@ DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
 NO_FRAME = object()
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
-#: HDF5 rows are written in blocks of this many exchanges, between ticks
+#: HDF5 rows are written in blocks of this many exchanges, by the output thread
 HDF5_BLOCK = 1000
+#: the output thread wakes this often [s]
+OUTPUT_INTERVAL_S = 0.1
 
 
 class BusLostError(HilError, ConnectionError):
@@ -287,6 +298,8 @@ class Host:
         self.fb_received = 0
         self.fb_accepted = 0
         self.fb_rejected = 0
+        #: feedback frames that arrived corrupted and were then dropped/corrupted by our injector
+        self.fb_refaulted = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
         self._closed = False
@@ -294,6 +307,11 @@ class Host:
         self._resolve_ctx = None
         self._own_bus = bus is None
         self._frame_log: can.Listener | None = None
+        #: frames to log, appended by the loop and written by the output thread
+        self._frame_queue: collections.deque[can.Message] = collections.deque()
+        self._writer: _OutputWriter | None = None
+        self._published = 0
+        self._flushed = 0
         self.recorder = None
         self.streamer = None
         try:
@@ -352,6 +370,8 @@ class Host:
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect)
         if cfg.log_frames is not None:
             self._frame_log = can.Logger(str(cfg.log_frames))
+        if self.recorder is not None or self._frame_log is not None:
+            self._writer = _OutputWriter(self)
 
     def close(self, *, complete: bool = False, reason: str = "") -> None:
         """Stop the bench, flush and mark every output, release bus, child and transport."""
@@ -366,6 +386,11 @@ class Host:
                 logger.debug("STOP not sent: %s", err)
         rows = getattr(self, "_rows_done", 0)
         errors: list[BaseException] = []
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except Exception as err:
+                errors.append(err)
         if self.recorder is not None:
             try:
                 self._flush_hdf5(rows)
@@ -390,6 +415,7 @@ class Host:
                 errors.append(err)
         if self._frame_log is not None:
             try:
+                self._drain_frames()
                 self._frame_log.stop()
             except Exception as err:
                 errors.append(err)
@@ -432,7 +458,7 @@ class Host:
                                f"{type(err).__name__}: {err}") from err
         self.frames_sent += 1
         if self._frame_log is not None:
-            self._frame_log(msg)
+            self._frame_queue.append(msg)
 
     def _send_control(self, request: Request) -> None:
         cfg = self.config
@@ -454,13 +480,19 @@ class Host:
         if msg is None:
             return NO_FRAME
         if self.injector is not None:
+            orig = msg
             msg = self.injector.incoming(msg, k_now * self.config.period_s)
+            if msg is not orig and orig.arbitration_id == self._fb_id and \
+                    self.contract.feedback.decode(bytes(orig.data))[0] == Check.BAD_CRC:
+                # dropped or corrupted again here after the bench's injector corrupted it:
+                # keeps the soak's stream accounting exact (only decoded on a fault event)
+                self.fb_refaulted += 1
             if msg is None:
                 return None
         now = time.perf_counter_ns()
         self.frames_received += 1
         if self._frame_log is not None:
-            self._frame_log(msg)
+            self._frame_queue.append(msg)
         check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
         self.stats.on_check(check)
         is_feedback = msg.arbitration_id == self._fb_id
@@ -514,7 +546,6 @@ class Host:
         cfg = self.config
         sync = cfg.sync_mode
         self._rows_done = 0
-        self._flushed = 0
         self._await_state(Request.CONFIGURE, State.READY, cfg.start_timeout)
         initial = self._await_state(Request.START, State.RUNNING, cfg.start_timeout)
         assert initial is not None
@@ -604,10 +635,10 @@ class Host:
                     if k > 0 and stats.rtt_ns[k - 1] >= 0:
                         dser[k - 1, 0] = stats.rtt_ns[k - 1] / 1e3
                     self._rows_done = k + 1
+                    # rows < k are final (row k - 1's round trip is filled in at exchange k)
+                    self._published = k
                     if self.streamer is not None:
                         self.streamer.publish(k)
-                    if self.recorder is not None and k + 1 - self._flushed >= HDF5_BLOCK:
-                        self._flush_hdf5(k + 1)
                     if bar is not None and k % 500 == 0:
                         bar.update(k - bar.n)
                 else:
@@ -638,7 +669,7 @@ class Host:
             detection_periods=int(detection), bench_state=self.bench_state.name.lower(),
             last_answered=int(fb_j), stop_exchange=int(k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
-                      "rejected": self.fb_rejected},
+                      "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},
             faults=_fault_summary(self.injector))
 
     def _await_reply(self, k: int, timeout: float) -> tuple[int, float, float] | None:
@@ -668,6 +699,14 @@ class Host:
             last[idx[name]] = out[name]
         self._rows_done = self.n + 1
 
+    def _drain_frames(self) -> None:
+        queue = self._frame_queue
+        log = self._frame_log
+        while queue:
+            msg = queue.popleft()
+            if log is not None:
+                log(msg)
+
     def _flush_hdf5(self, rows: int) -> None:
         if self.recorder is None or rows <= self._flushed:
             return
@@ -677,6 +716,39 @@ class Host:
             for j, name in enumerate(DELAY_UNITS)})
         self.recorder.flush()
         self._flushed = rows
+
+
+class _OutputWriter:
+    """Writes HDF5 blocks and logged frames from a named thread, off the loop's ticks.
+
+    One HDF5 append costs ~4 ms here (a resize and a write per dataset), four periods at 1 kHz:
+    done in the tick it made the bench's watchdog fire. h5py holds the GIL inside each call
+    (~0.2 ms), the loop gets it back between calls. Errors are kept in ``.exception`` and
+    re-raised by :meth:`close` (never swallowed).
+    """
+
+    def __init__(self, host: Host) -> None:
+        self.host = host
+        self.exception: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="host-outputs", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        host = self.host
+        try:
+            while not self._stop.wait(OUTPUT_INTERVAL_S):
+                host._drain_frames()
+                if host.recorder is not None and host._published - host._flushed >= HDF5_BLOCK:
+                    host._flush_hdf5(host._published)
+        except BaseException as err:  # re-raised by close()
+            self.exception = err
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        if self.exception is not None:
+            raise self.exception
 
 
 def _fault_summary(injector: Any) -> dict[str, Any]:

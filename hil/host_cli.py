@@ -63,6 +63,25 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_roms_dir(roms: Path, brakes: str) -> None:
+    """Fail fast on a --roms that can hold no artifacts (a missing ROM is built there)."""
+    from hil.roms import CONFIG_METHODS, artifact_path
+
+    if roms.exists() and not roms.is_dir():
+        raise ConfigError(f"expected a directory of ROM artifacts, got the file {roms}",
+                          field="--roms")
+    missing = [artifact_path(roms, brake, method)
+               for brake, method in CONFIG_METHODS[brakes].items()
+               if not artifact_path(roms, brake, method).exists()]
+    if missing:
+        from hil.host import _writable
+
+        if not _writable(missing[0]):
+            raise ConfigError(f"{missing[0].name} is missing and {roms} is not writable (a "
+                              f"missing ROM is built there; build it with `hil rom build`)",
+                              field="--roms")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
@@ -88,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             inject_bench=args.inject_vps, seed=args.seed,
             progress=not args.quiet and sys.stderr.isatty())
         config.validate()
+        if args.brakes != "fom":
+            _check_roms_dir(args.roms, args.brakes)
         try:
             slots = brake_slots(args.brakes, args.roms, progress=config.progress)
         except (ModelError, OSError) as err:  # missing/corrupt artifact that cannot be rebuilt

@@ -305,6 +305,11 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
     logging.getLogger().setLevel(logging.WARNING)
     logging.getLogger("can").setLevel(logging.WARNING)
 
+    from hil.clock import request_realtime_io
+
+    # every connection thread the server starts inherits this: frames are relayed at RT priority
+    sched = request_realtime_io()
+    logging.getLogger(__name__).info("transport: %s", sched)
     server = can_remote.RemoteServer(host, port, interface="virtual", channel="hil-loopback")
     bound_host, bound_port = server.server_address[:2]
     if not ipaddress.ip_address(bound_host).is_loopback:  # defensive: never serve elsewhere

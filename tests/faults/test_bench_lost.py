@@ -37,8 +37,7 @@ def _config(spec: str, tmp_path) -> HostConfig:
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("fault", ["sigkill", "sigstop", "bus_gone"])
-def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tmp_path,
-                                 record_property) -> None:
+def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tmp_path) -> None:
     emu = emulator("--bus", loopback.spec, "--mode", "free", "--json", "--idle-timeout", "30")
     fault_k: list[int] = []
 
@@ -59,8 +58,9 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
     assert result.stop_exchange >= fault_k[0], f"stopped before the fault: {result.reason}"
     # detection, counted in exchange periods from the last answered exchange
     periods = result.stop_exchange - result.last_answered - 1
-    record_property("detection_periods", result.detection_periods)
-    record_property("periods_after_fault", result.stop_exchange - fault_k[0])
+    print(f"fault-figures {fault} detection_periods={result.detection_periods} "
+          f"last_answered={result.last_answered} stop={result.stop_exchange} "
+          f"fault_at={fault_k[0]}")
     if fault == "bus_gone":
         assert "bus lost" in result.reason
         assert 0 <= result.detection_periods <= 3

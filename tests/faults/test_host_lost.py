@@ -44,7 +44,7 @@ def _safe_stop_figures(obs: BusObserver) -> dict[str, object]:
 
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("fault", ["sigkill", "sigstop"])
-def test_bench_safe_stops_when_host_lost(fault, loopback, emulator, record_property) -> None:
+def test_bench_safe_stops_when_host_lost(fault, loopback, emulator) -> None:
     c = load_contract()
     emu = emulator("--bus", loopback.spec, "--mode", "free", "--json")
     with BusObserver(loopback.spec) as obs:
@@ -59,8 +59,8 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator, record_prope
                 assert host.returncode == -signal.SIGKILL, host.communicate()  # died by SIGKILL
             assert wait_for(lambda: any(f[3] is not None and f[3][0] == State.SAFE_STOP
                                         for f in obs.of(c.bench_status.frame_id)), 5.0)
-            assert wait_for(lambda: len(obs.of(c.feedback.frame_id)) and
-                            obs.of(c.feedback.frame_id)[-1][3][2] == 0.0, 2.0)
+            # the ramp: ramp_periods (2) feedback frames after the SAFE_STOP status
+            assert wait_for(lambda: len(_safe_stop_figures(obs)["ramp_tau_vd"]) >= 2, 2.0)
             figures = _safe_stop_figures(obs)
             if fault == "sigstop":  # the host resumes, sees the bench in safe stop and stops
                 host.send_signal(signal.SIGCONT)
@@ -75,12 +75,16 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator, record_prope
             host.communicate()
     emu.finish()
     summary = emu.summary()
-    record_property("bench_safe_stop_periods", summary["safe_stop_periods"])
-    record_property("bus_periods_to_safe_stop", figures["periods_to_safe_stop"])
+    print(f"fault-figures {fault} bench_safe_stop_periods={summary['safe_stop_periods']}")
+    print(f"fault-figures {fault} bus_periods_to_safe_stop={figures['periods_to_safe_stop']}")
     assert figures["reason"] == Reason.WATCHDOG
-    assert figures["periods_to_safe_stop"] <= 3
+    # on the bus: feedback frames between the last command and the SAFE_STOP status; one more
+    # than the bench's 3 periods when that command landed after its tick's drain
+    assert figures["periods_to_safe_stop"] <= 4
     assert summary["state"] == "safe_stop" and summary["reason"] == "watchdog"
     assert summary["safe_stop_periods"] == 3  # its own count of periods without a command
     assert summary["ramp_done_periods"] == 2 and summary["torque_scale"] == 0.0
     ramp = figures["ramp_tau_vd"]
+    # at t = 1 s the clutch is open and the torque is already 0: the ramp's values are checked
+    # with a loaded node in tests/vps_emulator/test_node.py; here: it ends at exactly 0
     assert ramp[1] == 0.0 and abs(ramp[0]) <= abs(figures["before_tau_vd"]) / 2 + 1e-3

@@ -1,0 +1,243 @@
+"""Soak: a long real-time run at 1 kHz under fault injection (`make soak`, not part of `make test`).
+
+Host in this process, `vps-emulator` as a subprocess (free mode), both on the loopback transport;
+``drop=0.01,corrupt=0.001`` injected on both nodes (seeded), ROM brakes (built on first use).
+Checks: no deadline-miss drift (misses per minute, first vs last minute), no memory growth (RSS
+of host and bench sampled every 10 s), and the feedback stream's counters add up::
+
+    produced (bench)            = on_bus + dropped by the bench's injector
+    on_bus                      = read by the host (before its injector) + unread at the end
+    read - dropped by the host  = received = accepted + rejected
+    rejected                    = corrupted (bench out + host in): CRC8 catches every bit flip
+
+Writes ``bench/results/soak.json`` and ``bench/results/soak.md``. The scenario is 45 s; the soak
+raises ``HostConfig.duration_limit`` to the soak's length (after 45 s the scenario idles: the
+exchange stream, the bus and the faults are the same). ``--max-feedback-loss`` and
+``--watchdog-periods`` default to 20 here: with 1 % drops on 4 hops (~4 % of exchanges lose
+their feedback) 3 consecutive losses happen every ~16 000 exchanges, so the default of 3 would
+end a 10-minute run early by design; the soak reports how often 3 would have tripped instead.
+
+    .venv/bin/python bench/soak.py --minutes 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hil.host import Host, HostConfig  # noqa: E402
+from hil.roms import brake_slots  # noqa: E402
+from hil.transport import LoopbackTransport  # noqa: E402
+
+SAMPLE_S = 10.0
+INJECT = "drop=0.01,corrupt=0.001"
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.NoSuchProcess:
+        return None
+
+
+class Sampler:
+    """RSS of host and bench every ``SAMPLE_S`` seconds, from a named thread."""
+
+    def __init__(self, bench_pid: int, host: Host) -> None:
+        self.bench_pid = bench_pid
+        self.host = host
+        self.samples: list[dict[str, float | None]] = []
+        self.exception: BaseException | None = None
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="soak-sampler", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                k = getattr(self.host, "_rows_done", 0)
+                self.samples.append({"t_s": round(time.monotonic() - self._t0, 1), "exchange": k,
+                                     "host_rss_mb": _rss_mb(os.getpid()),
+                                     "bench_rss_mb": _rss_mb(self.bench_pid)})
+                if k and k % 60000 < 10000:
+                    print(f"soak: exchange {k}, host RSS {self.samples[-1]['host_rss_mb']:.1f} MB",
+                          file=sys.stderr, flush=True)
+                if self._stop.wait(SAMPLE_S):
+                    return
+        except BaseException as err:  # re-raised by close()
+            self.exception = err
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        if self.exception is not None:
+            raise self.exception
+
+
+def _raise_priority(pid: int | None) -> str:
+    try:
+        os.sched_setscheduler(pid or 0, os.SCHED_FIFO, os.sched_param(40))
+    except (OSError, AttributeError, TypeError) as err:
+        return f"SCHED_OTHER ({err})"
+    return "SCHED_FIFO:40"
+
+
+def _misses_per_minute(host: Host, steps: int, rate: float) -> list[int]:
+    late = host.stats.lateness_ns[:steps]
+    per_min = round(60 * rate)
+    return [int(np.count_nonzero(late[i:i + per_min] > host.period_ns))
+            for i in range(0, steps, per_min)]
+
+
+def _gaps(age: np.ndarray, threshold: int) -> int:
+    """Runs of exchanges whose fresh feedback was missing ``threshold`` times in a row."""
+    missing = age - 1  # age 1 = the fresh feedback
+    hit = (missing[1:] >= threshold) & (missing[:-1] < threshold)
+    return int(np.count_nonzero(hit))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--inject", default=INJECT)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-feedback-loss", type=int, default=20)
+    p.add_argument("--watchdog-periods", type=int, default=20)
+    p.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
+    args = p.parse_args(argv)
+    duration = round(args.minutes * 60.0, 3)
+    slots = brake_slots("pce", ROOT / "results" / "roms", progress=sys.stderr.isatty())
+    args.out.mkdir(parents=True, exist_ok=True)
+    with LoopbackTransport() as transport:
+        transport_sched = _raise_priority(transport.pid)
+        emu = subprocess.Popen(
+            [sys.executable, "-m", "vps_emulator", "--bus", transport.spec, "--mode", "free",
+             "--json", "--inject", args.inject, "--seed", str(args.seed + 1),
+             "--idle-timeout", "120"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+            cwd=ROOT)
+        try:
+            config = HostConfig(bus=transport.spec, brakes="pce", duration=duration,
+                                duration_limit=duration, rate_hz=args.rate, pacing="realtime",
+                                sync="free", inject=args.inject, seed=args.seed,
+                                max_feedback_loss=args.max_feedback_loss,
+                                watchdog_periods=args.watchdog_periods)
+            with Host(config, slots) as host:
+                sampler = Sampler(emu.pid, host)
+                try:
+                    result = host.run()
+                finally:
+                    sampler.close()
+        finally:
+            time.sleep(0.5)  # let the bench take the STOP
+            if emu.poll() is None:
+                emu.send_signal(signal.SIGTERM)
+            bench_out, bench_err = emu.communicate(timeout=30)
+    bench = json.loads([ln for ln in bench_out.splitlines() if ln.startswith("{")][-1])
+    report = _report(args, result, host, bench, sampler.samples, transport_sched)
+    (args.out / "soak.json").write_text(json.dumps(report, indent=2) + "\n")
+    (args.out / "soak.md").write_text(_markdown(report))
+    print(_markdown(report))
+    return 0 if report["ok"] else 1
+
+
+def _report(args, result, host: Host, bench: dict[str, Any], samples, transport_sched: str
+            ) -> dict[str, Any]:
+    fb_id = host.contract.feedback.frame_id
+    bench_faults = bench.get("faults", {}).get("by_id", {}).get(f"out:0x{fb_id:03X}", {})
+    inj = host.injector
+    produced = bench["feedback_sent"]
+    b_drop, b_corr = bench_faults.get("dropped", 0), bench_faults.get("corrupted", 0)
+    h_drop, h_corr = inj.count("in", "dropped", fb_id), inj.count("in", "corrupted", fb_id)
+    fb = result.feedback
+    read = fb["received"] + h_drop
+    unread = produced - b_drop - read
+    stream = {"produced_by_bench": produced, "dropped_by_bench": b_drop,
+              "corrupted_by_bench": b_corr, "read_by_host": read, "dropped_by_host": h_drop,
+              "corrupted_by_host": h_corr, "received": fb["received"],
+              "accepted": fb["accepted"], "rejected": fb["rejected"],
+              "refaulted_by_host": fb["refaulted"], "unread_at_end": unread}
+    consistent = {
+        "received = accepted + rejected": fb["received"] == fb["accepted"] + fb["rejected"],
+        "rejected = corrupted (bench + host) - re-faulted": fb["rejected"]
+            == b_corr + h_corr - fb["refaulted"],
+        "produced = accepted + rejected + dropped + unread, 0 <= unread <= 50":
+            0 <= unread <= 50 and produced == fb["accepted"] + fb["rejected"] + b_drop + h_drop
+            + unread,
+    }
+    steps = min(result.steps, host.n)
+    misses = _misses_per_minute(host, steps, args.rate)
+    first, last = (misses[0], misses[-1]) if misses else (0, 0)
+    drift_ok = last <= max(2 * first, first + 10)
+    # after warm-up: the bench is sampled from its start (imports, numba load)
+    warm = [s for s in samples if s["t_s"] >= 20.0 and s["exchange"] > 0] or samples[-2:]
+    growth = {}
+    for who in ("host", "bench"):
+        vals = [s[f"{who}_rss_mb"] for s in warm if s[f"{who}_rss_mb"] is not None]
+        growth[who] = round(vals[-1] - vals[0], 2) if len(vals) >= 2 else 0.0
+    memory_ok = all(g < 10.0 for g in growth.values())
+    age = host.stats.age[:steps]
+    s = result.summary()
+    ok = result.complete and all(consistent.values()) and drift_ok and memory_ok
+    return {
+        "ok": bool(ok), "minutes": args.minutes, "rate_hz": args.rate, "inject": args.inject,
+        "seed": args.seed, "max_feedback_loss": args.max_feedback_loss,
+        "watchdog_periods": args.watchdog_periods, "transport_sched": transport_sched,
+        "complete": result.complete, "reason": result.reason, "steps": result.steps,
+        "sched": result.sched, "deadline_misses": s["deadline_misses"],
+        "misses_per_minute": misses, "miss_drift_ok": bool(drift_ok),
+        "rss_growth_mb": growth, "memory_ok": bool(memory_ok), "rss_samples": samples,
+        "feedback_stream": stream, "consistency": consistent,
+        "feedback_age_periods": s["feedback_age_periods"],
+        "gaps_ge_3_periods": _gaps(age, 3), "gaps_ge_5_periods": _gaps(age, 5),
+        "rtt_us": s["rtt_us"], "lateness_us": s["lateness_us"], "compute_us": s["compute_us"],
+        "host_checks": s["checks"], "frames_lost": s["frames_lost"],
+        "host_faults": inj.summary()["total"], "bench": bench,
+    }
+
+
+def _markdown(r: dict[str, Any]) -> str:
+    st = r["feedback_stream"]
+    lines = [
+        f"# Soak: {r['minutes']:g} min at {r['rate_hz']:g} Hz, `{r['inject']}` on host and bench",
+        "",
+        f"* result: **{'OK' if r['ok'] else 'FAILED'}**; complete={r['complete']}, "
+        f"{r['steps']} exchanges{', reason: ' + r['reason'] if r['reason'] else ''}",
+        f"* scheduling: host loop {r['sched']}, transport {r['transport_sched']}; "
+        f"max_feedback_loss={r['max_feedback_loss']}, watchdog_periods={r['watchdog_periods']}",
+        f"* deadline misses: {r['deadline_misses']} total; per minute {r['misses_per_minute']} "
+        f"(drift ok: {r['miss_drift_ok']})",
+        f"* RSS growth after warm-up: host {r['rss_growth_mb']['host']} MB, bench "
+        f"{r['rss_growth_mb']['bench']} MB (ok: {r['memory_ok']})",
+        f"* feedback age [periods]: {r['feedback_age_periods']}; runs of >= 3 missing: "
+        f"{r['gaps_ge_3_periods']}, >= 5: {r['gaps_ge_5_periods']}",
+        f"* round trip [us]: {r['rtt_us']}; lateness [us]: {r['lateness_us']}",
+        "",
+        "| feedback stream | frames |", "|---|---|",
+        *[f"| {k} | {v} |" for k, v in st.items()],
+        "",
+        "| check | ok |", "|---|---|",
+        *[f"| {k} | {v} |" for k, v in r["consistency"].items()],
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
