@@ -89,12 +89,13 @@ class Sampler:
             raise self.exception
 
 
-def _raise_priority(pid: int | None) -> str:
+def _sched_of(pid: int | None) -> str:
     try:
-        os.sched_setscheduler(pid or 0, os.SCHED_FIFO, os.sched_param(40))
+        policy = os.sched_getscheduler(pid or 0)
+        prio = os.sched_getparam(pid or 0).sched_priority
     except (OSError, AttributeError, TypeError) as err:
-        return f"SCHED_OTHER ({err})"
-    return "SCHED_FIFO:40"
+        return f"unknown ({err})"
+    return f"SCHED_FIFO:{prio}" if policy == os.SCHED_FIFO else f"policy {policy}"
 
 
 def _misses_per_minute(host: Host, steps: int, rate: float) -> list[int]:
@@ -125,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     slots = brake_slots("pce", ROOT / "results" / "roms", progress=sys.stderr.isatty())
     args.out.mkdir(parents=True, exist_ok=True)
     with LoopbackTransport() as transport:
-        transport_sched = _raise_priority(transport.pid)
+        # the transport asks SCHED_FIFO for its relay threads itself (request_realtime_io)
+        transport_sched = _sched_of(transport.pid)
         emu = subprocess.Popen(
             [sys.executable, "-m", "vps_emulator", "--bus", transport.spec, "--mode", "free",
              "--json", "--inject", args.inject, "--seed", str(args.seed + 1),

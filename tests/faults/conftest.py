@@ -130,25 +130,14 @@ def contract():
 
 @pytest.fixture
 def loopback() -> Iterator[LoopbackTransport]:
-    """A loopback transport (python-can-remote server child on 127.0.0.1) for one test."""
-    with LoopbackTransport() as transport:
-        raise_priority(transport.pid)
-        yield transport
+    """A loopback transport (python-can-remote server child on 127.0.0.1) for one test.
 
-
-def raise_priority(pid: int | None, priority: int = 40) -> str:
-    """Give the transport relay SCHED_FIFO (below the loops' 50) when allowed.
-
-    At SCHED_OTHER the relay is starved by the two SCHED_FIFO loops on 2 cores: ms-scale gaps
-    (measured: spurious 3-period losses within seconds at 1 kHz, none in 3 x 3 s with FIFO).
+    The transport asks SCHED_FIFO for its relay threads itself (``hil.clock.request_realtime_io``):
+    at SCHED_OTHER the relay is starved by the two SCHED_FIFO loops on 2 cores (measured here:
+    spurious 3-period losses within seconds at 1 kHz; none in 3 x 3 s with the relay at FIFO).
     """
-    if pid is None:
-        return "none"
-    try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as err:
-        return f"SCHED_OTHER ({err})"
-    return f"SCHED_FIFO:{priority}"
+    with LoopbackTransport() as transport:
+        yield transport
 
 
 class Emulator:
