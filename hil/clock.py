@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import logging
 import os
 import time
 import warnings
+from collections.abc import Iterator
 from types import TracebackType
 
 from hil.errors import DeadlineMissError
@@ -54,6 +56,22 @@ def request_realtime_io(priority: int = IO_PRIORITY) -> str:
     except OSError as err:
         return f"SCHED_OTHER (SCHED_FIFO refused: {err.strerror or err})"
     return f"SCHED_FIFO:{priority}"
+
+
+@contextlib.contextmanager
+def realtime_io(priority: int = IO_PRIORITY) -> Iterator[str]:
+    """:func:`request_realtime_io` for the threads created inside the block (e.g. by opening a
+    bus); the calling thread gets its previous policy back on exit."""
+    saved = None
+    if hasattr(os, "sched_getscheduler"):
+        saved = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    sched = request_realtime_io(priority)
+    try:
+        yield sched
+    finally:
+        if saved is not None and sched.startswith("SCHED_FIFO"):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, saved[0], os.sched_param(saved[1]))
 
 
 class RealtimeClock:

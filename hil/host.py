@@ -15,8 +15,8 @@ behind a watermark (Rerun from its own thread; HDF5 blocks and the frame log fro
 ``host-outputs`` thread).
 
 Fault handling (docs/faults.md): invalid frames are rejected and counted, never applied; in free
-sync a missing feedback is held and aged, and the N-th exchange in a row without fresh feedback
-(``max_feedback_loss = N``, ``missing >= N``) ends the run before integrating that exchange; a bus
+sync a missing feedback is held and aged, and the N-th exchange in a row in which no newer
+feedback arrived (``max_feedback_loss = N``) ends the run before integrating that exchange; a bus
 error ends it at once (:class:`BusLostError`); a NaN in the host state ends it
 (``NumericalFault``). Every way out closes the outputs marked ``complete = False`` with the reason.
 """
@@ -29,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -37,7 +38,7 @@ from typing import Any
 import can
 import numpy as np
 
-from hil.clock import RealtimeClock
+from hil.clock import RealtimeClock, realtime_io
 from hil.contract import Check, Reason, Request, State, load_contract
 from hil.delays import DelayStats
 from hil.errors import ConfigError, HilError, HilTimeoutError
@@ -322,7 +323,9 @@ class Host:
                         self.bus_spec = str(self._resolve_ctx.__enter__())
                     else:
                         self.bus_spec = str(parse_bus_spec(config.bus))
-                    bus = open_bus(self.bus_spec)
+                    # the bus client's reader threads inherit RT priority (hil.clock)
+                    with realtime_io() if config.pacing == "realtime" else nullcontext():
+                        bus = open_bus(self.bus_spec)
                 except Exception as err:  # python-can's message names the cause; keep it
                     raise ConfigError(f"cannot open bus {config.bus!r}: {err}",
                                       field="--bus") from err
@@ -401,16 +404,8 @@ class Host:
             self.recorder.close(complete=complete, reason=reason)
         if self.streamer is not None:
             self.streamer.publish(rows)
-            if not complete:
-                try:  # the reason next to the streamer's own "run/status" entity
-                    import rerun as rr
-
-                    rr.log("run/reason", rr.TextLog(reason or "run ended before its end time"),
-                           recording=self.streamer.rec, static=True)
-                except Exception as err:
-                    errors.append(err)
             try:
-                self.streamer.close(complete=complete)
+                self.streamer.close(complete=complete, reason=reason)
             except Exception as err:
                 errors.append(err)
         if self._frame_log is not None:
@@ -569,6 +564,8 @@ class Host:
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         lockstep_timeout = max(cfg.lockstep_timeout, 3 * cfg.period_s)
         k = 0
+        fb_seen = fb_j
+        missing = 0
         try:
             with clock:
                 for k in range(self.n):
@@ -596,8 +593,14 @@ class Host:
                                   f"({self.bench_reason.name.lower()}) at exchange {k}")
                         detection = k - 1 - fb_j
                         break
-                    # exchanges in a row that lacked their fresh feedback (this one included)
-                    missing = k - 1 - fb_j
+                    # exchanges in a row in which no newer feedback arrived (this one
+                    # included): a bench answering on time but out of phase (age 2) keeps 0,
+                    # a silent one is caught after max_feedback_loss periods
+                    if fb_j > fb_seen:
+                        fb_seen = fb_j
+                        missing = 0
+                    else:
+                        missing += 1
                     if missing >= cfg.max_feedback_loss:
                         reason = (f"no valid feedback for {missing} periods at exchange {k} "
                                   f"(t = {k * cfg.period_s:.3f} s): bench lost")

@@ -9,10 +9,11 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
+from contextlib import nullcontext
 from typing import TYPE_CHECKING, Any
 
 from hil.bus import open_bus
-from hil.clock import RealtimeClock
+from hil.clock import RealtimeClock, realtime_io
 from hil.contract import State
 from vps_emulator.node import EcvtNode
 
@@ -20,6 +21,8 @@ if TYPE_CHECKING:
     from hil.faults import FaultInjector
 
 logger = logging.getLogger("vps_emulator")
+#: free mode: the bench's tick 0 comes this fraction of a period after the first command lands
+FREE_PHASE = 0.3
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,8 +76,20 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
             ticking = node.state in (State.RUNNING, State.SAFE_STOP)
             if node.mode == "free" and ticking:
                 if clock is None:
-                    clock = RealtimeClock(round(node.period_s * 1e9),
-                                          pacing=pacing, realtime=pacing == "realtime").start()
+                    if node.state == State.RUNNING and node._latest is None:
+                        # Phase lock: tick 0 comes PHASE after the host's first command lands,
+                        # so each later command is in before the tick that uses it and the reply
+                        # is back before the host's next tick (feedback age 1, as in lockstep).
+                        msg = node.bus.recv(min(0.05, node.period_s))
+                        if msg is not None:
+                            node.on_message(msg)
+                        if node._latest is None:
+                            node.check_watchdog()
+                            continue
+                    period_ns = round(node.period_s * 1e9)
+                    clock = RealtimeClock(period_ns, pacing=pacing,
+                                          realtime=pacing == "realtime")
+                    clock.start(time.perf_counter_ns() + round(FREE_PHASE * period_ns))
                 clock.wait()
                 msg = node.bus.recv(0.0)
                 while msg is not None:
@@ -165,7 +180,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
-        bus = open_bus(args.bus)
+        # the bus client's reader threads inherit RT priority (hil.clock.realtime_io)
+        with realtime_io() if args.pacing == "realtime" else nullcontext():
+            bus = open_bus(args.bus)
     except Exception as err:  # python-can's own errors name the interface; keep them
         sys.stderr.write(f"vps-emulator: error: --bus {args.bus}: "
                          f"{' '.join(str(err).split())}\n")

@@ -143,8 +143,9 @@ class RerunStreamer:
         except BaseException as err:  # kept and re-raised by close(): never swallowed
             self.exception = err
 
-    def close(self, *, complete: bool = True) -> None:
-        """Send what is left, flush the recording and stop the thread. Idempotent."""
+    def close(self, *, complete: bool = True, reason: str = "") -> None:
+        """Send what is left, mark the run (``run/status``, and ``run/reason`` when it ended
+        early), flush the recording and stop the thread. Idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -155,6 +156,9 @@ class RerunStreamer:
             self._rr.log("run/status", self._rr.TextLog(
                 "complete" if complete else "incomplete: run ended early"), recording=self.rec,
                 static=True)
+            if not complete:
+                self._rr.log("run/reason", self._rr.TextLog(
+                    reason or "run ended before its end time"), recording=self.rec, static=True)
             self.rec.flush(timeout_sec=30.0)
         finally:
             self.rec.disconnect()

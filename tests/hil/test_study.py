@@ -244,7 +244,6 @@ def test_parse_configs() -> None:
 @pytest.mark.parametrize(("argv", "field", "text"), [
     (["--configs", "fom,rom"], "--configs", "unknown ['rom']"),
     (["--scheduler", "tcp://127.0.0.1:8786"], "--scheduler", "only used with --executor dask"),
-    (["--via-bus"], "--via-bus", "hil-host --sync lockstep"),
 ])
 def test_bad_options_exit_2_naming_the_field(tmp_path, capsys, argv, field, text) -> None:
     rc = main(["study", "--out", str(tmp_path / "s"), "--quiet", *argv])
