@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import ConfigError
+from hil.roms import DEFAULT_ROMS_DIR
 
 BRAKE_CONFIGS = ("fom", "pce", "ffnn", "mixed")
-DEFAULT_ROMS_DIR = Path("results") / "roms"
 
 
 def _positive_float(name: str, low: float = 0.0, high: float = float("inf")):

@@ -95,6 +95,9 @@ class HostConfig:
     roms_dir: Path = Path("results/roms")
     #: N: the run ends at the exchange where N exchanges in a row lacked fresh valid feedback
     #: (the last valid value is held over the first N - 1 of them)
+    #: stream every n-th exchange to Rerun (the HDF5 keeps all): 4 -> 250 Hz at 1 kHz, light
+    #: enough that the logger thread never costs the loop its deadline
+    rerun_decimate: int = 4
     max_feedback_loss: int = 3
     #: the bench's watchdog: N of its periods in a row without a fresh valid command -> safe stop
     watchdog_periods: int = 3
@@ -370,7 +373,8 @@ class Host:
             self.streamer = RerunStreamer(
                 t, [Source(self.record, self.signals), Source(self.delay_series,
                                                               list(DELAY_UNITS))],
-                path=cfg.rerun_file, connect_url=cfg.rerun_connect)
+                path=cfg.rerun_file, connect_url=cfg.rerun_connect,
+                decimate=cfg.rerun_decimate)
         if cfg.log_frames is not None:
             self._frame_log = can.Logger(str(cfg.log_frames))
         if self.recorder is not None or self._frame_log is not None:
@@ -566,6 +570,7 @@ class Host:
         k = 0
         fb_seen = fb_j
         missing = 0
+        catch_up_ns = self.period_ns // 2
         try:
             with clock:
                 for k in range(self.n):
@@ -599,7 +604,9 @@ class Host:
                     if fb_j > fb_seen:
                         fb_seen = fb_j
                         missing = 0
-                    else:
+                    elif clock.lateness_ns <= catch_up_ns:
+                        # A late tick is the host catching up after its own stall: the bench
+                        # cannot have answered commands not sent yet, so it does not count.
                         missing += 1
                     if missing >= cfg.max_feedback_loss:
                         reason = (f"no valid feedback for {missing} periods at exchange {k} "

@@ -22,6 +22,8 @@ import numpy as np
 
 from hil.errors import ConfigError
 
+#: where ROM artifacts (and their experimental designs) are cached by default
+DEFAULT_ROMS_DIR = Path("results") / "roms"
 METHODS = ("pce", "ffnn")
 BRAKES = ("front", "rear")
 #: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear)
@@ -59,7 +61,7 @@ def _brake_params(brake: str):
 
 
 def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
-              roms_dir: Path = Path("results/roms"), progress: bool = True) -> BuiltRom:
+              roms_dir: Path = DEFAULT_ROMS_DIR, progress: bool = True) -> BuiltRom:
     """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""
     from models.rom.design import build_design, split_design
     from models.rom.evaluator import time_evaluator_us
