@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 test: setup
-	$(PYTEST) -m "not slow" -q
+	$(PYTEST) -m "not slow" -q --doctest-modules models hil vps_emulator tests
 
 test-all: setup
-	$(PYTEST) -q
+	$(PYTEST) -q --doctest-modules models hil vps_emulator tests
 
 demo: setup
 	$(BIN)/hil demo

@@ -28,7 +28,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -41,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from hil.host import Host, HostConfig  # noqa: E402
 from hil.roms import brake_slots  # noqa: E402
+from hil.threads import BackgroundLoop  # noqa: E402
 from hil.transport import LoopbackTransport  # noqa: E402
 
 SAMPLE_S = 10.0
@@ -61,32 +61,21 @@ class Sampler:
         self.bench_pid = bench_pid
         self.host = host
         self.samples: list[dict[str, float | None]] = []
-        self.exception: BaseException | None = None
-        self._stop = threading.Event()
         self._t0 = time.monotonic()
-        self._thread = threading.Thread(target=self._run, name="soak-sampler", daemon=True)
-        self._thread.start()
+        self._sample()
+        self._loop = BackgroundLoop("soak-sampler", self._sample, SAMPLE_S)
 
-    def _run(self) -> None:
-        try:
-            while True:
-                k = getattr(self.host, "_rows_done", 0)
-                self.samples.append({"t_s": round(time.monotonic() - self._t0, 1), "exchange": k,
-                                     "host_rss_mb": _rss_mb(os.getpid()),
-                                     "bench_rss_mb": _rss_mb(self.bench_pid)})
-                if k and k % 60000 < 10000:
-                    print(f"soak: exchange {k}, host RSS {self.samples[-1]['host_rss_mb']:.1f} MB",
-                          file=sys.stderr, flush=True)
-                if self._stop.wait(SAMPLE_S):
-                    return
-        except BaseException as err:  # re-raised by close()
-            self.exception = err
+    def _sample(self) -> None:
+        k = getattr(self.host, "_rows_done", 0)
+        self.samples.append({"t_s": round(time.monotonic() - self._t0, 1), "exchange": k,
+                             "host_rss_mb": _rss_mb(os.getpid()),
+                             "bench_rss_mb": _rss_mb(self.bench_pid)})
+        if k and k % 60000 < 10000:
+            print(f"soak: exchange {k}, host RSS {self.samples[-1]['host_rss_mb']:.1f} MB",
+                  file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
-        if self.exception is not None:
-            raise self.exception
+        self._loop.close()
 
 
 def _sched_of(pid: int | None) -> str:

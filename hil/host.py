@@ -43,6 +43,7 @@ from hil.contract import Check, Reason, Request, State, load_contract
 from hil.delays import DelayStats
 from hil.errors import ConfigError, HilError, HilTimeoutError
 from hil.signals import SIGNAL_UNITS
+from hil.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
 
@@ -313,7 +314,7 @@ class Host:
         self._frame_log: can.Listener | None = None
         #: frames to log, appended by the loop and written by the output thread
         self._frame_queue: collections.deque[can.Message] = collections.deque()
-        self._writer: _OutputWriter | None = None
+        self._writer: BackgroundLoop | None = None
         self._published = 0
         self._flushed = 0
         self.recorder = None
@@ -378,7 +379,7 @@ class Host:
         if cfg.log_frames is not None:
             self._frame_log = can.Logger(str(cfg.log_frames))
         if self.recorder is not None or self._frame_log is not None:
-            self._writer = _OutputWriter(self)
+            self._writer = _output_writer(self)
 
     def close(self, *, complete: bool = False, reason: str = "") -> None:
         """Stop the bench, flush and mark every output, release bus, child and transport."""
@@ -728,37 +729,20 @@ class Host:
         self._flushed = rows
 
 
-class _OutputWriter:
-    """Writes HDF5 blocks and logged frames from a named thread, off the loop's ticks.
+def _output_writer(host: Host) -> BackgroundLoop:
+    """HDF5 blocks and logged frames, written from a named thread, off the loop's ticks.
 
     One HDF5 append costs ~4 ms here (a resize and a write per dataset), four periods at 1 kHz:
     done in the tick it made the bench's watchdog fire. h5py holds the GIL inside each call
-    (~0.2 ms), the loop gets it back between calls. Errors are kept in ``.exception`` and
-    re-raised by :meth:`close` (never swallowed).
+    (~0.2 ms), the loop gets it back between calls.
     """
 
-    def __init__(self, host: Host) -> None:
-        self.host = host
-        self.exception: BaseException | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="host-outputs", daemon=True)
-        self._thread.start()
+    def step() -> None:
+        host._drain_frames()
+        if host.recorder is not None and host._published - host._flushed >= HDF5_BLOCK:
+            host._flush_hdf5(host._published)
 
-    def _run(self) -> None:
-        host = self.host
-        try:
-            while not self._stop.wait(OUTPUT_INTERVAL_S):
-                host._drain_frames()
-                if host.recorder is not None and host._published - host._flushed >= HDF5_BLOCK:
-                    host._flush_hdf5(host._published)
-        except BaseException as err:  # re-raised by close()
-            self.exception = err
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
-        if self.exception is not None:
-            raise self.exception
+    return BackgroundLoop("host-outputs", step, OUTPUT_INTERVAL_S)
 
 
 def _fault_summary(injector: Any) -> dict[str, Any]:

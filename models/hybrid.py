@@ -252,7 +252,7 @@ class HybridModel:
     Examples
     --------
     >>> from models.parameters import PrototypeParameters
-    >>> m = HybridModel(PrototypeParameters.nominal(), ("rom", rom_f), ("rom", rom_r))
+    >>> m = HybridModel(PrototypeParameters.nominal())  # FOM brakes
     >>> rec = m.run(0.01)
     >>> rec.shape
     (11, 13)

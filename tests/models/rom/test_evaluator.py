@@ -19,20 +19,13 @@ from models.rom.evaluator import (
 )
 from models.rom.ffnn import BayesianFFNN
 from models.rom.pce import PolynomialChaos
+from tests.models.rom._smooth import BOUNDS, smooth, smooth_data
 
 torch.set_num_threads(1)
 
-BOUNDS = np.array([[0.0, 50.0], [0.0, 51.3]])
-
-
-def smooth(X: np.ndarray) -> np.ndarray:
-    return 0.3 * X[:, 0] * np.tanh(X[:, 1] / 5.0) + 0.01 * X[:, 0] ** 1.5
-
-
 @pytest.fixture(scope="module")
 def data() -> tuple[np.ndarray, np.ndarray]:
-    X = np.random.default_rng(7).uniform(BOUNDS[:, 0], BOUNDS[:, 1], size=(200, 2))
-    return X, smooth(X)
+    return smooth_data(7, 200)
 
 
 @pytest.fixture(scope="module", params=["pce", "pce_hyper", "ffnn"])

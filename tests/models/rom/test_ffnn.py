@@ -10,21 +10,13 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 from models.errors import NotFittedError
 from models.rom.ffnn import BayesianFFNN
 from models.rom.metrics import nrmse_pct
+from tests.models.rom._smooth import BOUNDS, smooth, smooth_data
 
 torch.set_num_threads(1)
 
-BOUNDS = np.array([[0.0, 50.0], [0.0, 51.3]])
-
-
-def smooth(X: np.ndarray) -> np.ndarray:
-    return 0.3 * X[:, 0] * np.tanh(X[:, 1] / 5.0) + 0.01 * X[:, 0] ** 1.5
-
-
 @pytest.fixture(scope="module")
 def data() -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(5)
-    X = rng.uniform(BOUNDS[:, 0], BOUNDS[:, 1], size=(200, 2))
-    return X, smooth(X)
+    return smooth_data(5, 200)
 
 
 @pytest.fixture(scope="module")

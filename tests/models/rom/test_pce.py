@@ -11,19 +11,11 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from models.errors import NotFittedError
 from models.rom.pce import PolynomialChaos, legendre_orthonormal, multi_indices
-
-BOUNDS = np.array([[0.0, 50.0], [0.0, 51.3]])
-
-
-def smooth(X: np.ndarray) -> np.ndarray:
-    return 0.3 * X[:, 0] * np.tanh(X[:, 1] / 5.0) + 0.01 * X[:, 0] ** 1.5
-
+from tests.models.rom._smooth import BOUNDS, smooth, smooth_data
 
 @pytest.fixture(scope="module")
 def data() -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(1)
-    X = rng.uniform(BOUNDS[:, 0], BOUNDS[:, 1], size=(120, 2))
-    return X, smooth(X)
+    return smooth_data(1, 120)
 
 
 def test_legendre_orthonormal_under_uniform() -> None:
