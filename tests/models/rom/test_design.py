@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -84,10 +83,8 @@ def test_build_design_cache(tmp_path, monkeypatch) -> None:
     assert len(calls) == 10
     assert (tmp_path / f"{d1.hash}.npz").is_file()
     assert d1.hash == design_hash(FRONT_BRAKE, FRONT_DESIGN_BOUNDS, 1, 10)
-    t0 = time.perf_counter()
     d2 = build_design("front", n=10, seed=1, cache_dir=tmp_path, jobs=1, progress=False)
-    assert time.perf_counter() - t0 < 0.5
-    assert len(calls) == 10  # served from the cache
+    assert len(calls) == 10  # served from the cache: no FOM evaluation (speed is for bench/)
     np.testing.assert_array_equal(d1.X, d2.X)
     np.testing.assert_array_equal(d1.y, d2.y)
     assert d2.brake == "front"
