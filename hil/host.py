@@ -24,6 +24,7 @@ error ends it at once (:class:`BusLostError`); a NaN in the host state ends it
 from __future__ import annotations
 
 import collections
+import gc
 import logging
 import subprocess
 import sys
@@ -567,6 +568,10 @@ class Host:
         # switch interval would let them delay a tick by that much.
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        # Everything allocated so far (torch, numba, rerun, ...) moves out of the collector's
+        # reach: a full collection over it would stall a tick by tens of milliseconds.
+        gc.collect()
+        gc.freeze()
         lockstep_timeout = max(cfg.lockstep_timeout, 3 * cfg.period_s)
         k = 0
         fb_seen = fb_j
@@ -661,6 +666,7 @@ class Host:
             detection = k - 1 - fb_j
         finally:
             sys.setswitchinterval(switch_interval)
+            gc.unfreeze()
             if bar is not None:
                 bar.close()
         reason = " ".join(reason.split())  # one line

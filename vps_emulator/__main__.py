@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -188,6 +189,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"{' '.join(str(err).split())}\n")
         return 2
     code = 0
+    # as in the host loop: keep the collector off everything allocated at start-up
+    gc.collect()
+    gc.freeze()
     with bus:
         node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods)
         try:

@@ -98,6 +98,10 @@ class RerunStreamer:
             self.rec.save(str(path), default_blueprint=blueprint)
         if connect_url is not None:
             self.rec.connect_grpc(connect_url, default_blueprint=blueprint)
+        # First use of the column path (lazy imports, arrow conversion) here, not in the
+        # logger thread while the loop runs: on a fresh install it took ~100 ms with the GIL.
+        rr.send_columns("run/started", indexes=[rr.TimeColumn("sim_time", duration=[0.0])],
+                        columns=rr.Scalars.columns(scalars=[1.0]), recording=self.rec)
         self._published = 0
         self._sent = 0
         self._wake = threading.Event()
