@@ -77,10 +77,12 @@ def demo_command(args: argparse.Namespace, emit: Callable[[dict[str, Any]], None
           "(RMSE / (max - min of the reference) x 100, on the 1 ms grid):", flush=True)
     reference = _reference(out, args.duration, roms_dir)
     n = min(len(reference["t"]), len(result.signals["t"]))
-    nrmse = {}
+    if not result.complete:
+        print(f"    (the run ended early: compared over its first {n / 1000:g} s only)")
     for name in (*TABLE4_SIGNALS, *TABLE3_SIGNALS):
-        nrmse[name] = nrmse_pct(reference[name][:n], result.signals[name][:n])
-        print(f"    {name:<7} {nrmse[name]:7.3f} %")
+        value = nrmse_pct(reference[name][:n], result.signals[name][:n])
+        shown = f"{value:7.3f} %" if np.isfinite(value) else "    n/a (reference constant)"
+        print(f"    {name:<7} {shown}")
     print(f"recordings in {out}/ (run.h5, run.rrd, frames.blf)")
     print(f"open the Rerun recording with:  rerun {out / 'run.rrd'}   "
           f"(from the venv: .venv/bin/rerun {out / 'run.rrd'})")
