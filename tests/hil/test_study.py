@@ -178,7 +178,7 @@ def test_stored_run_checks_attributes(fake, tmp_path) -> None:
                 "duration_s": 1.0, "exchange_period_s": 1e-3}
     assert stored_run(path, expected)[0] is not None
     attrs, why = stored_run(path, {**expected, "duration_s": 2.0})
-    assert attrs is None and "duration_s" in why
+    assert attrs is None and "duration_s" in why  # the attribute name, not a timing
     assert "brakes" in stored_run(path, {**expected, "brakes": "pce"})[1]
     assert stored_run(tmp_path / "none.h5", expected) == (None, "not stored")
 
