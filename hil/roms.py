@@ -54,12 +54,6 @@ def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
     return Path(roms_dir) / f"{brake}-{method}.rom.npz"
 
 
-def _brake_params(brake: str):
-    from models.brake import FRONT_BRAKE, REAR_BRAKE
-
-    return FRONT_BRAKE if brake == "front" else REAR_BRAKE
-
-
 def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
               roms_dir: Path = DEFAULT_ROMS_DIR, progress: bool = True) -> BuiltRom:
     """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""

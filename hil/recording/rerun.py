@@ -2,13 +2,12 @@
 
 One ``rr.log`` per sample costs ~0.1 ms, far too much for a 1 ms loop. The loop therefore only
 writes into its preallocated record arrays and moves a watermark (:meth:`RerunStreamer.publish`);
-a named background thread sends the new rows as columns every ``interval_s`` (one call per entity
+a named background loop (:class:`hil.threads.BackgroundLoop`) sends the new rows as columns every ``interval_s`` (one call per entity
 per batch). Errors in that thread are kept in ``.exception`` and re-raised by :meth:`close`.
 """
 
 from __future__ import annotations
 
-import threading
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -17,6 +16,7 @@ from types import TracebackType
 
 import numpy as np
 
+from hil.threads import BackgroundLoop
 from models._typing import FloatArray
 
 #: plot panels of the default blueprint: title -> entity paths shown in it
@@ -90,7 +90,6 @@ class RerunStreamer:
         self._sources = list(sources)
         self._entity_of = dict(ENTITY_OF if entity_of is None else entity_of)
         self._decimate = int(decimate)
-        self._interval = float(interval_s)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         blueprint = default_blueprint()
         if path is not None:
@@ -104,13 +103,9 @@ class RerunStreamer:
                         columns=rr.Scalars.columns(scalars=[1.0]), recording=self.rec)
         self._published = 0
         self._sent = 0
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        #: exception raised in the logger thread, if any
-        self.exception: BaseException | None = None
         self._closed = False
-        self._thread = threading.Thread(target=self._run, name="rerun-streamer", daemon=True)
-        self._thread.start()
+        self._loop = BackgroundLoop("rerun-streamer", self._send_published, interval_s,
+                                    final=self._send_published)
 
     def publish(self, rows: int) -> None:
         """Rows ``[0, rows)`` are final and may be sent (cheap: one integer store)."""
@@ -138,14 +133,13 @@ class RerunStreamer:
                                       recording=self.rec)
         self._sent = upto
 
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self._wake.wait(self._interval)
-                self._send(self._published)
-            self._send(self._published)
-        except BaseException as err:  # kept and re-raised by close(): never swallowed
-            self.exception = err
+    def _send_published(self) -> None:
+        self._send(self._published)
+
+    @property
+    def exception(self) -> BaseException | None:
+        """The exception raised in the logger thread, if any (re-raised by :meth:`close`)."""
+        return self._loop.exception
 
     def close(self, *, complete: bool = True, reason: str = "") -> None:
         """Send what is left, mark the run (``run/status``, and ``run/reason`` when it ended
@@ -153,9 +147,11 @@ class RerunStreamer:
         if self._closed:
             return
         self._closed = True
-        self._stop.set()
-        self._wake.set()
-        self._thread.join()
+        error = None
+        try:
+            self._loop.close()  # sends what is left, in the thread
+        except BaseException as err:
+            error = err
         try:
             self._rr.log("run/status", self._rr.TextLog(
                 "complete" if complete else "incomplete: run ended early"), recording=self.rec,
@@ -166,8 +162,8 @@ class RerunStreamer:
             self.rec.flush(timeout_sec=30.0)
         finally:
             self.rec.disconnect()
-        if self.exception is not None:
-            raise self.exception
+        if error is not None:
+            raise error
 
     def __enter__(self) -> RerunStreamer:
         return self

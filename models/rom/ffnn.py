@@ -37,6 +37,7 @@ import torch
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import validate_data
 
+from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
 from models.rom.floor import active_mask, apply_floor
 from models._typing import FloatArray, IntArray
 from models.rom.metrics import nrmse_pct
@@ -310,15 +311,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 problems.append(f"{name}: expected a finite float > 0, got {v!r}")
-        if self.bounds is not None:
-            b = np.asarray(self.bounds, dtype=np.float64)
-            if b.shape != (n_features, 2):
-                problems.append(
-                    f"bounds: expected shape ({n_features}, 2) for X with {n_features} features,"
-                    f" got {b.shape}"
-                )
-            elif not (np.all(np.isfinite(b)) and np.all(b[:, 1] > b[:, 0])):
-                problems.append(f"bounds: expected finite rows with lo < hi, got {b.tolist()}")
+        problems += bounds_problems(self.bounds, n_features)
         if problems:
             raise ValueError("BayesianFFNN: invalid parameters: " + "; ".join(problems))
         return candidates
@@ -355,14 +348,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                 f"BayesianFFNN: n_samples = {n} leaves {idx_tr.size} training sample(s) after the "
                 f"validation/test split; at least 2 are needed"
             )
-        if self.bounds is None:
-            lo, hi = X.min(axis=0), X.max(axis=0)
-            flat = hi <= lo
-            self.bounds_ = np.column_stack(
-                [np.where(flat, lo - 0.5, lo), np.where(flat, hi + 0.5, hi)]
-            )
-        else:
-            self.bounds_ = np.array(self.bounds, dtype=np.float64).reshape(m, 2)
+        self.bounds_ = resolve_bounds(self.bounds, X)
         # the dead zone is left to the floor: train on the active samples only
         idx_tr = idx_tr[active_mask(y[idx_tr], self.output_floor, "BayesianFFNN")]
         y_tr = y[idx_tr]
@@ -473,8 +459,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         return nets
 
     def _scale_x(self, X: FloatArray) -> FloatArray:
-        lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
-        return (2.0 * X - (lo + hi)) / (hi - lo)
+        return to_unit_box(X, self.bounds_)
 
     def _scale_y(self, y: FloatArray) -> FloatArray:
         lo, hi = self.y_range_

@@ -11,6 +11,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import NotFittedError as _SkNotFittedError
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
 from models.rom.floor import active_mask, apply_floor
 from models._typing import FloatArray, IntArray
 from models.errors import NotFittedError
@@ -249,26 +250,11 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
                 isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0
             ):
                 problems.append(f"{name}: expected None or an int >= 0, got {value!r}")
-        if self.bounds is not None:
-            b = np.asarray(self.bounds, dtype=np.float64)
-            if b.shape != (n_features, 2):
-                problems.append(
-                    f"bounds: expected shape ({n_features}, 2) for X with {n_features} features,"
-                    f" got {b.shape}"
-                )
-            elif not (np.all(np.isfinite(b)) and np.all(b[:, 1] > b[:, 0])):
-                problems.append(f"bounds: expected finite rows with lo < hi, got {b.tolist()}")
+        problems += bounds_problems(self.bounds, n_features)
         return problems
 
-    @staticmethod
-    def _infer_bounds(X: FloatArray) -> FloatArray:
-        lo, hi = X.min(axis=0), X.max(axis=0)
-        flat = hi <= lo
-        return np.column_stack([np.where(flat, lo - 0.5, lo), np.where(flat, hi + 0.5, hi)])
-
     def _standardise(self, X: FloatArray) -> FloatArray:
-        lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
-        return (2.0 * X - (lo + hi)) / (hi - lo)
+        return to_unit_box(X, self.bounds_)
 
     # -- sklearn API ----------------------------------------------------------------------------
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> PolynomialChaos:
@@ -294,11 +280,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         problems = self._check_params(m)
         if problems:
             raise ValueError("PolynomialChaos: invalid parameters: " + "; ".join(problems))
-        self.bounds_ = (
-            self._infer_bounds(X)
-            if self.bounds is None
-            else np.array(self.bounds, dtype=np.float64).reshape(m, 2)
-        )
+        self.bounds_ = resolve_bounds(self.bounds, X)
         active = active_mask(y, self.output_floor, "PolynomialChaos")
         X, y = X[active], y[active]
         n = X.shape[0]
