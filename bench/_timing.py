@@ -196,6 +196,6 @@ def write_result(path: Path, meta: dict[str, Any], results: dict[str, Any]) -> P
 
 def scenario_slots(config: str) -> tuple[tuple[str, Any], tuple[str, Any]]:
     """(front, rear) brake slots of a configuration (ROMs from ``results/roms``, built once)."""
-    from hil.roms import brake_slots
+    from hil.offline.roms import brake_slots
 
     return brake_slots(config, ROMS_DIR, progress=False)

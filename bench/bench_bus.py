@@ -1,6 +1,6 @@
 """CAN round trip and jitter at 1 kHz on the default transport and the virtual bus; codec costs.
 
-Ping-pong: the pinger ticks on :class:`hil.clock.RealtimeClock` (1 ms period, the host's
+Ping-pong: the pinger ticks on :class:`hil.link.clock.RealtimeClock` (1 ms period, the host's
 settings: realtime pacing, SCHED_FIFO requested, GIL switch interval 0.1 ms), sends one 8-byte
 frame per tick and waits for its echo; round trip = ``perf_counter_ns`` from before ``send`` to
 the matching echo's return from ``recv``. N = 5000 pings after 200 warm-up pings; an echo not
@@ -8,11 +8,11 @@ back within ``TIMEOUT_S`` counts as lost. Jitter = spread of the round trip arou
 (p99 - p50, p99.9 - p50, max - p50) and the clock's lateness at each tick.
 
 * ``loopback``: the default transport here (``auto`` without vcan0): the python-can-remote
-  server child (:class:`hil.transport.LoopbackTransport`), the echo in a separate process
+  server child (:class:`hil.link.transport.LoopbackTransport`), the echo in a separate process
   (this script with ``--echo SPEC``): pinger -> server -> echo -> server -> pinger, 3 processes.
 * ``virtual``: python-can ``virtual`` bus, echo in a second thread of the same process.
 
-Codec: per-frame cost of the contract's generated codec (:mod:`hil.contract`, E2E CRC + alive
+Codec: per-frame cost of the contract's generated codec (:mod:`hil.link.contract`, E2E CRC + alive
 included) vs cantools ``Message.encode`` / ``decode`` on the same DBC (cantools is given crc/alive
 values, it computes no CRC), batch-averaged (``per_batch`` calls per timed batch from Python).
 
@@ -42,7 +42,7 @@ PERIOD_NS = 1_000_000
 N_PINGS = {"full": 5000, "quick": 1000}
 WARMUP = 200
 TIMEOUT_S = 0.05
-GIL_SWITCH_INTERVAL_S = 1e-4  # as hil.host sets it for its loop
+GIL_SWITCH_INTERVAL_S = 1e-4  # as hil.host.loop sets it for its loop
 CODEC = {"per_batch": 1000, "batches": (200, 50)}
 
 
@@ -64,7 +64,7 @@ def _echo_loop(bus: can.BusABC, stop: threading.Event | None = None) -> int:
 
 def echo_main(spec: str) -> int:
     """``--echo SPEC``: the echo process of the loopback ping-pong."""
-    from hil.bus import open_bus
+    from hil.link.bus import open_bus
 
     bus = open_bus(spec)
     try:
@@ -79,7 +79,7 @@ def echo_main(spec: str) -> int:
 # --------------------------------------------------------------------------- ping side
 def ping_pong(bus: can.BusABC, n: int) -> dict[str, Any]:
     """N paced pings on ``bus`` (an echo must be listening); distributions in us."""
-    from hil.clock import RealtimeClock
+    from hil.link.clock import RealtimeClock
 
     total = WARMUP + n
     rtt = np.full(total, np.nan)
@@ -134,8 +134,8 @@ def ping_pong(bus: can.BusABC, n: int) -> dict[str, Any]:
 
 
 def bench_loopback(n: int) -> dict[str, Any]:
-    from hil.bus import open_bus
-    from hil.transport import LoopbackTransport
+    from hil.link.bus import open_bus
+    from hil.link.transport import LoopbackTransport
 
     with LoopbackTransport() as transport:
         child = subprocess.Popen(  # noqa: S603
@@ -162,7 +162,7 @@ def bench_loopback(n: int) -> dict[str, Any]:
 
 
 def bench_virtual(n: int) -> dict[str, Any]:
-    from hil.bus import open_bus
+    from hil.link.bus import open_bus
 
     channel = f"virtual:bench-bus-{time.monotonic_ns()}"
     stop = threading.Event()
@@ -189,7 +189,7 @@ def bench_virtual(n: int) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- codec
 def bench_codec(quick: bool) -> dict[str, Any]:
-    from hil.contract import load_contract
+    from hil.link.contract import load_contract
 
     contract = load_contract()
     db = contract.db

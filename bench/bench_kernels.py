@@ -256,7 +256,7 @@ def bench_host(quick: bool) -> dict[str, Any]:
 def main() -> int:
     args = T.parser(__doc__.splitlines()[0]).parse_args()
     meta = T.run_meta()
-    from hil.roms import ensure_rom
+    from hil.offline.roms import ensure_rom
 
     roms = {}
     for method in ("pce", "ffnn"):

@@ -52,7 +52,7 @@ def host_command() -> list[str]:
     if exe.exists():
         return [str(exe)]
     found = shutil.which("hil-host")
-    return [found] if found else [sys.executable, "-m", "hil.host_cli"]
+    return [found] if found else [sys.executable, "-m", "hil.commands.host"]
 
 
 def run_one(config: str, duration: float, extra: list[str] | None = None) -> dict[str, Any]:

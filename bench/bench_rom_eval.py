@@ -1,6 +1,6 @@
 """Single-sample cost of the brake ROM evaluators: numba evaluate_packed vs chaospy and torch eager.
 
-On the real fitted artifacts (``hil.roms.ensure_rom``, front and rear; a missing or stale
+On the real fitted artifacts (``hil.offline.roms.ensure_rom``, front and rear; a missing or stale
 artifact is built once, ~2 min), for each ROM:
 
 * ``numba_loop``: :func:`models.rom.evaluator.evaluate_packed` inside a compiled loop (what the
@@ -138,7 +138,7 @@ def bench_rom(brake: str, method: str, artifact: Any, quick: bool, seed: int) ->
 def main() -> int:
     args = T.parser(__doc__.splitlines()[0]).parse_args()
     meta = T.run_meta()
-    from hil.roms import ensure_rom
+    from hil.offline.roms import ensure_rom
 
     results: dict[str, Any] = {"quick": args.quick, "roms": {}}
     for i, brake in enumerate(("front", "rear")):

@@ -1,6 +1,6 @@
 """Offline 45 s nominal run per brake configuration: compute_s, speedup vs FOM, realtime factor.
 
-``hil.simulate.simulate(nominal, brakes, duration=45, slots=...)`` for fom, pce, ffnn and mixed,
+``hil.offline.simulate.simulate(nominal, brakes, duration=45, slots=...)`` for fom, pce, ffnn and mixed,
 all in ONE bench run: each configuration is repeated ``REPEATS`` times, interleaved round by
 round (fom, pce, ffnn, mixed, then rotated), and the median ``compute_s`` is reported (the loop
 time of ``HybridModel.run``; model construction and numba warm-up are outside it). The ROM slots
@@ -28,7 +28,7 @@ TARGET_SPEEDUP = 10.0
 def main() -> int:
     args = T.parser(__doc__.splitlines()[0]).parse_args()
     meta = T.run_meta()
-    from hil.simulate import simulate
+    from hil.offline.simulate import simulate
     from models.parameters import PrototypeParameters
 
     duration = DURATION_S["quick" if args.quick else "full"]

@@ -144,7 +144,7 @@ def table_runs(d: dict[str, Any]) -> str:
     t = _table(["brakes", "compute_s median [s]", "min - max [s]", "realtime factor",
                 "speedup vs fom", "speedup, worst round", f">= {r['target_speedup']:g}x",
                 "complete", "load 1 min"], rows)
-    return (f"`hil.simulate.simulate` of the {r['duration_s']:g} s nominal run, "
+    return (f"`hil.offline.simulate.simulate` of the {r['duration_s']:g} s nominal run, "
             f"{r['repeats']} repeats per configuration interleaved round by round, median "
             f"reported (realtime factor = compute_s / simulated time):\n\n{t}\n\n"
             f"{_meta_line(d['meta'])}")
@@ -177,7 +177,7 @@ def table_bus(d: dict[str, Any]) -> str:
     t2 = _table(["frame operation", "contract codec median [us]", "p99", "cantools median [us]",
                  "p99", "cantools / contract", "load 1 min"], rows)
     e = r["loopback"]
-    return (f"Ping-pong at 1 kHz on `hil.clock.RealtimeClock`, {e['pings']} pings (after "
+    return (f"Ping-pong at 1 kHz on `hil.link.clock.RealtimeClock`, {e['pings']} pings (after "
             f"{r['warmup']} warm-up), echo timeout {r['timeout_s'] * 1e3:g} ms; loopback = "
             f"python-can-remote server child + echo process, virtual = echo thread:\n\n{t1}\n\n"
             f"Codec per frame, batch-averaged ({r['codec']['notes']}):\n\n{t2}\n\n"

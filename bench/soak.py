@@ -38,10 +38,10 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hil.host import Host, HostConfig  # noqa: E402
-from hil.roms import brake_slots  # noqa: E402
-from hil.threads import BackgroundLoop  # noqa: E402
-from hil.transport import LoopbackTransport  # noqa: E402
+from hil.host.loop import Host, HostConfig  # noqa: E402
+from hil.offline.roms import brake_slots  # noqa: E402
+from hil.link.threads import BackgroundLoop  # noqa: E402
+from hil.link.transport import LoopbackTransport  # noqa: E402
 
 SAMPLE_S = 10.0
 INJECT = "drop=0.01,corrupt=0.001"

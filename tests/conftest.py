@@ -50,7 +50,7 @@ def linear_rom_slots():
     """Cheap stand-in ROM brakes: degree-1 PCEs of a linear torque map (no FOM evaluations).
 
     For tests of the plumbing (buses, clocks, recorders) that need ROM-cost brakes; the real
-    ROMs are built and checked in tests/models/rom and tests/hil/test_roms.py.
+    ROMs are built and checked in tests/models/rom and tests/hil/offline/test_roms.py.
     """
     from models.brake import FRONT_DESIGN_BOUNDS, REAR_DESIGN_BOUNDS
     from models.rom.pce import PolynomialChaos

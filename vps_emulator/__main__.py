@@ -13,13 +13,13 @@ from collections.abc import Sequence
 from contextlib import nullcontext
 from typing import TYPE_CHECKING, Any
 
-from hil.bus import open_bus
-from hil.clock import RealtimeClock, realtime_io
-from hil.contract import State
+from hil.link.bus import open_bus
+from hil.link.clock import RealtimeClock, realtime_io
+from hil.link.contract import State
 from vps_emulator.node import EcvtNode
 
 if TYPE_CHECKING:
-    from hil.faults import FaultInjector
+    from hil.link.faults import FaultInjector
 
 logger = logging.getLogger("vps_emulator")
 #: free mode: the bench's tick 0 comes this fraction of a period after the first command lands
@@ -168,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     problems = _validate(args)
     injector = None
     if args.inject:
-        from hil.faults import FaultInjector
+        from hil.link.faults import FaultInjector
 
         try:
             injector = FaultInjector.from_spec(args.inject, seed=args.seed)
@@ -181,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
-        # the bus client's reader threads inherit RT priority (hil.clock.realtime_io)
+        # the bus client's reader threads inherit RT priority (hil.link.clock.realtime_io)
         with realtime_io() if args.pacing == "realtime" else nullcontext():
             bus = open_bus(args.bus)
     except Exception as err:  # python-can's own errors name the interface; keep them

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from hil.contract import Check, Reason, Request, State, load_contract
+from hil.link.contract import Check, Reason, Request, State, load_contract
 from models.ecvt import Ecvt, EcvtParameters
 from vps_emulator.watchdog import Watchdog
 

@@ -19,8 +19,8 @@ import can
 import numpy as np
 import pytest
 
-from hil.contract import FrameCodec, load_contract
-from hil.transport import LoopbackTransport
+from hil.link.contract import FrameCodec, load_contract
+from hil.link.transport import LoopbackTransport
 
 PROJECT_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -132,7 +132,7 @@ def contract():
 def loopback() -> Iterator[LoopbackTransport]:
     """A loopback transport (python-can-remote server child on 127.0.0.1) for one test.
 
-    The transport asks SCHED_FIFO for its relay threads itself (``hil.clock.request_realtime_io``):
+    The transport asks SCHED_FIFO for its relay threads itself (``hil.link.clock.request_realtime_io``):
     at SCHED_OTHER the relay is starved by the two SCHED_FIFO loops on 2 cores (measured here:
     spurious 3-period losses within seconds at 1 kHz; none in 3 x 3 s with the relay at FIFO).
     """
@@ -240,7 +240,7 @@ def rrd_texts(path) -> dict[str, list[str]]:
 
 def assert_outputs_incomplete(result, out, rrd, blf) -> None:
     """Every output of an early-ended run is flushed, readable and marked incomplete."""
-    from hil.recording.hdf5 import read_recording
+    from hil.host.recording.hdf5 import read_recording
 
     data, attrs = read_recording(out)
     assert attrs["complete"] is False
@@ -258,7 +258,7 @@ class BusObserver:
     """Records every frame on a bus from a named thread: ``(perf_counter, id, check, values)``."""
 
     def __init__(self, spec: str) -> None:
-        from hil.bus import open_bus
+        from hil.link.bus import open_bus
 
         self.contract = load_contract()
         self.bus = open_bus(spec)

@@ -21,7 +21,7 @@ import sys
 
 import pytest
 
-from hil.host import Host, HostConfig
+from hil.host.loop import Host, HostConfig
 from tests.faults.conftest import PROJECT_ROOT, after_exchange, assert_outputs_incomplete
 
 RATE_HZ = 200.0
@@ -83,7 +83,7 @@ def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
     """`hil-host --spawn-vps --inject-vps crash@1s`: exit 1, one-line reason, outputs marked."""
     out, rrd, blf = tmp_path / "run.h5", tmp_path / "run.rrd", tmp_path / "frames.blf"
     proc = subprocess.run(
-        [sys.executable, "-m", "hil.host_cli", "--bus", "auto", "--spawn-vps", "--brakes", "fom",
+        [sys.executable, "-m", "hil.commands.host", "--bus", "auto", "--spawn-vps", "--brakes", "fom",
          "--rate", str(RATE_HZ), "--duration", "4", "--inject-vps", "crash@1s", "--out", str(out),
          "--rerun", str(rrd), "--log-frames", str(blf), "--json", "--quiet"],
         capture_output=True, text=True, timeout=80, check=False, cwd=PROJECT_ROOT)

@@ -9,7 +9,8 @@ import socket
 import numpy as np
 import pytest
 
-from hil import cli, host_cli
+from hil import cli
+from hil.commands import host as host_cli
 from vps_emulator import __main__ as vps_main
 
 

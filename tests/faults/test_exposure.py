@@ -30,7 +30,7 @@ def _listening(root: psutil.Process) -> list[tuple[int, str, int]]:
 @pytest.mark.timeout(90)
 def test_default_run_listens_on_loopback_only() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil.host_cli", "--spawn-vps", "--brakes", "fom", "--rate", "200",
+        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--brakes", "fom", "--rate", "200",
          "--duration", "3", "--max-feedback-loss", "50", "--watchdog-periods", "50", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
         cwd=PROJECT_ROOT)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.host import Host, HostConfig
-from hil.recording.hdf5 import read_recording
+from hil.host.loop import Host, HostConfig
+from hil.host.recording.hdf5 import read_recording
 from tests.faults.conftest import DropFrames
 from tests.hil.conftest import bench_in_thread
 

@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from hil.contract import Reason, State, load_contract
+from hil.link.contract import Reason, State, load_contract
 from tests.faults.conftest import PROJECT_ROOT, BusObserver, wait_for
 
 RATE_HZ = 200.0
@@ -22,7 +22,7 @@ RATE_HZ = 200.0
 
 def _host(spec: str, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.host_cli", "--bus", spec, "--brakes", "fom", "--rate",
+        [sys.executable, "-m", "hil.commands.host", "--bus", spec, "--brakes", "fom", "--rate",
          str(RATE_HZ), "--duration", "5", "--quiet", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
         cwd=PROJECT_ROOT)

@@ -9,8 +9,8 @@ import time
 import can
 import pytest
 
-from hil.contract import Check
-from hil.faults import FaultInjector
+from hil.link.contract import Check
+from hil.link.faults import FaultInjector
 
 
 def _frames(contract, n: int) -> list[can.Message]:
@@ -99,7 +99,7 @@ def test_incoming_drop_and_corrupt(contract) -> None:
 
 @pytest.mark.timeout(60)
 def test_crash_is_a_sigkill() -> None:
-    code = ("import can; from hil.faults import FaultInjector; "
+    code = ("import can; from hil.link.faults import FaultInjector; "
             "i = FaultInjector.from_spec('crash@1s'); m = can.Message(data=b'1'); "
             "i.outgoing(m, 0.5); print('alive', flush=True); i.outgoing(m, 1.0); print('no')")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

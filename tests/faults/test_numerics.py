@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.host import Host, HostConfig
-from hil.recording.hdf5 import read_recording
-from hil.simulate import simulate
+from hil.host.loop import Host, HostConfig
+from hil.host.recording.hdf5 import read_recording
+from hil.offline.simulate import simulate
 from models.brake import FRONT_DESIGN_BOUNDS, REAR_DESIGN_BOUNDS
 from models.errors import NumericalFault
 from models.hybrid import HybridModel

@@ -13,9 +13,9 @@ import can
 import numpy as np
 import pytest
 
-from hil.bus import open_bus
-from hil.contract import Request
-from hil.host import Host, HostConfig
+from hil.link.bus import open_bus
+from hil.link.contract import Request
+from hil.host.loop import Host, HostConfig
 from tests.faults.conftest import Tamper, after_exchange
 from tests.hil.conftest import bench_in_thread
 

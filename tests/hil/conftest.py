@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from hil.bus import open_bus
+from hil.link.bus import open_bus
 from vps_emulator.__main__ import _Stop, run
 from vps_emulator.node import EcvtNode
 

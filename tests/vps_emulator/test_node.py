@@ -5,8 +5,8 @@ from __future__ import annotations
 import can
 import pytest
 
-from hil.bus import open_bus
-from hil.contract import Request, State, load_contract
+from hil.link.bus import open_bus
+from hil.link.contract import Request, State, load_contract
 from vps_emulator.node import EcvtNode
 
 

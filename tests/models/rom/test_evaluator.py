@@ -19,7 +19,7 @@ from models.rom.evaluator import (
 )
 from models.rom.ffnn import BayesianFFNN
 from models.rom.pce import PolynomialChaos
-from tests.models.rom._smooth import BOUNDS, smooth, smooth_data
+from tests.models.rom._smooth import BOUNDS, smooth_data
 
 torch.set_num_threads(1)
 

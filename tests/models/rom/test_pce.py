@@ -11,7 +11,7 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from models.errors import NotFittedError
 from models.rom.pce import PolynomialChaos, legendre_orthonormal, multi_indices
-from tests.models.rom._smooth import BOUNDS, smooth, smooth_data
+from tests.models.rom._smooth import BOUNDS, smooth_data
 
 @pytest.fixture(scope="module")
 def data() -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,1 @@
+"""Command-line front ends: argument parsing, printing and exit codes; the domain code lives below."""

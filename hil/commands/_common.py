@@ -1,0 +1,84 @@
+"""What every command shares: option parsers that name the option and the allowed range, the run
+options of `hil simulate` and `hil-host`, the JSON emitter and the output-path probe."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hil.link.errors import ConfigError
+from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
+from models.scenario import SCENARIO_DURATION_S
+
+__all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_run_arguments", "check_writable", "emit",
+           "int_at_least", "positive_float"]
+
+
+def positive_float(name: str, low: float = 0.0,
+                   high: float = float("inf")) -> Callable[[str], float]:
+    """An argparse type accepting ``low < value <= high``; the message names the option."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not (low < value <= high):
+            raise argparse.ArgumentTypeError(
+                f"{name}: expected a value in ({low:g}, {high:g}], got {text}")
+        return value
+    return parse
+
+
+def int_at_least(name: str, low: int) -> Callable[[str], int]:
+    """An argparse type accepting integers ``>= low``; the message names the option."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{name}: expected an integer >= {low}, got {value}")
+        return value
+    return parse
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments shared by `hil simulate` and `hil-host`: what to run."""
+    parser.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
+                        help="brake substructures: full-order, PCE, FFNN, or mixed "
+                             "(FFNN front + PCE rear)")
+    parser.add_argument("--prototype", default="nominal",
+                        help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
+    parser.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")
+    parser.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
+                        default=SCENARIO_DURATION_S,
+                        help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
+    parser.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
+                        help="directory of ROM artifacts (missing ones are built and cached)")
+    parser.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def emit(obj: dict[str, Any]) -> None:
+    """Print one JSON document on stdout (the `--json` summaries)."""
+    sys.stdout.write(json.dumps(obj, indent=None, sort_keys=False) + "\n")
+    sys.stdout.flush()
+
+
+def check_writable(path: Path | None, field_name: str) -> None:
+    """Fail before anything starts when an output cannot be created at `path`."""
+    if path is None:
+        return
+    parent = Path(path).resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = parent / f".write-probe-{id(path)}"
+        probe.touch()
+        probe.unlink()
+    except OSError as err:
+        raise ConfigError(f"output path {path} is not writable ({err.strerror})",
+                          field=field_name) from err

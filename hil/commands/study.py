@@ -1,0 +1,94 @@
+"""`hil study`: the parametric study (prototypes x hybrid models), resumable, with its report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, positive_float
+from hil.link.errors import ConfigError
+from models.scenario import SCENARIO_DURATION_S
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    study = sub.add_parser("study", help="parametric study: prototypes x hybrid models")
+    study.add_argument("--prototypes", type=int_at_least("--prototypes", 1), default=30)
+    study.add_argument("--seed", type=int, default=0)
+    study.add_argument("--configs", default="fom,pce,ffnn,mixed")
+    study.add_argument("--out", type=Path, default=Path("results") / "study")
+    study.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None)
+    study.add_argument("--executor", choices=("local", "dask"), default="local")
+    study.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
+    study.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
+                       default=SCENARIO_DURATION_S)
+    study.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
+    study.add_argument("--via-bus", action="store_true",
+                       help="also cross-check a subset over the bus (hil-host --sync lockstep)")
+    study.add_argument("--json", action="store_true")
+    study.add_argument("--quiet", action="store_true")
+
+
+def _validate(args: argparse.Namespace) -> tuple[str, ...]:
+    """Every problem of the options at once (one ConfigError naming the first option)."""
+    from hil.offline.study import parse_configs
+
+    problems: list[tuple[str, str]] = []
+    configs: tuple[str, ...] = ()
+    try:
+        configs = parse_configs(args.configs)
+    except ConfigError as err:
+        problems.append(("--configs", str(err).removeprefix("--configs: ")))
+    if args.scheduler is not None and args.executor != "dask":
+        problems.append(("--scheduler", f"only used with --executor dask, got --executor "
+                                        f"{args.executor}"))
+    if args.scheduler is not None and "://" not in args.scheduler:
+        problems.append(("--scheduler", f"expected an address like tcp://HOST:PORT, got "
+                                        f"{args.scheduler!r}"))
+    try:
+        (Path(args.out) / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        problems.append(("--out", f"cannot create {args.out}/runs ({err.strerror})"))
+    if problems:
+        raise ConfigError(problems[0][1] + "".join(f"; {f}: {m}" for f, m in problems[1:]),
+                          field=problems[0][0])
+    return configs
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.offline.report import write_report
+    from hil.offline.study import StudyConfig, cross_check_via_bus, run_study
+
+    configs = _validate(args)
+    out = Path(args.out)
+    show = not args.quiet and sys.stderr.isatty()
+    cfg = StudyConfig(prototypes=args.prototypes, seed=args.seed, configs=configs, out=out,
+                      jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
+                      duration=args.duration, roms_dir=args.roms, progress=show)
+    result = run_study(cfg)
+    if args.via_bus:
+        result.via_bus = cross_check_via_bus(cfg, result)
+    paths = write_report(result, out)
+    if args.json:
+        emit({**result.summary(), "report": {k: str(v) for k, v in paths.items()}})
+    else:
+        _print_summary(result, paths)
+    if not result.complete:
+        sys.stderr.write(f"hil: study incomplete: {len(result.failed)} run(s) failed, see "
+                         f"{paths['markdown']}\n")
+        return 1
+    return 0
+
+
+def _print_summary(result, paths: dict[str, Path]) -> None:  # noqa: ANN001 (StudyResult, lazy)
+    s = result.summary()
+    print(f"study: {s['prototypes']} prototypes x {len(s['configs'])} configs, "
+          f"{s['runs']['run']} run, {s['runs']['reused']} reused, complete={s['complete']}")
+    for c, row in result.timing.items():
+        m = row["compute_s_median"]
+        print(f"{c:>6}: compute median {m if m is None else f'{m:.2f} s'}, "
+              f"speedup vs FOM {row['speedup_vs_fom']}")
+    for c, sig in result.nrmse_pct.items():
+        print(f"{c:>6}: NRMSE mean [%] " + ", ".join(
+            f"{k} {v['mean']:.3g}" if v["mean"] is not None else f"{k} -" for k, v in sig.items()))
+    print(f"report: {paths['markdown']}")

@@ -1,0 +1,1 @@
+"""The host runtime: the exchange loop, delay statistics, recording and the hil-host CLI."""

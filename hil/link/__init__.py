@@ -1,0 +1,1 @@
+"""The link both nodes share: the CAN contract, buses and transports, clock, faults, threads, errors."""

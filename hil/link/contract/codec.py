@@ -1,0 +1,681 @@
+"""The CAN contract: the packaged DBC, loaded once, and fast codecs compiled from it at load."""
+
+from __future__ import annotations
+
+import functools
+import importlib.resources
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+from typing import Any
+
+import cantools
+
+from hil.link.errors import ContractError
+
+__all__ = [
+    "CRC8_POLY",
+    "Check",
+    "Contract",
+    "E2EReceiver",
+    "E2ESender",
+    "FrameCodec",
+    "Reason",
+    "Request",
+    "SignalLayout",
+    "State",
+    "crc8_sae_j1850",
+    "load_contract",
+]
+
+#: CRC8 SAE-J1850 polynomial (x^8 + x^4 + x^3 + x^2 + 1), init 0xFF, final xor 0xFF, not reflected
+CRC8_POLY = 0x1D
+_CRC8_INIT = 0xFF
+_CRC8_XOROUT = 0xFF
+#: every frame: CRC in byte 0, alive counter in the low nibble of byte 1
+CRC_SIGNAL = "crc"
+ALIVE_SIGNAL = "alive"
+ALIVE_MODULUS = 16
+#: the VAL_ name that marks a physical signal's reserved "not available / NaN" raw value
+SNA_NAME = "SNA"
+#: classic CAN only: every frame is exactly this long
+FRAME_LENGTH = 8
+_DBC_RESOURCE = "motorcycle.dbc"
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ CRC8_POLY) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8_TABLE = _crc8_table()
+
+
+def crc8_sae_j1850(data: bytes | bytearray | Iterable[int], start: int = _CRC8_INIT) -> int:
+    """CRC8 SAE-J1850 (AUTOSAR ``Crc_CalculateCRC8``): poly 0x1D, init 0xFF, xorout 0xFF.
+
+    Parameters
+    ----------
+    data : bytes
+        Bytes to protect.
+    start : int
+        Internal register start value (0xFF for a fresh CRC).
+
+    Returns
+    -------
+    int
+        The CRC, 0..255.
+
+    Examples
+    --------
+    >>> hex(crc8_sae_j1850(b"123456789"))
+    '0x4b'
+    """
+    crc = start
+    for byte in data:
+        crc = _CRC8_TABLE[crc ^ byte]
+    return crc ^ _CRC8_XOROUT
+
+
+class Check(IntEnum):
+    """Result of checking a received frame, ordered by severity.
+
+    ``check <= Check.SKIPPED_COUNTER`` means the frame is accepted: a skipped counter (frames lost
+    in between, AUTOSAR E2E "OK, some lost") is reported but accepted by the default policy.
+    """
+
+    OK = 0
+    SKIPPED_COUNTER = 1
+    OUT_OF_RANGE = 2
+    NAN_CODED = 3
+    STALE_COUNTER = 4
+    BAD_CRC = 5
+    BAD_LENGTH = 6
+    UNKNOWN_ID = 7
+
+
+class State(IntEnum):
+    """Node state carried in the status frames (DBC ``state``)."""
+
+    INIT = 0
+    READY = 1
+    RUNNING = 2
+    SAFE_STOP = 3
+    FAULT = 4
+
+
+class Reason(IntEnum):
+    """Reason code carried in the status frames (DBC ``reason``)."""
+
+    NONE = 0
+    POWER_ON = 1
+    HOST_REQUEST = 2
+    WATCHDOG = 3
+    E2E_ERROR = 4
+    OUT_OF_RANGE = 5
+    NAN_CODED = 6
+    DEADLINE_OVERRUN = 7
+    CONFIG_INVALID = 8
+    CONTRACT_MISMATCH = 9
+    INTERNAL_ERROR = 10
+    PEER_FAULT = 11
+
+
+class Request(IntEnum):
+    """Request carried in the control frame (DBC ``request``)."""
+
+    NONE = 0
+    CONFIGURE = 1
+    START = 2
+    STOP = 3
+    RESET = 4
+
+
+# plain module constants: enum attribute access is slow in the hot path
+_OK = Check.OK
+_SKIPPED = Check.SKIPPED_COUNTER
+_STALE = Check.STALE_COUNTER
+_BAD_CRC = Check.BAD_CRC
+_UNKNOWN_ID = Check.UNKNOWN_ID
+
+#: DBC signal name -> the IntEnum that must mirror its VAL_ table (checked at load)
+_ENUMS: dict[str, type[IntEnum]] = {"state": State, "reason": Reason, "request": Request}
+
+
+@dataclass(frozen=True)
+class SignalLayout:
+    """Bit layout and scaling of one application signal, as derived from the DBC.
+
+    Attributes
+    ----------
+    name : str
+        DBC signal name.
+    start, length : int
+        Intel (little-endian) start bit of the LSB and width [bit].
+    scale, offset : float
+        physical = raw * scale + offset.
+    minimum, maximum : float
+        Nominal range (DBC ``[min|max]``); decoded values outside are ``OUT_OF_RANGE``.
+    sna_raw : int or None
+        Reserved raw value coding NaN / not available (physical signals only).
+    unit : str
+        Unit from the DBC.
+    """
+
+    name: str
+    start: int
+    length: int
+    scale: float
+    offset: float
+    minimum: float
+    maximum: float
+    sna_raw: int | None
+    unit: str
+
+    @property
+    def is_physical(self) -> bool:
+        """True for a NaN-capable physical (scaled) signal; False for a wrapping integer."""
+        return self.sna_raw is not None
+
+    @property
+    def coding_min(self) -> float:
+        """Lowest encodable value (raw 0)."""
+        return 0 * self.scale + self.offset
+
+    @property
+    def coding_max(self) -> float:
+        """Highest encodable value (largest raw below the SNA code)."""
+        top = (self.sna_raw - 1) if self.sna_raw is not None else (1 << self.length) - 1
+        return top * self.scale + self.offset
+
+    @property
+    def resolution(self) -> float:
+        """One raw step in physical units."""
+        return float(self.scale)
+
+
+EncodeFn = Callable[..., bytes]
+DecodeFn = Callable[[bytes | bytearray], tuple[Check, int, tuple[Any, ...] | None]]
+
+
+class FrameCodec:
+    """Fast encoder/decoder of one frame, generated from its DBC layout once at load.
+
+    ``encode(*values, alive=0) -> bytes`` takes the application signals in ``signals`` order,
+    sets the alive counter and the CRC. Physical values saturate at the coding range; NaN encodes
+    as the SNA raw value; integer signals wrap modulo 2**length (``seq = k`` is fine).
+
+    ``decode(data) -> (check, alive, values)`` verifies length and CRC and the values (NaN code,
+    nominal range); it does not know counter history (see :class:`E2EReceiver`). ``values`` is
+    ``None`` for ``BAD_LENGTH`` / ``BAD_CRC`` and a tuple in ``signals`` order otherwise (NaN for
+    an SNA-coded value).
+
+    Attributes
+    ----------
+    name : str
+        DBC message name.
+    frame_id : int
+        11-bit CAN identifier.
+    data_id : int
+        E2E data ID (DBC attribute ``E2EDataID``) folded into the CRC.
+    signals : tuple of str
+        Application signals in encode/decode order (DBC order, without ``crc`` and ``alive``).
+    layouts : dict of str to SignalLayout
+        Layout of every application signal.
+    sender : str
+        Transmitting node (``Host`` or ``Bench``).
+    cycle_time_ms : int or None
+        DBC ``GenMsgCycleTime`` (1 = every exchange period at 1 kHz; informative).
+    source : str
+        Generated Python source of ``encode`` / ``decode`` (for inspection).
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str,
+        frame_id: int,
+        data_id: int,
+        layouts: Sequence[SignalLayout],
+        sender: str,
+        cycle_time_ms: int | None,
+    ) -> None:
+        self.name = name
+        self.frame_id = frame_id
+        self.data_id = data_id
+        self.signals = tuple(lay.name for lay in layouts)
+        self.layouts = {lay.name: lay for lay in layouts}
+        self.sender = sender
+        self.cycle_time_ms = cycle_time_ms
+        # CRC register after the two data-ID bytes (low, high): constant per frame
+        reg = _CRC8_INIT
+        for byte in (data_id & 0xFF, (data_id >> 8) & 0xFF):
+            reg = _CRC8_TABLE[reg ^ byte]
+        self._crc_start = reg
+        self.source = _generate_source(self.name, layouts, reg)
+        namespace: dict[str, Any] = {
+            "_T": _CRC8_TABLE,
+            "_NAN": math.nan,
+            "_OK": Check.OK,
+            "_OOR": Check.OUT_OF_RANGE,
+            "_NANC": Check.NAN_CODED,
+            "_BADCRC": Check.BAD_CRC,
+            "_BADLEN": Check.BAD_LENGTH,
+            "_round": round,
+            "_from_bytes": int.from_bytes,
+        }
+        exec(compile(self.source, f"<codec {name}>", "exec"), namespace)  # noqa: S102
+        #: encode(*values, alive=0) -> 8 bytes (see class docstring)
+        self.encode: EncodeFn = namespace["encode"]
+        #: decode(data) -> (check, alive, values or None)
+        self.decode: DecodeFn = namespace["decode"]
+
+    def __repr__(self) -> str:
+        return f"FrameCodec({self.name!r}, frame_id=0x{self.frame_id:03X}, signals={self.signals})"
+
+    # -- convenience (not for the hot path) -------------------------------------------------
+    def encode_dict(self, values: Mapping[str, Any], *, alive: int = 0) -> bytes:
+        """Encode from a mapping; every signal in ``signals`` is required.
+
+        Raises
+        ------
+        ContractError
+            If a signal is missing or unknown (all problems listed).
+        """
+        missing = [s for s in self.signals if s not in values]
+        unknown = sorted(set(values) - set(self.signals))
+        if missing or unknown:
+            problems = tuple(
+                [f'Frame "{self.name}": missing signal "{s}"' for s in missing]
+                + [f'Frame "{self.name}": unknown signal "{s}"' for s in unknown]
+            )
+            raise ContractError(
+                f'Frame "{self.name}": expected signals {list(self.signals)}, '
+                f"got {sorted(values)}",
+                problems=problems,
+            )
+        return self.encode(*(values[s] for s in self.signals), alive=alive)
+
+    def decode_dict(self, data: bytes | bytearray) -> tuple[Check, int, dict[str, Any] | None]:
+        """Decode into a mapping (same checks as :meth:`decode`)."""
+        check, alive, values = self.decode(data)
+        if values is None:
+            return check, alive, None
+        return check, alive, dict(zip(self.signals, values, strict=True))
+
+    def sender_state(self) -> E2ESender:
+        """A new E2E sender (alive counter starting at 0) for this frame."""
+        return E2ESender(self)
+
+
+def _generate_source(name: str, layouts: Sequence[SignalLayout], crc_start: int) -> str:
+    """Python source for one frame's encode/decode, with every constant inlined."""
+    args = ", ".join(lay.name for lay in layouts)
+    enc = [f"def encode({args}, *, alive=0):", "    w = (alive & 15) << 8"]
+    dec = [
+        "def decode(data):",
+        f"    if len(data) != {FRAME_LENGTH}:",
+        "        return (_BADLEN, -1, None)",
+        "    w = _from_bytes(data, 'little')",
+        f"    c = {crc_start}",
+    ]
+    for byte in range(1, FRAME_LENGTH):
+        dec.append(f"    c = _T[c ^ ((w >> {8 * byte}) & 255)]")
+    dec += [
+        f"    if (c ^ {_CRC8_XOROUT}) != (w & 255):",
+        "        return (_BADCRC, (w >> 8) & 15, None)",
+        "    s = _OK",
+    ]
+    for lay in layouts:
+        mask = (1 << lay.length) - 1
+        v = lay.name
+        if lay.sna_raw is None:
+            enc.append(f"    w |= ({v} & {mask}) << {lay.start}")
+            dec.append(f"    {v} = (w >> {lay.start}) & {mask}")
+            if lay.minimum > 0 or lay.maximum < mask:
+                dec += [
+                    f"    if ({v} < {lay.minimum!r} or {v} > {lay.maximum!r}) and s < _OOR:",
+                    "        s = _OOR",
+                ]
+            continue
+        top = lay.sna_raw - 1
+        enc += [
+            f"    x = ({v} - {lay.offset!r}) / {lay.scale!r}",
+            f"    r = (_round(x) if x < {top} else {top}) if x > 0.0 else "
+            f"(0 if x <= 0.0 else {lay.sna_raw})",
+            f"    w |= r << {lay.start}",
+        ]
+        dec += [
+            f"    r = (w >> {lay.start}) & {mask}",
+            f"    if r == {lay.sna_raw}:",
+            f"        {v} = _NAN",
+            "        s = _NANC",
+            "    else:",
+            f"        {v} = r * {lay.scale!r} + {lay.offset!r}",
+            f"        if ({v} < {lay.minimum!r} or {v} > {lay.maximum!r}) and s < _OOR:",
+            "            s = _OOR",
+        ]
+    enc += ["    c = " + str(crc_start)]
+    for byte in range(1, FRAME_LENGTH):
+        enc.append(f"    c = _T[c ^ ((w >> {8 * byte}) & 255)]")
+    enc.append(f"    return (w | (c ^ {_CRC8_XOROUT})).to_bytes({FRAME_LENGTH}, 'little')")
+    dec.append(f"    return (s, (w >> 8) & 15, ({args},))")
+    return f"# generated from the DBC for frame {name}\n" + "\n".join(enc + [""] + dec) + "\n"
+
+
+class E2ESender:
+    """E2E protect side of one frame: owns the 4-bit alive counter (+1 per frame, mod 16).
+
+    Examples
+    --------
+    >>> tx = load_contract().feedback.sender_state()
+    >>> data = tx.pack(0, 100.0, 12.5)
+    >>> tx.alive
+    1
+    """
+
+    def __init__(self, frame: FrameCodec) -> None:
+        #: the frame codec this sender protects
+        self.frame = frame
+        #: alive counter of the next frame
+        self.alive = 0
+        self._encode = frame.encode
+
+    def pack(self, *values: Any) -> bytes:
+        """Encode one frame with the current alive counter and advance the counter."""
+        data = self._encode(*values, alive=self.alive)
+        self.alive = (self.alive + 1) & 15
+        return data
+
+    def reset(self) -> None:
+        """Restart the alive counter at 0."""
+        self.alive = 0
+
+
+class E2EReceiver:
+    """E2E check side for the frames one node receives: CRC, counter history, values.
+
+    Counter policy (per frame ID; ``delta = (alive - last) mod 16``):
+
+    * first frame, or ``delta == 1``: ``OK``;
+    * ``2 <= delta <= max_delta``: ``SKIPPED_COUNTER`` (``delta - 1`` frames lost in between);
+      accepted when ``accept_skipped`` (default), otherwise rejected; the reference advances;
+    * ``delta == 0``: ``STALE_COUNTER`` (repeated frame), rejected, the reference stays;
+    * ``delta > max_delta``: ``STALE_COUNTER`` (old / out of sequence), rejected, and the
+      reference re-synchronises to this counter so the next in-order frame is ``OK`` again.
+
+    A frame rejected for length or CRC does not touch the counter history. Value checks
+    (``NAN_CODED``, ``OUT_OF_RANGE``) come after the counter check: the E2E layer accepted it,
+    the application must not use it.
+
+    Parameters
+    ----------
+    contract : Contract
+        The loaded contract.
+    frames : iterable of str
+        Names of the frames this node accepts (others give ``UNKNOWN_ID``).
+    max_delta : int
+        AUTOSAR ``MaxDeltaCounter``: largest counter jump still accepted (1..14).
+    accept_skipped : bool
+        Accept frames after a gap (reported as ``SKIPPED_COUNTER``).
+
+    Attributes
+    ----------
+    counts : list of int
+        Number of frames per :class:`Check` value (index = check).
+    lost : int
+        Frames inferred lost from counter gaps.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        frames: Iterable[str],
+        *,
+        max_delta: int = 7,
+        accept_skipped: bool = True,
+    ) -> None:
+        if not 1 <= max_delta <= ALIVE_MODULUS - 2:
+            raise ValueError(f"max_delta: expected 1..{ALIVE_MODULUS - 2}, got {max_delta}")
+        self._decoders: dict[int, FrameCodec] = {}
+        for name in frames:
+            codec = contract[name]
+            self._decoders[codec.frame_id] = codec
+        self.max_delta = max_delta
+        self.accept_skipped = accept_skipped
+        self._last: dict[int, int] = {}
+        self.counts = [0] * len(Check)
+        self.lost = 0
+
+    def reset(self) -> None:
+        """Forget counter history and counts (e.g. after a peer reset)."""
+        self._last.clear()
+        self.counts = [0] * len(Check)
+        self.lost = 0
+
+    def check(
+        self, frame_id: int, data: bytes | bytearray
+    ) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
+        """Check one received frame.
+
+        Returns
+        -------
+        check : Check
+            Verdict; accepted iff ``check <= Check.SKIPPED_COUNTER``.
+        frame : FrameCodec or None
+            The frame's codec (None for ``UNKNOWN_ID``).
+        values : tuple or None
+            Decoded values in ``frame.signals`` order (None for unknown id, length, CRC).
+        """
+        codec = self._decoders.get(frame_id)
+        counts = self.counts
+        if codec is None:
+            counts[_UNKNOWN_ID] += 1
+            return _UNKNOWN_ID, None, None
+        status, alive, values = codec.decode(data)
+        if status >= _BAD_CRC:
+            counts[status] += 1
+            return status, codec, None
+        last_map = self._last
+        last = last_map.get(frame_id)
+        if last is not None:
+            delta = (alive - last) & 15
+            if delta != 1:
+                if delta == 0:
+                    counts[_STALE] += 1
+                    return _STALE, codec, values
+                last_map[frame_id] = alive
+                if delta > self.max_delta:
+                    counts[_STALE] += 1
+                    return _STALE, codec, values
+                self.lost += delta - 1
+                if status == _OK:
+                    status = _SKIPPED if self.accept_skipped else _STALE
+            else:
+                last_map[frame_id] = alive
+        else:
+            last_map[frame_id] = alive
+        counts[status] += 1
+        return status, codec, values
+
+
+class Contract:
+    """The CAN contract: the DBC (cantools) plus one :class:`FrameCodec` per frame.
+
+    Load once (``load_contract()`` caches the packaged one); the codecs never call cantools.
+
+    Attributes
+    ----------
+    db : cantools.database.can.Database
+        The parsed DBC (for cross-checks, tools and logging; not used in the hot path).
+    version : int
+        DBC attribute ``ContractVersion`` (also carried in the control frame).
+    frames : dict of str to FrameCodec
+        Codec per DBC message name.
+    by_id : dict of int to FrameCodec
+        Codec per CAN identifier.
+    control, command, feedback, host_status, bench_status : FrameCodec
+        The five frames by role.
+    path : str
+        Where the DBC was read from.
+    """
+
+    def __init__(self, db: cantools.database.can.Database, *, path: str = "") -> None:
+        self.db = db
+        self.path = path
+        problems = _validate(db)
+        if problems:
+            raise ContractError(
+                f"DBC {path or '<string>'}: {len(problems)} problem(s): " + "; ".join(problems),
+                problems=tuple(problems),
+            )
+        version_attr = db.dbc.attributes.get("ContractVersion") if db.dbc else None
+        self.version = int(version_attr.value) if version_attr is not None else 0
+        self.frames: dict[str, FrameCodec] = {}
+        for msg in db.messages:
+            layouts = [_layout(sig) for sig in msg.signals if sig.name not in _E2E_SIGNALS]
+            self.frames[msg.name] = FrameCodec(
+                name=msg.name,
+                frame_id=msg.frame_id,
+                data_id=int(msg.dbc.attributes["E2EDataID"].value),
+                layouts=layouts,
+                sender=msg.senders[0] if msg.senders else "",
+                cycle_time_ms=msg.cycle_time,
+            )
+        self.by_id = {c.frame_id: c for c in self.frames.values()}
+        self.control = self.frames["HostControl"]
+        self.command = self.frames["HostCommand"]
+        self.feedback = self.frames["BenchFeedback"]
+        self.host_status = self.frames["HostStatus"]
+        self.bench_status = self.frames["BenchStatus"]
+
+    def __getitem__(self, name: str) -> FrameCodec:
+        try:
+            return self.frames[name]
+        except KeyError:
+            raise KeyError(f"unknown frame '{name}'; expected one of {sorted(self.frames)}") from None
+
+    def __repr__(self) -> str:
+        return f"Contract(version={self.version}, frames={sorted(self.frames)})"
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> Contract:
+        """Load a DBC file (strict cantools parse) and compile its codecs."""
+        try:
+            db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
+        except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
+            raise ContractError(f"DBC {path}: cannot load: {err}") from err
+        return cls(db, path=str(path))
+
+    @classmethod
+    def from_string(cls, text: str) -> Contract:
+        """Load DBC text (tests, tools)."""
+        try:
+            db = cantools.database.load_string(text, database_format="dbc", strict=True)
+        except cantools.database.UnsupportedDatabaseFormatError as err:
+            raise ContractError(f"DBC <string>: cannot load: {err}") from err
+        return cls(db)
+
+    @staticmethod
+    def dbc_text() -> str:
+        """Text of the packaged DBC (``hil/link/contract/motorcycle.dbc``)."""
+        return importlib.resources.files("hil.link.contract").joinpath(_DBC_RESOURCE).read_text()
+
+    def host_receiver(self, **kw: Any) -> E2EReceiver:
+        """E2E receiver for the frames the host accepts (feedback, bench status)."""
+        return E2EReceiver(self, ("BenchFeedback", "BenchStatus"), **kw)
+
+    def bench_receiver(self, **kw: Any) -> E2EReceiver:
+        """E2E receiver for the frames the bench accepts (control, command, host status)."""
+        return E2EReceiver(self, ("HostControl", "HostCommand", "HostStatus"), **kw)
+
+
+_E2E_SIGNALS = frozenset({CRC_SIGNAL, ALIVE_SIGNAL})
+#: local names of the generated codec functions; signals may not use them
+_RESERVED_NAMES = ("c", "data", "r", "s", "w", "x")
+
+
+def _layout(sig: Any) -> SignalLayout:
+    choices = sig.choices or {}
+    sna = [raw for raw, label in choices.items() if str(label) == SNA_NAME]
+    return SignalLayout(
+        name=sig.name,
+        start=sig.start,
+        length=sig.length,
+        scale=sig.scale,
+        offset=sig.offset,
+        minimum=sig.minimum if sig.minimum is not None else sig.offset,
+        maximum=sig.maximum if sig.maximum is not None else ((1 << sig.length) - 1) * sig.scale
+        + sig.offset,
+        sna_raw=int(sna[0]) if sna else None,
+        unit=sig.unit or "",
+    )
+
+
+def _validate(db: Any) -> list[str]:
+    """Every rule the fast codec relies on; all problems are collected, then raised once."""
+    problems: list[str] = []
+    data_ids: dict[int, str] = {}
+    for msg in db.messages:
+        where = f'Frame "{msg.name}"'
+        if msg.length != FRAME_LENGTH:
+            problems.append(f"{where}: expected length {FRAME_LENGTH}, got {msg.length}")
+        if msg.is_extended_frame or msg.is_fd:
+            problems.append(f"{where}: expected a classic 11-bit frame")
+        attr = msg.dbc.attributes.get("E2EDataID") if msg.dbc else None
+        if attr is None:
+            problems.append(f"{where}: missing attribute E2EDataID")
+        elif int(attr.value) in data_ids:
+            problems.append(
+                f"{where}: E2EDataID {attr.value} already used by {data_ids[int(attr.value)]}"
+            )
+        else:
+            data_ids[int(attr.value)] = msg.name
+        names = {s.name: s for s in msg.signals}
+        crc, alive = names.get(CRC_SIGNAL), names.get(ALIVE_SIGNAL)
+        if crc is None or (crc.start, crc.length) != (0, 8):
+            problems.append(f'{where}: expected signal "crc" at 0|8')
+        if alive is None or (alive.start, alive.length) != (8, 4):
+            problems.append(f'{where}: expected signal "alive" at 8|4')
+        for sig in msg.signals:
+            swhere = f'Signal "{sig.name}" in frame "{msg.name}"'
+            if not sig.name.isidentifier() or sig.name in _RESERVED_NAMES:
+                problems.append(f"{swhere}: expected a Python identifier not in {_RESERVED_NAMES}")
+            if sig.byte_order != "little_endian" or sig.is_signed or sig.is_float:
+                problems.append(f"{swhere}: expected unsigned little-endian integer raw")
+            sna = [r for r, label in (sig.choices or {}).items() if str(label) == SNA_NAME]
+            if sna and sna[0] != (1 << sig.length) - 1:
+                problems.append(f"{swhere}: expected SNA = {(1 << sig.length) - 1}, got {sna[0]}")
+            if not sna and (sig.scale != 1 or sig.offset != 0):
+                problems.append(f"{swhere}: a scaled signal needs an SNA value")
+            enum = _ENUMS.get(sig.name)
+            if enum is not None:
+                dbc_choices = {int(r): str(n) for r, n in (sig.choices or {}).items()}
+                ours = {int(m): m.name.lower() for m in enum}
+                if dbc_choices != ours:
+                    problems.append(f"{swhere}: expected choices {ours}, got {dbc_choices}")
+    return problems
+
+
+@functools.cache
+def load_contract() -> Contract:
+    """The packaged contract, parsed and compiled once per process.
+
+    Examples
+    --------
+    >>> c = load_contract()
+    >>> c.command.signals
+    ('seq', 'tau_en', 'w_vd', 'thr')
+    >>> c.feedback.signals
+    ('seq', 'w_en', 'tau_vd')
+    """
+    ref = importlib.resources.files("hil.link.contract").joinpath(_DBC_RESOURCE)
+    with importlib.resources.as_file(ref) as path:
+        return Contract.from_file(path)

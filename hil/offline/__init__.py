@@ -1,0 +1,1 @@
+"""Offline work: coupled simulation, ROM builds, the parametric study, reports and the demo."""

@@ -1,0 +1,577 @@
+"""The study report: report.md, report.json and the figures, side by side with the source's values.
+
+Figures are PNG, drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas (no pyplot
+state, no display). The source's numbers (case-study.md, Tables 3-4 and the timing) are constants
+here so every report compares against the same values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from hil.offline.study import StudyResult
+    from models._typing import FloatArray
+
+#: the source's Table 3: NRMSE [%] of the brake torques, mean over 30 prototypes
+SOURCE_TABLE3: dict[str, dict[str, float]] = {
+    "ffnn": {"tau_rw": 2.75, "tau_fw": 6.1},
+    "pce": {"tau_rw": 2.04, "tau_fw": 6.54},
+}
+#: the source's Table 4: NRMSE [%] of the coupled responses, mean over 30 prototypes
+SOURCE_TABLE4: dict[str, dict[str, float]] = {
+    "ffnn": {"w_rw": 1.39, "w_fw": 1.38, "w_en": 0.13, "w_vd": 1.39, "tau_en": 1.43,
+             "tau_vd": 0.09, "v": 1.47},
+    "pce": {"w_rw": 1.64, "w_fw": 1.63, "w_en": 0.17, "w_vd": 1.64, "tau_en": 1.85,
+            "tau_vd": 0.09, "v": 1.74},
+    "mixed": {"w_rw": 1.43, "w_fw": 1.42, "w_en": 0.16, "w_vd": 1.43, "tau_en": 1.68,
+              "tau_vd": 0.07, "v": 1.51},
+}
+#: the source's computation time of the 45 s scenario per hybrid model [s] ("~")
+SOURCE_COMPUTE_S: dict[str, float] = {"fom": 42.0, "ffnn": 19.0, "pce": 20.0, "mixed": 21.0}
+SOURCE_DURATION_S = 45.0
+SOURCE_PROTOTYPES = 30
+NRMSE_DEFINITION = (
+    "NRMSE = RMSE(reference, other) / (max(reference) - min(reference)) x 100 [%], reference = "
+    "the FOM run of the same prototype, computed on the common exchange-rate time grid of the "
+    "two runs (models.rom.metrics.nrmse_pct), then mean, sample std (ddof=1) and max over the "
+    "prototypes.")
+#: display names and plotting styles of the hybrid models
+LABELS: dict[str, str] = {"fom": "FOM", "pce": "PCE", "ffnn": "FFNN", "mixed": "mixed"}
+STYLES: dict[str, dict[str, Any]] = {
+    "fom": {"color": "black", "linestyle": "-", "linewidth": 1.8},
+    "ffnn": {"color": "tab:blue", "linestyle": "--", "linewidth": 1.4},
+    "pce": {"color": "tab:red", "linestyle": ":", "linewidth": 1.8},
+    "mixed": {"color": "tab:green", "linestyle": "-.", "linewidth": 1.3},
+}
+SIGNAL_LABELS: dict[str, str] = {
+    "v": "v", "w_en": r"$\omega_{en}$", "w_vd": r"$\omega_{vd}$", "w_rw": r"$\omega_{rw}$",
+    "w_fw": r"$\omega_{fw}$", "tau_en": r"$\tau_{en}$", "tau_vd": r"$\tau_{vd}$",
+    "tau_rw": r"$\tau_{rw}$", "tau_fw": r"$\tau_{fw}$",
+}
+PACKAGES = ("rths-motorcycle", "numpy", "scipy", "numba", "h5py", "matplotlib", "dask",
+            "distributed", "torch", "chaospy", "scikit-learn", "tqdm", "psutil")
+#: the braking ramp-plateau-release window of the scenario [s]
+BRAKING_WINDOW_S = (20.0, 37.0)
+ROM_ORDER = ("ffnn", "pce", "mixed")
+
+
+# -- helpers ----------------------------------------------------------------------------------
+
+def json_safe(obj: Any) -> Any:
+    """Recursively replace nan/inf by None and numpy scalars by Python ones (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of the packages a study depends on."""
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def machine_info() -> dict[str, Any]:
+    """Platform, CPU model and count, memory."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(),
+                            "node": platform.node(), "cpu": cpu, "cpu_count": os.cpu_count()}
+    try:
+        import psutil
+
+        info["memory_gb"] = round(psutil.virtual_memory().total / 2**30, 1)
+        info["cpu_count_physical"] = psutil.cpu_count(logical=False)
+    except ImportError:
+        pass
+    return info
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if math.isinf(x):
+        return "inf"
+    return f"{x:.{digits}g}"
+
+
+def _unit(signal: str) -> str:
+    return SIGNAL_UNITS.get(signal, "")
+
+
+# -- figures ------------------------------------------------------------------------------------
+
+def _figure(width: float, height: float) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _zoom_window(t: FloatArray) -> tuple[float, float]:
+    """A detail of the braking window (or, for short runs, of the last tenth of the run)."""
+    t_end = float(t[-1]) if t.size else 0.0
+    lo, hi = BRAKING_WINDOW_S
+    if t_end >= lo + 8.0:  # the plateau is reached: zoom on 2 s of it
+        return lo + 6.0, lo + 8.0
+    return max(0.0, 0.9 * t_end), t_end
+
+
+def _thin(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Every k-th sample so a full history draws with <= ~4000 points (zooms stay full rate)."""
+    k = max(1, t.size // 4000)
+    return t[::k], y[::k]
+
+
+def _zoom(ax: Axes, zoom: Axes, t: FloatArray, curves: dict[str, FloatArray]) -> None:
+    """Draw the braking detail of ``curves`` in ``zoom`` and mark its window on ``ax``."""
+    from matplotlib.ticker import MaxNLocator
+
+    t0, t1 = _zoom_window(t)
+    sel = (t >= t0) & (t <= t1)
+    if sel.sum() < 2:
+        zoom.set_visible(False)
+        return
+    values = []
+    for config, y in curves.items():
+        zoom.plot(t[sel], y[sel], **STYLES.get(config, {}))
+        values.append(y[sel])
+    v = np.concatenate(values)
+    pad = 0.08 * (float(v.max() - v.min()) or max(abs(float(v.max())), 1e-9))
+    zoom.set_xlim(t0, t1)
+    zoom.set_ylim(float(v.min()) - pad, float(v.max()) + pad)
+    zoom.tick_params(labelsize=7)
+    zoom.xaxis.set_major_locator(MaxNLocator(4))
+    zoom.grid(alpha=0.3)
+    zoom.set_title(f"zoom {t0:g}-{t1:g} s", fontsize=8)
+    for spine in zoom.spines.values():
+        spine.set_edgecolor("tab:orange")
+    ax.axvspan(t0, t1, color="tab:orange", alpha=0.15, linewidth=0)
+
+
+def _rows_with_zoom(fig: Figure, n: int) -> tuple[list[Axes], list[Axes]]:
+    """``n`` rows of (full history, zoomed detail) axes sharing the time axis per column."""
+    axes = np.atleast_2d(fig.subplots(n, 2, width_ratios=(3.0, 1.25), squeeze=False))
+    main, zoom = list(axes[:, 0]), list(axes[:, 1])
+    for ax in main[1:]:
+        ax.sharex(main[0])
+    for ax in zoom[1:]:
+        ax.sharex(zoom[0])
+    for ax in main[:-1] + zoom[:-1]:
+        ax.tick_params(labelbottom=False)
+    main[-1].set_xlabel("t [s]")
+    zoom[-1].set_xlabel("t [s]")
+    return main, zoom
+
+
+def figure_fom_histories(result: StudyResult, path: Path) -> Path | None:
+    """Source Fig. 4: FOM tau_fw and v of every prototype, and their mean."""
+    t = result.t
+    hist = result.fom_histories
+    if t.size == 0 or hist["v"].size == 0:
+        return None
+    fig = _figure(8.0, 5.6)
+    axes = fig.subplots(2, 1, sharex=True)
+    n = hist["v"].shape[0]
+    for ax, signal in zip(axes, ("tau_fw", "v"), strict=True):
+        for row in hist[signal]:
+            ax.plot(*_thin(t, row), color="0.6", linewidth=0.6, alpha=0.7)
+        ax.plot(*_thin(t, hist[signal].mean(axis=0)), color="black", linewidth=2.0)
+        ax.plot([], [], color="0.6", linewidth=0.8, label=f"prototypes (n = {n})")
+        ax.plot([], [], color="black", linewidth=2.0, label="mean")
+        ax.set_ylabel(f"{SIGNAL_LABELS[signal]} [{_unit(signal)}]")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("FOM hybrid model: front brake torque and speed over all prototypes "
+                 "(cf. source Fig. 4)", fontsize=10)
+    return _save(fig, path)
+
+
+def figure_brake_torques(result: StudyResult, path: Path) -> Path | None:
+    """Source Fig. 5: mean brake torques of the FOM, FFNN and PCE hybrid models."""
+    configs = [c for c in ("fom", "ffnn", "pce") if c in result.means]
+    if not configs:
+        return None
+    t = result.t
+    fig = _figure(10.0, 5.8)
+    main, zoom = _rows_with_zoom(fig, 2)
+    for ax, zax, signal in zip(main, zoom, ("tau_rw", "tau_fw"), strict=True):
+        curves = {c: result.means[c][signal] for c in configs}
+        for c, y in curves.items():
+            ax.plot(*_thin(t, y), label=f"{LABELS[c]} (n = {result.counts[c]})", **STYLES[c])
+        ax.set_ylabel(f"mean {SIGNAL_LABELS[signal]} [{_unit(signal)}]")
+        ax.grid(alpha=0.3)
+        _zoom(ax, zax, t, curves)
+    main[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle("Mean brake torques, FOM vs FFNN vs PCE brakes (cf. source Fig. 5)",
+                 fontsize=10)
+    return _save(fig, path)
+
+
+def figure_responses(result: StudyResult, signals: tuple[str, ...], path: Path, title: str
+                     ) -> Path | None:
+    """Source Figs. 6-7: mean coupled responses of all hybrid models, zoomed braking detail."""
+    configs = [c for c in ("fom", *ROM_ORDER) if c in result.means]
+    if not configs:
+        return None
+    t = result.t
+    fig = _figure(10.0, 2.35 * len(signals) + 0.9)
+    main, zoom = _rows_with_zoom(fig, len(signals))
+    for ax, zax, signal in zip(main, zoom, signals, strict=True):
+        curves = {c: result.means[c][signal] for c in configs}
+        for c, y in curves.items():
+            ax.plot(*_thin(t, y), label=LABELS[c], **STYLES[c])
+        ax.set_ylabel(f"mean {SIGNAL_LABELS[signal]}\n[{_unit(signal)}]")
+        ax.grid(alpha=0.3)
+        _zoom(ax, zax, t, curves)
+    handles, labels = main[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(configs), fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def _load_artifacts(roms_dir: Path) -> tuple[dict[tuple[str, str], Any], list[str]]:
+    """Load every (brake, method) ROM artifact that exists; notes say what is missing."""
+    from hil.offline.roms import BRAKES, METHODS, artifact_path
+
+    notes: list[str] = []
+    try:
+        from models.rom.store import load_rom
+    except ImportError as err:
+        return {}, [f"ROM artifacts not loaded: models.rom.store unavailable ({err})"]
+    found = {}
+    for brake in BRAKES:
+        for method in METHODS:
+            path = artifact_path(roms_dir, brake, method)
+            if not path.exists():
+                notes.append(f"missing ROM artifact {path}")
+                continue
+            try:
+                found[brake, method] = load_rom(path)
+            except Exception as err:  # report, do not fail the whole report
+                notes.append(f"cannot load {path}: {type(err).__name__}: {err}")
+    return found, notes
+
+
+def _design_points(artifact: Any, roms_dir: Path) -> tuple[FloatArray, FloatArray] | None:
+    """(X, y) of the design an artifact was fitted on, read from the design cache only.
+
+    The cache file is ``ROMS/designs/<design_hash>.npz`` (models.rom.design); a missing or
+    unreadable cache gives None: the report never re-evaluates a design.
+    """
+    import zipfile
+
+    meta = getattr(artifact, "metadata", {}) or {}
+    digest = meta.get("design_hash")
+    if not digest:
+        return None
+    path = Path(roms_dir) / "designs" / f"{digest}.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return np.asarray(npz["X"], dtype=np.float64), np.asarray(npz["y"], dtype=np.float64)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def figure_rom_surfaces(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
+    """Design points and fitted PCE / FFNN surfaces of each brake (torque over force, speed)."""
+    artifacts, notes = _load_artifacts(roms_dir)
+    if not artifacts:
+        return None, [*notes, "ROM surface figure skipped: no ROM artifact"]
+    keys = sorted(artifacts, key=lambda k: (k[0], k[1]))
+    fig = _figure(5.0 * min(len(keys), 2), 4.4 * math.ceil(len(keys) / 2))
+    ncols = min(len(keys), 2)
+    nrows = math.ceil(len(keys) / ncols)
+    for j, (brake, method) in enumerate(keys):
+        art = artifacts[brake, method]
+        est = art.estimator
+        bounds = np.asarray(est.bounds_, dtype=np.float64)
+        f = np.linspace(bounds[0, 0], bounds[0, 1], 40)
+        w = np.linspace(bounds[1, 0], bounds[1, 1], 40)
+        ff, ww = np.meshgrid(f, w)
+        tau = np.asarray(est.predict(np.column_stack([ff.ravel(), ww.ravel()]))).reshape(ff.shape)
+        ax = fig.add_subplot(nrows, ncols, j + 1, projection="3d")
+        ax.plot_surface(ff, ww, tau, cmap="viridis", alpha=0.65, linewidth=0)
+        points = _design_points(art, roms_dir)
+        if points is not None:
+            X, y = points
+            ax.scatter(X[:, 0], X[:, 1], y, color="black", s=6, label="design points")
+            ax.legend(loc="upper left", fontsize=7)
+        else:
+            notes.append(f"{brake} {method}: design points not shown (no design cache in "
+                         f"{roms_dir}/designs)")
+        ax.set_xlabel("F_br [N]", fontsize=8)
+        ax.set_ylabel(r"$\omega$ [rad/s]", fontsize=8)
+        ax.set_zlabel(r"$\tau$ [N m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_title(f"{brake} brake, {LABELS[method]}", fontsize=9)
+    fig.suptitle("Brake ROMs: experimental design and fitted surfaces", fontsize=10)
+    return _save(fig, path), notes
+
+
+def figure_sobol(roms_dir: Path, path: Path) -> tuple[Path | None, list[str], dict[str, Any]]:
+    """First-order and total Sobol' indices of each brake's PCE."""
+    artifacts, notes = _load_artifacts(roms_dir)
+    pces = {b: a for (b, m), a in artifacts.items() if m == "pce"}
+    if not pces:
+        return None, [n for n in notes if "pce" in n] + ["Sobol' figure skipped: no PCE "
+                                                          "artifact"], {}
+    fig = _figure(4.2 * len(pces), 3.6)
+    axes = np.atleast_1d(fig.subplots(1, len(pces), sharey=True))
+    table: dict[str, Any] = {}
+    for ax, (brake, art) in zip(axes, sorted(pces.items()), strict=True):
+        est = art.estimator
+        names = list((getattr(art, "metadata", {}) or {}).get("input_names", ["F_br", "omega"]))
+        first = np.asarray(est.sobol_first_, dtype=np.float64)
+        total = np.asarray(est.sobol_total_, dtype=np.float64)
+        x = np.arange(len(names))
+        ax.bar(x - 0.18, first, width=0.36, label="first order", color="tab:blue")
+        ax.bar(x + 0.18, total, width=0.36, label="total", color="tab:orange")
+        for xi, (a, b) in enumerate(zip(first, total, strict=True)):
+            ax.text(xi - 0.18, a + 0.01, f"{a:.3f}", ha="center", fontsize=7)
+            ax.text(xi + 0.18, b + 0.01, f"{b:.3f}", ha="center", fontsize=7)
+        ax.set_xticks(x, names)
+        ax.set_ylim(0.0, 1.1)
+        ax.set_title(f"{brake} brake PCE", fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+        table[brake] = {"inputs": names, "first": first.tolist(), "total": total.tolist()}
+    axes[0].set_ylabel("Sobol' index")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("PCE Sobol' indices of the brake torque", fontsize=10)
+    return _save(fig, path), notes, table
+
+
+# -- the report -------------------------------------------------------------------------------
+
+def _nrmse_table(result: StudyResult, signals: tuple[str, ...], source: dict[str, dict[str, float]]
+                 ) -> list[str]:
+    configs = [c for c in ROM_ORDER if c in result.nrmse_pct]
+    head = ["signal"]
+    for c in configs:
+        head += [f"FOM-{LABELS[c]} ours: mean ± std (max)", f"FOM-{LABELS[c]} source"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for s in signals:
+        row = [f"{s} [%]"]
+        for c in configs:
+            st = result.nrmse_pct[c][s]
+            row.append(f"{_fmt(st['mean'])} ± {_fmt(st['std'])} ({_fmt(st['max'])})")
+            row.append(_fmt(source.get(c, {}).get(s)))
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def _timing_table(result: StudyResult) -> list[str]:
+    d = result.config.duration
+    head = ["model", "compute_s median (ours)", "realtime factor (ours)",
+            "speedup vs FOM (ours)", f"compute (source, {SOURCE_DURATION_S:g} s)",
+            "realtime factor (source)", "speedup vs FOM (source)"]
+    lines = [f"Simulated time per run: {d:g} s (source: {SOURCE_DURATION_S:g} s).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c, row in result.timing.items():
+        src = SOURCE_COMPUTE_S.get(c)
+        lines.append("| " + " | ".join([
+            LABELS.get(c, c), _fmt(row["compute_s_median"]), _fmt(row["realtime_factor"]),
+            _fmt(row["speedup_vs_fom"]), _fmt(src),
+            _fmt(None if src is None else src / SOURCE_DURATION_S),
+            _fmt(None if src is None else SOURCE_COMPUTE_S["fom"] / src)]) + " |")
+    return lines
+
+
+def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
+    """Write ``report.md``, ``report.json`` and ``figures/*.png`` under ``out_dir``.
+
+    Returns
+    -------
+    dict
+        ``{"markdown": path, "json": path, "figures": figures directory}``.
+    """
+    out_dir = Path(out_dir)
+    fig_dir = out_dir / "figures"
+    cfg = result.config
+    figures: dict[str, Path | None] = {}
+    notes: list[str] = []
+    figures["fom_histories"] = figure_fom_histories(result, fig_dir / "fig4_fom_histories.png")
+    figures["brake_torques"] = figure_brake_torques(result, fig_dir / "fig5_brake_torques.png")
+    figures["speeds"] = figure_responses(
+        result, ("w_rw", "w_fw", "w_en", "w_vd"), fig_dir / "fig6_speeds.png",
+        "Mean coupled responses: speeds of the four hybrid models (cf. source Fig. 6)")
+    figures["torques_v"] = figure_responses(
+        result, ("tau_en", "tau_vd", "v"), fig_dir / "fig7_torques_v.png",
+        "Mean coupled responses: torques and speed of the four hybrid models (cf. source Fig. 7)")
+    figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png")
+    figures["sobol"], n2, sobol = figure_sobol(cfg.roms_dir, fig_dir / "sobol.png")
+    notes += sorted(set(n1 + n2))
+    for name, p in figures.items():
+        if p is None and name not in ("rom_surfaces", "sobol"):
+            notes.append(f"figure {name} skipped: no complete run to draw")
+
+    conditions = result.conditions
+    cpu = os.cpu_count() or 1
+    timing_note = (
+        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over prototypes. "
+        + "; ".join(f"runs measured with executor={c['executor']}, jobs={c['jobs']} "
+                    f"(up to {c['jobs']} runs sharing {cpu} CPU cores)" for c in conditions)
+        + ("." if len(conditions) <= 1 else
+           ". WARNING: the timings mix runs measured under different conditions (resumed study)."))
+    report = {
+        **result.summary(),
+        "nrmse_definition": NRMSE_DEFINITION,
+        "nrmse_counts": {c: result.counts.get(c, 0) for c in result.nrmse_pct},
+        "nrmse_runs": result.nrmse_runs,
+        "source": {"table3": SOURCE_TABLE3, "table4": SOURCE_TABLE4,
+                   "compute_s": SOURCE_COMPUTE_S, "duration_s": SOURCE_DURATION_S,
+                   "prototypes": SOURCE_PROTOTYPES},
+        "timing_conditions": conditions, "timing_note": timing_note,
+        "exchange_period_s": cfg.exchange_period,
+        "seeds": {"prototypes_lhs": cfg.seed,
+                  "rom_design": "hil.offline.roms defaults (200 LHS points per brake, seed 0)"},
+        "prototype_parameters": result.prototypes,
+        "run_list": [{"prototype": r.index, "config": r.config, "path": str(r.path),
+                      "complete": r.complete, "reason": r.reason, "compute_s": r.compute_s,
+                      "reused": r.reused, "executor": r.executor, "jobs": r.jobs,
+                      "measured_at": r.measured_at} for r in result.runs],
+        "sobol": sobol,
+        "figures": {k: (None if v is None else str(v.relative_to(out_dir)))
+                    for k, v in figures.items()},
+        "notes": notes,
+        "versions": package_versions(),
+        "machine": machine_info(),
+    }
+    json_path = out_dir / "report.json"
+    json_path.write_text(json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n",
+                         encoding="utf-8")
+    md_path = out_dir / "report.md"
+    md_path.write_text(_markdown(result, report, figures, out_dir), encoding="utf-8")
+    return {"markdown": md_path, "json": json_path, "figures": fig_dir}
+
+
+def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Path | None],
+              out_dir: Path) -> str:
+    cfg = result.config
+    s = report["runs"]
+    lines = [
+        "# Parametric study: FOM vs reduced-order brake models", "",
+        f"- prototypes: {cfg.prototypes} (seeded Latin hypercube of Table 2, seed {cfg.seed}); "
+        f"source: {SOURCE_PROTOTYPES}",
+        f"- hybrid models: {', '.join(LABELS.get(c, c) for c in cfg.configs)}",
+        f"- simulated time {cfg.duration:g} s per run, exchange period "
+        f"{cfg.exchange_period * 1e3:g} ms",
+        f"- runs: {s['total']} ({s['run']} run now, {s['reused']} reused from {out_dir}/runs)",
+        f"- **complete: {str(result.complete).lower()}**", "",
+    ]
+    if result.failed:
+        lines += ["## Failed or incomplete runs (not in the statistics)", "",
+                  "| prototype | model | file | reason |", "|---|---|---|---|"]
+        lines += [f"| {f['prototype']} | {f['config']} | {f['path']} | {f['reason']} |"
+                  for f in result.failed]
+        lines.append("")
+    lines += ["## NRMSE definition", "", NRMSE_DEFINITION,
+              "Our Table 3 compares the brake torques inside the coupled runs (each hybrid model "
+              "with its own wheel speeds). '-' = undefined (e.g. std of one prototype); 'inf' = "
+              "the FOM signal is constant over the run while the ROM's is not.", ""]
+    if result.nrmse_pct:
+        counts = ", ".join(f"{LABELS[c]} n = {report['nrmse_counts'][c]}"
+                           for c in result.nrmse_pct)
+        lines += ["## Table 3: NRMSE [%] of the brake torques", "", f"Prototypes compared: "
+                  f"{counts}; the source's values are means over 30.", ""]
+        lines += _nrmse_table(result, TABLE3_SIGNALS, SOURCE_TABLE3)
+        lines += ["", "## Table 4: NRMSE [%] of the coupled responses", ""]
+        lines += _nrmse_table(result, TABLE4_SIGNALS, SOURCE_TABLE4)
+        lines.append("")
+    else:
+        lines += ["No ROM configuration was run: no NRMSE tables.", ""]
+    if result.via_bus is not None:
+        vb = result.via_bus
+        lines += ["## Cross-check over the bus", "",
+                  f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
+                  f" model re-run through `hil-host --sync lockstep` against the bench emulator "
+                  f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
+                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
+                  f" (max {vb['max_nrmse_pct']:.2g} %).", "",
+                  "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
+        lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
+        lines.append("")
+    lines += ["## Timing", ""]
+    lines += _timing_table(result)
+    lines += ["", report["timing_note"], ""]
+    captions = {
+        "fom_histories": "FOM front brake torque and speed of every prototype with the mean "
+                         "(source Fig. 4).",
+        "brake_torques": "Mean brake torques, FOM vs FFNN vs PCE (source Fig. 5); right: "
+                         "zoomed braking detail (shaded window).",
+        "speeds": "Mean wheel, engine and output-shaft speeds of all hybrid models (source "
+                  "Fig. 6); right: zoomed braking detail (shaded window).",
+        "torques_v": "Mean engine and shaft torques and speed of all hybrid models (source "
+                     "Fig. 7); right: zoomed braking detail (shaded window).",
+        "rom_surfaces": "Experimental-design points and fitted ROM surfaces per brake.",
+        "sobol": "First-order and total Sobol' indices of each brake's PCE.",
+    }
+    lines += ["## Figures", ""]
+    for name, p in figures.items():
+        if p is not None:
+            lines += [f"![{name}]({p.relative_to(out_dir)})", "", captions[name], ""]
+    if report["sobol"]:
+        lines += ["Sobol' indices (PCE):", "", "| brake | input | first | total |",
+                  "|---|---|---|---|"]
+        for brake, row in report["sobol"].items():
+            for name, a, b in zip(row["inputs"], row["first"], row["total"], strict=True):
+                lines.append(f"| {brake} | {name} | {a:.4f} | {b:.4f} |")
+        lines.append("")
+    if report["notes"]:
+        lines += ["Notes:", ""] + [f"- {n}" for n in report["notes"]] + [""]
+    m = report["machine"]
+    lines += ["## Reproducibility", "",
+              f"- seeds: prototypes LHS {cfg.seed}; ROM design {report['seeds']['rom_design']}",
+              f"- executor: {result.executor}",
+              f"- machine: {m['platform']}, {m['cpu']}, {m['cpu_count']} logical CPUs, "
+              f"{m.get('memory_gb', '?')} GB, Python {m['python']}",
+              "- packages: " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()),
+              f"- command: `hil study --prototypes {cfg.prototypes} --seed {cfg.seed} --configs "
+              f"{','.join(cfg.configs)} --duration {cfg.duration:g} --out {cfg.out}`", ""]
+    return "\n".join(lines)

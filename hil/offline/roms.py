@@ -1,0 +1,145 @@
+"""Building, caching and loading the brake ROMs.
+
+One experimental design per brake (Table 1 box, seeded LHS, FOM settled torques) trains,
+validates and tests both ROM kinds: a seeded split holds out the same test points for the PCE and
+the FFNN. The PCE fits on training + validation points (its validation is the analytic
+leave-one-out error); the FFNN trains on the training points and picks its size on the
+validation points. Artifacts are cached under ``--roms DIR`` keyed by the design hash, so a
+change of the brake FOM, the bounds, the seed or the design size rebuilds them.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.link.errors import ConfigError
+
+#: where ROM artifacts (and their experimental designs) are cached by default
+DEFAULT_ROMS_DIR = Path("results") / "roms"
+METHODS = ("pce", "ffnn")
+BRAKES = ("front", "rear")
+#: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear)
+CONFIG_METHODS: dict[str, dict[str, str]] = {
+    "pce": {"front": "pce", "rear": "pce"},
+    "ffnn": {"front": "ffnn", "rear": "ffnn"},
+    "mixed": {"front": "ffnn", "rear": "pce"},
+}
+#: every brake configuration a run can use, in the order the study reports them
+BRAKE_CONFIGS: tuple[str, ...] = ("fom", *CONFIG_METHODS)
+#: brake torque cannot be negative for omega >= 0: the dead zone below the master cylinder's
+#: cut-off is reproduced exactly (models.rom.floor)
+OUTPUT_FLOOR_NM = 0.0
+#: version of the training recipe below; a cached artifact of another recipe is rebuilt
+ROM_RECIPE = 2
+VAL_FRACTION = 0.15
+TEST_FRACTION = 0.15
+
+
+@dataclass
+class BuiltRom:
+    """A fitted ROM with the figures `hil rom build --json` reports."""
+
+    path: Path
+    summary: dict[str, Any]
+
+
+def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
+    """Where the artifact of one brake and method lives."""
+    return Path(roms_dir) / f"{brake}-{method}.rom.npz"
+
+
+def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
+              roms_dir: Path = DEFAULT_ROMS_DIR, progress: bool = True) -> BuiltRom:
+    """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""
+    from models.rom.design import build_design, split_design
+    from models.rom.evaluator import time_evaluator_us
+    from models.rom.ffnn import BayesianFFNN
+    from models.rom.metrics import nrmse_pct
+    from models.rom.pce import PolynomialChaos
+    from models.rom.store import save_rom
+
+    if brake not in BRAKES:
+        raise ConfigError(f"expected one of {list(BRAKES)}, got {brake!r}", field="--brake")
+    if method not in METHODS:
+        raise ConfigError(f"expected one of {list(METHODS)}, got {method!r}", field="--method")
+    roms_dir = Path(roms_dir)
+    design = build_design(brake, n=points, seed=seed, cache_dir=roms_dir / "designs",
+                          progress=progress)
+    train, val, test = split_design(len(design.y), seed, VAL_FRACTION, TEST_FRACTION)
+    t0 = time.perf_counter()
+    if method == "pce":
+        fit_idx = np.concatenate([train, val])
+        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM)
+        estimator.fit(design.X[fit_idx], design.y[fit_idx])
+        extra = {"degree": int(estimator.degree_), "loo_error": float(estimator.loo_error_),
+                 "n_terms": int(len(estimator.coef_))}
+        n_train, n_val = len(fit_idx), 0
+    else:
+        estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
+                                 val_fraction=VAL_FRACTION, test_fraction=TEST_FRACTION)
+        estimator.fit(design.X, design.y)
+        extra = {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
+                 "val_error_pct": float(estimator.val_error_)}
+        n_train, n_val = len(train), len(val)
+    fit_s = time.perf_counter() - t0
+    test_nrmse = nrmse_pct(design.y[test], estimator.predict(design.X[test]))
+    packed = estimator.to_packed()
+    eval_us = time_evaluator_us(packed)
+    summary: dict[str, Any] = {
+        "method": method, "brake": brake, "n_train": int(n_train), "n_val": int(n_val),
+        "n_test": len(test), "test_nrmse_pct": float(test_nrmse), "fit_s": float(fit_s),
+        "eval_us": float(eval_us), **extra, "design_hash": design.hash, "points": int(points),
+        "seed": int(seed), "recipe": ROM_RECIPE,
+    }
+    path = artifact_path(roms_dir, brake, method)
+    save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
+    summary["path"] = str(path)
+    return BuiltRom(path=path, summary=summary)
+
+
+def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, seed: int = 0,
+               progress: bool = True):
+    """Load the cached artifact when it matches the current FOM and design; else build it."""
+    from models.errors import ArtifactError
+    from models.rom.design import design_hash
+    from models.rom.store import load_rom
+
+    expected = design_hash(brake, n=points, seed=seed)
+    path = artifact_path(roms_dir, brake, method)
+    if path.exists():
+        try:
+            artifact = load_rom(path, expect_brake=brake, expect_method=method,
+                                expect_design_hash=expected)
+            recipe = artifact.metadata.get("metrics", {}).get("recipe")
+            if recipe == ROM_RECIPE:
+                return artifact
+            if progress:
+                sys.stderr.write(f"hil: rebuilding {path.name}: training recipe {recipe}, "
+                                 f"expected {ROM_RECIPE}\n")
+        except ArtifactError as err:
+            if progress:
+                sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
+    build_rom(brake, method, points=points, seed=seed, roms_dir=roms_dir, progress=progress)
+    return load_rom(path, expect_brake=brake, expect_method=method, expect_design_hash=expected)
+
+
+def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True
+                ) -> tuple[tuple[str, Any], tuple[str, Any]]:
+    """The (front, rear) brake slots of a hybrid configuration: ("fom", None) or ("rom", packed)."""
+    if config == "fom":
+        return ("fom", None), ("fom", None)
+    if config not in CONFIG_METHODS:
+        raise ConfigError(f"expected one of ['fom', {', '.join(map(repr, CONFIG_METHODS))}], "
+                          f"got {config!r}", field="--brakes")
+    slots = []
+    for brake in BRAKES:
+        artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, points=points,
+                              progress=progress)
+        slots.append(("rom", artifact.packed))
+    return slots[0], slots[1]

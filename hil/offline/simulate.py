@@ -1,0 +1,169 @@
+"""The offline coupled simulator: all five substructures in one process (`hil simulate`).
+
+The eCVT model is called directly where the bench will later be, with the same exchange scheme
+(zero-order hold every exchange period, Jacobi: both sides advance on the other's values at t_k),
+so an offline run is the exact reference of a lockstep run over the bus.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.link.errors import ConfigError
+from hil.host.signals import SIGNAL_UNITS
+from models._typing import FloatArray
+from models.errors import NumericalFault
+from models.parameters import PrototypeParameters
+
+#: simulated time per compiled chunk: bounds the progress-bar and flush granularity [s]
+CHUNK_S = 0.5
+HOST_STEP_S = 1e-4
+
+
+@dataclass
+class SimulationResult:
+    """One coupled run: signals at the exchange rate, SI units (see :data:`SIGNAL_UNITS`)."""
+
+    brakes: str
+    prototype: PrototypeParameters
+    duration_s: float
+    exchange_period_s: float
+    signals: dict[str, FloatArray]
+    steps: int
+    compute_s: float
+    complete: bool
+    reason: str = ""
+    counters: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        """compute_s / simulated time (< 1 means faster than real time)."""
+        simulated = self.steps * self.exchange_period_s
+        return self.compute_s / simulated if simulated > 0 else math.nan
+
+    def summary(self) -> dict[str, Any]:
+        """The `hil simulate --json` object."""
+        return {
+            "brakes": self.brakes,
+            "duration_s": self.duration_s,
+            "steps": self.steps,
+            "compute_s": self.compute_s,
+            "realtime_factor": self.realtime_factor,
+            "complete": self.complete,
+            **({"reason": self.reason} if self.reason else {}),
+            "counters": self.counters,
+            "signals": {
+                name: {"min": float(np.min(v)), "max": float(np.max(v)), "final": float(v[-1])}
+                for name, v in self.signals.items() if name != "t" and v.size
+            },
+        }
+
+
+def check_exchange_period(exchange_period: float, host_step: float = HOST_STEP_S) -> int:
+    """Host steps per exchange period; the period must be a whole multiple of the host step."""
+    ratio = exchange_period / host_step
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+        raise ConfigError(
+            f"expected a whole multiple of the {host_step * 1e3:g} ms host step "
+            f"(e.g. 0.0001, 0.0005, 0.001), got {exchange_period:g} s",
+            field="--exchange-period",
+        )
+    return n
+
+
+def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 45.0,
+             exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
+             slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
+             out: Path | None = None, progress: bool = False,
+             attrs: dict[str, Any] | None = None) -> SimulationResult:
+    """Run the coupled hybrid model offline and optionally record it to HDF5.
+
+    Parameters
+    ----------
+    prototype : the Table 2 parameter set.
+    brakes : "fom", "pce", "ffnn" or "mixed" (FFNN front, PCE rear).
+    duration : simulated time [s].
+    exchange_period : host <-> eCVT zero-order-hold period [s].
+    slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
+    out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
+    """
+    from hil.host.recording.hdf5 import Hdf5Recorder
+    from hil.offline.roms import brake_slots
+    from models.hybrid import SIGNALS, HybridModel
+
+    check_exchange_period(exchange_period)
+    if slots is None:
+        slots = brake_slots(brakes, roms_dir, progress=progress)
+    model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
+                        exchange_period=exchange_period, host_step=HOST_STEP_S)
+    n_steps = round(duration / exchange_period)
+    record = np.full((n_steps + 1, len(SIGNALS)), np.nan)
+    units = {name: SIGNAL_UNITS[name] for name in SIGNALS}
+    recorder = None
+    if out is not None:
+        recorder = Hdf5Recorder(out, units, {
+            "brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
+            "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {}),
+        })
+    bar = _progress(n_steps, progress, f"simulate {brakes}")
+    flushed = 0  # rows of `record` already appended to the recorder
+    compute = [0.0, time.perf_counter()]  # accumulated loop time, start of the current chunk
+
+    def on_chunk(rows_done: int, rec: FloatArray) -> bool:
+        nonlocal flushed
+        compute[0] += time.perf_counter() - compute[1]
+        if recorder is not None:
+            recorder.append(rec[flushed:rows_done])
+            flushed = rows_done
+        if bar is not None:
+            bar.update(rows_done - bar.n)
+        compute[1] = time.perf_counter()
+        return False
+
+    reason = ""
+    try:
+        compute[1] = time.perf_counter()
+        model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=on_chunk)
+        compute[0] += time.perf_counter() - compute[1]
+        done = n_steps + 1
+    except NumericalFault as err:
+        # Keep every row computed before the fault; the recording says why it stopped.
+        reason = f"NumericalFault: {err}"
+        done = model.k
+    except BaseException as err:
+        if recorder is not None:
+            recorder.append(record[flushed:model.k])
+            recorder.close(complete=False, reason=f"{type(err).__name__}: {err}")
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    compute_s = compute[0]
+    complete = not reason
+    counters = model.counter_dict()
+    if recorder is not None:
+        recorder.append(record[flushed:done])
+        recorder.set_attrs(compute_s=compute_s, counters=counters)
+        recorder.close(complete=complete, reason=reason)
+    signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
+    return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
+                            exchange_period_s=exchange_period, signals=signals, steps=max(done - 1, 0),
+                            compute_s=compute_s, complete=complete, reason=reason,
+                            counters=counters)
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, file=sys.stderr,
+                leave=False)

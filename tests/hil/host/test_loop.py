@@ -1,0 +1,118 @@
+"""The host over the bus: lockstep reproduces the offline run; outputs and summaries."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hil.host.loop import Host, HostConfig
+from hil.host.recording.hdf5 import read_recording
+from hil.host.signals import TABLE4_SIGNALS
+from hil.offline.simulate import simulate
+from models.parameters import PrototypeParameters
+from models.rom.metrics import nrmse_pct
+from tests.hil.conftest import bench_in_thread
+
+FOM = (("fom", None), ("fom", None))
+#: the scenario's launch: clutch engagement at ~6.8 s, acceleration, ratio change
+LAUNCH_S = 9.0
+
+JSON_FIELDS = ("steps", "complete", "deadline_misses", "frames_sent", "frames_received",
+               "frames_lost", "frames_rejected", "rtt_us", "feedback_age_periods",
+               "compute_us", "lateness_us")
+
+
+@pytest.fixture(scope="module")
+def offline_launch():
+    return simulate(PrototypeParameters.nominal(), "fom", duration=LAUNCH_S, slots=FOM)
+
+
+@pytest.mark.timeout(300)
+def test_lockstep_over_virtual_bus_reproduces_offline(virtual_channel, tmp_path,
+                                                      linear_rom_slots) -> None:
+    """The whole 45 s scenario: launch, cruise, braking, coasting (ROM-cost brakes)."""
+    offline = simulate(PrototypeParameters.nominal(), "pce", duration=45.0, slots=linear_rom_slots)
+    config = HostConfig(bus=f"virtual:{virtual_channel}", brakes="pce", duration=45.0,
+                        pacing="fast", sync="lockstep", out=tmp_path / "bus.h5")
+    with bench_in_thread(virtual_channel), Host(config, linear_rom_slots) as host:
+        result = host.run()
+    assert result.complete, result.reason
+    summary = result.summary()
+    for key in JSON_FIELDS:
+        assert key in summary
+    assert summary["frames_lost"] == 0 and summary["frames_rejected"] == 0
+    assert summary["feedback_age_periods"]["max"] == 1  # lockstep: always the fresh feedback
+    assert offline.signals["v"].max() > 12.0  # the run really drives and brakes
+    assert offline.signals["tau_fw"].max() > 20.0
+    for name in (*TABLE4_SIGNALS, "tau_rw", "tau_fw"):
+        ref, bus = offline.signals[name], result.signals[name]
+        assert ref.shape == bus.shape
+        assert nrmse_pct(ref, bus) < 0.1, name
+    data, attrs = read_recording(tmp_path / "bus.h5")
+    assert attrs["complete"] is True
+    assert data["t"].shape == offline.signals["t"].shape
+    assert data["v"][-1] == pytest.approx(result.signals["v"][-1])
+
+
+@pytest.mark.timeout(300)
+def test_two_processes_over_loopback_transport(offline_launch, tmp_path) -> None:
+    """hil-host spawns vps-emulator; both talk through the loopback transport (bus auto)."""
+    out = tmp_path / "run.h5"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.commands.host", "--bus", "auto", "--spawn-vps", "--sync",
+         "lockstep", "--pacing", "fast", "--brakes", "fom", "--duration", str(LAUNCH_S),
+         "--out", str(out), "--json", "--quiet"],
+        capture_output=True, text=True, timeout=280, check=False)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["complete"] is True
+    assert summary["steps"] == round(LAUNCH_S * 1000) + 1
+    data, attrs = read_recording(out)
+    assert attrs["complete"] is True and attrs["source"] == "hil-host"
+    assert attrs["bus"].startswith("remote:ws://127.0.0.1:")
+    assert offline_launch.signals["v"].max() > 2.0  # the window covers the launch
+    for name in TABLE4_SIGNALS:
+        assert nrmse_pct(offline_launch.signals[name], data[name]) < 0.1, name
+
+
+@pytest.mark.timeout(120)
+def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) -> None:
+    """A short real-time run with a free-running bench: every exchange accounted for."""
+    config = HostConfig(bus=f"virtual:{virtual_channel}", brakes="pce", duration=1.0,
+                        pacing="realtime", sync="free", max_feedback_loss=50,
+                        watchdog_periods=50,
+                        rerun_file=tmp_path / "run.rrd", log_frames=tmp_path / "frames.blf")
+    with bench_in_thread(virtual_channel, mode="free", pacing="realtime"), \
+            Host(config, linear_rom_slots) as host:
+        result = host.run()
+    s = result.summary()
+    assert result.complete, result.reason
+    assert s["steps"] == 1001
+    assert s["frames_sent"] >= 1000
+    # every command is either answered, still in flight, or counted as lost
+    assert s["frames_lost"] + result.delays["answered"] + 1 >= 1000
+    assert (tmp_path / "run.rrd").stat().st_size > 0
+    import can
+
+    frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
+    assert len(frames) >= s["frames_sent"]
+
+
+def test_bad_configuration_names_the_field() -> None:
+    with pytest.raises(ValueError, match=r"--rate: the period 1/rate must be a whole multiple"):
+        HostConfig(rate_hz=3333.0).validate()
+    with pytest.raises(ValueError, match=r"--spawn-vps: a virtual bus links one process only"):
+        HostConfig(bus="virtual:x", spawn_vps=True).validate()
+
+
+def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "hil.commands.host", "--bus", "nosuch:thing",
+                           "--duration", "0.1", "--quiet"], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert proc.returncode == 2
+    assert "--bus" in proc.stderr and "nosuch" in proc.stderr
+    assert np.isfinite(1.0)

@@ -1,0 +1,112 @@
+"""The study report: tables beside the source's values, strict JSON, readable figures."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+
+import hil.offline.simulate
+from hil.offline.report import (
+    NRMSE_DEFINITION,
+    SOURCE_COMPUTE_S,
+    SOURCE_TABLE3,
+    SOURCE_TABLE4,
+    json_safe,
+    write_report,
+)
+from hil.offline.roms import artifact_path
+from hil.offline.study import StudyConfig, run_study
+from tests.hil.offline.test_study import fake_slots, make_fake_simulate
+
+
+@dataclass
+class _Artifact:
+    estimator: Any
+    brake: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+@pytest.fixture
+def study(monkeypatch, tmp_path):
+    monkeypatch.setattr(hil.offline.simulate, "simulate", make_fake_simulate(tmp_path / "log"))
+    cfg = StudyConfig(prototypes=3, configs=("fom", "pce", "ffnn", "mixed"),
+                      out=tmp_path / "study", jobs=1, duration=30.0,
+                      roms_dir=tmp_path / "roms")
+    return run_study(cfg, build_slots=fake_slots)
+
+
+def _strict(path) -> dict[str, Any]:
+    def no_constants(name: str) -> None:
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(path.read_text(), parse_constant=no_constants)
+
+
+def test_source_constants_are_the_case_study_values() -> None:
+    assert SOURCE_TABLE3["ffnn"] == {"tau_rw": 2.75, "tau_fw": 6.1}
+    assert SOURCE_TABLE3["pce"] == {"tau_rw": 2.04, "tau_fw": 6.54}
+    assert SOURCE_TABLE4["mixed"]["tau_vd"] == 0.07 and SOURCE_TABLE4["pce"]["tau_en"] == 1.85
+    assert SOURCE_COMPUTE_S == {"fom": 42.0, "ffnn": 19.0, "pce": 20.0, "mixed": 21.0}
+
+
+def test_report_tables_json_and_figures(study) -> None:
+    out = study.config.out
+    paths = write_report(study, out)
+    md = paths["markdown"].read_text()
+    assert NRMSE_DEFINITION in md
+    table3 = md[md.index("## Table 3"):md.index("## Table 4")]
+    assert "| 2.75 |" in table3 and "| 6.54 |" in table3
+    assert "| 1.47 |" in md[md.index("## Table 4"):]
+    timing = md[md.index("## Timing"):]
+    assert "| FOM | 12 | 0.4 | 1 | 42 | 0.933 | 1 |" in timing
+    assert "executor=local, jobs=1" in timing
+    report = _strict(paths["json"])
+    for key in ("prototypes", "complete", "nrmse_pct", "timing", "versions", "machine",
+                "seeds", "source", "run_list", "figures"):
+        assert key in report
+    assert report["machine"]["cpu_count"] >= 1 and "numpy" in report["versions"]
+    assert report["nrmse_pct"]["ffnn"]["v"]["mean"] > 0
+    for name in ("fom_histories", "brake_torques", "speeds", "torques_v"):
+        assert (out / report["figures"][name]).read_bytes()[:4] == b"\x89PNG"
+    assert report["figures"]["sobol"] is None and report["figures"]["rom_surfaces"] is None
+
+
+def test_rom_figures_from_artifacts(study, monkeypatch) -> None:
+    from models.rom.pce import PolynomialChaos
+
+    rng = np.random.default_rng(1)
+    X = rng.uniform([0.0, 0.0], [50.0, 51.3], size=(60, 2))
+    y = 0.3 * X[:, 0] * (1.0 + 0.01 * X[:, 1])
+    pce = PolynomialChaos([[0.0, 50.0], [0.0, 51.3]], degree=2).fit(X, y)
+    roms = study.config.roms_dir
+    for brake in ("front", "rear"):
+        path = artifact_path(roms, brake, "pce")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"")
+    (roms / "designs").mkdir()
+    np.savez(roms / "designs" / "d0.npz", X=X, y=y)
+    store = types.ModuleType("models.rom.store")
+    store.load_rom = lambda path: _Artifact(pce, "front" if "front" in str(path) else "rear",
+                                            {"input_names": ["F_br", "omega"],
+                                             "design_hash": "d0" if "front" in str(path) else
+                                             "missing"})
+    monkeypatch.setitem(sys.modules, "models.rom.store", store)
+    report = _strict(write_report(study, study.config.out)["json"])
+    assert report["figures"]["sobol"] == "figures/sobol.png"
+    assert report["figures"]["rom_surfaces"] == "figures/rom_surfaces.png"
+    first = report["sobol"]["front"]["first"]
+    np.testing.assert_allclose(first, pce.sobol_first_)
+    notes = " ".join(report["notes"])
+    assert "front-ffnn" in notes and "rear pce: design points not shown" in notes
+    assert "front pce: design points" not in notes
+
+
+def test_json_safe() -> None:
+    assert json_safe({"a": float("nan"), "b": [np.float64(1.5), float("inf")],
+                      "c": np.int64(2)}) == {"a": None, "b": [1.5, None], "c": 2}

@@ -1,0 +1,83 @@
+"""`hil rom build`, `hil rom sobol` and ROM brakes on first use, on a small real design."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hil.cli import main
+from hil.offline.roms import artifact_path, brake_slots, build_rom, ensure_rom
+from models.errors import ArtifactError
+from models.rom.store import load_rom
+
+POINTS = 30  # small real design (FOM-settled torques): seconds, not minutes
+
+
+@pytest.fixture(scope="module")
+def roms_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("roms")
+
+
+@pytest.mark.parametrize("method", ["pce", "ffnn"])
+def test_rom_build_json(method, roms_dir, capsys) -> None:
+    assert main(["rom", "build", "--brake", "front", "--method", method, "--points",
+                 str(POINTS), "--out", str(roms_dir), "--json", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("method", "brake", "n_train", "n_val", "n_test", "test_nrmse_pct", "fit_s",
+                "eval_us"):
+        assert key in out
+    assert out["method"] == method and out["brake"] == "front"
+    assert out["n_train"] + out["n_val"] + out["n_test"] == POINTS
+    assert ("degree" in out and "loo_error" in out) if method == "pce" else (
+        "hidden" in out and "gamma" in out)
+    assert 0.0 <= out["test_nrmse_pct"] < 10.0
+    assert load_rom(artifact_path(roms_dir, "front", method)).method == method
+
+
+def test_rom_sobol(roms_dir, capsys) -> None:
+    build_rom("rear", "pce", points=POINTS, roms_dir=roms_dir, progress=False)
+    assert main(["rom", "sobol", str(artifact_path(roms_dir, "rear", "pce")), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    first, total = out["sobol_first"], out["sobol_total"]
+    assert set(first) == {"F_br", "omega"} or len(first) == 2
+    # the force dominates the brake torque; indices are proper fractions
+    force = next(iter(first))
+    assert first[force] > 0.9
+    for name in first:
+        assert 0.0 <= first[name] <= total[name] + 1e-12 <= 1.0 + 1e-9
+
+
+def test_sobol_of_a_non_pce_file_is_a_config_error(roms_dir, capsys) -> None:
+    build_rom("rear", "ffnn", points=POINTS, roms_dir=roms_dir, progress=False)
+    assert main(["rom", "sobol", str(artifact_path(roms_dir, "rear", "ffnn"))]) == 2
+    assert "FILE" in capsys.readouterr().err
+
+
+def test_ensure_rom_caches_and_rebuilds_a_corrupt_file(roms_dir) -> None:
+    first = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    path = artifact_path(roms_dir, "front", "pce")
+    stamp = path.stat().st_mtime_ns
+    again = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    assert path.stat().st_mtime_ns == stamp  # cached: not rebuilt
+    assert (again.packed == first.packed).all()
+    path.write_bytes(path.read_bytes()[:100])  # truncated
+    with pytest.raises(ArtifactError):
+        load_rom(path)
+    rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    assert (rebuilt.packed == first.packed).all()  # same design, same fit
+
+
+def test_mixed_config_runs_ffnn_front_and_pce_rear(roms_dir) -> None:
+    from hil.offline.simulate import simulate
+    from models.parameters import PrototypeParameters
+    from models.rom.evaluator import KIND_FFNN, KIND_PCE
+
+    assert brake_slots("fom", roms_dir) == (("fom", None), ("fom", None))
+    front, rear = brake_slots("mixed", roms_dir, points=POINTS, progress=False)
+    assert front[0] == rear[0] == "rom"
+    assert front[1][0] == KIND_FFNN and rear[1][0] == KIND_PCE
+    result = simulate(PrototypeParameters.nominal(), "mixed", duration=1.0, slots=(front, rear))
+    assert result.complete and result.steps == 1000
+    with pytest.raises(ValueError, match="--brakes"):
+        brake_slots("nonsense", roms_dir)
