@@ -3,7 +3,7 @@
 One module serves both wheels; :data:`FRONT_BRAKE` and :data:`REAR_BRAKE` are its two presets.
 Inputs are the lever/pedal force ``F`` [N] and the wheel speed ``omega`` [rad/s]; the output is
 the brake torque ``tau`` [N m], signed like ``omega`` (it opposes the rotation; the body
-subtracts it). ``docs/models_brake.md`` gives every equation, parameter value and source.
+subtracts it). ``docs/models.md`` gives every equation, parameter value and source.
 
 Model (state ``x``, shape ``(2 N + 3,)``, ``N = n_segments``):
 
@@ -48,7 +48,7 @@ stiff. ``step = 1e-6 s`` (``BrakeParameters.step``) is chosen by the convergence
 ``tests/models/test_brake.py``: halving it changes the settled torque by ~1e-13 and a braking
 transient by <= 1e-4 (relative); 2x it is stable with only 3 % margin at the front top
 speed; 4x diverges for |omega| > ~27 rad/s. The FOM therefore costs 100 RK4 steps per
-0.1 ms host step (~31 us compiled, ``docs/models_brake.md``).
+0.1 ms host step (~31 us compiled, ``docs/models.md``).
 
 Release: the torque is exactly 0 once the pad lifts off (``x_p <= c``); after a step release
 from 50 N that takes ~8 ms (front) / ~12 ms (rear), and on the scenario's ramp the torque
@@ -57,8 +57,9 @@ vanishes when F passes the cut-off (~1.6 N front, ~1.9 N rear), i.e. before F re
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
@@ -68,6 +69,7 @@ from models.errors import ModelError, NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 
 __all__ = [
+    "EFFICIENT_STEP_S",
     "FRONT_BRAKE",
     "FRONT_DESIGN_BOUNDS",
     "MAX_FORCE_N",
@@ -75,14 +77,17 @@ __all__ = [
     "REAR_BRAKE",
     "REAR_DESIGN_BOUNDS",
     "RK4_REAL_STABILITY_LIMIT",
+    "SCHEMES",
     "Brake",
     "BrakeNotSettledError",
     "BrakeParameters",
     "brake_advance",
+    "brake_advance_efficient",
     "brake_dynamics",
     "brake_initial_state",
     "brake_n_states",
     "brake_torque",
+    "efficient_parameters",
     "settled_torque",
     "settled_torque_batch",
     "steady_state_torque",
@@ -104,6 +109,18 @@ RK4_REAL_STABILITY_LIMIT = 2.785
 _STABILITY_MARGIN = 0.9
 #: largest lever force the wrappers accept [N] (10x the design box; the model stays linear)
 MAX_FORCE_N = 500.0
+#: hydraulic RK4 step of the efficient FOM [s]: the largest step of the convergence study
+#: (tests/models/test_brake_efficient.py, docs/models.md) within 0.01 % NRMSE of the reference
+#: on the nominal run; 100 us diverges in pad contact (|h lambda| = 3.3 > 2.785)
+EFFICIENT_STEP_S = 5.0e-5
+#: integration schemes of the FOM: the 1 us all-RK4 reference and the efficient one
+SCHEMES = ("reference", "efficient")
+
+
+def efficient_parameters(params: BrakeParameters, step: float = EFFICIENT_STEP_S
+                         ) -> BrakeParameters:
+    """``params`` with ``step`` set to the efficient FOM's hydraulic RK4 step [s]."""
+    return dataclasses.replace(params, step=step)
 
 
 class BrakeNotSettledError(ModelError, RuntimeError):
@@ -122,7 +139,7 @@ class BrakeNotSettledError(ModelError, RuntimeError):
 class BrakeParameters:
     """Physical parameters of one hydraulic disc brake (SI) and the FOM's integration step.
 
-    Values, units and sources of both presets: ``docs/models_brake.md``. Construction checks
+    Values, units and sources of both presets: ``docs/models.md``. Construction checks
     every field and raises one :class:`~models.errors.ParameterError` listing every problem.
 
     Attributes
@@ -250,13 +267,6 @@ class BrakeParameters:
         g_min = min(self.mu_static, self.mu_coulomb)
         lam_per_omega = self.sigma0 * self.effective_radius / g_min
         return _STABILITY_MARGIN * RK4_REAL_STABILITY_LIMIT / (lam_per_omega * self.step)
-
-    def replace(self, **changes: float) -> BrakeParameters:
-        """A copy with some fields changed (e.g. ``step``); unknown names raise TypeError."""
-        unknown = sorted(set(changes) - {f.name for f in fields(self)})
-        if unknown:
-            raise TypeError(f"unrecognized keyword: {', '.join(unknown)}")
-        return BrakeParameters(**{**asdict(self), **changes})
 
     def as_array(self) -> FloatArray:
         """Parameter array ``p`` of the kernels, shape (``N_PARAMS``,), float64.
@@ -445,9 +455,15 @@ def brake_torque(x, p, omega):
 
 
 @njit(cache=True)
-def _rk4_steps(x, force, omega, p, h, n_steps, work):
-    """``n_steps`` classical RK4 steps of ``h`` (same formula as ``models.integrate.rk4_step``)."""
-    n = x.shape[0]
+def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):  # noqa: PLR0913
+    """``n_steps`` classical RK4 steps of ``h`` (same formula as ``models.integrate.rk4_step``).
+
+    Integrates the first ``n`` states (all when ``n < 0``); the efficient FOM passes
+    ``n_states - 1`` so that the bristle state, updated exactly, is left alone (the hydraulics
+    never read it).
+    """
+    if n < 0:
+        n = x.shape[0]
     k1 = work[0]
     k2 = work[1]
     k3 = work[2]
@@ -501,6 +517,57 @@ def brake_advance(x, p, force, omega, dt, work):  # noqa: PLR0913
 
 
 @njit(cache=True)
+def _hydraulics_at_rest(x, n_hydraulic):
+    """True when every hydraulic and piston state is exactly zero (the released brake at rest)."""
+    for i in range(n_hydraulic):
+        if x[i] != 0.0:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _bristle_exact(x, p, omega, dt):
+    """Advance the bristle deflection z exactly over ``dt`` [s] with ``omega`` held.
+
+    With v = omega r_eff held, ``dz/dt = v - lambda z`` is linear (``lambda = sigma0 |v| / g``):
+    ``z(dt) = z_ss + (z - z_ss) exp(-lambda dt)``, ``z_ss = v / lambda``; at v = 0, z is constant.
+    """
+    iz = 2 * int(p[_NSEG]) + 2
+    v = omega * p[_R_EFF]
+    if v == 0.0:
+        return
+    lam = p[_SIG0] * abs(v) / _stribeck(v, p)
+    z_ss = v / lam
+    x[iz] = z_ss + (x[iz] - z_ss) * math.exp(-lam * dt)
+
+
+@njit(cache=True)
+def brake_advance_efficient(x, p, force, omega, dt, work):  # noqa: PLR0913
+    """Efficient FOM: advance ``x`` in place by ``dt`` [s] with ``force`` [N], ``omega`` held.
+
+    Same model and state as :func:`brake_advance`; only the integration differs. The bristle
+    state is updated exactly (:func:`_bristle_exact`: it is linear in z for held inputs and the
+    hydraulics do not depend on it); the hydraulics and the piston take classical RK4 steps of
+    ``p[step]`` (``efficient_parameters(params).as_array()`` holds :data:`EFFICIENT_STEP_S`
+    there). When the source pressure is zero and every hydraulic state is
+    exactly zero the brake is exactly at rest and stays so: no step is taken. ``dt`` must be a
+    positive integer multiple of ``p[step]`` (else ``ValueError``). Returns the torque [N m] at
+    the end of ``dt``. Allocates nothing.
+    """
+    h = p[_STEP]
+    n_steps = _n_fom_steps(dt, h)
+    if n_steps < 0:
+        raise ValueError("brake_advance_efficient: dt must be a positive integer multiple of "
+                         "the hydraulic step")
+    _bristle_exact(x, p, omega, dt)
+    n_hydraulic = x.shape[0] - 1
+    if _mc_pressure(force, p) == 0.0 and _hydraulics_at_rest(x, n_hydraulic):
+        return 0.0  # no clamp force: pads off the disc
+    _rk4_steps(x, force, omega, p, h, n_steps, work, n_hydraulic)
+    return brake_torque(x, p, omega)
+
+
+@njit(cache=True)
 def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: PLR0913
             x, work, dx):
     """Advance from ``x`` in windows until settled; returns (torque, n_windows, status).
@@ -549,11 +616,14 @@ def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: 
 
 
 @njit(cache=True)
-def _simulate(p, forces, omegas, dt, x, work):  # noqa: PLR0913
+def _simulate(p, forces, omegas, dt, x, work, efficient):  # noqa: PLR0913
     """Torque [N m] at the end of each interval of a piecewise-constant input sequence."""
     out = np.empty(forces.shape[0])
     for k in range(forces.shape[0]):
-        out[k] = brake_advance(x, p, forces[k], omegas[k], dt, work)
+        if efficient:
+            out[k] = brake_advance_efficient(x, p, forces[k], omegas[k], dt, work)
+        else:
+            out[k] = brake_advance(x, p, forces[k], omegas[k], dt, work)
     return out
 
 
@@ -602,29 +672,38 @@ def steady_state_torque(params: BrakeParameters, force: float, omega: float) -> 
     return params.n_pads * mu * f_cl * params.effective_radius
 
 
-def torque_history(
+def torque_history(  # noqa: PLR0913
     params: BrakeParameters,
     forces: FloatArray,
     omegas: FloatArray,
     dt: float,
     state: FloatArray | None = None,
+    *,
+    scheme: str = "reference",
 ) -> FloatArray:
     """FOM torque [N m] for piecewise-constant inputs, each sample held for ``dt`` [s].
 
     ``forces`` [N] and ``omegas`` [rad/s] broadcast to one shape (n,); returns shape (n,),
     the torque at the end of each interval. Starts from ``state`` (advanced in place) or,
     if None, from the released brake at rest. Compiled loop, for transients and checks.
+    ``scheme``: ``"reference"`` (RK4 of every state at ``params.step``, :func:`brake_advance`)
+    or ``"efficient"`` (exact bristles, hydraulic RK4 at ``params.step``,
+    :func:`brake_advance_efficient`; pass ``efficient_parameters(params)`` for the chosen step).
     """
+    if scheme not in SCHEMES:
+        raise ParameterError(f'torque_history: "scheme" must be one of {list(SCHEMES)}, got '
+                             f"{scheme!r}", field="scheme")
     f_arr, w_arr = np.broadcast_arrays(np.atleast_1d(np.asarray(forces, dtype=float)),
                                        np.atleast_1d(np.asarray(omegas, dtype=float)))
     if f_arr.ndim != 1:
         raise ValueError(f"torque_history: expected 1-D inputs, got shape {f_arr.shape}")
-    for fk in (float(f_arr.min(initial=0.0)), float(f_arr.max(initial=0.0))):
-        _check_force("torque_history", fk)
-    for wk in (float(w_arr.min(initial=0.0)), float(w_arr.max(initial=0.0))):
-        _check_omega("torque_history", params, wk)
     if not np.isfinite(f_arr).all() or not np.isfinite(w_arr).all():
         raise ParameterError("torque_history: inputs must be finite", field="forces")
+    for fk in (float(f_arr.min(initial=0.0)), float(f_arr.max(initial=0.0))):
+        _check_force("torque_history", fk)
+    if scheme == "reference":  # the exact bristle update has no speed limit
+        for wk in (float(w_arr.min(initial=0.0)), float(w_arr.max(initial=0.0))):
+            _check_omega("torque_history", params, wk)
     if not math.isfinite(dt) or _n_fom_steps(float(dt), params.step) < 1:
         raise ParameterError(
             f'torque_history: "dt" must be a positive integer multiple of '
@@ -639,7 +718,7 @@ def torque_history(
             raise ValueError(f"torque_history: len(state) must be {n} float64, got "
                              f"{x.shape} {x.dtype}")
     out = _simulate(p, np.ascontiguousarray(f_arr), np.ascontiguousarray(w_arr), float(dt),
-                    x, rk4_workspace(n))
+                    x, rk4_workspace(n), scheme == "efficient")
     if not np.isfinite(out).all() or not np.isfinite(x).all():
         raise NumericalFault("torque_history: non-finite brake state (step too large?)")
     return out
@@ -839,7 +918,8 @@ FRONT_BRAKE = BrakeParameters(
 )
 
 #: Rear brake: same hydraulics, longer hose, smaller piston and disc; ~24 N m at 50 N.
-REAR_BRAKE = FRONT_BRAKE.replace(
+REAR_BRAKE = dataclasses.replace(
+    FRONT_BRAKE,
     line_length=1.8,
     piston_diameter=22.0e-3,
     effective_radius=0.100,

@@ -28,24 +28,26 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray, IntArray
-from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.body import N_STATES as BODY_STATES
+from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.brake import (
     FRONT_BRAKE,
     REAR_BRAKE,
     BrakeParameters,
     brake_advance,
+    brake_advance_efficient,
     brake_initial_state,
     brake_n_states,
+    efficient_parameters,
 )
 from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
     EngineParameters,
     engine_dynamics,
     engine_initial_state,
     engine_torque,
 )
-from models.engine import N_STATES as ENGINE_STATES
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
@@ -59,9 +61,14 @@ SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_
  S_F_BR) = range(13)
 N_SIGNALS = len(SIGNALS)
 
-#: brake modes
+#: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
+#: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)
 MODE_FOM = 0
 MODE_ROM = 1
+MODE_FOM_EFFICIENT = 2
+#: brake-slot kinds (the first element of a BrakeSpec) and their modes
+SLOT_KINDS: dict[str, int] = {"fom": MODE_FOM_EFFICIENT, "fom-reference": MODE_FOM,
+                              "rom": MODE_ROM}
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -78,6 +85,8 @@ _BODY_WR = 13
 @njit(cache=True)
 def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
+    if mode == MODE_FOM_EFFICIENT:
+        return brake_advance_efficient(xb, pb, force, omega, h, wb)
     if mode == MODE_FOM:
         return brake_advance(xb, pb, force, omega, h, wb)
     tau, clamped = evaluate_packed(pb, force, omega)
@@ -233,8 +242,9 @@ class HybridModel:
     prototype : PrototypeParameters
         Table 2 parameters (M, K/Z of tires and suspension, J, mu).
     brakes_front, brakes_rear : (str, object)
-        ``("fom", None)`` (the preset :data:`models.brake.FRONT_BRAKE` / ``REAR_BRAKE``),
-        ``("fom", BrakeParameters)`` or ``("rom", packed)`` with a packed ROM array.
+        ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
+        ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) or ``("rom", packed)``.
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
     host_step : float
@@ -460,31 +470,35 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
                 ) -> tuple[int, FloatArray]:
     """(mode, parameter-or-packed array) of one brake slot, checked."""
     if not (isinstance(spec, tuple) and len(spec) == 2 and isinstance(spec[0], str)):
-        raise ValueError(f'"{name}": expected ("fom", None | BrakeParameters) or '
-                         f'("rom", packed), got {spec!r}')
+        raise ValueError(f'"{name}": expected ("fom" | "fom-reference", None | BrakeParameters) '
+                         f'or ("rom", packed), got {spec!r}')
     kind, value = spec[0].lower(), spec[1]
-    if kind == "fom":
-        params = preset if value is None else value
-        if not isinstance(params, BrakeParameters):
-            raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
-                             f"{type(value).__name__}")
-        n = round(host_step / params.step)
-        if n < 1 or abs(n * params.step - host_step) > 1e-9 * host_step:
-            raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
-                                 f"brake FOM step {params.step} s", field="step")
-        return MODE_FOM, params.as_array()
-    if kind == "rom":
+    if kind not in SLOT_KINDS:
+        raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
+                         f"{list(SLOT_KINDS)}")
+    mode = SLOT_KINDS[kind]
+    if mode == MODE_ROM:
         try:
             packed = check_packed(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
         return MODE_ROM, packed
-    raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
-                     f"['fom', 'rom']")
+    params = preset if value is None else value
+    if not isinstance(params, BrakeParameters):
+        raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
+                         f"{type(value).__name__}")
+    if mode == MODE_FOM_EFFICIENT:  # same model; its own (hydraulic) step
+        params = efficient_parameters(params)
+    step = params.step
+    n = round(host_step / step)
+    if n < 1 or abs(n * step - host_step) > 1e-9 * host_step:
+        raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
+                             f"brake FOM step {step} s", field="step")
+    return mode, params.as_array()
 
 
 def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
-    if mode == MODE_FOM:
+    if mode != MODE_ROM:
         x = brake_initial_state(p)
         return x, rk4_workspace(int(brake_n_states(p)))
     return np.zeros(1), np.zeros((5, 1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba
@@ -55,7 +56,7 @@ def test_convergence_study_step(params: BrakeParameters) -> None:
     """
     h = params.step
     assert h == 1.0e-6
-    half = params.replace(step=h / 2)
+    half = dataclasses.replace(params, step=h / 2)
     w_mid, w_top = 25.0, float(B.FRONT_DESIGN_BOUNDS[1, 1])  # [rad/s]
     # 1) settled torque at mid and top speed: step halved changes it by < 0.5 % (in fact ~1e-9)
     for w in (w_mid, w_top):
@@ -71,13 +72,13 @@ def test_convergence_study_step(params: BrakeParameters) -> None:
         assert np.max(np.abs(tau_h - tau_h2)) / scale < 5e-3
         assert np.max(np.abs(tau_h - tau_h2)) / scale < 5e-4  # achieved: <= 1e-4
     # 3) 2x the step is still stable (h lambda = 2.6 at the top speed: no margin left) ...
-    double = params.replace(step=2 * h)
+    double = dataclasses.replace(params, step=2 * h)
     _, tau_2h = ramp_history(double, w_top)
     _, tau_h = ramp_history(params, w_top)
     assert np.isfinite(tau_2h).all()
     assert np.max(np.abs(tau_2h - tau_h)) / np.max(np.abs(tau_h)) < 5e-3
     # ... 4x diverges (h lambda = 5.2 at the top speed, 2.6 already at 25 rad/s)
-    quad = params.replace(step=4 * h)
+    quad = dataclasses.replace(params, step=4 * h)
     _, tau_4h = ramp_history(quad, w_top)
     assert not np.isfinite(tau_4h).all() or np.max(np.abs(tau_4h)) > 1e3
     assert quad.max_stable_omega < w_top < params.max_stable_omega
@@ -279,14 +280,15 @@ def test_settled_torque_rejects_bad_input() -> None:
 
 def test_parameters_validated_completely() -> None:
     with pytest.raises(ParameterError) as err:
-        FRONT_BRAKE.replace(piston_mass=-1.0, step=float("nan"), n_segments=0, mu_static=0.1)
+        dataclasses.replace(FRONT_BRAKE, piston_mass=-1.0, step=float("nan"), n_segments=0,
+                            mu_static=0.1)
     msg = str(err.value)
     for name in ("piston_mass", "step", "n_segments", "mu_static"):
         assert name in msg
     assert err.value.field == "n_segments"  # the first problem in declaration order
     assert msg.count("n_segments") == 1
-    with pytest.raises(TypeError, match="unrecognized keyword: colour"):
-        FRONT_BRAKE.replace(colour=1.0)
+    with pytest.raises(TypeError, match="colour"):
+        dataclasses.replace(FRONT_BRAKE, colour=1.0)
     with pytest.raises(TypeError, match="expected BrakeParameters"):
         Brake(FRONT_BRAKE.as_array())  # type: ignore[arg-type]
 

@@ -19,6 +19,8 @@ import pytest
 from models.errors import NumericalFault
 from models.hybrid import (
     C_FAULT,
+    MODE_FOM,
+    MODE_FOM_EFFICIENT,
     SIGNALS,
     HybridModel,
     host_advance,
@@ -129,11 +131,16 @@ def test_python_exchange_loop_equals_run_offline() -> None:
 
 
 def test_fom_brake_slot_runs() -> None:
+    """("fom", None) is the efficient FOM; "fom-reference" the 1 us all-RK4 one."""
     m = HybridModel(PrototypeParameters.nominal())
     rec = m.run(0.005)
     assert rec.shape == (6, len(SIGNALS))
     assert np.all(rec[:, COL["tau_fw"]] == 0.0)
-    assert m.modes.tolist() == [0, 0]
+    assert m.modes.tolist() == [MODE_FOM_EFFICIENT, MODE_FOM_EFFICIENT]
+    ref = HybridModel(PrototypeParameters.nominal(), ("fom-reference", None),
+                      ("fom-reference", None))
+    assert ref.modes.tolist() == [MODE_FOM, MODE_FOM]
+    np.testing.assert_array_equal(ref.run(0.005), rec)  # released brakes: identical zeros
 
 
 def test_nan_is_a_fault_not_a_continue() -> None:
