@@ -22,6 +22,7 @@ kernels they inline; clear ``models/__pycache__`` after changing those modules.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -229,6 +230,63 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
         fb[0] = xc[0]
         fb[1] = tau_vd
     return k1 - k0
+
+
+# -- cost per substructure ---------------------------------------------------------------------
+# numba has no clock, so the cost of each substructure is measured by replaying a run's recorded
+# interface inputs (row k held over exchange k, as in the run) through that substructure's kernel
+# alone, timed around one compiled call per substructure.
+@njit(cache=True)
+def _replay_engine(record, n_sub, h, xe, pe, work, u):
+    """Engine alone: the run's crank-speed feedback held per exchange, throttle per host step."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        w_en = record[k, S_W_EN]
+        acc += engine_torque(xe, w_en, pe)
+        for j in range(n_sub):
+            t = (k * n_sub + j) * h
+            u[0] = w_en
+            u[1] = throttle(t)
+            _engine_step(t, xe, u, pe, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_body(record, n_sub, h, xb, pb, work, u):
+    """Body alone: the run's eCVT torque and brake torques held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += output_shaft_speed(xb, pb)
+        u[0] = record[k, S_TAU_VD]
+        u[1] = record[k, S_TAU_RW]
+        u[2] = record[k, S_TAU_FW]
+        for j in range(n_sub):
+            _body_step((k * n_sub + j) * h, xb, u, pb, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters):  # noqa: PLR0913
+    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        for j in range(n_sub):
+            force = brake_force((k * n_sub + j) * h)
+            acc += _brake(modes[0], pbf, xbf, wbf, force, record[k, S_W_FW], h, counters,
+                          C_CLAMP_FRONT)
+            acc += _brake(modes[1], pbr, xbr, wbr, force, record[k, S_W_RW], h, counters,
+                          C_CLAMP_REAR)
+    return acc
+
+
+@njit(cache=True)
+def _replay_ecvt(record, dt, xc, pc, hc, wc):
+    """The eCVT model alone (offline only): the run's commands held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += ecvt_advance(xc, pc, record[k, S_TAU_EN], record[k, S_W_VD], record[k, S_THR],
+                            record[k, S_T], dt, hc, wc)
+    return acc
 
 
 BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
@@ -464,6 +522,51 @@ class HybridModel:
         last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
         last[S_THR], last[S_F_BR] = thr, brake_force(self.time)
         return record
+
+    # -- cost per substructure ------------------------------------------------------------------
+    def substructure_us(self, record: FloatArray, *, ecvt: bool = False) -> dict[str, float]:
+        """Mean cost [us per exchange] of ``engine``, ``body``, ``brakes`` (and ``ecvt``).
+
+        Replays the run's recorded interface inputs (``record``, rows of :data:`SIGNALS`, one per
+        exchange; a partial run's rows are fine) through each substructure's compiled kernel
+        alone, from the initial state, on copies (the model is not touched), and times each
+        replay. Row k's inputs are held over exchange k as in the run; the brakes see the
+        scenario's force at every host step, as in the run. ``ecvt=True`` adds the offline eCVT
+        model (the bench's cost is not the host's). The `substructure_us` field of the
+        `hil simulate --json` and `hil-host --json` summaries.
+        """
+        rows = np.ascontiguousarray(record, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != N_SIGNALS:
+            raise ValueError(f'substructure_us "record": expected shape (n, {N_SIGNALS}), got '
+                             f"{rows.shape}")
+        n = rows.shape[0]
+        if n == 0:
+            return {name: math.nan for name in ("engine", "body", "brakes")
+                    + (("ecvt",) if ecvt else ())}
+        h, n_sub = self.host_step, self.n_sub
+        u = np.zeros(3)
+        xbf, wbf = _brake_state(self.modes[0], self.pbf)
+        xbr, wbr = _brake_state(self.modes[1], self.pbr)
+        xe = engine_initial_state(self.pe, float(rows[0, S_W_EN]))
+        replays: dict[str, Callable[[FloatArray], float]] = {
+            "engine": lambda r: _replay_engine(r, n_sub, h, xe, self.pe, self._work, u),
+            "body": lambda r: _replay_body(r, n_sub, h, body_initial_state(self.pb), self.pb,
+                                           self._work, u),
+            "brakes": lambda r: _replay_brakes(r, n_sub, h, self.modes, self.pbf, xbf, wbf,
+                                               self.pbr, xbr, wbr,
+                                               np.zeros(N_COUNTERS, dtype=np.int64)),
+        }
+        if ecvt:
+            xc = self.ecvt.state.copy()
+            replays["ecvt"] = lambda r: _replay_ecvt(r, self.exchange_period, xc, self.ecvt.p,
+                                                     self.ecvt.step, self.ecvt._work.copy())
+        out = {}
+        for name, replay in replays.items():
+            replay(rows[:0])  # compile or load outside the timed call
+            t0 = time.perf_counter()
+            replay(rows)
+            out[name] = (time.perf_counter() - t0) / n * 1e6
+        return out
 
 
 def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: float

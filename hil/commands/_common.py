@@ -49,8 +49,9 @@ def int_at_least(name: str, low: int) -> Callable[[str], int]:
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `hil simulate` and `hil-host`: what to run."""
     parser.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
-                        help="brake substructures: full-order, PCE, FFNN, or mixed "
-                             "(FFNN front + PCE rear)")
+                        help="brake substructures: efficient full-order (fom), the 1 us "
+                             "reference FOM (fom-reference), PCE, FFNN, or mixed (FFNN front + "
+                             "PCE rear)")
     parser.add_argument("--prototype", default="nominal",
                         help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     parser.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")

@@ -94,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s hil-host %(levelname)s %(message)s")
     from hil.host.loop import Host, HostConfig
-    from hil.offline.roms import brake_slots
+    from hil.offline.roms import FOM_CONFIGS, brake_slots
     from models.parameters import resolve_prototype
 
     # SIGTERM ends the run like Ctrl-C: outputs flushed and marked incomplete.
@@ -114,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             inject_bench=args.inject_vps, seed=args.seed,
             progress=not args.quiet and sys.stderr.isatty())
         config.validate()
-        if args.brakes != "fom":
+        if args.brakes not in FOM_CONFIGS:
             _check_roms_dir(args.roms, args.brakes)
         try:
             slots = brake_slots(args.brakes, args.roms, progress=config.progress)

@@ -226,6 +226,7 @@ class HostResult:
     #: rejected (by E2E verdict), plus injected faults
     feedback: dict[str, int] = field(default_factory=dict)
     faults: dict[str, Any] = field(default_factory=dict)
+    substructure_us: dict[str, float] = field(default_factory=dict)  # HybridModel.substructure_us
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -248,6 +249,7 @@ class HostResult:
             "compute_us": d["compute_us"],
             "lateness_us": d["lateness_us"],
             "counters": self.counters,
+            "substructure_us": self.substructure_us,
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,
             "last_answered_exchange": self.last_answered,
@@ -686,7 +688,8 @@ class Host:
             last_answered=int(fb_j), stop_exchange=int(k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},
-            faults=_fault_summary(self.injector))
+            faults=_fault_summary(self.injector),
+            substructure_us=model.substructure_us(rec[:self._rows_done]))
 
     def _await_reply(self, k: int, timeout: float) -> tuple[int, float, float] | None:
         deadline = time.perf_counter() + timeout

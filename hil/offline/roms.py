@@ -30,8 +30,12 @@ CONFIG_METHODS: dict[str, dict[str, str]] = {
     "ffnn": {"front": "ffnn", "rear": "ffnn"},
     "mixed": {"front": "ffnn", "rear": "pce"},
 }
-#: every brake configuration a run can use, in the order the study reports them
-BRAKE_CONFIGS: tuple[str, ...] = ("fom", *CONFIG_METHODS)
+#: full-order configurations: the efficient FOM (exact bristles, 50 us hydraulic RK4) and the
+#: 1 us all-RK4 reference it is checked against (models.brake)
+FOM_CONFIGS: tuple[str, ...] = ("fom", "fom-reference")
+#: every brake configuration a run can use, in the order the study reports them (the one home
+#: of these names: the CLIs read it from here)
+BRAKE_CONFIGS: tuple[str, ...] = (*FOM_CONFIGS, *CONFIG_METHODS)
 #: brake torque cannot be negative for omega >= 0: the dead zone below the master cylinder's
 #: cut-off is reproduced exactly (models.rom.floor)
 OUTPUT_FLOOR_NM = 0.0
@@ -131,12 +135,13 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
 
 def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True
                 ) -> tuple[tuple[str, Any], tuple[str, Any]]:
-    """The (front, rear) brake slots of a hybrid configuration: ("fom", None) or ("rom", packed)."""
-    if config == "fom":
-        return ("fom", None), ("fom", None)
+    """The (front, rear) brake slots of a hybrid configuration: ("fom", None),
+    ("fom-reference", None) or ("rom", packed)."""
+    if config in FOM_CONFIGS:
+        return (config, None), (config, None)
     if config not in CONFIG_METHODS:
-        raise ConfigError(f"expected one of ['fom', {', '.join(map(repr, CONFIG_METHODS))}], "
-                          f"got {config!r}", field="--brakes")
+        raise ConfigError(f"expected one of {list(BRAKE_CONFIGS)}, got {config!r}",
+                          field="--brakes")
     slots = []
     for brake in BRAKES:
         artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, points=points,

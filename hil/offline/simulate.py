@@ -41,6 +41,8 @@ class SimulationResult:
     complete: bool
     reason: str = ""
     counters: dict[str, int] = field(default_factory=dict)
+    #: mean cost per exchange of each substructure [us] (models.hybrid.HybridModel.substructure_us)
+    substructure_us: dict[str, float] = field(default_factory=dict)
 
     @property
     def realtime_factor(self) -> float:
@@ -59,6 +61,7 @@ class SimulationResult:
             "complete": self.complete,
             **({"reason": self.reason} if self.reason else {}),
             "counters": self.counters,
+            "substructure_us": self.substructure_us,
             "signals": {
                 name: {"min": float(np.min(v)), "max": float(np.max(v)), "final": float(v[-1])}
                 for name, v in self.signals.items() if name != "t" and v.size
@@ -83,17 +86,20 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
-             attrs: dict[str, Any] | None = None) -> SimulationResult:
+             attrs: dict[str, Any] | None = None, profile: bool = True) -> SimulationResult:
     """Run the coupled hybrid model offline and optionally record it to HDF5.
 
     Parameters
     ----------
     prototype : the Table 2 parameter set.
-    brakes : "fom", "pce", "ffnn" or "mixed" (FFNN front, PCE rear).
+    brakes : one of :data:`hil.offline.roms.BRAKE_CONFIGS`: "fom" (efficient FOM),
+        "fom-reference" (1 us all-RK4 FOM), "pce", "ffnn" or "mixed" (FFNN front, PCE rear).
     duration : simulated time [s].
     exchange_period : host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
+    profile : measure ``substructure_us`` after the run (a replay of each substructure alone;
+        costs about one more run of the brakes).
     """
     from hil.host.recording.hdf5 import Hdf5Recorder
     from hil.offline.roms import brake_slots
@@ -149,6 +155,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     compute_s = compute[0]
     complete = not reason
     counters = model.counter_dict()
+    exchanges = record[:max(done - 1, 0)] if complete else record[:done]  # last row: end state
+    substructure_us = model.substructure_us(exchanges, ecvt=True) if profile else {}
     if recorder is not None:
         recorder.append(record[flushed:done])
         recorder.set_attrs(compute_s=compute_s, counters=counters)
@@ -157,7 +165,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
                             exchange_period_s=exchange_period, signals=signals, steps=max(done - 1, 0),
                             compute_s=compute_s, complete=complete, reason=reason,
-                            counters=counters)
+                            counters=counters, substructure_us=substructure_us)
 
 
 def _progress(total: int, enabled: bool, desc: str):
