@@ -63,9 +63,7 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""
     from models.rom.design import build_design, split_design
     from models.rom.evaluator import time_evaluator_us
-    from models.rom.ffnn import BayesianFFNN
     from models.rom.metrics import nrmse_pct
-    from models.rom.pce import PolynomialChaos
     from models.rom.store import save_rom
 
     if brake not in BRAKES:
@@ -77,19 +75,14 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
                           progress=progress)
     train, val, test = split_design(len(design.y), seed, VAL_FRACTION, TEST_FRACTION)
     t0 = time.perf_counter()
-    if method == "pce":
+    if method == "pce":  # fitted on training + validation; its validation is the LOO error
         fit_idx = np.concatenate([train, val])
-        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM)
-        estimator.fit(design.X[fit_idx], design.y[fit_idx])
-        extra = {"degree": int(estimator.degree_), "loo_error": float(estimator.loo_error_),
-                 "n_terms": int(len(estimator.coef_))}
+        estimator, extra = _fit(method, _subset(design, fit_idx), seed, TEST_FRACTION)
+        extra["n_terms"] = int(len(estimator.coef_))
         n_train, n_val = len(fit_idx), 0
-    else:
-        estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
-                                 val_fraction=VAL_FRACTION, test_fraction=TEST_FRACTION)
-        estimator.fit(design.X, design.y)
-        extra = {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
-                 "val_error_pct": float(estimator.val_error_)}
+    else:  # splits the whole design itself, with the same seeded split
+        estimator, extra = _fit(method, design, seed, TEST_FRACTION)
+        extra["val_error_pct"] = float(estimator.val_error_)
         n_train, n_val = len(train), len(val)
     fit_s = time.perf_counter() - t0
     test_nrmse = nrmse_pct(design.y[test], estimator.predict(design.X[test]))
@@ -105,6 +98,13 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
     summary["path"] = str(path)
     return BuiltRom(path=path, summary=summary)
+
+
+def _subset(design: Any, idx: Any) -> Any:
+    """The design restricted to the points ``idx``."""
+    import dataclasses
+
+    return dataclasses.replace(design, X=design.X[idx], y=design.y[idx])
 
 
 def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, seed: int = 0,
@@ -148,3 +148,63 @@ def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: boo
                               progress=progress)
         slots.append(("rom", artifact.packed))
     return slots[0], slots[1]
+
+
+#: independent test design of the convergence study: its own seed, never a training design's
+CONVERGENCE_TEST_SEED = 1000
+CONVERGENCE_TEST_POINTS = 200
+
+
+def _fit(method: str, design: Any, seed: int, test_fraction: float) -> tuple[Any, dict[str, Any]]:
+    """Fit one ROM of ``method`` on ``design`` (the recipe of :func:`build_rom`)."""
+    from models.rom.ffnn import BayesianFFNN
+    from models.rom.pce import PolynomialChaos
+
+    if method == "pce":
+        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM)
+        estimator.fit(design.X, design.y)
+        return estimator, {"degree": int(estimator.degree_),
+                           "loo_error": float(estimator.loo_error_)}
+    estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
+                             val_fraction=VAL_FRACTION, test_fraction=test_fraction)
+    estimator.fit(design.X, design.y)
+    return estimator, {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
+                       "log_evidence": float(estimator.log_evidence_)}
+
+
+def convergence(brake: str, method: str, points: list[int], seeds: int, *,
+                roms_dir: Path = DEFAULT_ROMS_DIR, progress: bool = True) -> dict[str, Any]:
+    """ROM error against the design size and the seed (`hil rom convergence`).
+
+    For every seed ``s < seeds`` and size ``n`` in ``points`` a design of ``n`` seeded LHS points
+    (seed ``s``) is built (cached under ``roms_dir/designs``) and one ROM fitted on all of it
+    (the FFNN keeps its validation share for the size selection); every ROM is tested on one
+    independent design of :data:`CONVERGENCE_TEST_POINTS` points (seed
+    :data:`CONVERGENCE_TEST_SEED`), so the sizes are compared on the same points. Records carry
+    ``points``, ``seed``, ``test_nrmse_pct`` and the method's own estimate: ``loo_error``
+    (PCE, relative leave-one-out error) or ``log_evidence`` (FFNN, MacKay's evidence of the
+    selected network on its scaled training targets).
+    """
+    from models.rom.design import build_design
+    from models.rom.metrics import nrmse_pct
+
+    if brake not in BRAKES:
+        raise ConfigError(f"expected one of {list(BRAKES)}, got {brake!r}", field="--brake")
+    if method not in METHODS:
+        raise ConfigError(f"expected one of {list(METHODS)}, got {method!r}", field="--method")
+    cache = Path(roms_dir) / "designs"
+    test = build_design(brake, n=CONVERGENCE_TEST_POINTS, seed=CONVERGENCE_TEST_SEED,
+                        cache_dir=cache, progress=progress)
+    records = []
+    for seed in range(seeds):
+        for n in points:
+            design = build_design(brake, n=n, seed=seed, cache_dir=cache, progress=progress)
+            estimator, extra = _fit(method, design, seed, test_fraction=0.0)
+            records.append({"points": int(n), "seed": int(seed),
+                            "test_nrmse_pct": float(nrmse_pct(test.y, estimator.predict(test.X))),
+                            **extra})
+    medians = {str(n): float(np.median([r["test_nrmse_pct"] for r in records if r["points"] == n]))
+               for n in points}
+    return {"brake": brake, "method": method, "test_points": CONVERGENCE_TEST_POINTS,
+            "test_seed": CONVERGENCE_TEST_SEED, "records": records,
+            "median_test_nrmse_pct": medians}

@@ -94,6 +94,20 @@ class _Batch:
         return torch.cat([dw1, d, a, ones], dim=2)
 
 
+def _residuals(out: torch.Tensor, t: torch.Tensor, censored: torch.Tensor) -> torch.Tensor:
+    """``out - t``; a censored sample (its target at the floor) counts only when above it."""
+    r = out - t[None, :]
+    return torch.where(censored[None, :] & (r < 0.0), torch.zeros_like(r), r)
+
+
+def _normal_matrices(batch: _Batch, w: torch.Tensor, u: torch.Tensor, a: torch.Tensor,
+                     r: torch.Tensor, censored: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``J^T J`` and ``J^T r`` at ``w`` (a censored sample below its floor has a zero row)."""
+    jac = batch.jacobian(w, u, a)
+    jac = torch.where(censored[None, :, None] & (r[:, :, None] == 0.0), 0.0, jac)
+    return jac.transpose(1, 2) @ jac, (jac.transpose(1, 2) @ r[:, :, None])[:, :, 0]
+
+
 def _trainbr(  # noqa: PLR0913
     batch: _Batch,
     u: torch.Tensor,
@@ -107,81 +121,112 @@ def _trainbr(  # noqa: PLR0913
     mu_inc: float,
     mu_max: float,
     min_grad: float,
+    censored: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """Batched trainbr; returns final weights, alpha, beta, gamma, epochs per network.
 
-    One loop iteration is one LM trial for every unfinished network (a rejected trial is retried
-    with ``mu * mu_inc`` at the next iteration, with the same Jacobian, as trainbr's inner loop).
-    Updates are masked with ``torch.where`` rather than gathering active rows: cheaper in
-    dispatch overhead than it wastes in arithmetic for batches this small.
+    As MATLAB's trainbr: start ``gamma = N_w``, ``alpha = N_w / (2 E_W)``,
+    ``beta = (n - N_w) / (2 E_D)`` at the initial weights; after each accepted LM step the
+    Jacobian is recomputed at the accepted weights, then ``gamma`` (with the alpha, beta of the
+    step), ``alpha`` and ``beta`` are updated. One loop iteration is one LM trial for every
+    unfinished network (a rejected trial is retried with ``mu * mu_inc``, same Jacobian, as
+    trainbr's inner loop). Updates are masked with ``torch.where`` rather than gathering active
+    rows: cheaper in dispatch overhead than it wastes in arithmetic for batches this small.
+    ``censored`` (bool, (n,)) marks targets at the output floor: one-sided residuals.
     """
     bsz, n_w = w0.shape
     n = float(u.shape[0])
+    cens = torch.zeros(u.shape[0], dtype=torch.bool) if censored is None else censored
     n_eff = mask.sum(dim=1)
-    pad = 1.0 - mask
+    pad_diag = torch.diag_embed(1.0 - mask)
     eye = torch.eye(n_w, dtype=_DT)
     eye_b = eye.expand(bsz, n_w, n_w)
-    pad_diag = torch.diag_embed(pad)
+
+    def hyper(jtj, alpha, beta, e_d, e_w):
+        """gamma from the trace of (beta J^T J + alpha I)^-1, then the new alpha and beta."""
+        l_g, info_g = torch.linalg.cholesky_ex(beta[:, None, None] * jtj
+                                               + alpha[:, None, None] * eye + pad_diag)
+        l_inv = torch.linalg.solve_triangular(l_g, eye_b, upper=False)
+        tr = ((l_inv * l_inv).sum(dim=1) * mask).sum(dim=1)
+        g_new = torch.where(info_g == 0, n_eff - alpha * tr, torch.nan)
+        return _alpha_beta(g_new, n_eff, n, e_d, e_w)
+
     w = w0.clone()
-    alpha = torch.zeros(bsz, dtype=_DT)
-    beta = torch.ones(bsz, dtype=_DT)
-    gamma = n_eff.clone()
     mu = torch.full((bsz,), mu0, dtype=_DT)
     epochs = torch.zeros(bsz, dtype=torch.int64)
     done = torch.zeros(bsz, dtype=torch.bool)
     out, a = batch.forward(w, u)
-    r = out - t[None, :]
-    perf = (r * r).sum(dim=1)  # beta = 1, alpha = 0
-    changed = True
+    r = _residuals(out, t, cens)
+    e_d, e_w = (r * r).sum(dim=1), (w * w).sum(dim=1)
+    gamma, alpha, beta = _alpha_beta(n_eff, n_eff, n, e_d, e_w)
+    perf = beta * e_d + alpha * e_w
+    jtj, jtr = _normal_matrices(batch, w, u, a, r, cens)
     while True:
-        if changed:
-            jac_r = torch.cat([batch.jacobian(w, u, a), r[:, :, None]], dim=2)
-            prod = jac_r.transpose(1, 2) @ jac_r  # [[J^T J, J^T r], [., r^T r]] in one product
-            jtj = prod[:, :n_w, :n_w]
-            jtr = prod[:, :n_w, n_w]
-            # gamma matrix of this Jacobian: beta J^T J + alpha I (+1 on the padded diagonal)
-            bjtj = beta[:, None, None] * jtj
-            l_g, info_g = torch.linalg.cholesky_ex(bjtj + alpha[:, None, None] * eye + pad_diag)
-            l_inv = torch.linalg.solve_triangular(l_g, eye_b, upper=False)
-            tr = ((l_inv * l_inv).sum(dim=1) * mask).sum(dim=1)
-            tr = torch.where(info_g == 0, tr, torch.nan)
-            rhs = beta[:, None] * jtr + alpha[:, None] * w
-            small = torch.linalg.vector_norm(2.0 * rhs, dim=1) < min_grad
-            done |= small
+        rhs = beta[:, None] * jtr + alpha[:, None] * w
+        done |= torch.linalg.vector_norm(2.0 * rhs, dim=1) < min_grad
         if bool(done.all()):
             break
-        l_s, info = torch.linalg.cholesky_ex(bjtj + (mu + alpha)[:, None, None] * eye)
-        dw = -torch.cholesky_solve(rhs[:, :, None], l_s)[:, :, 0] * mask
-        w_new = w + dw
+        l_s, info = torch.linalg.cholesky_ex(beta[:, None, None] * jtj
+                                             + (mu + alpha)[:, None, None] * eye)
+        w_new = w - torch.cholesky_solve(rhs[:, :, None], l_s)[:, :, 0] * mask
         out_new, a_new = batch.forward(w_new, u)
-        r_new = out_new - t[None, :]
-        e_d = (r_new * r_new).sum(dim=1)
-        e_w = (w_new * w_new).sum(dim=1)
-        acc = (beta * e_d + alpha * e_w < perf) & ~done & (info == 0)
+        r_new = _residuals(out_new, t, cens)
+        e_d_new, e_w_new = (r_new * r_new).sum(dim=1), (w_new * w_new).sum(dim=1)
+        acc = (beta * e_d_new + alpha * e_w_new < perf) & ~done & (info == 0)
         rej = ~acc & ~done
         mu = torch.where(rej, mu * mu_inc, mu)
         done |= rej & (mu > mu_max)
-        changed = bool(acc.any())
-        if changed:
-            g_new = torch.where(alpha > 0, n_eff - alpha * tr, n_eff)
-            g_new = torch.where(torch.isfinite(g_new), g_new, gamma)
-            g_new = torch.minimum(torch.clamp(g_new, min=0.0), n_eff)
-            al_new = torch.where(e_w > 0, g_new / (2.0 * e_w), torch.ones_like(e_w))
-            be_new = torch.where(
-                e_d > 0, torch.clamp(n - g_new, min=1e-3 * n) / (2.0 * e_d), torch.ones_like(e_d)
-            )
-            acc_c = acc[:, None]
-            w = torch.where(acc_c, w_new, w)
-            r = torch.where(acc_c, r_new, r)
-            a = torch.where(acc[:, None, None], a_new, a)
-            gamma = torch.where(acc, g_new, gamma)
-            alpha = torch.where(acc, al_new, alpha)
-            beta = torch.where(acc, be_new, beta)
-            perf = torch.where(acc, be_new * e_d + al_new * e_w, perf)
-            mu = torch.where(acc, torch.clamp(mu * mu_dec, min=1e-20), mu)
-            epochs = epochs + acc.to(torch.int64)
-            done |= epochs >= max_epochs
+        if not bool(acc.any()):
+            continue
+        acc_c = acc[:, None]
+        w = torch.where(acc_c, w_new, w)
+        r = torch.where(acc_c, r_new, r)
+        a = torch.where(acc[:, None, None], a_new, a)
+        e_d, e_w = torch.where(acc, e_d_new, e_d), torch.where(acc, e_w_new, e_w)
+        mu = torch.where(acc, torch.clamp(mu * mu_dec, min=1e-20), mu)
+        jtj_new, jtr_new = _normal_matrices(batch, w, u, a, r, cens)  # at the accepted weights
+        g_new, al_new, be_new = hyper(jtj_new, alpha, beta, e_d, e_w)
+        g_new = torch.where(torch.isfinite(g_new), g_new, gamma)
+        jtj = torch.where(acc[:, None, None], jtj_new, jtj)
+        jtr = torch.where(acc_c, jtr_new, jtr)
+        gamma = torch.where(acc, g_new, gamma)
+        alpha = torch.where(acc & torch.isfinite(al_new), al_new, alpha)
+        beta = torch.where(acc & torch.isfinite(be_new), be_new, beta)
+        perf = torch.where(acc, beta * e_d + alpha * e_w, perf)
+        epochs = epochs + acc.to(torch.int64)
+        done |= epochs >= max_epochs
     return {"w": w, "alpha": alpha, "beta": beta, "gamma": gamma, "epochs": epochs}
+
+
+def _alpha_beta(gamma: torch.Tensor, n_eff: torch.Tensor, n: float, e_d: torch.Tensor,
+                e_w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(gamma, alpha, beta): ``alpha = gamma / (2 E_W)``, ``beta = (n - gamma) / (2 E_D)``.
+
+    trainbr's rules (alpha = 1 at E_W = 0, beta = 1 at E_D = 0); the one safeguard trainbr lacks:
+    gamma clipped to [0, N_w] and ``n - gamma`` to at least ``1e-3 n`` (acts only when there are
+    fewer targets than weights, where trainbr's beta would turn negative).
+    """
+    g = torch.minimum(torch.clamp(gamma, min=0.0), n_eff)
+    alpha = torch.where(e_w > 0, g / (2.0 * e_w), torch.ones_like(e_w))
+    beta = torch.where(e_d > 0, torch.clamp(n - g, min=1e-3 * n) / (2.0 * e_d),
+                       torch.ones_like(e_d))
+    return g, alpha, beta
+
+
+def log_evidence(jtj: FloatArray, e_d: float, e_w: float, alpha: float, beta: float,
+                 n: int) -> float:
+    """MacKay's log evidence ``ln P(D | alpha, beta)`` of a network at its trained weights.
+
+    With ``F = beta E_D + alpha E_W`` (``E_D = sum e^2``, ``E_W = sum w^2``) and the Gauss-Newton
+    Hessian ``H = 2 (beta J^T J + alpha I)``: ``-F - ln det(H) / 2 + (N_w / 2) ln(2 pi)
+    - (n / 2) ln(pi / beta) - (N_w / 2) ln(pi / alpha)`` (Foresee & Hagan 1997, eq. 10 ff.).
+    """
+    n_w = jtj.shape[0]
+    if not (alpha > 0.0 and beta > 0.0):  # gamma = 0: no well-determined parameter
+        return math.nan
+    _, logdet = np.linalg.slogdet(2.0 * (beta * jtj + alpha * np.eye(n_w)))
+    return float(-(beta * e_d + alpha * e_w) - 0.5 * logdet + 0.5 * n_w * math.log(2 * math.pi)
+                 - 0.5 * n * math.log(math.pi / beta) - 0.5 * n_w * math.log(math.pi / alpha))
 
 
 class BayesianFFNN(RegressorMixin, BaseEstimator):
@@ -222,6 +267,8 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         ``N_w = hidden_ * (n_features + 2) + 1``.
     gamma_, alpha_, beta_ : float
         Effective number of parameters and the final regularisation hyperparameters.
+    log_evidence_ : float
+        :func:`log_evidence` of the selected network on its scaled training targets.
     epochs_ : int
         Accepted LM steps of the selected network.
     train_error_, val_error_, test_error_ : float
@@ -349,10 +396,13 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                 f"validation/test split; at least 2 are needed"
             )
         self.bounds_ = resolve_bounds(self.bounds, X)
-        # the dead zone is left to the floor: train on the active samples only
-        idx_tr = idx_tr[active_mask(y[idx_tr], self.output_floor, "BayesianFFNN")]
-        y_tr = y[idx_tr]
-        y_lo, y_hi = float(y_tr.min()), float(y_tr.max())
+        # the dead zone: samples at the floor are censored (the network only has to stay at or
+        # below the floor there), the output scaling spans the active samples
+        active = active_mask(y[idx_tr], self.output_floor, "BayesianFFNN")
+        y_act = y[idx_tr][active]
+        y_tr = y[idx_tr] if self.output_floor is None else np.maximum(y[idx_tr],
+                                                                        self.output_floor)
+        y_lo, y_hi = float(y_act.min()), float(y_act.max())
         if y_hi <= y_lo:
             y_lo, y_hi = y_lo - 1.0, y_hi + 1.0
         self.y_range_ = np.array([y_lo, y_hi])
@@ -364,12 +414,12 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         hs = [h for h in candidates for _ in range(n_init)]
         u_tr = torch.from_numpy(u_all[idx_tr])
         t_tr = torch.from_numpy(self._scale_y(y_tr))
+        cens = torch.from_numpy(~active)
         nets: list[dict[str, object]] = []
         for lo in range(0, len(candidates), BUCKET):
             sel = [i for i, h in enumerate(hs) if h in candidates[lo : lo + BUCKET]]
-            nets.extend(
-                self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr, t_tr)
-            )
+            nets.extend(self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr,
+                                           t_tr, cens))
         pred_all = apply_floor(
             self._unscale_y(np.array([self._forward(net, u_all) for net in nets])),  # (B, n)
             self.output_floor,
@@ -390,11 +440,28 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         self.alpha_ = float(net["alpha"])  # type: ignore[arg-type]
         self.beta_ = float(net["beta"])  # type: ignore[arg-type]
         self.epochs_ = int(net["epochs"])  # type: ignore[call-overload]
+        self.log_evidence_ = self._log_evidence(net, u_tr, t_tr, cens)
         pred = pred_all[best]
         self.train_error_ = nrmse_pct(y[idx_tr], pred[idx_tr])
         self.val_error_ = nrmse_pct(y[idx_val], pred[idx_val]) if idx_val.size else math.nan
         self.test_error_ = nrmse_pct(y[idx_te], pred[idx_te]) if idx_te.size else math.nan
         return self
+
+    @staticmethod
+    def _log_evidence(net: dict[str, object], u: torch.Tensor, t: torch.Tensor,
+                      cens: torch.Tensor) -> float:
+        """:func:`log_evidence` of one trained network on its (scaled) training targets."""
+        w1 = np.asarray(net["w1"])
+        batch = _Batch(w1.shape[0], w1.shape[1])
+        flat = np.concatenate([w1.ravel(), np.asarray(net["b1"]), np.asarray(net["w2"]),
+                               [float(net["b2"])]])  # type: ignore[arg-type]
+        w = torch.from_numpy(flat)[None, :]
+        out, a = batch.forward(w, u)
+        r = _residuals(out, t, cens)
+        jtj, _ = _normal_matrices(batch, w, u, a, r, cens)
+        return log_evidence(jtj[0].numpy(), float((r * r).sum()), float((w * w).sum()),
+                            float(net["alpha"]), float(net["beta"]),  # type: ignore[arg-type]
+                            int(u.shape[0]))
 
     @staticmethod
     def _forward(net: dict[str, object], u: FloatArray) -> FloatArray:
@@ -408,6 +475,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         inits: list[tuple[FloatArray, FloatArray, FloatArray, float]],
         u_tr: torch.Tensor,
         t_tr: torch.Tensor,
+        cens: torch.Tensor,
     ) -> list[dict[str, object]]:
         """Train networks of (possibly different) hidden sizes ``hs`` as one padded batch."""
         m = u_tr.shape[1]
@@ -440,6 +508,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                 mu_inc=float(self.mu_inc),
                 mu_max=float(self.mu_max),
                 min_grad=float(self.min_grad),
+                censored=cens,
             )
         w = res["w"].numpy()
         nets = []

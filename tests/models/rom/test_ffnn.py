@@ -97,46 +97,73 @@ def test_sklearn_compatible(estimator, check) -> None:
     check(estimator)
 
 
-def _trainbr_reference(u, t, w1, b1, w2, b2, epochs):
-    """Plain per-network numpy transcription of MATLAB trainbr's loop (for cross-checking)."""
-    h, m = w1.shape
-    x = np.concatenate([w1.ravel(), b1, w2, [b2]])
-    n_w, n = x.size, t.size
+def _foresee_hagan_1997(u, t, w1, b1, w2, b2, epochs):
+    """Bayesian regularisation as published, transcribed step by step (for cross-checking).
 
-    def outputs(x):
-        a = np.tanh(u @ x[: h * m].reshape(h, m).T + x[h * m : h * m + h])
-        return a @ x[h * m + h : h * m + 2 * h] + x[-1], a
+    Foresee & Hagan 1997, "Gauss-Newton approximation to Bayesian learning", section 3, with
+    MacKay 1992's re-estimation formulas and MATLAB trainbr's documented choices:
 
-    def jacobian(x, a):
-        d = (1.0 - a**2) * x[h * m + h : h * m + 2 * h]
-        return np.hstack([(d[:, :, None] * u[:, None, :]).reshape(n, h * m), d, a, np.ones((n, 1))])
+    0. F(w) = beta E_D + alpha E_W, E_D = sum of squared errors, E_W = sum of squared weights.
+       Initialise as trainbr: gamma = N, alpha = gamma / (2 E_W(w0)), beta = (n - gamma) /
+       (2 E_D(w0)) (the paper starts from alpha = 0, beta = 1; trainbr does not).
+    1. One Levenberg-Marquardt step on F: the gradient g = 2 beta J^T e + 2 alpha w and the
+       Gauss-Newton Hessian H = 2 beta J^T J + 2 alpha I at the current weights; the trial
+       w - (H + 2 mu I)^-1 g is accepted when F falls (mu /= 10), else mu *= 10 and retried.
+    2. At the accepted weights: H(w) = 2 beta J(w)^T J(w) + 2 alpha I (J recomputed there),
+       gamma = N - 2 alpha tr(H^-1).
+    3. alpha = gamma / (2 E_W(w)), beta = (n - gamma) / (2 E_D(w)); back to 1.
+    """
+    hid, m = w1.shape
+    w = np.concatenate([w1.ravel(), b1, w2, [b2]])
+    big_n, n = w.size, t.size
 
-    alpha, beta, mu, gamma = 0.0, 1.0, 0.005, float(n_w)
-    out, a = outputs(x)
-    e = out - t
-    perf = beta * e @ e + alpha * x @ x
+    def errors(w):
+        hidden = np.tanh(u @ w[: hid * m].reshape(hid, m).T + w[hid * m : hid * m + hid])
+        return hidden @ w[hid * m + hid : hid * m + 2 * hid] + w[-1] - t, hidden
+
+    def jacobian(w):  # finite differences would do too; the chain rule written out
+        _, hidden = errors(w)
+        v = w[hid * m + hid : hid * m + 2 * hid]
+        cols = []
+        for k in range(hid):  # d e / d W1[k, :]
+            for i in range(m):
+                cols.append((1.0 - hidden[:, k] ** 2) * v[k] * u[:, i])
+        cols += [(1.0 - hidden[:, k] ** 2) * v[k] for k in range(hid)]  # d e / d b1
+        cols += [hidden[:, k] for k in range(hid)]  # d e / d W2
+        cols.append(np.ones(n))  # d e / d b2
+        return np.column_stack(cols)
+
+    def objective(w, alpha, beta):
+        e, _ = errors(w)
+        return beta * float(e @ e) + alpha * float(w @ w)
+
+    e, _ = errors(w)
+    gamma = float(big_n)
+    alpha = gamma / (2.0 * float(w @ w))
+    beta = (n - gamma) / (2.0 * float(e @ e))
+    mu = 0.005
     for _ in range(epochs):
-        jac = jacobian(x, a)
-        jj, je = jac.T @ jac, jac.T @ e
+        e, _ = errors(w)
+        jac = jacobian(w)
+        g = 2.0 * beta * jac.T @ e + 2.0 * alpha * w
+        hess = 2.0 * beta * jac.T @ jac + 2.0 * alpha * np.eye(big_n)
+        f_now = objective(w, alpha, beta)
         while mu <= 1e10:
-            dx = -np.linalg.solve(beta * jj + (mu + alpha) * np.eye(n_w), beta * je + alpha * x)
-            x2 = x + dx
-            out2, a2 = outputs(x2)
-            e2 = out2 - t
-            perf2 = beta * e2 @ e2 + alpha * x2 @ x2
-            if perf2 < perf:
-                mu = max(mu * 0.1, 1e-20)
+            trial = w - np.linalg.solve(hess + 2.0 * mu * np.eye(big_n), g)
+            if objective(trial, alpha, beta) < f_now:
+                mu = max(mu / 10.0, 1e-20)
                 break
             mu *= 10.0
         else:
             break
-        if alpha > 0:
-            gamma = n_w - alpha * np.trace(np.linalg.inv(beta * jj + alpha * np.eye(n_w)))
-        x, a, e = x2, a2, e2
-        alpha = gamma / (2.0 * x @ x)
-        beta = (n - gamma) / (2.0 * e @ e)
-        perf = beta * e @ e + alpha * x @ x
-    return x, alpha, beta, gamma
+        w = trial
+        jac = jacobian(w)
+        hess = 2.0 * beta * jac.T @ jac + 2.0 * alpha * np.eye(big_n)
+        gamma = big_n - 2.0 * alpha * np.trace(np.linalg.inv(hess))
+        e, _ = errors(w)
+        alpha = gamma / (2.0 * float(w @ w))
+        beta = (n - gamma) / (2.0 * float(e @ e))
+    return w, alpha, beta, gamma
 
 
 def test_batched_trainer_equals_reference_trainbr(data) -> None:
@@ -148,9 +175,10 @@ def test_batched_trainer_equals_reference_trainbr(data) -> None:
     rng = np.random.default_rng(0)
     inits = [ffnn._nguyen_widrow(rng, h, 2) for h in (2, 4)]
     est = BayesianFFNN(max_epochs=25)
-    nets = est._train_bucket([2, 4], inits, torch.from_numpy(u), torch.from_numpy(t))
+    nets = est._train_bucket([2, 4], inits, torch.from_numpy(u), torch.from_numpy(t),
+                             torch.zeros(u.shape[0], dtype=torch.bool))
     for net, (w1, b1, w2, b2) in zip(nets, inits, strict=True):
-        x, alpha, beta, gamma = _trainbr_reference(u, t, w1, b1, w2, b2, 25)
+        x, alpha, beta, gamma = _foresee_hagan_1997(u, t, w1, b1, w2, b2, 25)
         h = w1.shape[0]
         got = np.concatenate([net["w1"].ravel(), net["b1"], net["w2"], [net["b2"]]])
         np.testing.assert_allclose(got, x, rtol=1e-7, atol=1e-9)
