@@ -23,6 +23,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
     build.add_argument("--json", action="store_true")
     build.add_argument("--quiet", action="store_true")
+    conv = rom_sub.add_parser(
+        "convergence", help="ROM test error against the design size and the seed",
+        description="Builds seeded designs of each size, fits one ROM on each and tests all on "
+                    "one independent design (seed 1000, 200 points).")
+    conv.add_argument("--brake", choices=BRAKES, required=True)
+    conv.add_argument("--method", choices=METHODS, required=True)
+    conv.add_argument("--points", type=_point_list, default=[50, 100, 200, 400],
+                      help="comma-separated design sizes (default: 50,100,200,400)")
+    conv.add_argument("--seeds", type=int_at_least("--seeds", 1), default=3,
+                      help="seeds per design size: 0 .. N-1 (default: 3)")
+    conv.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
+                      help="directory whose designs/ caches the designs")
+    conv.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    conv.add_argument("--quiet", action="store_true", help="no progress bar")
     sobol = rom_sub.add_parser("sobol", help="Sobol' indices of a PCE artifact")
     sobol.add_argument("file", type=Path)
     sobol.add_argument("--json", action="store_true")
@@ -33,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
         return _build(args)
     if args.rom_command == "sobol":
         return _sobol(args)
+    if args.rom_command == "convergence":
+        return _convergence(args)
     raise ConfigError(f"unknown rom command {args.rom_command!r}", field="rom")
 
 
@@ -47,6 +63,38 @@ def _build(args: argparse.Namespace) -> int:
         s = built.summary
         print(f"{s['brake']} {s['method']}: test NRMSE {s['test_nrmse_pct']:.3f} %, "
               f"fit {s['fit_s']:.2f} s, evaluator {s['eval_us']:.3f} us/call -> {built.path}")
+    return 0
+
+
+def _point_list(text: str) -> list[int]:
+    """``"50,100,200"`` -> ``[50, 100, 200]``; every size an integer >= 20."""
+    parse = int_at_least("--points", 20)
+    try:
+        sizes = [parse(part.strip()) for part in text.split(",") if part.strip()]
+    except argparse.ArgumentTypeError as err:
+        raise argparse.ArgumentTypeError(f"{err} (a comma-separated list)") from None
+    if not sizes:
+        raise argparse.ArgumentTypeError(f"--points: expected sizes like 50,100,200, got {text!r}")
+    return sizes
+
+
+def _convergence(args: argparse.Namespace) -> int:
+    from hil.offline.roms import convergence
+
+    result = convergence(args.brake, args.method, args.points, args.seeds, roms_dir=args.roms,
+                         progress=not args.quiet and sys.stderr.isatty())
+    if args.json:
+        emit(result)
+        return 0
+    estimate = "loo_error" if args.method == "pce" else "log_evidence"
+    print(f"{args.brake} {args.method}: test NRMSE [%] on {result['test_points']} independent "
+          f"points")
+    print(f"{'points':>7}{'seed':>6}{'test %':>10}{estimate:>14}")
+    for rec in result["records"]:
+        print(f"{rec['points']:>7}{rec['seed']:>6}{rec['test_nrmse_pct']:>10.3f}"
+              f"{rec[estimate]:>14.4g}")
+    for n, med in result["median_test_nrmse_pct"].items():
+        print(f"median at {n} points: {med:.3f} %")
     return 0
 
 

@@ -406,6 +406,22 @@ def _nrmse_table(result: StudyResult, signals: tuple[str, ...], source: dict[str
     return lines
 
 
+def _variants_table(result: StudyResult) -> list[str]:
+    """Table 3 read both ways, whole run and braking window (the ROMs as run: with the floor)."""
+    head = ["model", "signal", "mean of runs, whole", "mean of runs, braking",
+            "of mean histories, whole", "of mean histories, braking"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in ROM_ORDER:
+        for s in TABLE3_SIGNALS:
+            v = result.nrmse_variants.get(c, {}).get(s)
+            if v is None:
+                continue
+            runs, means = v["mean_of_runs"], v["of_mean_histories"]
+            lines.append(f"| {LABELS[c]} | {s} | {_fmt(runs['whole'])} | {_fmt(runs['braking'])}"
+                         f" | {_fmt(means['whole'])} | {_fmt(means['braking'])} |")
+    return lines
+
+
 def _timing_table(result: StudyResult) -> list[str]:
     d = result.config.duration
     head = ["model", "compute_s median (ours)", "realtime factor (ours)",
@@ -521,6 +537,15 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
         lines += ["## Table 3: NRMSE [%] of the brake torques", "", f"Prototypes compared: "
                   f"{counts}; the source's values are means over 30.", ""]
         lines += _nrmse_table(result, TABLE3_SIGNALS, SOURCE_TABLE3)
+        lines += ["", "Variant shown above: mean over prototypes of each run's NRMSE, whole "
+                  "45 s run, ROMs with the output floor (torque exactly 0 in the dead zone).", "",
+                  "### Table 3 read both ways", "",
+                  "The source's 'mean values of the 30 HS evaluations' can be the mean of the "
+                  "per-run NRMSE or the NRMSE of the mean histories; the 28 s without braking "
+                  "(both signals exactly 0) dilute the whole-run figure, so the braking window "
+                  "(F_br > 0) is given too. ROMs as run (with the floor); the figures without "
+                  "the floor on the nominal run are in docs/rom.md.", ""]
+        lines += _variants_table(result)
         lines += ["", "## Table 4: NRMSE [%] of the coupled responses", ""]
         lines += _nrmse_table(result, TABLE4_SIGNALS, SOURCE_TABLE4)
         lines.append("")

@@ -161,6 +161,8 @@ class StudyResult:
     ----------
     nrmse_pct : {config: {signal: {"mean", "std", "max"}}} over prototypes [%]
     nrmse_runs : {config: {signal: [NRMSE of prototype i or None]}} [%]
+    nrmse_variants : Table 3 read both ways (:func:`_nrmse_variants`), whole run and braking
+        window (F_br > 0) [%]
     timing : {config: {"compute_s_median", "realtime_factor", "speedup_vs_fom"}}
     t : ndarray, shape (n_t,), [s]; the common exchange-rate grid
     means : {config: {signal: ndarray (n_t,)}}, SI units, mean over complete runs
@@ -173,6 +175,8 @@ class StudyResult:
     failed: list[dict[str, Any]]
     nrmse_pct: dict[str, dict[str, dict[str, float | None]]]
     nrmse_runs: dict[str, dict[str, list[float | None]]]
+    #: {config: {signal: {"mean_of_runs" | "of_mean_histories": {"whole" | "braking": %}}}}
+    nrmse_variants: dict[str, dict[str, dict[str, dict[str, float | None]]]]
     timing: dict[str, dict[str, float | None]]
     t: FloatArray
     means: dict[str, dict[str, FloatArray]]
@@ -195,6 +199,7 @@ class StudyResult:
             "prototypes": self.config.prototypes,
             "complete": self.complete,
             "nrmse_pct": self.nrmse_pct,
+            "nrmse_variants": self.nrmse_variants,
             "timing": self.timing,
             "configs": list(self.config.configs),
             "seed": self.config.seed,
@@ -362,6 +367,9 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
                "reason": r.reason or "incomplete"} for r in runs if not r.complete]
     nrmse_runs: dict[str, dict[str, list[float | None]]] = {
         c: {s: [None] * len(prototypes) for s in COMPARED_SIGNALS} for c in roms}
+    braking_runs: dict[str, dict[str, list[float | None]]] = {
+        c: {s: [None] * len(prototypes) for s in COMPARED_SIGNALS} for c in roms}
+    window: FloatArray | None = None  # the braking window, F_br > 0
     sums: dict[str, dict[str, FloatArray]] = {}
     counts: dict[str, int] = dict.fromkeys(cfg.configs, 0)
     fom_hist: dict[str, list[FloatArray]] = {"tau_fw": [], "v": []}
@@ -385,6 +393,7 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
         ref = _load(fom_rec.path, COMPARED_SIGNALS)
         if t_ref is None:
             t_ref = ref["t"]
+            window = braking_window(t_ref)
             expected_t = np.arange(t_ref.size) * cfg.exchange_period
             if not np.allclose(t_ref, expected_t, rtol=0.0, atol=1e-9 * cfg.exchange_period):
                 raise ValueError(f"run {fom_rec.path}: time grid is not k * "
@@ -408,18 +417,54 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
                 continue
             for s in COMPARED_SIGNALS:
                 nrmse_runs[c][s][i] = nrmse_pct(ref[s], data[s])
+                braking_runs[c][s][i] = nrmse_pct(ref[s][window], data[s][window])
             accumulate(c, data)
 
     nrmse = {c: {s: _stats(nrmse_runs[c][s]) for s in COMPARED_SIGNALS} for c in roms}
     timing = _timing(cfg, runs)
     means = {c: {s: acc[s] / counts[c] for s in acc} for c, acc in sums.items()}
+    variants = _nrmse_variants(roms, nrmse_runs, braking_runs, means, window)
     conditions = sorted({(r.executor, r.jobs) for r in runs if r.complete})
     return StudyResult(
         config=cfg, prototypes=prototypes, runs=runs, failed=failed, nrmse_pct=nrmse,
-        nrmse_runs=nrmse_runs, timing=timing,
+        nrmse_runs=nrmse_runs, nrmse_variants=variants, timing=timing,
         t=t_ref if t_ref is not None else np.zeros(0), means=means, counts=counts,
         fom_histories={k: np.array(v) for k, v in fom_hist.items()},
         conditions=[{"executor": e, "jobs": j} for e, j in conditions], executor=executor_info)
+
+
+def braking_window(t: FloatArray) -> FloatArray:
+    """Boolean mask of the samples of ``t`` [s] where the scenario's brake force is > 0."""
+    from models.scenario import brake_force
+
+    return np.array([brake_force(float(x)) > 0.0 for x in t], dtype=bool)
+
+
+def _nrmse_variants(roms: list[str], whole: dict[str, dict[str, list[float | None]]],
+                    braking: dict[str, dict[str, list[float | None]]],
+                    means: dict[str, dict[str, FloatArray]], window: FloatArray | None
+                    ) -> dict[str, dict[str, dict[str, dict[str, float | None]]]]:
+    """Table 3 both ways the source can be read, over the whole run and the braking window.
+
+    ``mean_of_runs``: the mean over prototypes of each run's NRMSE against its FOM run;
+    ``of_mean_histories``: the NRMSE of the ROM's mean history against the FOM's mean history.
+    """
+    from models.rom.metrics import nrmse_pct
+
+    out: dict[str, dict[str, dict[str, dict[str, float | None]]]] = {}
+    for c in roms:
+        out[c] = {}
+        for s in COMPARED_SIGNALS:
+            row: dict[str, dict[str, float | None]] = {
+                "mean_of_runs": {"whole": _stats(whole[c][s])["mean"],
+                                 "braking": _stats(braking[c][s])["mean"]},
+                "of_mean_histories": {"whole": None, "braking": None}}
+            if c in means and "fom" in means and window is not None:
+                ref, got = means["fom"][s], means[c][s]
+                row["of_mean_histories"] = {"whole": nrmse_pct(ref, got),
+                                            "braking": nrmse_pct(ref[window], got[window])}
+            out[c][s] = row
+    return out
 
 
 def _timing(cfg: StudyConfig, runs: list[RunRecord]) -> dict[str, dict[str, float | None]]:
