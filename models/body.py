@@ -75,7 +75,7 @@ class BodyParameters:
     Attributes
     ----------
     wheelbase, cog_behind_front, cog_height : float
-        Geometry [m] (model-notes.md).
+        Geometry [m] (docs/models.md).
     unsprung_front, unsprung_rear : float
         Unsprung masses [kg] (included in the prototype's total mass M).
     pitch_inertia : float

@@ -15,8 +15,8 @@ The bench integrates
     w_sec   = w_en / i                                            kinematic belt
     tau_c   = C(w_sec) tanh((w_sec - w_vd) / dw_reg)              centrifugal clutch on secondary
     di/dt   = clip((i_cmd - i) / tau_act, -rate, +rate)           ratio actuator
-    i_cmd   = clip(w_target(thr) / max(w_vd, eps), i_od, i_low)   eCVT controller
-    w_target(thr) = w_idle + (w_wot - w_idle) thr                 target engine speed
+    i_cmd   = max(i_od, w_target / max(w_vd, w_target / i_low))   eCVT controller
+    w_target(thr) = w_idle + (w_wot - w_idle) thr^target_exponent target engine speed
 
 * Belt efficiency ``eta`` acts in the direction of the power flow, so the belt always dissipates.
 * The clutch capacity grows with the square of the shoe-carrier (secondary) speed above the

@@ -14,9 +14,6 @@ Row k of a recording holds the signals at t_k (:data:`SIGNALS`): the host's stat
 advance, the feedback it used, the command it produced and the brake torques of the first host
 step of the interval. A NaN/Inf anywhere in the host state or a brake torque stops the run and is
 reported (``counters[C_FAULT]``), never continued.
-
-Caching note: numba's on-disk cache of these kernels does not notice edits to the brake or ROM
-kernels they inline; clear ``models/__pycache__`` after changing those modules.
 """
 
 from __future__ import annotations

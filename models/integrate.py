@@ -1,4 +1,8 @@
-"""Fixed-step explicit Runge-Kutta kernels shared by every substructure.
+"""Fixed-step explicit RK4 kernels: the generic form, the test oracle of the substructures' copies.
+
+The substructures do not call these: each carries its own RK4 copy specialised for numba's
+cache (:mod:`models.hybrid`, :mod:`models.brake`, :mod:`models.ecvt`); the tests check every copy
+against :func:`rk4_step`.
 
 Every substructure writes its dynamics as a numba kernel with one signature,
 

@@ -1,7 +1,7 @@
 """The study report: report.md, report.json and the figures, side by side with the source's values.
 
 Figures are PNG, drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas (no pyplot
-state, no display). The source's numbers (case-study.md, Tables 3-4 and the timing) are constants
+state, no display). The source's numbers (Tsokanas et al., Tables 3-4 and the timing; docs/study.md) are constants
 here so every report compares against the same values.
 """
 

@@ -49,7 +49,7 @@ def ramp_history(params: BrakeParameters, omega: float, t_ramp: float = 0.2,
 @needs_jit
 @PRESETS
 def test_convergence_study_step(params: BrakeParameters) -> None:
-    """The chosen step (1 us) is converged to << 0.5 %; 4x it diverges at the top speed.
+    """The reference step (1 us) is converged to << 0.05 %; 4x it diverges at the top speed.
 
     Stability, not accuracy, sets the step: the bristle rate sigma0 |v| / g(v) reaches
     ~1.4e6 1/s at the top of the design box, so RK4 (limit h lambda < 2.785) needs h < ~2 us.
@@ -62,14 +62,12 @@ def test_convergence_study_step(params: BrakeParameters) -> None:
     for w in (w_mid, w_top):
         tau_h = B.settled_torque(params, 50.0, w)
         tau_h2 = B.settled_torque(half, 50.0, w)
-        assert abs(tau_h - tau_h2) / abs(tau_h2) < 5e-3
-        assert abs(tau_h - tau_h2) / abs(tau_h2) < 1e-6  # what is actually achieved
+        assert abs(tau_h - tau_h2) / abs(tau_h2) < 1e-6  # achieved: ~1e-9
     # 2) braking transient: F 0 -> 50 N over 0.2 s, omega held, on a common 1 ms grid
     for w in (w_mid, w_top):
         _, tau_h = ramp_history(params, w)
         _, tau_h2 = ramp_history(half, w)
         scale = np.max(np.abs(tau_h2))
-        assert np.max(np.abs(tau_h - tau_h2)) / scale < 5e-3
         assert np.max(np.abs(tau_h - tau_h2)) / scale < 5e-4  # achieved: <= 1e-4
     # 3) 2x the step is still stable (h lambda = 2.6 at the top speed: no margin left) ...
     double = dataclasses.replace(params, step=2 * h)

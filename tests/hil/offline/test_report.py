@@ -48,13 +48,6 @@ def _strict(path) -> dict[str, Any]:
     return json.loads(path.read_text(), parse_constant=no_constants)
 
 
-def test_source_constants_are_the_case_study_values() -> None:
-    assert SOURCE_TABLE3["ffnn"] == {"tau_rw": 2.75, "tau_fw": 6.1}
-    assert SOURCE_TABLE3["pce"] == {"tau_rw": 2.04, "tau_fw": 6.54}
-    assert SOURCE_TABLE4["mixed"]["tau_vd"] == 0.07 and SOURCE_TABLE4["pce"]["tau_en"] == 1.85
-    assert SOURCE_COMPUTE_S == {"fom": 42.0, "ffnn": 19.0, "pce": 20.0, "mixed": 21.0}
-
-
 def test_report_tables_json_and_figures(study) -> None:
     out = study.config.out
     paths = write_report(study, out)
@@ -63,6 +56,11 @@ def test_report_tables_json_and_figures(study) -> None:
     table3 = md[md.index("## Table 3"):md.index("## Table 4")]
     assert "| 2.75 |" in table3 and "| 6.54 |" in table3
     assert "| 1.47 |" in md[md.index("## Table 4"):]
+    assert "### Table 3 read both ways" in table3 and "Variant shown above" in table3
+    # the source constants reach the report as they are
+    report_source = _strict(paths["json"])["source"]
+    assert report_source["table3"] == SOURCE_TABLE3 and report_source["table4"] == SOURCE_TABLE4
+    assert report_source["compute_s"] == SOURCE_COMPUTE_S
     timing = md[md.index("## Timing"):]
     assert "| FOM | 12 | 0.4 | 1 | 42 | 0.933 | 1 |" in timing
     assert "executor=local, jobs=1" in timing

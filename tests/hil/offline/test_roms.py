@@ -40,7 +40,7 @@ def test_rom_sobol(roms_dir, capsys) -> None:
     assert main(["rom", "sobol", str(artifact_path(roms_dir, "rear", "pce")), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     first, total = out["sobol_first"], out["sobol_total"]
-    assert set(first) == {"F_br", "omega"} or len(first) == 2
+    assert set(first) == {"F_br_rw", "w_rw"}  # the rear brake's inputs
     # the force dominates the brake torque; indices are proper fractions
     force = next(iter(first))
     assert first[force] > 0.9
