@@ -21,6 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="experimental-design size (Latin hypercube)")
     build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
     build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
+    build.add_argument("--rebuild", action="store_true",
+                       help="overwrite an existing artifact (without it an existing one is kept "
+                            "and the command refuses)")
     build.add_argument("--json", action="store_true")
     build.add_argument("--quiet", action="store_true")
     conv = rom_sub.add_parser(
@@ -53,7 +56,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from hil.offline.roms import build_rom
+    from hil.offline.roms import artifact_path, build_rom
+
+    existing = artifact_path(args.out, args.brake, args.method)
+    if existing.exists() and not args.rebuild:
+        raise ConfigError(f"{existing} exists; pass --rebuild to overwrite it", field="--rebuild")
+    if existing.exists():
+        sys.stderr.write(f"hil: warning: overwriting {existing}\n")
 
     built = build_rom(args.brake, args.method, points=args.points, seed=args.seed,
                       roms_dir=args.out, progress=not args.quiet and sys.stderr.isatty())

@@ -18,6 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      default=1e-3,
                      help="host <-> eCVT exchange period [s], a multiple of the 0.1 ms step")
     sim.add_argument("--out", type=Path, default=None, help="HDF5 recording to write")
+    sim.add_argument("--rebuild", action="store_true",
+                     help="rebuild a ROM artifact in --roms that does not match (truncated, other "
+                          "version, other brake, other --points); without it such an artifact "
+                          "is refused, never overwritten")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     show = not args.quiet and sys.stderr.isatty()
     result = simulate(prototype, args.brakes, duration=args.duration,
                       exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                      progress=show)
+                      progress=show, rebuild=args.rebuild)
     if args.json:
         emit(result.summary())
     else:

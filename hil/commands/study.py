@@ -25,6 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     study.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
     study.add_argument("--via-bus", action="store_true",
                        help="also cross-check a subset over the bus (hil-host --sync lockstep)")
+    study.add_argument("--rebuild", action="store_true",
+                       help="rebuild ROM artifacts in --roms that do not match (else refused)")
     study.add_argument("--json", action="store_true")
     study.add_argument("--quiet", action="store_true")
 
@@ -64,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     show = not args.quiet and sys.stderr.isatty()
     cfg = StudyConfig(prototypes=args.prototypes, seed=args.seed, configs=configs, out=out,
                       jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
-                      duration=args.duration, roms_dir=args.roms, progress=show)
+                      duration=args.duration, roms_dir=args.roms, progress=show,
+                      rebuild=args.rebuild)
     result = run_study(cfg)
     if args.via_bus:
         result.via_bus = cross_check_via_bus(cfg, result)

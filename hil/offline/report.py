@@ -50,7 +50,8 @@ NRMSE_DEFINITION = (
     "two runs (models.rom.metrics.nrmse_pct), then mean, sample std (ddof=1) and max over the "
     "prototypes.")
 #: display names and plotting styles of the hybrid models
-LABELS: dict[str, str] = {"fom": "FOM", "pce": "PCE", "ffnn": "FFNN", "mixed": "mixed"}
+LABELS: dict[str, str] = {"fom": "FOM (efficient)", "fom-reference": "FOM (1 us reference)",
+                          "pce": "PCE", "ffnn": "FFNN", "mixed": "mixed"}
 STYLES: dict[str, dict[str, Any]] = {
     "fom": {"color": "black", "linestyle": "-", "linewidth": 1.8},
     "ffnn": {"color": "tab:blue", "linestyle": "--", "linewidth": 1.4},
@@ -425,7 +426,7 @@ def _variants_table(result: StudyResult) -> list[str]:
 def _timing_table(result: StudyResult) -> list[str]:
     d = result.config.duration
     head = ["model", "compute_s median (ours)", "realtime factor (ours)",
-            "speedup vs FOM (ours)", f"compute (source, {SOURCE_DURATION_S:g} s)",
+            "speedup vs efficient FOM (ours)", f"compute (source, {SOURCE_DURATION_S:g} s)",
             "realtime factor (source)", "speedup vs FOM (source)"]
     lines = [f"Simulated time per run: {d:g} s (source: {SOURCE_DURATION_S:g} s).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

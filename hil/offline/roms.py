@@ -108,8 +108,19 @@ def _subset(design: Any, idx: Any) -> Any:
 
 
 def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, seed: int = 0,
-               progress: bool = True):
-    """Load the cached artifact when it matches the current FOM and design; else build it."""
+               progress: bool = True, rebuild: bool = False):
+    """Load the cached artifact when it matches the current FOM, design and recipe.
+
+    A missing artifact is built (a notice on stderr). An artifact that exists but does not match
+    (truncated, another version or recipe, NaN coefficients, the other brake's, built with other
+    ``--points`` or seed) is the user's: it is named with what is wrong and rebuilt only when
+    ``rebuild`` is True (a warning on stderr), never silently overwritten.
+
+    Raises
+    ------
+    ConfigError
+        (field ``--rebuild``) for a bad artifact without ``rebuild``.
+    """
     from models.errors import ArtifactError
     from models.rom.design import design_hash
     from models.rom.store import load_rom
@@ -117,24 +128,29 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
     expected = design_hash(brake, n=points, seed=seed)
     path = artifact_path(roms_dir, brake, method)
     if path.exists():
+        problem = ""
         try:
             artifact = load_rom(path, expect_brake=brake, expect_method=method,
                                 expect_design_hash=expected)
             recipe = artifact.metadata.get("metrics", {}).get("recipe")
             if recipe == ROM_RECIPE:
                 return artifact
-            if progress:
-                sys.stderr.write(f"hil: rebuilding {path.name}: training recipe {recipe}, "
-                                 f"expected {ROM_RECIPE}\n")
+            problem = f"training recipe {recipe}, expected {ROM_RECIPE}"
         except ArtifactError as err:
-            if progress:
-                sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
+            problem = str(err)
+        if not rebuild:
+            raise ConfigError(f"{path} cannot be used: {problem}; pass --rebuild to rebuild it "
+                              f"({points} points, seed {seed}) or point --roms elsewhere",
+                              field="--rebuild")
+        sys.stderr.write(f"hil: warning: rebuilding {path} ({problem})\n")
+    else:
+        sys.stderr.write(f"hil: building missing ROM {path} ({points} points, seed {seed})\n")
     build_rom(brake, method, points=points, seed=seed, roms_dir=roms_dir, progress=progress)
     return load_rom(path, expect_brake=brake, expect_method=method, expect_design_hash=expected)
 
 
-def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True
-                ) -> tuple[tuple[str, Any], tuple[str, Any]]:
+def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True,
+                rebuild: bool = False) -> tuple[tuple[str, Any], tuple[str, Any]]:
     """The (front, rear) brake slots of a hybrid configuration: ("fom", None),
     ("fom-reference", None) or ("rom", packed)."""
     if config in FOM_CONFIGS:
@@ -142,10 +158,13 @@ def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: boo
     if config not in CONFIG_METHODS:
         raise ConfigError(f"expected one of {list(BRAKE_CONFIGS)}, got {config!r}",
                           field="--brakes")
+    if Path(roms_dir).exists() and not Path(roms_dir).is_dir():
+        raise ConfigError(f"expected a directory of ROM artifacts, got the file {roms_dir}",
+                          field="--roms")
     slots = []
     for brake in BRAKES:
         artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, points=points,
-                              progress=progress)
+                              progress=progress, rebuild=rebuild)
         slots.append(("rom", artifact.packed))
     return slots[0], slots[1]
 

@@ -86,7 +86,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
-             attrs: dict[str, Any] | None = None, profile: bool = True) -> SimulationResult:
+             attrs: dict[str, Any] | None = None, profile: bool = True,
+             rebuild: bool = False) -> SimulationResult:
     """Run the coupled hybrid model offline and optionally record it to HDF5.
 
     Parameters
@@ -98,6 +99,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     exchange_period : host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
+    rebuild : rebuild a ROM artifact that does not match (else a ConfigError names it).
     profile : measure ``substructure_us`` after the run (a replay of each substructure alone;
         costs about one more run of the brakes).
     """
@@ -107,7 +109,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
 
     check_exchange_period(exchange_period)
     if slots is None:
-        slots = brake_slots(brakes, roms_dir, progress=progress)
+        slots = brake_slots(brakes, roms_dir, progress=progress, rebuild=rebuild)
     model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
                         exchange_period=exchange_period, host_step=HOST_STEP_S)
     n_steps = round(duration / exchange_period)

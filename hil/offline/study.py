@@ -135,6 +135,8 @@ class StudyConfig:
     exchange_period: float = EXCHANGE_PERIOD_S
     roms_dir: Path = Path("results/roms")
     progress: bool = False
+    #: rebuild ROM artifacts that do not match (hil.offline.roms.ensure_rom)
+    rebuild: bool = False
 
 
 @dataclass
@@ -266,7 +268,8 @@ def run_study(cfg: StudyConfig, *,
 
     if build_slots is None:
         def build_slots(config: str) -> Slots:
-            return brake_slots(config, cfg.roms_dir, progress=cfg.progress)
+            return brake_slots(config, cfg.roms_dir, progress=cfg.progress,
+                               rebuild=cfg.rebuild)
 
     prototypes = sample_prototypes(cfg.prototypes, cfg.seed)
     runs_dir = Path(cfg.out) / "runs"

@@ -62,7 +62,7 @@ def test_report_tables_json_and_figures(study) -> None:
     assert report_source["table3"] == SOURCE_TABLE3 and report_source["table4"] == SOURCE_TABLE4
     assert report_source["compute_s"] == SOURCE_COMPUTE_S
     timing = md[md.index("## Timing"):]
-    assert "| FOM | 12 | 0.4 | 1 | 42 | 0.933 | 1 |" in timing
+    assert "| FOM (efficient) | 12 | 0.4 | 1 | 42 | 0.933 | 1 |" in timing
     assert "executor=local, jobs=1" in timing
     report = _strict(paths["json"])
     for key in ("prototypes", "complete", "nrmse_pct", "timing", "versions", "machine",

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from hil.cli import main
+from hil.link.errors import ConfigError
 from hil.offline.roms import artifact_path, brake_slots, build_rom, ensure_rom
 from models.errors import ArtifactError
 from models.rom.store import load_rom
@@ -54,7 +55,7 @@ def test_sobol_of_a_non_pce_file_is_a_config_error(roms_dir, capsys) -> None:
     assert "FILE" in capsys.readouterr().err
 
 
-def test_ensure_rom_caches_and_rebuilds_a_corrupt_file(roms_dir) -> None:
+def test_ensure_rom_caches_and_rebuilds_a_corrupt_file_only_when_asked(roms_dir, capsys) -> None:
     first = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
     path = artifact_path(roms_dir, "front", "pce")
     stamp = path.stat().st_mtime_ns
@@ -64,8 +65,19 @@ def test_ensure_rom_caches_and_rebuilds_a_corrupt_file(roms_dir) -> None:
     path.write_bytes(path.read_bytes()[:100])  # truncated
     with pytest.raises(ArtifactError):
         load_rom(path)
-    rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    truncated = path.read_bytes()
+    with pytest.raises(ConfigError, match="--rebuild") as err:
+        ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    assert str(path) in str(err.value)
+    assert path.read_bytes() == truncated  # the user's file is left alone
+    capsys.readouterr()
+    rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
     assert (rebuilt.packed == first.packed).all()  # same design, same fit
+    assert "rebuilding" in capsys.readouterr().err  # on stderr, TTY or not
+    stamp = path.stat().st_mtime_ns
+    with pytest.raises(ConfigError, match="--rebuild"):  # an artifact of other --points
+        ensure_rom("front", "pce", roms_dir, points=POINTS + 10, progress=False)
+    assert path.stat().st_mtime_ns == stamp
 
 
 def test_mixed_config_runs_ffnn_front_and_pce_rear(roms_dir) -> None:
