@@ -48,6 +48,9 @@ def run(args: argparse.Namespace) -> int:
               f", complete={result.complete}")
         v = s["signals"]["v"]
         print(f"v [m/s]: max {v['max']:.2f}, final {v['final']:.2f}")
+        if result.substructure_us:
+            print("cost per exchange [us]: " + ", ".join(
+                f"{name} {us:.1f}" for name, us in result.substructure_us.items()))
         if args.out:
             print(f"recording: {args.out}")
     if not result.complete:

@@ -275,8 +275,10 @@ def figure_responses(result: StudyResult, signals: tuple[str, ...], path: Path, 
     return _save(fig, path)
 
 
-def _load_artifacts(roms_dir: Path) -> tuple[dict[tuple[str, str], Any], list[str]]:
-    """Load every (brake, method) ROM artifact that exists; notes say what is missing."""
+def _load_artifacts(roms_dir: Path, used: set[tuple[str, str]] | None = None
+                    ) -> tuple[dict[tuple[str, str], Any], list[str]]:
+    """Load the (brake, method) ROM artifacts the study used (all when ``used`` is None) that
+    exist; notes say what is missing. An artifact the run did not use is never drawn."""
     from hil.offline.roms import BRAKES, METHODS, artifact_path
 
     notes: list[str] = []
@@ -287,6 +289,8 @@ def _load_artifacts(roms_dir: Path) -> tuple[dict[tuple[str, str], Any], list[st
     found = {}
     for brake in BRAKES:
         for method in METHODS:
+            if used is not None and (brake, method) not in used:
+                continue
             path = artifact_path(roms_dir, brake, method)
             if not path.exists():
                 notes.append(f"missing ROM artifact {path}")
@@ -320,9 +324,10 @@ def _design_points(artifact: Any, roms_dir: Path) -> tuple[FloatArray, FloatArra
         return None
 
 
-def figure_rom_surfaces(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
+def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] | None = None
+                        ) -> tuple[Path | None, list[str]]:
     """Design points and fitted PCE / FFNN surfaces of each brake (torque over force, speed)."""
-    artifacts, notes = _load_artifacts(roms_dir)
+    artifacts, notes = _load_artifacts(roms_dir, used)
     if not artifacts:
         return None, [*notes, "ROM surface figure skipped: no ROM artifact"]
     keys = sorted(artifacts, key=lambda k: (k[0], k[1]))
@@ -356,9 +361,10 @@ def figure_rom_surfaces(roms_dir: Path, path: Path) -> tuple[Path | None, list[s
     return _save(fig, path), notes
 
 
-def figure_sobol(roms_dir: Path, path: Path) -> tuple[Path | None, list[str], dict[str, Any]]:
+def figure_sobol(roms_dir: Path, path: Path, used: set[tuple[str, str]] | None = None
+                 ) -> tuple[Path | None, list[str], dict[str, Any]]:
     """First-order and total Sobol' indices of each brake's PCE."""
-    artifacts, notes = _load_artifacts(roms_dir)
+    artifacts, notes = _load_artifacts(roms_dir, used)
     pces = {b: a for (b, m), a in artifacts.items() if m == "pce"}
     if not pces:
         return None, [n for n in notes if "pce" in n] + ["Sobol' figure skipped: no PCE "
@@ -461,8 +467,12 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     figures["torques_v"] = figure_responses(
         result, ("tau_en", "tau_vd", "v"), fig_dir / "fig7_torques_v.png",
         "Mean coupled responses: torques and speed of the four hybrid models (cf. source Fig. 7)")
-    figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png")
-    figures["sobol"], n2, sobol = figure_sobol(cfg.roms_dir, fig_dir / "sobol.png")
+    from hil.offline.roms import BRAKES, CONFIG_METHODS
+
+    used = {(b, CONFIG_METHODS[c][b]) for c in cfg.configs if c in CONFIG_METHODS for b in BRAKES}
+    figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png",
+                                                      used)
+    figures["sobol"], n2, sobol = figure_sobol(cfg.roms_dir, fig_dir / "sobol.png", used)
     notes += sorted(set(n1 + n2))
     for name, p in figures.items():
         if p is None and name not in ("rom_surfaces", "sobol"):
@@ -513,7 +523,7 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
     cfg = result.config
     s = report["runs"]
     lines = [
-        "# Parametric study: FOM vs reduced-order brake models", "",
+        f"# Parametric study: {' vs '.join(LABELS.get(c, c) for c in cfg.configs)}", "",
         f"- prototypes: {cfg.prototypes} (seeded Latin hypercube of Table 2, seed {cfg.seed}); "
         f"source: {SOURCE_PROTOTYPES}",
         f"- hybrid models: {', '.join(LABELS.get(c, c) for c in cfg.configs)}",
@@ -569,8 +579,8 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
     captions = {
         "fom_histories": "FOM front brake torque and speed of every prototype with the mean "
                          "(source Fig. 4).",
-        "brake_torques": "Mean brake torques, FOM vs FFNN vs PCE (source Fig. 5); right: "
-                         "zoomed braking detail (shaded window).",
+        "brake_torques": f"Mean brake torques, {' vs '.join(LABELS.get(c, c) for c in cfg.configs)}"
+                         " (source Fig. 5); right: zoomed braking detail (shaded window).",
         "speeds": "Mean wheel, engine and output-shaft speeds of all hybrid models (source "
                   "Fig. 6); right: zoomed braking detail (shaded window).",
         "torques_v": "Mean engine and shaft torques and speed of all hybrid models (source "
