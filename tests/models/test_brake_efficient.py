@@ -105,3 +105,21 @@ def test_efficient_scheme_has_no_bristle_speed_limit() -> None:
 def test_scheme_is_checked() -> None:
     with pytest.raises(B.ParameterError, match="scheme"):
         B.torque_history(FRONT_BRAKE, [1.0], [1.0], HOST_DT, scheme="implicit")
+
+
+@needs_jit
+@pytest.mark.slow
+def test_nominal_run_efficient_equals_reference() -> None:
+    """Issue 10's acceptance: the nominal 45 s coupled run with the efficient FOM is within
+    0.01 % NRMSE of the 1 us reference FOM on tau_fw, tau_rw, v, w_fw and w_rw (measured:
+    <= 9.2e-5 %). The cost ratio is a benchmark figure (bench/), not asserted here."""
+    from models.hybrid import SIGNALS, HybridModel
+    from models.parameters import PrototypeParameters
+
+    runs = {}
+    for kind in ("fom", "fom-reference"):
+        model = HybridModel(PrototypeParameters.nominal(), (kind, None), (kind, None))
+        runs[kind] = model.run(45.0)
+    for name in ("tau_fw", "tau_rw", "v", "w_fw", "w_rw"):
+        j = SIGNALS.index(name)
+        assert nrmse_pct(runs["fom-reference"][:, j], runs["fom"][:, j]) <= 0.01, name
