@@ -1,12 +1,15 @@
-"""Offline 45 s nominal run per brake configuration: compute_s, speedup vs FOM, realtime factor.
+"""Offline 45 s nominal run per brake configuration: compute_s, speedups, cost per substructure.
 
-``hil.offline.simulate.simulate(nominal, brakes, duration=45, slots=...)`` for fom, pce, ffnn and mixed,
-all in ONE bench run: each configuration is repeated ``REPEATS`` times, interleaved round by
-round (fom, pce, ffnn, mixed, then rotated), and the median ``compute_s`` is reported (the loop
-time of ``HybridModel.run``; model construction and numba warm-up are outside it). The ROM slots
-are loaded once before timing. Speedup = median FOM compute_s / median ROM compute_s; the
-speedup is also given per round (same load), as min / median over rounds. Target: a ROM run is
->= 10x faster than the FOM run. ``--quick`` simulates 10 s instead of 45 s.
+``hil.offline.simulate.simulate(nominal, brakes, duration=45, slots=...)`` for fom (the efficient
+FOM), fom-reference (the 1 us all-RK4 FOM), pce, ffnn and mixed, all in ONE bench run: each
+configuration is repeated ``REPEATS`` times, interleaved round by round (then rotated), and the
+median ``compute_s`` is reported (the loop time of ``HybridModel.run``; model construction and
+numba warm-up are outside it), with ``substructure_us`` (mean us per exchange of engine, body,
+brakes, ecvt; a replay after the run, outside compute_s). The ROM slots are loaded once before
+timing. Every speedup is against the efficient FOM (``speedup_vs_fom``); the reference FOM is the
+second, labelled column (``speedup_vs_fom_reference``); per round (same load) as min / median.
+Target (issue 10): the efficient FOM at least 4x cheaper than the reference; the ROM gains are
+reported as they come out. ``--quick`` simulates 10 s instead of 45 s.
 
     python bench/bench_runs.py [--quick]
 """
@@ -15,14 +18,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import _timing as T  # noqa: N812
 import numpy as np
 
-import _timing as T  # noqa: N812
-
-CONFIGS = ("fom", "pce", "ffnn", "mixed")
+CONFIGS = ("fom", "fom-reference", "pce", "ffnn", "mixed")
 REPEATS = 3
 DURATION_S = {"full": 45.0, "quick": 10.0}
-TARGET_SPEEDUP = 10.0
+#: the efficient FOM against the reference FOM (issue 10)
+TARGET_SPEEDUP = 4.0
 
 
 def main() -> int:
@@ -46,13 +49,15 @@ def main() -> int:
                             "realtime_factor": round(res.realtime_factor, 5),
                             "complete": res.complete, "steps": res.steps,
                             "final_v_m_s": round(float(res.signals["v"][-1]), 4),
-                            "counters": res.counters, "loadavg": load})
+                            "counters": res.counters, "loadavg": load,
+                            "substructure_us": {k: round(v, 3)
+                                                for k, v in res.substructure_us.items()}})
             print(f"  round {r} {c:<6} compute {res.compute_s:8.3f} s  "
                   f"rtf {res.realtime_factor:.4f}  (load {load[0]})")
     results: dict[str, Any] = {"quick": args.quick, "duration_s": duration, "repeats": REPEATS,
                                "target_speedup": TARGET_SPEEDUP, "configs": {}}
     fom = np.array([x["compute_s"] for x in runs["fom"]])
-    fom_med = float(np.median(fom))
+    fom_ref = np.array([x["compute_s"] for x in runs["fom-reference"]])
     for c in CONFIGS:
         cs = np.array([x["compute_s"] for x in runs[c]])
         med = float(np.median(cs))
@@ -64,17 +69,20 @@ def main() -> int:
             "loadavg_range": [min(x["loadavg"][0] for x in runs[c]),
                               max(x["loadavg"][0] for x in runs[c])],
             "runs": runs[c]}
-        if c != "fom":
-            per_round = fom / cs  # same round = same machine load
-            entry["speedup_vs_fom"] = round(fom_med / med, 2)
-            entry["speedup_per_round_min"] = round(float(per_round.min()), 2)
-            entry["speedup_per_round_median"] = round(float(np.median(per_round)), 2)
-            entry["meets_target"] = bool(fom_med / med >= TARGET_SPEEDUP
-                                         and per_round.min() >= TARGET_SPEEDUP)
-            print(f"  {c:<6} speedup vs fom {fom_med / med:7.1f}x (per round min "
-                  f"{per_round.min():.1f}x) -> target >= {TARGET_SPEEDUP:g}x: "
-                  f"{'met' if entry['meets_target'] else 'NOT met'}")
+        entry["substructure_us_median"] = {
+            k: round(float(np.median([x["substructure_us"][k] for x in runs[c]])), 3)
+            for k in runs[c][0]["substructure_us"]}
+        for label, ref in (("fom", fom), ("fom_reference", fom_ref)):
+            per_round = ref / cs  # same round = same machine load
+            entry[f"speedup_vs_{label}"] = round(float(np.median(ref)) / med, 2)
+            entry[f"speedup_vs_{label}_per_round_min"] = round(float(per_round.min()), 2)
+            entry[f"speedup_vs_{label}_per_round_median"] = round(float(np.median(per_round)), 2)
+        print(f"  {c:<13} speedup vs efficient FOM {entry['speedup_vs_fom']:6.2f}x, vs reference "
+              f"FOM {entry['speedup_vs_fom_reference']:6.1f}x; brakes "
+              f"{entry['substructure_us_median']['brakes']:.2f} us/exchange")
         results["configs"][c] = entry
+    results["efficient_fom_meets_target"] = bool(
+        results["configs"]["fom"]["speedup_vs_fom_reference_per_round_min"] >= TARGET_SPEEDUP)
     T.write_result(T.result_path("runs", args.quick, args.out), meta, results)
     return 0
 

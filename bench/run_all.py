@@ -133,21 +133,23 @@ def table_runs(d: dict[str, Any]) -> str:
     r = d["results"]
     rows = []
     for c, e in r["configs"].items():
+        sub = e.get("substructure_us_median", {})
         rows.append([c, _f(e["compute_s_median"], 3),
                      f"{_f(e['compute_s_min'], 3)} - {_f(e['compute_s_max'], 3)}",
                      _f(e["realtime_factor_median"], 4),
-                     "-" if c == "fom" else f"{e['speedup_vs_fom']:.1f}x",
-                     "-" if c == "fom" else f"{e['speedup_per_round_min']:.1f}x",
-                     "-" if c == "fom" else _f(e["meets_target"]),
+                     _f(e.get("speedup_vs_fom"), 2), _f(e.get("speedup_vs_fom_reference"), 1),
+                     " / ".join(_f(sub.get(k), 2) for k in ("engine", "body", "brakes", "ecvt")),
                      _f(e["complete"]),
                      f"{e['loadavg_range'][0]:.2f} - {e['loadavg_range'][1]:.2f}"])
     t = _table(["brakes", "compute_s median [s]", "min - max [s]", "realtime factor",
-                "speedup vs fom", "speedup, worst round", f">= {r['target_speedup']:g}x",
-                "complete", "load 1 min"], rows)
+                "speedup vs efficient FOM", "speedup vs reference FOM (1 us)",
+                "us per exchange: engine / body / brakes / ecvt", "complete", "load 1 min"], rows)
     return (f"`hil.offline.simulate.simulate` of the {r['duration_s']:g} s nominal run, "
             f"{r['repeats']} repeats per configuration interleaved round by round, median "
-            f"reported (realtime factor = compute_s / simulated time):\n\n{t}\n\n"
-            f"{_meta_line(d['meta'])}")
+            f"reported (realtime factor = compute_s / simulated time); every speedup against the "
+            f"efficient FOM (`--brakes fom`), the 1 us reference FOM as a second, labelled column; "
+            f"efficient FOM >= {r['target_speedup']:g}x cheaper than the reference: "
+            f"{_f(r.get('efficient_fom_meets_target'))}:\n\n{t}\n\n{_meta_line(d['meta'])}")
 
 
 def table_bus(d: dict[str, Any]) -> str:
