@@ -105,7 +105,7 @@ def fake(monkeypatch, tmp_path) -> Path:
 def test_cli_study_on_the_real_model_writes_report(tmp_path, monkeypatch, capsys) -> None:
     packed = test_pce_slot()
 
-    def slots(config, roms_dir, *, progress=True):
+    def slots(config, roms_dir, *, progress=True, rebuild=False):
         return (("fom", None),) * 2 if config == "fom" else (("rom", packed),) * 2
 
     monkeypatch.setattr(hil.offline.roms, "brake_slots", slots)
