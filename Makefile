@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
-.PHONY: setup test test-all demo bench soak clean
+.PHONY: setup lint test test-all test-realtime demo bench soak clean
 
 setup: $(STAMP)
 
@@ -15,8 +15,18 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install -q -c requirements.lock -e '.[dev]'
 	touch $(STAMP)
 
+# ruff (rule set justified in pyproject.toml), mypy on models/ and the link layer, the import contracts
+lint: setup
+	$(BIN)/ruff check models hil vps_emulator tests bench
+	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
+
 test: setup
-	$(PYTEST) -m "not slow" -q --doctest-modules models hil vps_emulator tests
+	$(PYTEST) -m "not slow and not realtime" -q --doctest-modules models hil vps_emulator tests
+
+# verdicts that depend on wall-clock timing (real-time pacing on this machine)
+test-realtime: setup
+	$(PYTEST) -m realtime -q tests
 
 test-all: setup
 	$(PYTEST) -q --doctest-modules models hil vps_emulator tests

@@ -11,11 +11,23 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+OUR_PACKAGES = ("hil", "models", "vps_emulator", "tests")
+
 
 @pytest.fixture(autouse=True)
 def _seeded_rng() -> None:
     # Legacy global RNG seeded so that any stray np.random use stays reproducible.
     np.random.seed(12345)
+
+
+def _ours(thread: threading.Thread) -> bool:
+    """A thread the project started (daemon or not): its target or its class is ours.
+
+    Library threads (dask, torch, python-can-remote's client) are theirs to manage.
+    """
+    target = getattr(thread, "_target", None)
+    module = getattr(target, "__module__", None) or type(thread).__module__
+    return module.split(".")[0] in OUR_PACKAGES
 
 
 @pytest.fixture(autouse=True)
@@ -29,7 +41,7 @@ def _no_leaks():
             t.join(timeout=5.0)
     leaked_threads = [
         t.name for t in threading.enumerate()
-        if t.ident not in threads_before and t.is_alive() and not t.daemon
+        if t.ident not in threads_before and t.is_alive() and _ours(t)
     ]
     assert not leaked_threads, f"threads leaked by the test: {leaked_threads}"
     leaked = []
