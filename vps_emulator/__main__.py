@@ -13,7 +13,9 @@ from collections.abc import Sequence
 from contextlib import nullcontext
 from typing import TYPE_CHECKING, Any
 
-from hil.link.bus import open_bus
+import can
+
+from hil.link.bus import auto_spec, open_bus, parse_bus_spec
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import State
 from vps_emulator.node import EcvtNode
@@ -28,9 +30,10 @@ FREE_PHASE = 0.3
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vps-emulator", description=__doc__)
-    parser.add_argument("--bus", default="virtual:hil",
-                        help="INTERFACE:CHANNEL[,key=value...] (socketcan:vcan0, "
-                             "remote:ws://127.0.0.1:PORT/, virtual:NAME in-process only)")
+    parser.add_argument("--bus", default="auto",
+                        help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
+                             "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
+                             "socketcan:vcan0, remote:ws://127.0.0.1:PORT/, ...)")
     parser.add_argument("--mode", choices=("lockstep", "free"), default="lockstep",
                         help="lockstep: one step per command (deterministic); free: own clock")
     parser.add_argument("--pacing", choices=("realtime", "fast"), default="realtime",
@@ -60,75 +63,92 @@ class _Stop:
 
 def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: bool,
         idle_timeout: float, stop: _Stop) -> None:
-    """Serve until stopped (signal, host STOP with ``exit_on_stop``, or idle timeout).
+    """Serve session after session until stopped (signal, host STOP with ``exit_on_stop``, or
+    idle timeout).
 
     Free mode keeps its own clock while RUNNING and in SAFE_STOP (one :meth:`EcvtNode.free_tick`
     per period: the watchdog counts periods, the safe-stop ramp advances one step per period).
     Lockstep mode waits on the bus; in SAFE_STOP it ramps one step per period on a deadline.
     Bus errors propagate (python-can / socket / websocket exceptions).
     """
-    last_valid = time.monotonic()
-    clock: RealtimeClock | None = None
-    next_tick = 0.0
+    node.lockstep_timeout = lockstep_timeout
+    serve = _Serving(node, pacing)
     try:
         while not stop.requested:
             if node.stop_requested and exit_on_stop:
                 return
-            ticking = node.state in (State.RUNNING, State.SAFE_STOP)
-            if node.mode == "free" and ticking:
-                if clock is None:
-                    if node.state == State.RUNNING and node._latest is None:
-                        # Phase lock: tick 0 comes PHASE after the host's first command lands,
-                        # so each later command is in before the tick that uses it and the reply
-                        # is back before the host's next tick (feedback age 1, as in lockstep).
-                        msg = node.bus.recv(min(0.05, node.period_s))
-                        if msg is not None:
-                            node.on_message(msg)
-                        if node._latest is None:
-                            node.check_watchdog()
-                            continue
-                    period_ns = round(node.period_s * 1e9)
-                    clock = RealtimeClock(period_ns, pacing=pacing,
-                                          realtime=pacing == "realtime")
-                    clock.start(time.perf_counter_ns() + round(FREE_PHASE * period_ns))
-                clock.wait()
-                msg = node.bus.recv(0.0)
-                while msg is not None:
-                    before = node.counters.rejected
-                    node.on_message(msg)
-                    if node.counters.rejected == before:
-                        last_valid = time.monotonic()
-                    msg = node.bus.recv(0.0)
-                node.free_tick()
+            if node.mode == "free" and node.state in (State.RUNNING, State.SAFE_STOP):
+                serve.free_period()
                 continue
-            if clock is not None:
-                clock.close()
-                clock = None
-            if node.state == State.SAFE_STOP:
-                now = time.monotonic()
-                if now >= next_tick:
-                    node.safe_stop_tick()
-                    next_tick = now + node.period_s
-                timeout = max(0.0, next_tick - now)
-            else:
-                timeout = 0.05
-            if node.mode == "lockstep" and node.state == State.RUNNING and \
-                    node.watchdog is not None and node._latest is not None:
-                node.watchdog.timeout_ns = int(lockstep_timeout * 1e9)
-            msg = node.bus.recv(timeout)
-            if msg is not None:
-                before = node.counters.rejected
-                node.on_message(msg)
-                if node.counters.rejected == before:
-                    last_valid = time.monotonic()
-            if node.check_watchdog():
-                next_tick = 0.0
-            if idle_timeout > 0 and time.monotonic() - last_valid > idle_timeout:
+            serve.close_clock()
+            serve.bus_wait()
+            if idle_timeout > 0 and time.monotonic() - serve.last_valid > idle_timeout:
                 logger.info("bench: idle for %.1f s, exiting", idle_timeout)
                 return
     finally:
-        if clock is not None:
-            clock.close()
+        serve.close_clock()
+
+
+class _Serving:
+    """The emulator's loop pieces: its own clock in free mode, bus waits otherwise."""
+
+    def __init__(self, node: EcvtNode, pacing: str) -> None:
+        self.node = node
+        self.pacing = pacing
+        self.clock: RealtimeClock | None = None
+        self.next_tick = 0.0
+        self.last_valid = time.monotonic()
+
+    def take(self, msg: can.Message | None) -> None:
+        """Hand a received frame to the node; note when a valid one arrived (idle timeout)."""
+        if msg is None:
+            return
+        before = self.node.counters.rejected
+        self.node.on_message(msg)
+        if self.node.counters.rejected == before:
+            self.last_valid = time.monotonic()
+
+    def free_period(self) -> None:
+        """One bench period of free mode (phase-locked to the host's first command)."""
+        node = self.node
+        if self.clock is None:
+            if node.awaiting_first_command:
+                # Phase lock: tick 0 comes FREE_PHASE after the host's first command lands, so
+                # each later command is in before the tick that uses it and the reply is back
+                # before the host's next tick (feedback age 1, as in lockstep).
+                self.take(node.bus.recv(min(0.05, node.period_s)))
+                if node.awaiting_first_command:
+                    node.check_watchdog()
+                    return
+            period_ns = round(node.period_s * 1e9)
+            self.clock = RealtimeClock(period_ns, pacing=self.pacing,
+                                       realtime=self.pacing == "realtime")
+            self.clock.start(time.perf_counter_ns() + round(FREE_PHASE * period_ns))
+        self.clock.wait()
+        msg = node.bus.recv(0.0)
+        while msg is not None:
+            self.take(msg)
+            msg = node.bus.recv(0.0)
+        node.free_tick()
+
+    def bus_wait(self) -> None:
+        """Idle states and lockstep: wait on the bus; in SAFE_STOP ramp once per period."""
+        node = self.node
+        timeout = 0.05
+        if node.state == State.SAFE_STOP:
+            now = time.monotonic()
+            if now >= self.next_tick:
+                node.safe_stop_tick()
+                self.next_tick = now + node.period_s
+            timeout = max(0.0, self.next_tick - now)
+        self.take(node.bus.recv(timeout))
+        if node.check_watchdog():
+            self.next_tick = 0.0
+
+    def close_clock(self) -> None:
+        if self.clock is not None:
+            self.clock.close()
+            self.clock = None
 
 
 def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, Any]:
@@ -176,37 +196,55 @@ def main(argv: Sequence[str] | None = None) -> int:
             problems.append(f"--inject: {err}")
     if problems:
         sys.stderr.write(f"vps-emulator: error: {'; '.join(problems)}\n")
+        if args.json:
+            _emit({"state": "init", "error": "; ".join(problems), "exit_code": 2})
         return 2
     stop = _Stop()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
+        parsed = parse_bus_spec(args.bus)
+        spec = str(auto_spec() if parsed.interface == "auto" else parsed)
         # the bus client's reader threads inherit RT priority (hil.link.clock.realtime_io)
         with realtime_io() if args.pacing == "realtime" else nullcontext():
-            bus = open_bus(args.bus)
+            bus = open_bus(spec)
     except Exception as err:  # python-can's own errors name the interface; keep them
         sys.stderr.write(f"vps-emulator: error: --bus {args.bus}: "
                          f"{' '.join(str(err).split())}\n")
-        return 2
-    code = 0
-    # as in the host loop: keep the collector off everything allocated at start-up
-    gc.collect()
-    gc.freeze()
-    with bus:
-        node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods)
-        try:
-            node.send_status()
-            run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
-                exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop)
-        except Exception as err:  # the bus went away under us: report it in one line
-            sys.stderr.write(f"vps-emulator: error: bus {args.bus} lost in state "
-                             f"{node.state.name.lower()}: {type(err).__name__}: "
-                             f"{' '.join(str(err).split())}\n")
-            code = 1
         if args.json:
-            sys.stdout.write(json.dumps(summary(node, injector)) + "\n")
-            sys.stdout.flush()
+            _emit({"state": "init", "error": f"--bus: {err}", "exit_code": 2})
+        return 2
+    sys.stderr.write(f"vps-emulator: bus {spec} (mode {args.mode})\n")
+    sys.stderr.flush()
+    with bus:
+        node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods,
+                        lockstep_timeout=args.lockstep_timeout)
+        node.warm_up()  # compiled and exercised before the bench reports anything
+        # as in the host loop: keep the collector off everything allocated at start-up
+        gc.collect()
+        gc.freeze()
+        code = _serve(node, args, spec, stop)
+        if args.json:
+            _emit({**summary(node, injector), "exit_code": code})
     return code
+
+
+def _serve(node: EcvtNode, args: argparse.Namespace, spec: str, stop: _Stop) -> int:
+    try:
+        node.send_status()
+        run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
+            exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop)
+    except Exception as err:  # the bus went away under us: report it in one line
+        sys.stderr.write(f"vps-emulator: error: bus {spec} lost in state "
+                         f"{node.state.name.lower()}: {type(err).__name__}: "
+                         f"{' '.join(str(err).split())}\n")
+        return 1
+    return 0
+
+
+def _emit(obj: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":

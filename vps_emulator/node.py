@@ -11,11 +11,10 @@ validation). ``free`` mode steps on its own fixed-rate clock like a bench contro
 newest valid command. Every received frame is checked (length, CRC, alive counter, ranges, NaN
 code) and a rejected frame is counted and never applied.
 
-Watchdog: in ``free`` mode, ``watchdog_periods`` (from HostControl) bench periods in a row without
-a fresh valid command enter SAFE_STOP (reason ``watchdog``) at that period; the output torque is
-then ramped to zero over ``ramp_periods`` periods, the first ramp step in the detecting period.
-Before the first command of a run a start grace (:data:`START_GRACE_S`) applies; in ``lockstep``
-mode the wall-clock ``--lockstep-timeout``.
+Watchdog (the policy: :mod:`vps_emulator.watchdog`): when it trips the bench enters SAFE_STOP
+(reason ``watchdog``) and ramps the output torque to zero over ``ramp_periods`` periods, the first
+ramp step in the detecting period. CONFIGURE is answered in every state but RUNNING (a bench
+serves host session after session); in RUNNING it is refused with a status frame.
 """
 
 from __future__ import annotations
@@ -29,14 +28,12 @@ import can
 
 from hil.link.contract import Check, Reason, Request, State, load_contract
 from models.ecvt import Ecvt, EcvtParameters
-from vps_emulator.watchdog import Watchdog
+from vps_emulator.watchdog import START_GRACE_S, Watchdog
 
 logger = logging.getLogger(__name__)
 #: below DEBUG: per-frame logging must cost nothing unless asked for
 FRAME_LOGGING_LEVEL = 9
 
-#: how long a started bench waits for the host's first command before safe stop [s]
-START_GRACE_S = 2.0
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
 
@@ -76,7 +73,8 @@ class EcvtNode:
 
     def __init__(self, bus: can.BusABC, *, mode: str = "lockstep",
                  ecvt_params: EcvtParameters | None = None, ramp_periods: int = 2,
-                 status_every: int = 10, injector=None) -> None:
+                 status_every: int = 10, injector=None, lockstep_timeout: float = 1.0,
+                 start_grace_s: float = START_GRACE_S) -> None:
         if mode not in ("lockstep", "free"):
             raise ValueError(f"mode: expected 'lockstep' or 'free', got {mode!r}")
         self.bus = bus
@@ -93,6 +91,8 @@ class EcvtNode:
         self.reason = Reason.POWER_ON
         self.period_s = 1e-3
         self.watchdog_periods = 3
+        self.lockstep_timeout = lockstep_timeout
+        self.start_grace_s = start_grace_s
         self.watchdog: Watchdog | None = None
         self.ramp_periods = max(1, int(ramp_periods))
         self.status_every = max(1, int(status_every))
@@ -101,9 +101,7 @@ class EcvtNode:
         self._heartbeat = 0
         self._torque_scale = 1.0
         self._latest: tuple[int, float, float, float] | None = None  # seq, tau_en, w_vd, thr
-        self._fresh = False
         self._periods = 0
-        self._missed = 0
         self._ramp_ticks = 0
         self.stop_requested = False
         self.safe_stop_ns = 0
@@ -161,6 +159,9 @@ class EcvtNode:
         request, inertia, period_us, watchdog_periods, version = values
         request = Request(int(request))
         if request == Request.CONFIGURE:
+            if self.state == State.RUNNING:  # another host's session is under way: refuse
+                self.send_status()
+                return
             if int(version) != self.contract.version:
                 self._set_state(State.FAULT, Reason.CONTRACT_MISMATCH)
                 return
@@ -172,10 +173,12 @@ class EcvtNode:
             self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
             self._reset_run()
             self._set_state(State.READY, Reason.HOST_REQUEST)
+            self.send_status()  # answered even when already READY (a new session)
         elif request == Request.START:
             if self.state == State.READY and self.ecvt is not None:
-                # Armed with a start grace; tightened to watchdog_periods by the first command.
-                self.watchdog = Watchdog(int(START_GRACE_S * 1e9))
+                self.watchdog = Watchdog(self.mode, limit_periods=self.watchdog_periods,
+                                         lockstep_timeout_s=self.lockstep_timeout,
+                                         start_grace_s=self.start_grace_s)
                 self._set_state(State.RUNNING, Reason.HOST_REQUEST)
                 self._send_feedback(INITIAL_SEQ)  # outputs at t_0 answer "command -1"
             else:
@@ -199,8 +202,7 @@ class EcvtNode:
         self._tx_feedback.reset()
         self._torque_scale = 1.0
         self._latest = None
-        self._fresh = False
-        self._missed = 0
+        self.watchdog = None
         self._ramp_ticks = 0
         self.counters.steps = 0
         self.stop_requested = False
@@ -211,11 +213,8 @@ class EcvtNode:
         seq, tau_en, w_vd, thr = values
         self.counters.applied += 1
         self._latest = (int(seq), float(tau_en), float(w_vd), float(thr))
-        self._fresh = True
         if self.watchdog is not None:
             self.watchdog.feed()
-            if self.mode == "free":
-                self.watchdog.timeout_ns = int(self.watchdog_periods * self.period_s * 1e9)
         if self.mode == "lockstep":
             self.step()
 
@@ -227,7 +226,6 @@ class EcvtNode:
         seq, tau_en, w_vd, thr = self._latest
         w_en, tau_vd = self.ecvt.advance(tau_en, w_vd, min(max(thr, 0.0), 1.0), self.period_s)
         self.counters.steps += 1
-        self._fresh = False
         self._periods += 1
         self._send_feedback(seq, w_en, tau_vd)
         if self._periods % self.status_every == 0:
@@ -265,26 +263,33 @@ class EcvtNode:
             return
         if self.state != State.RUNNING:
             return
-        if self._latest is None:  # start grace: no command yet in this run
-            if not self.check_watchdog():
-                self._periods += 1
-            else:
-                self.safe_stop_tick()
+        if self.watchdog is not None and self.watchdog.period():
+            self._enter_safe_stop()
+            self.safe_stop_tick()
             return
-        if self._fresh:
-            self._missed = 0
-        else:
-            self._missed += 1
-            if self._missed >= self.watchdog_periods:
-                self._enter_safe_stop()
-                self.safe_stop_tick()
-                return
+        if self._latest is None:  # start grace: no command yet in this run
+            self._periods += 1
+            return
         self.step()
+
+    @property
+    def awaiting_first_command(self) -> bool:
+        """RUNNING, and no command of this run has arrived yet."""
+        return self.state == State.RUNNING and self._latest is None
+
+    def warm_up(self) -> None:
+        """Compile and exercise the per-period path (eCVT step, frame packing) before the bench
+        reports anything, so the first command of a session is not served by the compiler."""
+        ecvt = Ecvt(self.ecvt_params, crank_inertia=0.003)
+        ecvt.advance(10.0, 10.0, 0.5, self.period_s)
+        ecvt.outputs()
+        self._tx_feedback.pack(0, 0.0, 0.0)
+        self._tx_feedback.reset()
 
     def _enter_safe_stop(self) -> None:
         self.safe_stop_ns = time.perf_counter_ns()
         self.counters.safe_stops += 1
-        self.counters.safe_stop_periods = self._missed
+        self.counters.safe_stop_periods = self.watchdog.missed if self.watchdog else 0
         self.counters.ramp_done_periods = -1
         self._ramp_ticks = 0
         self._set_state(State.SAFE_STOP, Reason.WATCHDOG)

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration,
                         pacing="realtime", spawn_vps=True, out=out / "run.h5",
                         rerun_file=out / "run.rrd", log_frames=out / "frames.blf",
-                        roms_dir=roms_dir, progress=sys.stderr.isatty())
+                        progress=sys.stderr.isatty())
     print(f"2/3 real-time run: host + vps-emulator, {DEMO_BRAKES} ROM brakes, "
           f"{args.duration:g} s at 1 kHz ...", flush=True)
     with Host(config, slots) as host:

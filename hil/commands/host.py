@@ -21,6 +21,8 @@ from hil.commands._common import (
     emit,
     positive_float,
 )
+from hil.host.compensation import COMPENSATION_ORDERS
+from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
@@ -29,15 +31,17 @@ from models.scenario import SCENARIO_DURATION_S
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0])
     p.add_argument("--bus", default="auto",
-                   help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else a "
-                        "loopback transport on 127.0.0.1 started on demand)")
+                   help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
+                        "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
+                        "with --spawn-vps on a port of the pair's own)")
     p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
     p.add_argument("--prototype", default="nominal")
     p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S)
-    p.add_argument("--rate", type=positive_float("--rate", 0.0, 10000.0), default=1000.0,
-                   help="exchange rate [Hz] (substructures integrated at 0.1 ms inside)")
+    p.add_argument("--rate", type=float, default=1000.0,
+                   help="exchange rate [Hz], [20, 10000] (checked with the run's configuration; "
+                        "substructures integrated at 0.1 ms inside)")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
@@ -51,12 +55,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--log-frames", type=Path, default=None,
                    help="record every frame (.blf or .asc, python-can loggers)")
-    p.add_argument("--max-feedback-loss", type=int, default=3,
-                   help="N: the run stops at the N-th exchange in a row without fresh valid "
-                        "feedback (the last valid value is held over the first N-1; free sync)")
-    p.add_argument("--watchdog-periods", type=int, default=3,
-                   help="the bench's watchdog: N of its periods without a valid command -> "
-                        "safe stop (sent in HostControl)")
+    p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
+                   help="the run stops when the oldest unanswered command has waited longer "
+                        "than this [ms]; shorter gaps are bridged and counted (free sync)")
+    p.add_argument("--max-feedback-loss", type=int, default=None,
+                   help="alias of --feedback-timeout-ms in exchanges: stop at the N-th exchange "
+                        "without fresh feedback")
+    p.add_argument("--watchdog-ms", type=float, default=WATCHDOG_MS,
+                   help="the bench's watchdog [ms]: that long without a valid command -> safe "
+                        "stop (sent in HostControl as periods, at most 255)")
+    p.add_argument("--watchdog-periods", type=int, default=None,
+                   help="alias of --watchdog-ms in bench periods [1, 255]")
+    p.add_argument("--compensate", choices=tuple(COMPENSATION_ORDERS), default="none",
+                   help="extrapolate aged feedback over its age: none (hold), linear, quadratic")
     p.add_argument("--lockstep-timeout", type=float, default=1.0,
                    help="lockstep sync: seconds to wait for the bench's reply before stopping")
     p.add_argument("--inject", default="",
@@ -89,60 +100,83 @@ def _check_roms_dir(roms: Path, brakes: str) -> None:
                               field="--roms")
 
 
+def _config(args: argparse.Namespace) -> HostConfig:
+    from models.parameters import resolve_prototype
+
+    try:
+        prototype = resolve_prototype(args.prototype, seed=args.seed)
+    except ParameterError as err:
+        raise ConfigError(str(err), field="--prototype") from err
+    config = HostConfig(
+        bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
+        rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
+        out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
+        log_frames=args.log_frames, feedback_timeout_ms=args.feedback_timeout_ms,
+        max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
+        watchdog_periods=args.watchdog_periods, compensate=args.compensate,
+        lockstep_timeout=args.lockstep_timeout, inject=args.inject,
+        inject_bench=args.inject_vps, seed=args.seed,
+        progress=not args.quiet and sys.stderr.isatty())
+    config.validate()
+    return config
+
+
+def _build_host(args: argparse.Namespace) -> Host:
+    from hil.offline.roms import brake_slots
+
+    config = _config(args)
+    if args.brakes != "fom":
+        _check_roms_dir(args.roms, args.brakes)
+    try:
+        slots = brake_slots(args.brakes, args.roms, progress=config.progress)
+    except (ModelError, OSError) as err:  # missing/corrupt artifact that cannot be rebuilt
+        raise ConfigError(f"cannot load the {args.brakes} brake ROMs from {args.roms}: "
+                          f"{err}", field="--roms") from err
+    return Host(config, slots, notify=_say)
+
+
+def _say(message: str) -> None:
+    sys.stderr.write(f"hil-host: {message}\n")
+    sys.stderr.flush()
+
+
+def _fail(args: argparse.Namespace, code: int, message: str) -> int:
+    """One-line reason on stderr and, with --json, a summary on stdout: every exit path."""
+    _say(message)
+    if args.json:
+        emit({"complete": False, "reason": message, "steps": 0, "exit_code": code})
+    return code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s hil-host %(levelname)s %(message)s")
-    from hil.host.loop import Host, HostConfig
-    from hil.offline.roms import brake_slots
-    from models.parameters import resolve_prototype
-
     # SIGTERM ends the run like Ctrl-C: outputs flushed and marked incomplete.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        try:
-            prototype = resolve_prototype(args.prototype, seed=args.seed)
-        except ParameterError as err:
-            raise ConfigError(str(err), field="--prototype") from err
-        config = HostConfig(
-            bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
-            rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
-            out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
-            log_frames=args.log_frames, roms_dir=args.roms,
-            max_feedback_loss=args.max_feedback_loss, watchdog_periods=args.watchdog_periods,
-            lockstep_timeout=args.lockstep_timeout, inject=args.inject,
-            inject_bench=args.inject_vps, seed=args.seed,
-            progress=not args.quiet and sys.stderr.isatty())
-        config.validate()
-        if args.brakes != "fom":
-            _check_roms_dir(args.roms, args.brakes)
-        try:
-            slots = brake_slots(args.brakes, args.roms, progress=config.progress)
-        except (ModelError, OSError) as err:  # missing/corrupt artifact that cannot be rebuilt
-            raise ConfigError(f"cannot load the {args.brakes} brake ROMs from {args.roms}: "
-                              f"{err}", field="--roms") from err
-        host = Host(config, slots)
+        host = _build_host(args)
     except ConfigError as err:
-        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
-        return 2
+        return _fail(args, 2, f"error: {' '.join(str(err).split())}")
+    _say(f"bus {host.bus_spec}")
     try:
         with host:
             result = host.run()
     except KeyboardInterrupt:
-        sys.stderr.write("hil-host: interrupted; outputs flushed and marked incomplete\n")
-        return 130
+        return _fail(args, 130, "interrupted; outputs flushed and marked incomplete")
+    except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
+        return _fail(args, 2, f"error: {' '.join(str(err).split())}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake
-        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
-        return 1
+        return _fail(args, 1, f"error: {' '.join(str(err).split())}")
+    s = result.summary()
     if args.json:
-        emit(result.summary())
+        emit({**s, "exit_code": 0 if result.complete else 1})
     elif not args.quiet:
-        s = result.summary()
         print(f"{s['steps']} exchanges, complete={s['complete']}, misses={s['deadline_misses']}, "
               f"rtt p50/p99 {s['rtt_us']['p50']}/{s['rtt_us']['p99']} us, "
               f"compute p99 {s['compute_us']['p99']} us")
     if not result.complete:
-        sys.stderr.write(f"hil-host: run incomplete: {result.reason}\n")
+        _say(f"run incomplete: {result.reason}")
         return 1
     return 0
 

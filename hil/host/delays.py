@@ -9,31 +9,26 @@ import numpy.typing as npt
 
 from hil.link.contract import Check
 
-__all__ = ["RECORD_DTYPE", "DelayStats"]
+__all__ = ["DELAY_UNITS", "DelayStats"]
 
-#: one row per exchange k, as recorded (``-1`` = not available)
-RECORD_DTYPE = np.dtype(
-    [
-        ("k", np.int64),  # exchange index
-        ("send_ns", np.int64),  # host perf_counter_ns when command k was sent [ns]
-        ("rtt_ns", np.int64),  # send of command k -> receipt of the feedback echoing k [ns]
-        ("age", np.int32),  # exchange k used feedback echoing k - age [periods]
-        ("compute_ns", np.int64),  # host compute time of exchange k [ns]
-        ("lateness_ns", np.int64),  # clock lateness of tick k [ns]
-    ]
-)
 _NONE = -1
 
+#: the per-exchange delay series, their column in :attr:`DelayStats.series` and their units
+DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
+                               "compute_us": "us", "lateness_us": "us"}
+_RTT, _AGE, _COMPUTE, _LATENESS = range(len(DELAY_UNITS))
 
-def _pcts(values: npt.NDArray[Any], scale: float, keys: tuple[str, ...]) -> dict[str, float | None]:
+
+def _pcts(values: npt.NDArray[Any], keys: tuple[str, ...]) -> dict[str, float | None]:
+    values = values[~np.isnan(values)]
     if values.size == 0:
         return dict.fromkeys(keys)
     out: dict[str, float | None] = {}
     for key in keys:
         if key == "max":
-            out[key] = float(values.max()) * scale
+            out[key] = float(values.max())
         else:
-            out[key] = float(np.percentile(values, float(key[1:]))) * scale
+            out[key] = float(np.percentile(values, float(key[1:])))
     return out
 
 
@@ -63,10 +58,12 @@ class DelayStats:
 
     Attributes
     ----------
-    send_ns, rtt_ns, compute_ns, lateness_ns : ndarray of int64, shape (n_exchanges,), [ns]
-        Per exchange, ``-1`` where not available.
-    age : ndarray of int32, shape (n_exchanges,), [periods]
-        Feedback age used at each exchange, ``-1`` before any feedback.
+    series : ndarray of float64, shape (n_exchanges, 4)
+        The one home of the per-exchange figures, columns as :data:`DELAY_UNITS` (round trip
+        [us], feedback age [periods], compute [us], lateness [us]); NaN where not available.
+        Recorders read it as is.
+    send_ns : ndarray of int64, shape (n_exchanges,), [ns]
+        When each command left (``-1``: not sent); the round trip is measured against it.
     checks : ndarray of int64, shape (len(Check),)
         Received frames per E2E verdict.
     """
@@ -80,10 +77,7 @@ class DelayStats:
         self.period_ns = period_ns
         self.seq_modulus = seq_modulus
         self.send_ns = np.full(n_exchanges, _NONE, np.int64)
-        self.rtt_ns = np.full(n_exchanges, _NONE, np.int64)
-        self.age = np.full(n_exchanges, _NONE, np.int32)
-        self.compute_ns = np.full(n_exchanges, _NONE, np.int64)
-        self.lateness_ns = np.full(n_exchanges, _NONE, np.int64)
+        self.series = np.full((n_exchanges, len(DELAY_UNITS)), np.nan)
         self.checks = np.zeros(len(Check), np.int64)
         self.n = 0  # exchanges recorded (highest k + 1)
         self.last_sent = -1
@@ -121,10 +115,11 @@ class DelayStats:
         if j < 0 or j >= self.capacity or self.send_ns[j] < 0:
             self.unmatched += 1
             return _NONE
-        if self.rtt_ns[j] >= 0:
+        row = self.series[j]
+        if not np.isnan(row[_RTT]):
             self.duplicates += 1
             return _NONE
-        self.rtt_ns[j] = t_ns - self.send_ns[j]
+        row[_RTT] = (t_ns - self.send_ns[j]) * 1e-3
         if j + 1 < k_now:
             self.late += 1
         return j
@@ -136,9 +131,26 @@ class DelayStats:
         if k >= self.n:
             self.n = k + 1
         if k < self.capacity:
-            self.lateness_ns[k] = lateness_ns
-            self.compute_ns[k] = compute_ns
-            self.age[k] = age
+            row = self.series[k]
+            row[_LATENESS] = lateness_ns * 1e-3
+            row[_COMPUTE] = compute_ns * 1e-3
+            if age >= 0:
+                row[_AGE] = age
+
+    @property
+    def age(self) -> npt.NDArray[np.float64]:
+        """Feedback age used at each exchange [periods] (NaN before any feedback); a view."""
+        return self.series[:, _AGE]
+
+    @property
+    def rtt_us(self) -> npt.NDArray[np.float64]:
+        """Round trip of each command [us] (NaN: no feedback echoed it); a view."""
+        return self.series[:, _RTT]
+
+    @property
+    def lateness_us(self) -> npt.NDArray[np.float64]:
+        """Clock lateness of each tick [us]; a view."""
+        return self.series[:, _LATENESS]
 
     # -- results -----------------------------------------------------------------------------
     def lost(self, in_flight: int = 1) -> int:
@@ -147,19 +159,7 @@ class DelayStats:
         if top <= 0:
             return 0
         sent = self.send_ns[:top] >= 0
-        return int(np.count_nonzero(sent & (self.rtt_ns[:top] < 0)))
-
-    def records(self) -> npt.NDArray[np.void]:
-        """The stored exchanges as a structured array (:data:`RECORD_DTYPE`), shape (n,)."""
-        n = min(self.n, self.capacity)
-        out = np.empty(n, RECORD_DTYPE)
-        out["k"] = np.arange(n)
-        out["send_ns"] = self.send_ns[:n]
-        out["rtt_ns"] = self.rtt_ns[:n]
-        out["age"] = self.age[:n]
-        out["compute_ns"] = self.compute_ns[:n]
-        out["lateness_ns"] = self.lateness_ns[:n]
-        return out
+        return int(np.count_nonzero(sent & np.isnan(self.series[:top, _RTT])))
 
     def summary(self, *, in_flight: int = 1) -> dict[str, Any]:
         """JSON-ready summary; percentiles are ``None`` when there is no sample.
@@ -173,20 +173,17 @@ class DelayStats:
             ``skipped_counter``, ``duplicates``, ``unmatched``, ``checks`` {verdict: count}.
         """
         n = min(self.n, self.capacity)
-        rtt = self.rtt_ns[self.rtt_ns >= 0]
-        age = self.age[:n][self.age[:n] >= 0]
-        comp = self.compute_ns[:n][self.compute_ns[:n] >= 0]
-        late = self.lateness_ns[:n][self.lateness_ns[:n] >= 0]
+        rows = self.series[:n]
         p3 = ("p50", "p99", "max")
         rejected = int(self.checks[Check.SKIPPED_COUNTER + 1 :].sum())
         return {
             "period_us": self.period_ns / 1e3,
             "exchanges": int(self.n),
-            "answered": int(rtt.size),
-            "rtt_us": _pcts(rtt, 1e-3, p3),
-            "feedback_age_periods": _pcts(age, 1.0, ("p50", "max")),
-            "compute_us": _pcts(comp, 1e-3, p3),
-            "lateness_us": _pcts(late, 1e-3, p3),
+            "answered": int(np.count_nonzero(~np.isnan(self.series[:, _RTT]))),
+            "rtt_us": _pcts(self.series[:, _RTT], p3),
+            "feedback_age_periods": _pcts(rows[:, _AGE], ("p50", "max")),
+            "compute_us": _pcts(rows[:, _COMPUTE], p3),
+            "lateness_us": _pcts(rows[:, _LATENESS], p3),
             "deadline_misses": int(self.deadline_misses),
             "lost": self.lost(in_flight),
             "late": int(self.late),

@@ -15,9 +15,10 @@ behind a watermark (Rerun from its own thread; HDF5 blocks and the frame log fro
 ``host-outputs`` thread).
 
 Fault handling (docs/faults.md): invalid frames are rejected and counted, never applied; in free
-sync a missing feedback is held and aged, and the N-th exchange in a row in which no newer
-feedback arrived (``max_feedback_loss = N``) ends the run before integrating that exchange; a bus
-error ends it at once (:class:`BusLostError`); a NaN in the host state ends it
+sync a missing feedback is held and aged (or extrapolated, ``compensate``), and the run ends
+before integrating an exchange at which the oldest unanswered command has waited longer than
+``feedback_timeout_ms`` (supervision starts with the first accepted feedback); a bus error ends it
+at once (:class:`BusLostError`); a NaN in the host state ends it
 (``NumericalFault``). Every way out closes the outputs marked ``complete = False`` with the reason.
 """
 
@@ -26,40 +27,105 @@ from __future__ import annotations
 import collections
 import gc
 import logging
+import math
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 import numpy as np
 
+from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredictor
+from hil.host.delays import DELAY_UNITS, DelayStats
+from hil.host.signals import SIGNAL_UNITS
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import Check, Reason, Request, State, load_contract
-from hil.host.delays import DelayStats
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
-from hil.host.signals import SIGNAL_UNITS
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
 
 logger = logging.getLogger(__name__)
 
-#: names and units of the per-exchange delay series recorded next to the signals
-DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
-                               "compute_us": "us", "lateness_us": "us"}
-#: returned by Host._receive when no frame arrived in time
-NO_FRAME = object()
+#: default host feedback timeout [ms]: above the 6-8 ms stalls `hil latency` measures on the
+#: 2-core VMs this ships for (docs/faults.md, "Supervision in time")
+FEEDBACK_TIMEOUT_MS = 50.0
+#: default bench watchdog [ms] (sent as a period count in HostControl, at most 255 periods)
+WATCHDOG_MS = 50.0
+#: the host sends HostStatus every this many exchanges (DBC GenMsgCycleTime, docs/can.md)
+STATUS_EVERY = 10
+#: output health (recorder writer errors) is checked every this many exchanges
+OUTPUT_CHECK_EVERY = 50
+#: how long the host listens for another host's frames before it configures the bench [s]
+BUSY_LISTEN_S = 0.1
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
 #: HDF5 rows are written in blocks of this many exchanges, by the output thread
 HDF5_BLOCK = 1000
 #: the output thread wakes this often [s]
 OUTPUT_INTERVAL_S = 0.1
+
+
+class Intake(NamedTuple):
+    """What :meth:`Host._receive` got: one frame's verdict, in one type.
+
+    ``arrived`` is False when no frame came within the timeout; ``j`` is the command an accepted
+    feedback answers (-1: the bench's outputs at t_0) and below -1 for every other frame.
+    """
+
+    arrived: bool
+    j: int
+    w_en: float = math.nan
+    tau_vd: float = math.nan
+
+
+#: no frame within the timeout
+NOTHING = Intake(False, -2)
+#: a frame that is not an accepted feedback (status, rejected, foreign)
+OTHER = Intake(True, -2)
+
+
+@dataclass
+class _LoopState:
+    """What the exchange loop carries from one exchange to the next."""
+
+    w_en: float
+    tau_vd: float
+    #: exchange index being worked on (n once complete)
+    k: int = 0
+    #: newest command answered by an accepted feedback (-1: only the outputs at t_0)
+    answered: int = -1
+    #: command answered by the feedback in use (lags ``answered`` by an emulated delay)
+    fb_j: int = -1
+    age: int = 1
+    reason: str = ""
+    detection: int = 0
+
+
+def feedback_overdue_ns(send_ns: np.ndarray, answered: int, k: int, now_ns: int) -> int:
+    """How long the oldest unanswered command has waited at exchange ``k`` [ns] (0: none).
+
+    Commands ``0 .. k-1`` are out; ``answered`` is the newest one answered. Measured from a
+    send, a stall of the host itself (no commands sent) is never taken for a silent bench.
+
+    Examples
+    --------
+    >>> sent = np.array([0, 1_000_000, 2_000_000, 3_000_000])
+    >>> feedback_overdue_ns(sent, 0, 3, 3_100_000)  # command 1 sent 2.1 ms ago, unanswered
+    2100000
+    >>> feedback_overdue_ns(sent, 2, 3, 3_100_000)
+    0
+    """
+    oldest = answered + 1
+    if oldest >= k:
+        return 0
+    return int(now_ns - send_ns[oldest])
 
 
 class BusLostError(HilError, ConnectionError):
@@ -93,15 +159,23 @@ class HostConfig:
     rerun_file: Path | None = None
     rerun_connect: str | None = None
     log_frames: Path | None = None
-    roms_dir: Path = Path("results/roms")
-    #: N: the run ends at the exchange where N exchanges in a row lacked fresh valid feedback
-    #: (the last valid value is held over the first N - 1 of them)
     #: stream every n-th exchange to Rerun (the HDF5 keeps all): 4 -> 250 Hz at 1 kHz, light
     #: enough that the logger thread never costs the loop its deadline
     rerun_decimate: int = 4
-    max_feedback_loss: int = 3
-    #: the bench's watchdog: N of its periods in a row without a fresh valid command -> safe stop
-    watchdog_periods: int = 3
+    #: the run ends at the exchange where the oldest unanswered command has waited longer than
+    #: this [ms]; shorter gaps are bridged on the held (or extrapolated) value and counted
+    feedback_timeout_ms: float = FEEDBACK_TIMEOUT_MS
+    #: alias in exchanges (``--max-feedback-loss N``): the run ends at the N-th exchange without
+    #: fresh feedback, i.e. a timeout of N - 1/2 periods; overrides ``feedback_timeout_ms``
+    max_feedback_loss: int | None = None
+    #: the bench's watchdog [ms]: that long without a fresh valid command -> safe stop
+    watchdog_ms: float = WATCHDOG_MS
+    #: alias in bench periods (``--watchdog-periods N``); overrides ``watchdog_ms``
+    watchdog_periods: int | None = None
+    #: none | linear | quadratic: extrapolation of aged feedback (hil.host.compensation)
+    compensate: str = "none"
+    #: emulated transport delay of the feedback [exchanges] (the compensation table)
+    feedback_delay_periods: int = 0
     lockstep_timeout: float = 1.0
     start_timeout: float = 30.0
     host_step: float = 1e-4
@@ -118,6 +192,24 @@ class HostConfig:
         return 1.0 / self.rate_hz
 
     @property
+    def feedback_timeout_ns(self) -> int:
+        """The host's feedback timeout [ns] (from the period alias when given)."""
+        if self.max_feedback_loss is not None:
+            return round((self.max_feedback_loss - 0.5) * self.period_s * 1e9)
+        return round(self.feedback_timeout_ms * 1e6)
+
+    @property
+    def bench_watchdog_periods(self) -> int:
+        """The bench watchdog as HostControl carries it: bench periods, 1..255.
+
+        The default (``watchdog_ms``) is capped at 255 periods (25.5 ms at 10 kHz); an explicit
+        value that does not fit is a configuration error (:meth:`validate`).
+        """
+        if self.watchdog_periods is not None:
+            return self.watchdog_periods
+        return max(1, min(255, math.ceil(self.watchdog_ms * 1e-3 * self.rate_hz - 1e-9)))
+
+    @property
     def sync_mode(self) -> str:
         if self.sync is not None:
             return self.sync
@@ -131,8 +223,11 @@ class HostConfig:
         if not 0.0 < self.duration <= self.duration_limit:
             problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
                                            f"{self.duration}"))
-        if not 10.0 <= self.rate_hz <= 10000.0:
-            problems.append(("--rate", f"expected [10, 10000] Hz, got {self.rate_hz}"))
+        low, high = rate_range_hz(self.host_step)
+        if not low <= self.rate_hz <= high:
+            problems.append(("--rate", f"expected [{low:g}, {high:g}] Hz (HostControl period_us "
+                                       f"and the {self.host_step * 1e3:g} ms host step), got "
+                                       f"{self.rate_hz}"))
         else:
             ratio = self.period_s / self.host_step
             if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
@@ -149,12 +244,7 @@ class HostConfig:
         if self.spawn_vps and self.bus.startswith("virtual"):
             problems.append(("--spawn-vps", "a virtual bus links one process only; use auto, "
                                             "remote:... or socketcan:..."))
-        if not 1 <= self.max_feedback_loss <= 1000:
-            problems.append(("--max-feedback-loss", f"expected [1, 1000] periods, got "
-                                                    f"{self.max_feedback_loss}"))
-        if not 1 <= self.watchdog_periods <= 255:
-            problems.append(("--watchdog-periods", f"expected [1, 255] periods, got "
-                                                   f"{self.watchdog_periods}"))
+        problems += self._supervision_problems()
         if not 0.0 < self.lockstep_timeout <= 60.0:
             problems.append(("--lockstep-timeout", f"expected (0, 60] s, got "
                                                    f"{self.lockstep_timeout}"))
@@ -185,6 +275,29 @@ class HostConfig:
             err.field = problems[0][0]
             raise err
 
+    def _supervision_problems(self) -> list[tuple[str, str]]:
+        problems = []
+        if self.max_feedback_loss is not None and not 1 <= self.max_feedback_loss <= 1000:
+            problems.append(("--max-feedback-loss", f"expected [1, 1000] periods, got "
+                                                    f"{self.max_feedback_loss}"))
+        if not 1.0 <= self.feedback_timeout_ms <= 10_000.0:
+            problems.append(("--feedback-timeout-ms", f"expected [1, 10000] ms, got "
+                                                      f"{self.feedback_timeout_ms}"))
+        if self.watchdog_periods is not None and not 1 <= self.watchdog_periods <= 255:
+            problems.append(("--watchdog-periods", f"expected [1, 255] periods, got "
+                                                   f"{self.watchdog_periods}"))
+        top_ms = 255e3 / self.rate_hz
+        if not 0.0 < self.watchdog_ms <= max(top_ms, WATCHDOG_MS):
+            problems.append(("--watchdog-ms", f"expected (0, {top_ms:g}] ms (255 periods at "
+                                              f"{self.rate_hz:g} Hz), got {self.watchdog_ms}"))
+        if self.compensate not in COMPENSATION_ORDERS:
+            problems.append(("--compensate", f"expected none|linear|quadratic, got "
+                                             f"{self.compensate!r}"))
+        if not 0 <= self.feedback_delay_periods <= 100:
+            problems.append(("feedback_delay_periods", f"expected [0, 100] exchanges, got "
+                                                       f"{self.feedback_delay_periods}"))
+        return problems
+
 
 def _writable(path: Path) -> bool:
     parent = path.resolve().parent
@@ -196,6 +309,13 @@ def _writable(path: Path) -> bool:
     except OSError:
         return False
     return True
+
+
+def rate_range_hz(host_step: float) -> tuple[float, float]:
+    """Exchange rates [Hz] the contract can carry (HostControl ``period_us``, 16 bit, its DBC
+    range) and the host step can divide (a period of at least one step)."""
+    period_us = load_contract().control.layouts["period_us"]
+    return 1e6 / period_us.maximum, min(1e6 / period_us.minimum, 1.0 / host_step)
 
 
 @dataclass
@@ -226,6 +346,8 @@ class HostResult:
     #: rejected (by E2E verdict), plus injected faults
     feedback: dict[str, int] = field(default_factory=dict)
     faults: dict[str, Any] = field(default_factory=dict)
+    #: the supervision limits in force (feedback timeout, bench watchdog, compensation)
+    supervision: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -254,6 +376,7 @@ class HostResult:
             "stop_exchange": self.stop_exchange,
             "feedback": self.feedback,
             "checks": d["checks"],
+            "supervision": self.supervision,
             **({"faults": self.faults} if self.faults else {}),
         }
 
@@ -267,8 +390,9 @@ class Host:
     """
 
     def __init__(self, config: HostConfig, slots: tuple[tuple[str, Any], tuple[str, Any]],
-                 *, bus: can.BusABC | None = None, injector=None) -> None:
-        from hil.link.bus import open_bus, parse_bus_spec, resolve_bus
+                 *, bus: can.BusABC | None = None, injector: Any = None,
+                 notify: Callable[[str], None] | None = None) -> None:
+        from hil.link.bus import auto_spec, open_bus, parse_bus_spec, resolve_bus
         from models.hybrid import SIGNALS, HybridModel
 
         config.validate()
@@ -280,6 +404,18 @@ class Host:
         self._tx_status = self.contract.host_status.sender_state()
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._fb_id = self.contract.feedback.frame_id
+        self._cmd_id = self.contract.command.frame_id
+        #: frames only a host sends: received, they come from another host on this bus
+        self._host_ids = frozenset((self._cmd_id, self.contract.control.frame_id,
+                                    self.contract.host_status.frame_id))
+        #: where start-up messages go ("waiting for the bench on ..."); the CLI prints them
+        self.notify: Callable[[str], None] = notify or logger.info
+        self._heartbeat = 0
+        self.foreign_host_frames = 0
+        self._lockstep_timeout = max(config.lockstep_timeout, 3 * config.period_s)
+        self._compensating = config.compensate != "none"
+        self._predictor = FeedbackPredictor(COMPENSATION_ORDERS[config.compensate])
+        self._delay_line = DelayLine(config.feedback_delay_periods)
         if injector is None and config.inject:
             from hil.link.faults import FaultInjector
 
@@ -295,7 +431,6 @@ class Host:
         self.model.reset()
         self.signals = SIGNALS
         self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
-        self.delay_series = np.full((self.n, len(DELAY_UNITS)), np.nan)
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
         self.frames_sent = 0
         self.frames_received = 0
@@ -326,7 +461,9 @@ class Host:
                         self._resolve_ctx = resolve_bus(config.bus)
                         self.bus_spec = str(self._resolve_ctx.__enter__())
                     else:
-                        self.bus_spec = str(parse_bus_spec(config.bus))
+                        parsed = parse_bus_spec(config.bus)
+                        self.bus_spec = str(auto_spec() if parsed.interface == "auto"
+                                            else parsed)
                     # the bus client's reader threads inherit RT priority (hil.link.clock)
                     with realtime_io() if config.pacing == "realtime" else nullcontext():
                         bus = open_bus(self.bus_spec)
@@ -372,7 +509,7 @@ class Host:
 
             t = np.arange(self.n + 1) * cfg.period_s
             self.streamer = RerunStreamer(
-                t, [Source(self.record, self.signals), Source(self.delay_series,
+                t, [Source(self.record, self.signals), Source(self.stats.series,
                                                               list(DELAY_UNITS))],
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
                 decimate=cfg.rerun_decimate)
@@ -457,20 +594,28 @@ class Host:
             raise BusLostError(f"bus {self.bus_spec}: send failed: "
                                f"{type(err).__name__}: {err}") from err
         self.frames_sent += 1
-        if self._frame_log is not None:
-            self._frame_queue.append(msg)
+        self._log_frame(msg)
 
     def _send_control(self, request: Request) -> None:
         cfg = self.config
         data = self._tx_ctl.pack(int(request), cfg.prototype.J, round(cfg.period_s * 1e6),
-                                 cfg.watchdog_periods, self.contract.version)
+                                 cfg.bench_watchdog_periods, self.contract.version)
         self._send(self.contract.control.frame_id, data, 0.0)
 
-    def _receive(self, timeout: float, k_now: int):
-        """Receive one frame within ``timeout``.
+    def _send_status(self, k: int) -> None:
+        """HostStatus (0x710): the host's heartbeat, as the DBC promises every 10 exchanges."""
+        stats = self.stats
+        self._heartbeat = (self._heartbeat + 1) & 0xFFFF
+        data = self._tx_status.pack(int(State.RUNNING), int(Reason.NONE), self._heartbeat,
+                                    self.fb_rejected & 0xFF, stats.deadline_misses & 0xFF,
+                                    self.rx.lost & 0xFF)
+        self._send(self.contract.host_status.frame_id, data, k * self.config.period_s)
 
-        Returns :data:`NO_FRAME` when nothing arrived, ``(j, w_en, tau_vd)`` for an accepted
-        feedback answering command j, and None for any other frame (status, rejected).
+    def _receive(self, timeout: float, k_now: int) -> Intake:
+        """Receive and check one frame within ``timeout`` (the feedback intake, in one place).
+
+        Returns :data:`NOTHING` when no frame arrived, an :class:`Intake` with ``j >= -1`` for an
+        accepted feedback answering command ``j``, and :data:`OTHER` for any other frame.
         """
         try:
             msg = self.bus.recv(timeout)
@@ -478,91 +623,109 @@ class Host:
             raise BusLostError(f"bus {self.bus_spec}: receive failed: "
                                f"{type(err).__name__}: {err}") from err
         if msg is None:
-            return NO_FRAME
+            return NOTHING
         if self.injector is not None:
-            orig = msg
-            msg = self.injector.incoming(msg, k_now * self.config.period_s)
-            if msg is not orig and orig.arbitration_id == self._fb_id and \
-                    self.contract.feedback.decode(bytes(orig.data))[0] == Check.BAD_CRC:
-                # dropped or corrupted again here after the bench's injector corrupted it:
-                # keeps the soak's stream accounting exact (only decoded on a fault event)
-                self.fb_refaulted += 1
+            msg = self._inject_incoming(msg, k_now)
             if msg is None:
-                return None
+                return OTHER
         now = time.perf_counter_ns()
         self.frames_received += 1
-        if self._frame_log is not None:
-            self._frame_queue.append(msg)
+        self._log_frame(msg)
+        if msg.arbitration_id in self._host_ids:
+            self.foreign_host_frames += 1  # our own never come back (hil.link.bus)
+            return OTHER
         check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
         self.stats.on_check(check)
         is_feedback = msg.arbitration_id == self._fb_id
-        if is_feedback:
-            self.fb_received += 1
+        self.fb_received += is_feedback
         if check > Check.SKIPPED_COUNTER:
-            if is_feedback:
-                self.fb_rejected += 1
-            return None
+            self.fb_rejected += is_feedback
+            return OTHER
         if codec is self.contract.feedback:
-            self.fb_accepted += 1
-            seq, w_en, tau_vd = values
-            j = self.stats.on_feedback(int(seq), now, k_now)
-            if j == -1 and int(seq) == self._seq_mod - 1 and k_now == 0:
-                return (-1, w_en, tau_vd)  # the bench's outputs at t_0
-            if j < 0:
-                return None
-            return (j, w_en, tau_vd)
+            return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
             self.bench_state = State(int(values[0]))
             self.bench_reason = Reason(int(values[1]))
-        return None
+        return OTHER
+
+    def _accept_feedback(self, values: tuple[Any, ...], now: int, k_now: int) -> Intake:
+        self.fb_accepted += 1
+        seq, w_en, tau_vd = values
+        j = self.stats.on_feedback(int(seq), now, k_now)
+        if j == -1 and int(seq) == self._seq_mod - 1 and k_now == 0:
+            return Intake(True, -1, w_en, tau_vd)  # the bench's outputs at t_0
+        return Intake(True, j, w_en, tau_vd) if j >= 0 else OTHER
+
+    def _inject_incoming(self, msg: can.Message, k_now: int) -> can.Message | None:
+        orig = msg
+        msg = self.injector.incoming(msg, k_now * self.config.period_s)
+        if msg is not orig and orig.arbitration_id == self._fb_id and \
+                self.contract.feedback.decode(bytes(orig.data))[0] == Check.BAD_CRC:
+            # dropped or corrupted again here after the bench's injector corrupted it:
+            # keeps the soak's stream accounting exact (only decoded on a fault event)
+            self.fb_refaulted += 1
+        return msg
+
+    def _log_frame(self, msg: can.Message) -> None:
+        """The one place frames reach the frame log (written by the output thread)."""
+        if self._frame_log is not None:
+            self._frame_queue.append(msg)
 
     # -- handshake ----------------------------------------------------------------------------
-    def _await_state(self, request: Request, wanted: State, timeout: float
-                     ) -> tuple[int, float, float] | None:
-        deadline = time.monotonic() + timeout
-        next_send = 0.0
-        initial = None
+    def _refuse_busy_bus(self) -> None:
+        """Listen briefly; another host's commands on this bus refuse the run (nothing sent)."""
+        deadline = time.monotonic() + BUSY_LISTEN_S
         while time.monotonic() < deadline:
+            self._receive(0.02, 0)
+        if self.foreign_host_frames:
+            raise ConfigError(f"bus {self.bus_spec} is in use by another host "
+                              f"({self.foreign_host_frames} HostCommand/HostControl frames "
+                              f"from another node in {BUSY_LISTEN_S:g} s); stop it or choose "
+                              f"another --bus", field="--bus")
+
+    def _await_state(self, request: Request, wanted: State, timeout: float) -> Intake:
+        start = time.monotonic()
+        next_send = 0.0
+        initial = NOTHING
+        waiting_said = False
+        while time.monotonic() - start < timeout:
             if time.monotonic() >= next_send:
                 self._send_control(request)
                 next_send = time.monotonic() + 0.2
             got = self._receive(0.05, 0)
-            if got is not None and got is not NO_FRAME and got[0] == -1:
+            if got.j == -1:
                 initial = got
             if self.bench_state == State.FAULT:
                 raise BenchLostError(f"bench reports fault ({self.bench_reason.name.lower()}) "
                                      f"during {request.name.lower()}", k=0)
-            if self.bench_state == wanted and (wanted != State.RUNNING or initial is not None):
+            if self.bench_state == wanted and (wanted != State.RUNNING or initial.arrived):
                 return initial
             if self._child is not None and self._child.poll() is not None:
                 raise BenchLostError(f"vps-emulator exited with code {self._child.returncode} "
                                      f"before {wanted.name.lower()}", k=0)
+            if not waiting_said and time.monotonic() - start > 1.0:
+                self.notify(f"waiting for the bench on {self.bus_spec} ...")
+                waiting_said = True
         raise HilTimeoutError(f"bench did not reach {wanted.name.lower()} within {timeout:g} s "
                               f"on {self.bus_spec} (is vps-emulator running on that bus?)")
+
+    def _handshake(self) -> Intake:
+        """Configure and start the bench; returns its outputs at t_0 (the first feedback)."""
+        cfg = self.config
+        self._refuse_busy_bus()
+        self._await_state(Request.CONFIGURE, State.READY, cfg.start_timeout)
+        return self._await_state(Request.START, State.RUNNING, cfg.start_timeout)
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self) -> HostResult:
         """Handshake, then the exchange loop; never leaves the bench running on return."""
-        cfg = self.config
-        sync = cfg.sync_mode
         self._rows_done = 0
-        self._await_state(Request.CONFIGURE, State.READY, cfg.start_timeout)
-        initial = self._await_state(Request.START, State.RUNNING, cfg.start_timeout)
-        assert initial is not None
-        _, w_en, tau_vd = initial
-        fb_j = -1
-        model = self.model
-        rec = self.record
-        dser = self.delay_series
-        stats = self.stats
-        cmd_id = self.contract.command.frame_id
-        pack_cmd = self._tx_cmd.pack
-        seq_mod = self._seq_mod
-        reason = ""
-        detection = 0
-        clock = RealtimeClock(self.period_ns, pacing=cfg.pacing,
-                              realtime=cfg.pacing == "realtime")
-        bar = _progress(self.n, cfg.progress)
+        initial = self._handshake()
+        loop = _LoopState(w_en=initial.w_en, tau_vd=initial.tau_vd)
+        self._predictor.push(-1, initial.w_en, initial.tau_vd)
+        clock = RealtimeClock(self.period_ns, pacing=self.config.pacing,
+                              realtime=self.config.pacing == "realtime")
+        bar = _progress(self.n, self.config.progress)
         # Other threads (Rerun logger, an in-process bench) may hold the GIL; the default 5 ms
         # switch interval would let them delay a tick by that much.
         switch_interval = sys.getswitchinterval()
@@ -571,134 +734,176 @@ class Host:
         # reach: a full collection over it would stall a tick by tens of milliseconds.
         gc.collect()
         gc.freeze()
-        lockstep_timeout = max(cfg.lockstep_timeout, 3 * cfg.period_s)
-        k = 0
-        fb_seen = fb_j
-        missing = 0
-        catch_up_ns = self.period_ns // 2
         try:
             with clock:
-                for k in range(self.n):
-                    if sync == "free":
-                        # Wait for the tick on the bus, not in sleep: feedback is read (and
-                        # its arrival timed) the moment it lands; the clock spins the rest.
-                        while True:
-                            remaining = clock.due_ns - clock.spin_ns - time.perf_counter_ns()
-                            if remaining <= 0:
-                                break
-                            got = self._receive(remaining * 1e-9, k)
-                            if got is not None and got is not NO_FRAME and got[0] > fb_j:
-                                fb_j, w_en, tau_vd = got
-                    clock.wait()
-                    t_start = time.perf_counter_ns()
-                    # newest valid feedback wins; everything queued is checked and counted
-                    while True:
-                        got = self._receive(0.0, k)
-                        if got is NO_FRAME:
-                            break
-                        if got is not None and got[0] > fb_j:
-                            fb_j, w_en, tau_vd = got
-                    if self.bench_state in (State.SAFE_STOP, State.FAULT):
-                        reason = (f"bench entered {self.bench_state.name.lower()} "
-                                  f"({self.bench_reason.name.lower()}) at exchange {k}")
-                        detection = k - 1 - fb_j
-                        break
-                    # exchanges in a row in which no newer feedback arrived (this one
-                    # included): a bench answering on time but out of phase (age 2) keeps 0,
-                    # a silent one is caught after max_feedback_loss periods
-                    if fb_j > fb_seen:
-                        fb_seen = fb_j
-                        missing = 0
-                    elif clock.lateness_ns <= catch_up_ns:
-                        # A late tick is the host catching up after its own stall: the bench
-                        # cannot have answered commands not sent yet, so it does not count.
-                        missing += 1
-                    if missing >= cfg.max_feedback_loss:
-                        reason = (f"no valid feedback for {missing} periods at exchange {k} "
-                                  f"(t = {k * cfg.period_s:.3f} s): bench lost")
-                        detection = missing
-                        break
-                    tau_en, w_vd, thr = model.host_command(w_en)
-                    t_send = time.perf_counter_ns()
-                    self._send(cmd_id, pack_cmd(k % seq_mod, tau_en, w_vd, thr),
-                               k * cfg.period_s)
-                    stats.on_send(k, t_send)
-                    wait_ns = 0
-                    if sync == "lockstep":
-                        # Serialised on purpose: the reply's arrival is timed exactly; lockstep
-                        # is for validation, where determinism matters more than overlap.
-                        reply = self._await_reply(k, lockstep_timeout)
-                        wait_ns = time.perf_counter_ns() - t_send
-                        if reply is None:
-                            reason = (f"bench did not answer command {k} within "
-                                      f"{lockstep_timeout:g} s: bench lost")
-                            detection = 1
-                            break
-                    age = k - fb_j
-                    rec[k] = model.advance_host(w_en, tau_vd, k)
-                    compute_ns = time.perf_counter_ns() - t_start - wait_ns
-                    if sync == "lockstep":
-                        fb_j, w_en, tau_vd = reply
-                    stats.on_exchange(k, lateness_ns=clock.lateness_ns, compute_ns=compute_ns,
-                                      age=age)
-                    row = dser[k]
-                    row[1] = age
-                    row[2] = compute_ns / 1e3
-                    row[3] = clock.lateness_ns / 1e3
-                    if stats.rtt_ns[k] >= 0:
-                        row[0] = stats.rtt_ns[k] / 1e3
-                    if k > 0 and stats.rtt_ns[k - 1] >= 0:
-                        dser[k - 1, 0] = stats.rtt_ns[k - 1] / 1e3
-                    self._rows_done = k + 1
-                    # rows < k are final (row k - 1's round trip is filled in at exchange k)
-                    self._published = k
-                    if self.streamer is not None:
-                        self.streamer.publish(k)
-                    if bar is not None and k % 500 == 0:
-                        bar.update(k - bar.n)
-                else:
-                    k = self.n
+                self._exchanges(loop, clock, bar)
         except NumericalFault as err:
-            reason = f"NumericalFault: {err}"
+            loop.reason = f"NumericalFault: {err}"
         except BusLostError as err:
-            reason = f"{err} at exchange {k}: bus lost"
-            detection = k - 1 - fb_j
+            loop.reason = f"{err} at exchange {loop.k}: bus lost"
+            loop.detection = loop.k - 1 - loop.fb_j
         finally:
             sys.setswitchinterval(switch_interval)
             gc.unfreeze()
             if bar is not None:
                 bar.close()
-        reason = " ".join(reason.split())  # one line
+        return self._result(loop, clock)
+
+    def _exchanges(self, loop: _LoopState, clock: RealtimeClock, bar: Any) -> None:
+        """Exchange after exchange until the end or a stop reason (``loop.reason``)."""
+        free = self.config.sync_mode == "free"
+        for k in range(self.n):
+            loop.k = k
+            if free:
+                self._intake_until_tick(loop, clock, k)
+            clock.wait()
+            t_start = time.perf_counter_ns()
+            self._drain(loop, k)
+            loop.reason = self._supervise(loop, k, clock.lateness_ns)
+            if loop.reason:
+                return
+            wait_ns = self._step(loop, k)
+            if loop.reason:
+                return
+            self._bookkeeping(loop, k, clock.lateness_ns,
+                              time.perf_counter_ns() - t_start - wait_ns)
+            if bar is not None and k % 500 == 0:
+                bar.update(k - bar.n)
+        loop.k = self.n
+
+    def _take(self, loop: _LoopState, got: Intake) -> None:
+        """Newest valid feedback wins (through the emulated delay line, if any)."""
+        if got.j > loop.answered:
+            loop.answered = got.j
+            self._delay_line.put(got.j, got.w_en, got.tau_vd)
+
+    def _release(self, loop: _LoopState, k: int) -> None:
+        """The feedback usable at exchange k: the newest the delay line lets through."""
+        released = self._delay_line.release(k)
+        if released is not None and released[0] > loop.fb_j:
+            loop.fb_j, w_en, tau_vd = released
+            self._predictor.push(loop.fb_j, w_en, tau_vd)
+            loop.w_en, loop.tau_vd = w_en, tau_vd
+
+    def _intake_until_tick(self, loop: _LoopState, clock: RealtimeClock, k: int) -> None:
+        """Free sync: wait for the tick on the bus, not in sleep, so feedback is read (and its
+        arrival timed) the moment it lands; the clock spins the rest."""
+        while True:
+            remaining = clock.due_ns - clock.spin_ns - time.perf_counter_ns()
+            if remaining <= 0:
+                return
+            self._take(loop, self._receive(remaining * 1e-9, k))
+
+    def _drain(self, loop: _LoopState, k: int) -> None:
+        """Everything queued is checked and counted; the newest valid feedback wins."""
+        while True:
+            got = self._receive(0.0, k)
+            if not got.arrived:
+                break
+            self._take(loop, got)
+        self._release(loop, k)
+
+    def _supervise(self, loop: _LoopState, k: int, lateness_ns: int) -> str:
+        """A stop reason, or "" to go on: the bench's own state, then the feedback timeout."""
+        if self.bench_state in (State.SAFE_STOP, State.FAULT):
+            loop.detection = k - 1 - loop.answered
+            return (f"bench entered {self.bench_state.name.lower()} "
+                    f"({self.bench_reason.name.lower()}) at exchange {k}")
+        if k % OUTPUT_CHECK_EVERY == 0:
+            problem = self._check_outputs()
+            if problem:
+                return problem
+        overdue = feedback_overdue_ns(self.stats.send_ns, loop.answered, k,
+                                      time.perf_counter_ns())
+        if overdue <= self.config.feedback_timeout_ns:
+            return ""
+        loop.detection = k - 1 - loop.answered
+        return (f"no valid feedback for {overdue / 1e6:.1f} ms ({loop.detection} periods) at "
+                f"exchange {k} (t = {k * self.config.period_s:.3f} s): bench lost")
+
+    def _check_outputs(self) -> str:
+        """The one place the loop looks at its writers' health (an ``error`` attribute)."""
+        for option, writer in (("--out", self.recorder), ("--rerun", self.streamer),
+                               ("--log-frames", self._frame_log)):
+            error = getattr(writer, "error", None)
+            if error is not None:
+                return f"{option} writer failed: {error}"
+        return ""
+
+    def _step(self, loop: _LoopState, k: int) -> int:
+        """Command k out, the host substructures over [t_k, t_k+1]; returns the lockstep wait."""
+        cfg = self.config
+        w_en, tau_vd = self._predictor.predict(k) if self._compensating else (loop.w_en,
+                                                                             loop.tau_vd)
+        tau_en, w_vd, thr = self.model.host_command(w_en)
+        t_send = time.perf_counter_ns()
+        self._send(self._cmd_id, self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr),
+                   k * cfg.period_s)
+        self.stats.on_send(k, t_send)
+        if k % STATUS_EVERY == 0:
+            self._send_status(k)
+        wait_ns = 0
+        reply = NOTHING
+        if cfg.sync_mode == "lockstep":
+            # Serialised on purpose: the reply's arrival is timed exactly; lockstep is for
+            # validation, where determinism matters more than overlap.
+            reply = self._await_reply(k, self._lockstep_timeout)
+            wait_ns = time.perf_counter_ns() - t_send
+            if not reply.arrived:
+                loop.reason = (f"bench did not answer command {k} within "
+                               f"{self._lockstep_timeout:g} s: bench lost")
+                loop.detection = 1
+                return wait_ns
+        loop.age = k - loop.fb_j
+        self.record[k] = self.model.advance_host(w_en, tau_vd, k)
+        if reply.arrived:
+            self._take(loop, reply)
+        return wait_ns
+
+    def _bookkeeping(self, loop: _LoopState, k: int, lateness_ns: int, compute_ns: int) -> None:
+        self.stats.on_exchange(k, lateness_ns=lateness_ns, compute_ns=compute_ns, age=loop.age)
+        self._rows_done = k + 1
+        # rows < k are final (row k - 1's round trip arrives during exchange k)
+        self._published = k
+        if self.streamer is not None:
+            self.streamer.publish(k)
+
+    def _result(self, loop: _LoopState, clock: RealtimeClock) -> HostResult:
+        cfg = self.config
+        reason = " ".join(loop.reason.split())  # one line
         complete = not reason and self._rows_done == self.n
         if complete:
             self._final_row()
         self.close(complete=complete, reason=reason)
+        delays = self.stats.summary()
+        rows = self._rows_done + (1 if complete else 0)
         return HostResult(
-            steps=self._rows_done, complete=complete, reason=reason,
-            delays=stats.summary(), frames_sent=self.frames_sent,
-            frames_received=self.frames_received,
-            frames_rejected=int(stats.summary()["rejected"]),
-            frames_lost=int(stats.summary()["lost"]), sched=clock.sched, sync=sync,
-            pacing=cfg.pacing, brakes=cfg.brakes, counters=model.counter_dict(),
-            signals={s: rec[:self._rows_done + (1 if complete else 0), j].copy()
-                     for j, s in enumerate(self.signals)},
-            detection_periods=int(detection), bench_state=self.bench_state.name.lower(),
-            last_answered=int(fb_j), stop_exchange=int(k),
+            steps=self._rows_done, complete=complete, reason=reason, delays=delays,
+            frames_sent=self.frames_sent, frames_received=self.frames_received,
+            frames_rejected=int(delays["rejected"]), frames_lost=int(delays["lost"]),
+            sched=clock.sched, sync=cfg.sync_mode, pacing=cfg.pacing, brakes=cfg.brakes,
+            counters=self.model.counter_dict(),
+            signals={s: self.record[:rows, j].copy() for j, s in enumerate(self.signals)},
+            detection_periods=int(loop.detection), bench_state=self.bench_state.name.lower(),
+            last_answered=int(loop.answered), stop_exchange=int(loop.k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},
-            faults=_fault_summary(self.injector))
+            faults=_fault_summary(self.injector),
+            supervision={"feedback_timeout_ms": cfg.feedback_timeout_ns / 1e6,
+                         "bench_watchdog_periods": cfg.bench_watchdog_periods,
+                         "compensate": cfg.compensate})
 
-    def _await_reply(self, k: int, timeout: float) -> tuple[int, float, float] | None:
+    def _await_reply(self, k: int, timeout: float) -> Intake:
         deadline = time.perf_counter() + timeout
         while True:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
-                return None
+                return NOTHING
             got = self._receive(remaining, k + 1)
-            if got is not None and got is not NO_FRAME and got[0] == k:
+            if got.j == k:
                 return got
             if self.bench_state in (State.SAFE_STOP, State.FAULT):
-                return None
+                return NOTHING
 
     def _final_row(self) -> None:
         """Row n: the state at the end, like the offline run's last row."""
@@ -728,7 +933,7 @@ class Host:
             return
         self.recorder.append(self.record[self._flushed:rows])
         self.recorder.append_group("delays", {
-            name: self.delay_series[self._flushed:min(rows, self.n), j]
+            name: self.stats.series[self._flushed:min(rows, self.n), j]
             for j, name in enumerate(DELAY_UNITS)})
         self.recorder.flush()
         self._flushed = rows

@@ -9,36 +9,59 @@ Specification: ``INTERFACE:CHANNEL[,key=value...]``, split at the *first* colon,
     udp_multicast:239.74.163.2            # python-can UDP multicast (inside a network namespace)
     virtual:hil,receive_own_messages=true # extra keyword arguments for can.Bus
 
-``auto`` means SocketCAN ``vcan0`` when ``/sys/class/net/vcan0`` exists, otherwise the loopback
-transport (:class:`hil.link.transport.LoopbackTransport`) started on demand and stopped with the bus.
+``auto`` means SocketCAN ``vcan0`` when ``/sys/class/net/vcan0`` exists, otherwise python-can's
+``udp_multicast`` on the fixed interface-local IPv6 group :data:`AUTO_GROUP` and port
+:data:`AUTO_PORT` (environment ``HIL_AUTO_PORT`` overrides the port): no broker, so a
+``vps-emulator --bus auto`` and a ``hil-host --bus auto`` started by hand in two shells meet. The
+kernel never puts interface-local (``ff01::/16``) multicast on a wire: Linux delivers the loopback
+copy and drops it at the interface. A pair that must meet nobody else (``--spawn-vps``, parallel
+tests) gets the same group on a port of its own (:func:`resolve_bus`).
+
+udp_multicast loops every frame back to its own sender as well (python-can 4.6 cannot turn that
+off: ``receive_own_messages=True`` is not implemented and ``False`` does not stop the kernel's
+loopback copy), so :class:`OwnFrameFilterBus` drops the copies of the frames it sent itself: a
+node never takes its own frames for the other node's.
+
+The websocket transport (:class:`hil.link.transport.LoopbackTransport`) stays available as
+``remote:ws://...``; `hil transport` runs it detached.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
+import os
+import socket
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
+from can.interfaces.udp_multicast import UdpMulticastBus
 
 from hil.link.errors import BusConfigError
-from hil.link.transport import LoopbackTransport
 
-__all__ = ["AUTO", "BusSpec", "open_bus", "parse_bus_spec", "resolve_bus", "vcan_available"]
+__all__ = ["AUTO", "AUTO_GROUP", "AUTO_PORT", "BusSpec", "OwnFrameFilterBus", "auto_spec",
+           "open_bus", "parse_bus_spec", "private_spec", "resolve_bus", "vcan_available"]
 
 logger = logging.getLogger(__name__)
 
-#: the automatic choice: socketcan vcan0 if present, else the loopback transport
+#: the automatic choice: socketcan vcan0 if present, else interface-local UDP multicast
 AUTO = "auto"
+#: interface-local (scope 1) IPv6 multicast group of ``auto``: never leaves the host
+AUTO_GROUP = "ff01::7079:7468:6f6e"
+#: UDP port of ``auto`` (shared by separately started processes); ``HIL_AUTO_PORT`` overrides it
+AUTO_PORT = 47100
+#: own frames sent but not yet seen looped back; beyond it the oldest are forgotten
+OWN_FRAME_MEMORY = 256
 #: network interface the ``auto`` choice looks for
 AUTO_VCAN = "vcan0"
 _SYS_CLASS_NET = Path("/sys/class/net")
 _FORMS = (
     "'INTERFACE:CHANNEL[,key=value...]' (e.g. 'socketcan:vcan0', 'virtual:hil', "
-    "'remote:ws://127.0.0.1:54701/') or 'auto'"
+    "'remote:ws://127.0.0.1:54701/', 'udp_multicast:ff01::7079:7468:6f6e,port=47100') or 'auto'"
 )
 
 
@@ -164,37 +187,99 @@ def vcan_available(name: str = AUTO_VCAN) -> bool:
     return (_SYS_CLASS_NET / name).exists()
 
 
+def auto_spec() -> BusSpec:
+    """The bus ``auto`` means on this machine, shared by every process that asks for it."""
+    if vcan_available():
+        return BusSpec("socketcan", AUTO_VCAN)
+    port = os.environ.get("HIL_AUTO_PORT", "")
+    try:
+        number = int(port) if port else AUTO_PORT
+    except ValueError:
+        raise BusConfigError(f"HIL_AUTO_PORT: expected a UDP port 1..65535, got {port!r}",
+                             spec=AUTO) from None
+    if not 1 <= number <= 65535:
+        raise BusConfigError(f"HIL_AUTO_PORT: expected a UDP port 1..65535, got {number}",
+                             spec=AUTO)
+    return BusSpec("udp_multicast", AUTO_GROUP, {"port": number})
+
+
+def private_spec() -> BusSpec:
+    """The ``auto`` group on a UDP port nobody uses now (chosen by the kernel): a bus of its own
+    for a pair of processes that must not meet any other (``--spawn-vps``, parallel tests)."""
+    if vcan_available():
+        return BusSpec("socketcan", AUTO_VCAN)
+    with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as probe:
+        probe.bind(("::1", 0))
+        port = probe.getsockname()[1]
+    return BusSpec("udp_multicast", AUTO_GROUP, {"port": port})
+
+
 @contextlib.contextmanager
 def resolve_bus(spec: str | BusSpec) -> Iterator[BusSpec]:
-    """Resolve ``auto`` to a concrete spec for the duration of the block.
+    """Resolve ``auto`` to a concrete spec for a pair of processes that must meet nobody else.
 
-    ``auto`` yields ``socketcan:vcan0`` when it exists, otherwise starts the loopback transport,
-    yields its ``remote:ws://127.0.0.1:PORT/`` spec and stops it on exit. Other specs are
-    parsed and yielded unchanged. Use it where one process (the host) owns the bus and hands the
+    ``auto`` yields ``socketcan:vcan0`` when it exists, otherwise the ``auto`` group on a port of
+    its own (:func:`private_spec`). Other specs are parsed and yielded unchanged (an explicit bus
+    is always used as given). Use it where one process (the host) owns the bus and hands the
     concrete spec to another (the bench subprocess).
     """
     parsed = parse_bus_spec(spec)
-    if parsed.interface != AUTO:
-        yield parsed
-        return
-    if vcan_available():
-        yield BusSpec("socketcan", AUTO_VCAN)
-        return
-    with LoopbackTransport() as transport:
-        yield parse_bus_spec(transport.spec)
+    yield private_spec() if parsed.interface == AUTO else parsed
+
+
+class OwnFrameFilterBus(UdpMulticastBus):  # type: ignore[misc]
+    """python-can ``udp_multicast`` that does not hand a node the frames it sent itself.
+
+    The kernel loops every datagram back to the sending socket, in send order. Each sent frame's
+    (id, payload) is remembered until its copy comes back; a received frame equal to a
+    remembered one is that copy and is dropped (payloads carry an alive counter and a CRC, so a
+    peer's frame never equals a pending own one in practice). Peers' frames pass unchanged.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._own: collections.deque[tuple[int, bytes]] = collections.deque(
+            maxlen=OWN_FRAME_MEMORY)
+        #: looped-back copies of own frames dropped on receive
+        self.own_dropped = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._own.append((msg.arbitration_id, bytes(msg.data)))
+        super().send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        while True:
+            msg, filtered = super()._recv_internal(timeout)
+            if msg is None or not self._is_own_copy(msg):
+                return msg, filtered
+            # look once more without waiting (a peer's frame may be queued behind the copy);
+            # BusABC.recv waits out the rest of the caller's timeout
+            timeout = 0.0
+
+    def _is_own_copy(self, msg: can.Message) -> bool:
+        if not self._own:
+            return False
+        key = (msg.arbitration_id, bytes(msg.data))
+        if key not in self._own:
+            return False
+        # copies come back in send order: older pending ones were lost on the way
+        while self._own.popleft() != key:
+            pass
+        self.own_dropped += 1
+        return True
 
 
 def open_bus(spec: str | BusSpec, **kw: Any) -> can.BusABC:
     """Open a bus through ``can.Bus(interface=..., channel=..., **options, **kw)``.
 
     python-can errors (missing device, refused connection...) pass through unchanged.
+    ``udp_multicast`` opens :class:`OwnFrameFilterBus` (the same python-can bus, without the
+    looped-back copies of its own frames).
 
     Parameters
     ----------
     spec : str or BusSpec
-        See :func:`parse_bus_spec`; ``auto`` starts the loopback transport if there is no vcan0
-        and stops it when the returned bus is shut down (single-process use only: a second
-        process must be given the concrete spec, see :func:`resolve_bus`).
+        See :func:`parse_bus_spec`; ``auto`` is :func:`auto_spec`.
     **kw
         Extra keyword arguments for ``can.Bus`` (override the spec's options).
 
@@ -217,18 +302,11 @@ def open_bus(spec: str | BusSpec, **kw: Any) -> can.BusABC:
     """
     parsed = parse_bus_spec(spec)
     if parsed.interface == AUTO:
-        if vcan_available():
-            return open_bus(BusSpec("socketcan", AUTO_VCAN), **kw)
-        transport = LoopbackTransport().start()
-        try:
-            bus = open_bus(transport.spec, **kw)
-        except BaseException:
-            transport.close()
-            raise
-        _stop_with_bus(bus, transport)
-        return bus
+        parsed = auto_spec()
     options = {**parsed.options, **kw}
     logger.debug("opening bus %s", parsed)
+    if parsed.interface == "udp_multicast":
+        return OwnFrameFilterBus(channel=parsed.channel, **options)
     bus = can.Bus(interface=parsed.interface, channel=parsed.channel, **options)
     if parsed.interface == "remote":
         _tolerate_gone_server(bus)
@@ -255,17 +333,3 @@ def _tolerate_gone_server(bus: can.BusABC) -> None:
             can.BusABC.shutdown(bus)
 
     bus.shutdown = shutdown  # type: ignore[method-assign]
-
-
-def _stop_with_bus(bus: can.BusABC, transport: LoopbackTransport) -> None:
-    """Make ``bus.shutdown()`` also stop the transport it runs on (after the bus closed)."""
-    bus_shutdown = bus.shutdown
-
-    def shutdown() -> None:
-        try:
-            bus_shutdown()
-        finally:
-            transport.close()
-
-    bus.shutdown = shutdown  # type: ignore[method-assign]
-    bus.hil_transport = transport  # type: ignore[attr-defined]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hil.link.contract import Check
-from hil.host.delays import RECORD_DTYPE, DelayStats
+from hil.host.delays import DELAY_UNITS, DelayStats
 
 T = 1_000_000  # [ns]
 
@@ -81,16 +81,16 @@ def test_overflow_counted_not_stored():
         stats.on_send(k, k)
         stats.on_exchange(k, lateness_ns=0, compute_ns=0, age=1)
     assert stats.overflow == 2 and stats.summary()["exchanges"] == 4
-    assert stats.records().shape == (2,)
+    assert stats.series.shape == (2, len(DELAY_UNITS))
 
 
-def test_records_structured():
+def test_series_is_the_one_store_of_the_figures():
     stats = DelayStats(50, T)
     _lockstep(stats, 20, 250_000)
-    rec = stats.records()
-    assert rec.dtype == RECORD_DTYPE and rec.shape == (20,)
-    np.testing.assert_array_equal(rec["k"], np.arange(20))
-    assert rec["rtt_ns"][19] == -1 and (rec["rtt_ns"][:19] == 250_000).all()
+    assert list(DELAY_UNITS) == ["rtt_us", "feedback_age", "compute_us", "lateness_us"]
+    assert np.isnan(stats.rtt_us[19]) and (stats.rtt_us[:19] == 250.0).all()
+    assert (stats.series[:20, 2] == 200.0).all()  # compute 200_000 ns
+    assert stats.summary()["rtt_us"]["p50"] == 250.0
 
 
 def test_validation():

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hil.host.loop import Host, HostConfig
+from hil.link.bus import AUTO_GROUP, AUTO_PORT
 from hil.host.recording.hdf5 import read_recording
 from hil.host.signals import TABLE4_SIGNALS
 from hil.offline.simulate import simulate
@@ -59,8 +60,8 @@ def test_lockstep_over_virtual_bus_reproduces_offline(virtual_channel, tmp_path,
 
 
 @pytest.mark.timeout(300)
-def test_two_processes_over_loopback_transport(offline_launch, tmp_path) -> None:
-    """hil-host spawns vps-emulator; both talk through the loopback transport (bus auto)."""
+def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
+    """hil-host spawns vps-emulator; the pair gets the auto group on a port of its own."""
     out = tmp_path / "run.h5"
     proc = subprocess.run(
         [sys.executable, "-m", "hil.commands.host", "--bus", "auto", "--spawn-vps", "--sync",
@@ -73,7 +74,9 @@ def test_two_processes_over_loopback_transport(offline_launch, tmp_path) -> None
     assert summary["steps"] == round(LAUNCH_S * 1000) + 1
     data, attrs = read_recording(out)
     assert attrs["complete"] is True and attrs["source"] == "hil-host"
-    assert attrs["bus"].startswith("remote:ws://127.0.0.1:")
+    assert attrs["bus"].startswith(f"udp_multicast:{AUTO_GROUP},port=")
+    assert not attrs["bus"].endswith(f"port={AUTO_PORT}")  # not the shared auto port
+    assert f"hil-host: bus {attrs['bus']}" in proc.stderr
     assert offline_launch.signals["v"].max() > 2.0  # the window covers the launch
     for name in TABLE4_SIGNALS:
         assert nrmse_pct(offline_launch.signals[name], data[name]) < 0.1, name
@@ -100,6 +103,9 @@ def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) 
 
     frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
     assert len(frames) >= s["frames_sent"]
+    # HostStatus (0x710) every 10 exchanges, as the DBC's GenMsgCycleTime says
+    status = [f for f in frames if f.arbitration_id == 0x710]
+    assert len(status) == 100
 
 
 def test_bad_configuration_names_the_field() -> None:
@@ -107,6 +113,13 @@ def test_bad_configuration_names_the_field() -> None:
         HostConfig(rate_hz=3333.0).validate()
     with pytest.raises(ValueError, match=r"--spawn-vps: a virtual bus links one process only"):
         HostConfig(bus="virtual:x", spawn_vps=True).validate()
+    # the contract's 16-bit period_us [50, 50000] us and the 0.1 ms host step: [20, 10000] Hz
+    with pytest.raises(ValueError, match=r"--rate: expected \[20, 10000\] Hz"):
+        HostConfig(rate_hz=10.0).validate()
+    with pytest.raises(ValueError, match=r"--watchdog-ms: expected \(0, 255\] ms"):
+        HostConfig(watchdog_ms=300.0).validate()
+    with pytest.raises(ValueError, match=r"--compensate: expected none\|linear\|quadratic"):
+        HostConfig(compensate="cubic").validate()
 
 
 def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:
@@ -115,4 +128,4 @@ def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:
                           timeout=120, check=False)
     assert proc.returncode == 2
     assert "--bus" in proc.stderr and "nosuch" in proc.stderr
-    assert np.isfinite(1.0)
+    assert proc.stdout == ""  # nothing ran
