@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "rom": "hil.commands.rom",
     "study": "hil.commands.study",
     "demo": "hil.commands.demo",
+    "latency": "hil.commands.latency",
 }
 
 

@@ -22,6 +22,8 @@ from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from models.scenario import SCENARIO_DURATION_S
 
 DEMO_BRAKES = "mixed"
+#: how long `hil demo` probes the platform's wake-up lateness first [s]
+LATENCY_PROBE_S = 3.0
 
 
 def _reference(out_dir: Path, duration: float, roms_dir: Path) -> dict[str, np.ndarray]:
@@ -58,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     roms_dir = DEFAULT_ROMS_DIR
+    _platform_line()
     print("1/3 brake ROMs (built once, then cached) ...", flush=True)
     slots = brake_slots(DEMO_BRAKES, roms_dir, progress=sys.stderr.isatty())
     config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration,
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                         progress=sys.stderr.isatty())
     print(f"2/3 real-time run: host + vps-emulator, {DEMO_BRAKES} ROM brakes, "
           f"{args.duration:g} s at 1 kHz ...", flush=True)
-    with Host(config, slots) as host:
+    with Host(config, slots, notify=lambda text: print(f"    {text}", flush=True)) as host:
         print(f"    bus: {host.bus_spec}", flush=True)
         result = host.run()
     s = result.summary()
@@ -97,6 +100,14 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"hil demo: real-time run incomplete: {result.reason}\n")
         return 1
     return 0
+
+
+def _platform_line() -> None:
+    """`hil latency` for a few seconds first: the stalls the run must ride through."""
+    from hil.commands.latency import one_line
+    from hil.link.latency import probe
+
+    print(f"0/3 platform: {one_line(probe(1000.0, LATENCY_PROBE_S).summary())}", flush=True)
 
 
 def _fmt(value: float | None) -> str:

@@ -2,13 +2,10 @@
 
 The emulator runs as a subprocess over the loopback transport (free mode, its own real-time
 clock); the host runs in this process (real-time pacing, free sync, ROM-cost brakes) with every
-output on. The host must stop within 3 exchange periods of the last answered exchange, integrate
-nothing after, and leave every output flushed, readable and marked incomplete.
-
-Rate: 200 Hz. The loopback transport (a Python websocket relay on 2 shared cores) has ms-scale
-jitter; at 1 kHz three periods (3 ms) are within that jitter and a healthy run would be declared
-lost (measured: spurious stops within 1 s at 1 kHz). Detection is counted in periods, so the
-check is the same at any rate.
+output on. The host must stop once the oldest unanswered command has waited longer than the
+feedback timeout (default 50 ms = 10 periods at 200 Hz; the exchange at which that is seen is
+the 10th or 11th after the last answered one), integrate nothing after, and leave every output
+flushed, readable and marked incomplete.
 """
 
 from __future__ import annotations
@@ -21,10 +18,12 @@ import sys
 
 import pytest
 
-from hil.host.loop import Host, HostConfig
+from hil.host.loop import FEEDBACK_TIMEOUT_MS, Host, HostConfig
 from tests.faults.conftest import PROJECT_ROOT, after_exchange, assert_outputs_incomplete
 
 RATE_HZ = 200.0
+#: the default feedback timeout in exchanges at RATE_HZ
+TIMEOUT_PERIODS = round(FEEDBACK_TIMEOUT_MS * 1e-3 * RATE_HZ)
 #: exchange after which the fault is applied (1 s at 200 Hz)
 FAULT_AT = 200
 
@@ -65,8 +64,8 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
         assert "bus lost" in result.reason
         assert 0 <= result.detection_periods <= 3
     else:
-        assert "bench lost" in result.reason and "no valid feedback for 3 periods" in result.reason
-        assert result.detection_periods == 3
+        assert "bench lost" in result.reason and "no valid feedback for" in result.reason
+        assert TIMEOUT_PERIODS <= result.detection_periods <= TIMEOUT_PERIODS + 1
     assert periods == result.detection_periods
     assert result.steps == result.stop_exchange  # nothing integrated after the detection
     assert_outputs_incomplete(result, tmp_path / "run.h5", tmp_path / "run.rrd",
@@ -89,10 +88,12 @@ def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
         capture_output=True, text=True, timeout=80, check=False, cwd=PROJECT_ROOT)
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hil-host: run incomplete: no valid feedback")
+    assert lines[0].startswith("hil-host: bus udp_multicast:ff01::")  # the resolved bus
+    assert len(lines) == 2 and lines[1].startswith("hil-host: run incomplete: no valid feedback")
     summary = json.loads(proc.stdout)
-    assert summary["complete"] is False and summary["detection_periods"] == 3
-    assert summary["stop_exchange"] - summary["last_answered_exchange"] - 1 == 3
+    detection = summary["detection_periods"]
+    assert summary["complete"] is False and TIMEOUT_PERIODS <= detection <= TIMEOUT_PERIODS + 1
+    assert summary["stop_exchange"] - summary["last_answered_exchange"] - 1 == detection
     # the bench crashed at its simulated 1 s, i.e. around exchange 200
     assert 190 <= summary["stop_exchange"] <= 215
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.host.loop import Host, HostConfig
+from hil.host.loop import Host, HostConfig, feedback_overdue_ns
 from hil.host.recording.hdf5 import read_recording
 from tests.faults.conftest import DropFrames
 from tests.hil.conftest import bench_in_thread
@@ -42,6 +42,7 @@ def test_lost_feedback_is_held_and_aged(virtual_channel, contract, linear_rom_sl
     assert result.frames_lost >= 4
 
 
+@pytest.mark.realtime
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("n_loss", [3, 8])
 def test_n_consecutive_losses_stop_the_run(virtual_channel, contract, linear_rom_slots,
@@ -52,7 +53,7 @@ def test_n_consecutive_losses_stop_the_run(virtual_channel, contract, linear_rom
             Host(_config(virtual_channel, n_loss, out=out), linear_rom_slots) as host:
         result = host.run()
     assert not result.complete
-    assert f"no valid feedback for {n_loss} periods" in result.reason
+    assert f"({n_loss} periods)" in result.reason
     assert result.last_answered == 298  # the last feedback delivered answers command 298
     assert result.detection_periods == n_loss
     assert result.stop_exchange == result.last_answered + 1 + n_loss
@@ -60,3 +61,25 @@ def test_n_consecutive_losses_stop_the_run(virtual_channel, contract, linear_rom
     data, attrs = read_recording(out)
     assert attrs["complete"] is False and "no valid feedback" in attrs["incomplete_reason"]
     assert data["t"].shape == (result.steps,)
+
+
+@pytest.mark.parametrize("n_loss", [3, 8])
+def test_n_losses_stop_at_exactly_the_nth_exchange(n_loss) -> None:
+    """The deterministic twin: the supervision rule on an exact schedule of sends."""
+    config = HostConfig(max_feedback_loss=n_loss)
+    period = round(config.period_s * 1e9)
+    send_ns = np.arange(400, dtype=np.int64) * period + 20_000  # each command 20 us into its tick
+    answered = 298
+    stops = [k for k in range(299, 400)
+             if feedback_overdue_ns(send_ns, answered, k, k * period + 30_000)
+             > config.feedback_timeout_ns]
+    assert stops[0] == answered + 1 + n_loss
+
+
+def test_a_host_stall_is_not_a_lost_bench() -> None:
+    """No command sent during the host's own 40 ms stall: nothing is overdue after it."""
+    period = 1_000_000
+    send_ns = np.arange(100, dtype=np.int64) * period
+    send_ns[50:] += 40 * period  # commands 50.. left 40 ms late
+    # feedback for 49 arrived during the stall; at exchange 50 (40 ms late) nothing is overdue
+    assert feedback_overdue_ns(send_ns, 49, 50, 90 * period) == 0
