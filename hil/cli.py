@@ -1,4 +1,4 @@
-"""The `hil` command line: simulate, rom, study, demo.
+"""The `hil` command line: simulate, rom, study, demo, latency, transport.
 
 Configuration errors end before any run starts with exit code 2 and a one-line message naming the
 field and what is allowed; a run that fails part-way exits 1 and leaves its outputs flushed and
@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "study": "hil.commands.study",
     "demo": "hil.commands.demo",
     "latency": "hil.commands.latency",
+    "transport": "hil.commands.transport",
 }
 
 

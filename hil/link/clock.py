@@ -12,7 +12,6 @@ import warnings
 from collections.abc import Iterator
 from types import TracebackType
 
-from hil.link.errors import DeadlineMissError
 
 __all__ = ["PACING", "RealtimeClock"]
 
@@ -99,8 +98,6 @@ class RealtimeClock:
         ``fast``: no sleeping at all (as-fast-as-possible / offline); lateness is recorded as 0.
     priority : int
         SCHED_FIFO priority (1..99).
-    miss_raises : bool
-        Raise :class:`hil.link.errors.DeadlineMissError` on a deadline miss instead of counting it.
 
     Attributes
     ----------
@@ -134,7 +131,6 @@ class RealtimeClock:
         spin_ns: int = DEFAULT_SPIN_NS,
         pacing: str = "realtime",
         priority: int = 50,
-        miss_raises: bool = False,
     ) -> None:
         problems = []
         if not isinstance(period_ns, int) or isinstance(period_ns, bool) or period_ns <= 0:
@@ -152,7 +148,6 @@ class RealtimeClock:
         self.spin_ns = min(spin_ns, int(period_ns * MAX_SPIN_FRACTION))
         self.pacing = pacing
         self.priority = priority
-        self.miss_raises = miss_raises
         self.k = 0
         self.lateness_ns = 0
         self.max_lateness_ns = 0
@@ -245,13 +240,8 @@ class RealtimeClock:
         return k * self.period_ns / 1e9
 
     def wait(self) -> int:
-        """Block until the next deadline and return its tick index ``k``.
-
-        Raises
-        ------
-        DeadlineMissError
-            If ``miss_raises`` and the tick was more than one period late.
-        """
+        """Block until the next deadline and return its tick index ``k`` (a tick later than
+        one period counts in :attr:`misses`)."""
         if not self._started:
             self.start()
         k = self.k
@@ -274,13 +264,6 @@ class RealtimeClock:
         self._due_ns = due + self.period_ns
         if lateness > self.period_ns:
             self.misses += 1
-            if self.miss_raises:
-                raise DeadlineMissError(
-                    f"clock: tick {k} expected within {self.period_ns} ns of its deadline, "
-                    f"got {lateness} ns late",
-                    k=k,
-                    lateness_ns=lateness,
-                )
         return k
 
     def __repr__(self) -> str:

@@ -8,7 +8,6 @@ import time
 import pytest
 
 from hil.link.clock import RealtimeClock
-from hil.link.errors import DeadlineMissError, HilError
 
 PERIOD_NS = 1_000_000
 
@@ -44,12 +43,13 @@ def test_short_realtime_run(realtime):
     assert os.sched_getscheduler(0) == policy_before  # restored
     assert [k for k, _, _ in released] == list(range(n))
     for k, t_ns, late in released:
-        assert t_ns >= clock.t0_ns + k * PERIOD_NS  # never released before its deadline
-        assert late >= 0
+        due = clock.t0_ns + k * PERIOD_NS
+        assert t_ns >= due  # never released before its deadline
+        assert late <= t_ns - due  # the lateness recorded at release, measured before t_ns
     times = [t for _, t, _ in released]
     assert times == sorted(times)
     assert clock.max_lateness_ns == max(late for _, _, late in released)
-    assert 0 <= clock.misses <= n
+    assert clock.misses == sum(late > PERIOD_NS for _, _, late in released)
     lat = sorted(late for _, _, late in released)
     print(f"{clock.sched}: lateness p50 {lat[n // 2] / 1e3:.1f} us, "
           f"p99 {lat[int(n * 0.99)] / 1e3:.1f} us, max {lat[-1] / 1e3:.1f} us, "
@@ -66,18 +66,6 @@ def test_late_ticks_fire_immediately_and_count_misses():
         assert clock.misses >= 1
         clock.wait()  # schedule stays absolute: catches up without skipping k
         assert clock.k == 3
-
-
-@pytest.mark.timeout(30)
-def test_miss_raises():
-    with RealtimeClock(PERIOD_NS, realtime=False, miss_raises=True) as clock:
-        clock.wait()
-        time.sleep(0.003)
-        with pytest.raises(DeadlineMissError) as info:
-            clock.wait()
-    err = info.value
-    assert isinstance(err, HilError) and isinstance(err, RuntimeError)
-    assert err.k == 1 and err.lateness_ns > PERIOD_NS
 
 
 def test_validation_lists_every_problem():

@@ -1,0 +1,72 @@
+"""A hand-started bench serves host session after session; a second host on its bus is refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import pytest
+
+from hil.link.bus import AUTO_GROUP, open_bus, private_spec
+from hil.link.contract import load_contract
+from tests.faults.conftest import PROJECT_ROOT
+
+
+def _host(spec: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "hil.commands.host", "--bus", spec, "--sync", "lockstep",
+         "--pacing", "fast", "--brakes", "fom", "--duration", "0.2", "--json", "--quiet"],
+        capture_output=True, text=True, timeout=120, check=False, cwd=PROJECT_ROOT)
+
+
+@pytest.mark.timeout(240)
+def test_one_bench_serves_two_sessions_and_keeps_running() -> None:
+    spec = str(private_spec())
+    assert spec.startswith(f"udp_multicast:{AUTO_GROUP}")
+    bench = subprocess.Popen([sys.executable, "-m", "vps_emulator", "--bus", spec, "--json"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             cwd=PROJECT_ROOT)
+    try:
+        for session in range(2):
+            proc = _host(spec)
+            assert proc.returncode == 0, f"session {session}: {proc.stderr}"
+            assert json.loads(proc.stdout)["complete"] is True
+        assert bench.poll() is None, "the bench exited after serving"
+    finally:
+        bench.terminate()
+        out, err = bench.communicate(timeout=30)
+    assert f"vps-emulator: bus {spec}" in err
+    summary = json.loads(out)
+    assert summary["exit_code"] == 0 and summary["steps"] > 0
+
+
+@pytest.mark.timeout(120)
+def test_a_second_host_on_an_occupied_bus_is_refused() -> None:
+    spec = str(private_spec())
+    contract = load_contract()
+    tx = contract.command.sender_state()
+    stop = threading.Event()
+
+    def other_host() -> None:  # another host's commands at 1 kHz
+        with open_bus(spec) as bus:
+            k = 0
+            while not stop.is_set():
+                bus.send(can.Message(arbitration_id=contract.command.frame_id, is_extended_id=False,
+                                     data=tx.pack(k % 256, 0.0, 0.0, 0.0)))
+                k += 1
+                time.sleep(1e-3)
+
+    thread = threading.Thread(target=other_host, name="other-host")
+    thread.start()
+    try:
+        proc = _host(spec)
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+    assert proc.returncode == 2, proc.stderr
+    assert "is in use by another host" in proc.stderr and "--bus" in proc.stderr
+    assert json.loads(proc.stdout)["exit_code"] == 2
