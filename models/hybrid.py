@@ -22,30 +22,33 @@ kernels they inline; clear ``models/__pycache__`` after changing those modules.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
 from numba import njit
 
 from models._typing import FloatArray, IntArray
-from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.body import N_STATES as BODY_STATES
+from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.brake import (
     FRONT_BRAKE,
     REAR_BRAKE,
     BrakeParameters,
     brake_advance,
+    brake_advance_efficient,
     brake_initial_state,
     brake_n_states,
+    efficient_parameters,
 )
 from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
     EngineParameters,
     engine_dynamics,
     engine_initial_state,
     engine_torque,
 )
-from models.engine import N_STATES as ENGINE_STATES
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
@@ -59,9 +62,14 @@ SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_
  S_F_BR) = range(13)
 N_SIGNALS = len(SIGNALS)
 
-#: brake modes
+#: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
+#: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)
 MODE_FOM = 0
 MODE_ROM = 1
+MODE_FOM_EFFICIENT = 2
+#: brake-slot kinds (the first element of a BrakeSpec) and their modes
+SLOT_KINDS: dict[str, int] = {"fom": MODE_FOM_EFFICIENT, "fom-reference": MODE_FOM,
+                              "rom": MODE_ROM}
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -78,6 +86,8 @@ _BODY_WR = 13
 @njit(cache=True)
 def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
+    if mode == MODE_FOM_EFFICIENT:
+        return brake_advance_efficient(xb, pb, force, omega, h, wb)
     if mode == MODE_FOM:
         return brake_advance(xb, pb, force, omega, h, wb)
     tau, clamped = evaluate_packed(pb, force, omega)
@@ -222,6 +232,63 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
     return k1 - k0
 
 
+# -- cost per substructure ---------------------------------------------------------------------
+# numba has no clock, so the cost of each substructure is measured by replaying a run's recorded
+# interface inputs (row k held over exchange k, as in the run) through that substructure's kernel
+# alone, timed around one compiled call per substructure.
+@njit(cache=True)
+def _replay_engine(record, n_sub, h, xe, pe, work, u):
+    """Engine alone: the run's crank-speed feedback held per exchange, throttle per host step."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        w_en = record[k, S_W_EN]
+        acc += engine_torque(xe, w_en, pe)
+        for j in range(n_sub):
+            t = (k * n_sub + j) * h
+            u[0] = w_en
+            u[1] = throttle(t)
+            _engine_step(t, xe, u, pe, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_body(record, n_sub, h, xb, pb, work, u):
+    """Body alone: the run's eCVT torque and brake torques held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += output_shaft_speed(xb, pb)
+        u[0] = record[k, S_TAU_VD]
+        u[1] = record[k, S_TAU_RW]
+        u[2] = record[k, S_TAU_FW]
+        for j in range(n_sub):
+            _body_step((k * n_sub + j) * h, xb, u, pb, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters):  # noqa: PLR0913
+    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        for j in range(n_sub):
+            force = brake_force((k * n_sub + j) * h)
+            acc += _brake(modes[0], pbf, xbf, wbf, force, record[k, S_W_FW], h, counters,
+                          C_CLAMP_FRONT)
+            acc += _brake(modes[1], pbr, xbr, wbr, force, record[k, S_W_RW], h, counters,
+                          C_CLAMP_REAR)
+    return acc
+
+
+@njit(cache=True)
+def _replay_ecvt(record, dt, xc, pc, hc, wc):
+    """The eCVT model alone (offline only): the run's commands held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += ecvt_advance(xc, pc, record[k, S_TAU_EN], record[k, S_W_VD], record[k, S_THR],
+                            record[k, S_T], dt, hc, wc)
+    return acc
+
+
 BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
 
 
@@ -233,8 +300,9 @@ class HybridModel:
     prototype : PrototypeParameters
         Table 2 parameters (M, K/Z of tires and suspension, J, mu).
     brakes_front, brakes_rear : (str, object)
-        ``("fom", None)`` (the preset :data:`models.brake.FRONT_BRAKE` / ``REAR_BRAKE``),
-        ``("fom", BrakeParameters)`` or ``("rom", packed)`` with a packed ROM array.
+        ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
+        ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) or ``("rom", packed)``.
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
     host_step : float
@@ -455,36 +523,85 @@ class HybridModel:
         last[S_THR], last[S_F_BR] = thr, brake_force(self.time)
         return record
 
+    # -- cost per substructure ------------------------------------------------------------------
+    def substructure_us(self, record: FloatArray, *, ecvt: bool = False) -> dict[str, float]:
+        """Mean cost [us per exchange] of ``engine``, ``body``, ``brakes`` (and ``ecvt``).
+
+        Replays the run's recorded interface inputs (``record``, rows of :data:`SIGNALS`, one per
+        exchange; a partial run's rows are fine) through each substructure's compiled kernel
+        alone, from the initial state, on copies (the model is not touched), and times each
+        replay. Row k's inputs are held over exchange k as in the run; the brakes see the
+        scenario's force at every host step, as in the run. ``ecvt=True`` adds the offline eCVT
+        model (the bench's cost is not the host's). The `substructure_us` field of the
+        `hil simulate --json` and `hil-host --json` summaries.
+        """
+        rows = np.ascontiguousarray(record, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != N_SIGNALS:
+            raise ValueError(f'substructure_us "record": expected shape (n, {N_SIGNALS}), got '
+                             f"{rows.shape}")
+        n = rows.shape[0]
+        if n == 0:
+            return {name: math.nan for name in ("engine", "body", "brakes")
+                    + (("ecvt",) if ecvt else ())}
+        h, n_sub = self.host_step, self.n_sub
+        u = np.zeros(3)
+        xbf, wbf = _brake_state(self.modes[0], self.pbf)
+        xbr, wbr = _brake_state(self.modes[1], self.pbr)
+        xe = engine_initial_state(self.pe, float(rows[0, S_W_EN]))
+        replays: dict[str, Callable[[FloatArray], float]] = {
+            "engine": lambda r: _replay_engine(r, n_sub, h, xe, self.pe, self._work, u),
+            "body": lambda r: _replay_body(r, n_sub, h, body_initial_state(self.pb), self.pb,
+                                           self._work, u),
+            "brakes": lambda r: _replay_brakes(r, n_sub, h, self.modes, self.pbf, xbf, wbf,
+                                               self.pbr, xbr, wbr,
+                                               np.zeros(N_COUNTERS, dtype=np.int64)),
+        }
+        if ecvt:
+            xc = self.ecvt.state.copy()
+            replays["ecvt"] = lambda r: _replay_ecvt(r, self.exchange_period, xc, self.ecvt.p,
+                                                     self.ecvt.step, self.ecvt._work.copy())
+        out = {}
+        for name, replay in replays.items():
+            replay(rows[:0])  # compile or load outside the timed call
+            t0 = time.perf_counter()
+            replay(rows)
+            out[name] = (time.perf_counter() - t0) / n * 1e6
+        return out
+
 
 def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: float
                 ) -> tuple[int, FloatArray]:
     """(mode, parameter-or-packed array) of one brake slot, checked."""
     if not (isinstance(spec, tuple) and len(spec) == 2 and isinstance(spec[0], str)):
-        raise ValueError(f'"{name}": expected ("fom", None | BrakeParameters) or '
-                         f'("rom", packed), got {spec!r}')
+        raise ValueError(f'"{name}": expected ("fom" | "fom-reference", None | BrakeParameters) '
+                         f'or ("rom", packed), got {spec!r}')
     kind, value = spec[0].lower(), spec[1]
-    if kind == "fom":
-        params = preset if value is None else value
-        if not isinstance(params, BrakeParameters):
-            raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
-                             f"{type(value).__name__}")
-        n = round(host_step / params.step)
-        if n < 1 or abs(n * params.step - host_step) > 1e-9 * host_step:
-            raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
-                                 f"brake FOM step {params.step} s", field="step")
-        return MODE_FOM, params.as_array()
-    if kind == "rom":
+    if kind not in SLOT_KINDS:
+        raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
+                         f"{list(SLOT_KINDS)}")
+    mode = SLOT_KINDS[kind]
+    if mode == MODE_ROM:
         try:
             packed = check_packed(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
         return MODE_ROM, packed
-    raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
-                     f"['fom', 'rom']")
+    params = preset if value is None else value
+    if not isinstance(params, BrakeParameters):
+        raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
+                         f"{type(value).__name__}")
+    if mode == MODE_FOM_EFFICIENT:  # same model; its own (hydraulic) step
+        params = efficient_parameters(params)
+    step = params.step
+    n = round(host_step / step)
+    if n < 1 or abs(n * step - host_step) > 1e-9 * host_step:
+        raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
+                             f"brake FOM step {step} s", field="step")
+    return mode, params.as_array()
 
 
 def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
-    if mode == MODE_FOM:
+    if mode != MODE_ROM:
         x = brake_initial_state(p)
         return x, rk4_workspace(int(brake_n_states(p)))
     return np.zeros(1), np.zeros((5, 1))

@@ -122,10 +122,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
 
 
 def _build_host(args: argparse.Namespace) -> Host:
-    from hil.offline.roms import brake_slots
+    from hil.offline.roms import FOM_CONFIGS, brake_slots
 
     config = _config(args)
-    if args.brakes != "fom":
+    if args.brakes not in FOM_CONFIGS:
         _check_roms_dir(args.roms, args.brakes)
     try:
         slots = brake_slots(args.brakes, args.roms, progress=config.progress)

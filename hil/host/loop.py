@@ -348,6 +348,8 @@ class HostResult:
     faults: dict[str, Any] = field(default_factory=dict)
     #: the supervision limits in force (feedback timeout, bench watchdog, compensation)
     supervision: dict[str, Any] = field(default_factory=dict)
+    #: mean cost per exchange of each host substructure [us] (HybridModel.substructure_us)
+    substructure_us: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -370,6 +372,7 @@ class HostResult:
             "compute_us": d["compute_us"],
             "lateness_us": d["lateness_us"],
             "counters": self.counters,
+            "substructure_us": self.substructure_us,
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,
             "last_answered_exchange": self.last_answered,
@@ -891,7 +894,8 @@ class Host:
             faults=_fault_summary(self.injector),
             supervision={"feedback_timeout_ms": cfg.feedback_timeout_ns / 1e6,
                          "bench_watchdog_periods": cfg.bench_watchdog_periods,
-                         "compensate": cfg.compensate})
+                         "compensate": cfg.compensate},
+            substructure_us=self.model.substructure_us(self.record[:self._rows_done]))
 
     def _await_reply(self, k: int, timeout: float) -> Intake:
         deadline = time.perf_counter() + timeout
