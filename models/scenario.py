@@ -129,7 +129,7 @@ def scenario_inputs(times, values, t):
 
 
 @njit(cache=True)
-def _segment(v0, v1, t0, t1, t):  # noqa: PLR0913
+def _segment(v0, v1, t0, t1, t):
     """Linear interpolation on one segment (flat segments exact)."""
     if v0 == v1:
         return v0
@@ -186,8 +186,8 @@ class Scenario:
 def table_problems(times: FloatArray, values: FloatArray) -> list[str]:
     """What is wrong with a scenario table (empty: fine); rows named from 0."""
     if times.ndim != 1 or times.shape[0] < 2 or values.shape != (times.shape[0], 3):
-        return [f"expected times (n >= 2,) and values (n, 3), got {times.shape} and "
-                f"{values.shape}"]
+        shapes = f"{times.shape} and {values.shape}"
+        return [f"expected times (n >= 2,) and values (n, 3), got {shapes}"]
     problems = []
     if not (np.isfinite(times).all() and np.isfinite(values).all()):
         problems.append("every breakpoint and value must be finite")
@@ -319,7 +319,7 @@ def _csv_columns(header: list[str], source: str) -> list[int]:
     return [header.index(name) for name in need + brakes]
 
 
-def _csv_row(cells: list[str], header: list[str], columns: list[int],  # noqa: PLR0913
+def _csv_row(cells: list[str], header: list[str], columns: list[int],
              source: str, number: int, previous: list[list[float]]) -> list[float]:
     """One checked data row [t, thr, F_front, F_rear]."""
     boxes = [(0.0, MAX_SCENARIO_DURATION_S), THROTTLE_BOX, FORCE_BOX_N, FORCE_BOX_N]
