@@ -50,7 +50,7 @@ from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
 from models.rom.evaluator import check_packed, evaluate_packed
-from models.scenario import brake_force, throttle
+from models.scenario import Scenario, paper_scenario, scenario_inputs
 
 #: recorded signals, in column order (docs/architecture.md)
 SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_en", "tau_vd",
@@ -121,7 +121,7 @@ def _body_step(t, x, u, p, h, work):
 
 @njit(cache=True)
 def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0913
-                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters):
+                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v):
     """Advance the host by one exchange period [t_k, t_k + n_sub h] with the feedback held.
 
     Parameters (all float64 arrays unless stated; updated in place)
@@ -142,6 +142,7 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     work : (5, 14) RK4 stages; u : (3,) input buffer.
     row : (13,) receives the signals at t_k (:data:`SIGNALS`).
     counters : int64 (4,) accumulated ROM clamps, fault flag and fault index.
+    sc_t, sc_v : scenario table (n,), (n, 3) (:func:`models.scenario.scenario_inputs`).
 
     Returns
     -------
@@ -159,14 +160,13 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     row[S_W_FW] = xb[_BODY_WF]
     row[S_TAU_EN] = engine_torque(xe, w_en, pe)
     row[S_TAU_VD] = tau_vd
-    row[S_THR] = throttle(t_k)
-    row[S_F_BR] = brake_force(t_k)
+    row[S_THR], row[S_F_BR], _ = scenario_inputs(sc_t, sc_v, t_k)
     for j in range(n_sub):
         t = (k * n_sub + j) * h
-        thr = throttle(t)
-        force = brake_force(t)
-        tau_f = _brake(modes[0], pbf, xbf, wbf, force, xb[_BODY_WF], h, counters, C_CLAMP_FRONT)
-        tau_r = _brake(modes[1], pbr, xbr, wbr, force, xb[_BODY_WR], h, counters, C_CLAMP_REAR)
+        thr, force_f, force_r = scenario_inputs(sc_t, sc_v, t)
+        tau_f = _brake(modes[0], pbf, xbf, wbf, force_f, xb[_BODY_WF], h, counters,
+                       C_CLAMP_FRONT)
+        tau_r = _brake(modes[1], pbr, xbr, wbr, force_r, xb[_BODY_WR], h, counters, C_CLAMP_REAR)
         if j == 0:
             row[S_TAU_RW] = tau_r
             row[S_TAU_FW] = tau_f
@@ -188,14 +188,16 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
 
 
 @njit(cache=True)
-def host_command(xe, pe, xb, pb, w_en, t):
+def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):  # noqa: PLR0913
     """Command the host sends at time t: (tau_en [N m], w_vd [rad/s], thr [-])."""
-    return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), throttle(t)
+    thr, _, _ = scenario_inputs(sc_t, sc_v, t)
+    return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), thr
 
 
 @njit(cache=True)
 def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
-                pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters):
+                pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters,
+                sc_t, sc_v):
     """Offline Jacobi co-simulation of exchanges k0 <= k < k1, the eCVT kernel called directly.
 
     ``xc, pc, hc, wc``: eCVT state, parameters, step [s] and work (:mod:`models.ecvt`);
@@ -207,7 +209,7 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
     for k in range(k0, k1):
         row = record[k - k0]
         ok = host_advance(k, n_sub, h, fb[0], fb[1], xe, pe, xb, pb, modes,
-                          pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters)
+                          pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v)
         if not ok:
             return k - k0
         # command_k was written to the row by host_advance (host outputs at t_k)
@@ -241,6 +243,9 @@ class HybridModel:
         Host RK4 step h [s] (default 0.1 ms), a multiple of the FOM brakes' own step.
     engine, ecvt, body : EngineParameters, EcvtParameters, BodyParameters
         Substructure constants (keyword-only; defaults are the calibrated ones).
+    scenario : Scenario, optional
+        Driving inputs (keyword-only; default :func:`models.scenario.paper_scenario`). The
+        recorded ``F_br`` is the front brake force.
 
     Attributes
     ----------
@@ -262,7 +267,7 @@ class HybridModel:
                  brakes_front: BrakeSpec = ("fom", None), brakes_rear: BrakeSpec = ("fom", None),
                  exchange_period: float = 1e-3, host_step: float = 1e-4, *,
                  engine: EngineParameters | None = None, ecvt: EcvtParameters | None = None,
-                 body: BodyParameters | None = None) -> None:
+                 body: BodyParameters | None = None, scenario: Scenario | None = None) -> None:
         if not isinstance(prototype, PrototypeParameters):
             raise TypeError(f"prototype: expected PrototypeParameters, got {type(prototype)!r}")
         if not (isinstance(host_step, (int, float)) and math.isfinite(host_step)
@@ -276,6 +281,10 @@ class HybridModel:
             raise ValueError(f'"exchange_period": expected a positive multiple of host_step='
                              f"{host_step} s, got {exchange_period!r}")
         self.prototype = prototype
+        self.scenario = scenario if scenario is not None else paper_scenario()
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f"scenario: expected Scenario, got {type(scenario)!r}")
+        self._sc_t, self._sc_v = self.scenario.times, self.scenario.values
         self.host_step = float(host_step)
         self.n_sub = int(n_sub)
         self.exchange_period = self.n_sub * self.host_step
@@ -324,8 +333,9 @@ class HybridModel:
                     self.pb, self.modes, self.pbf, self.xbf.copy(), self.wbf.copy(), self.pbr,
                     self.xbr.copy(), self.wbr.copy(), self._work, self._u,
                     self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self.ecvt._work,
-                    self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64))
-        host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0)
+                    self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64), self._sc_t,
+                    self._sc_v)
+        host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0, self._sc_t, self._sc_v)
 
     @property
     def time(self) -> float:
@@ -351,7 +361,7 @@ class HybridModel:
         """Command_k for the bench: ``(tau_en [N m], w_vd [rad/s], thr [-])`` at t_k, given the
         crank speed feedback ``w_en`` [rad/s] (the engine torque feeds it through via mu)."""
         tau_en, w_vd, thr = host_command(self.xe, self.pe, self.xb, self.pb, float(w_en),
-                                         self.time)
+                                         self.time, self._sc_t, self._sc_v)
         return float(tau_en), float(w_vd), float(thr)
 
     def advance_host(self, w_en: float, tau_vd: float, k: int | None = None) -> FloatArray:
@@ -373,7 +383,7 @@ class HybridModel:
         ok = host_advance(self.k, self.n_sub, self.host_step, float(w_en), float(tau_vd),
                           self.xe, self.pe, self.xb, self.pb, self.modes, self.pbf, self.xbf,
                           self.wbf, self.pbr, self.xbr, self.wbr, self._work, self._u, self._row,
-                          self.counters)
+                          self.counters, self._sc_t, self._sc_v)
         if not ok:
             raise NumericalFault(f"host: non-finite state at exchange {self.k} "
                                  f"(t = {self.time:.4f} s, feedback w_en={w_en!r}, "
@@ -432,7 +442,7 @@ class HybridModel:
                               self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
                               self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
                               self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
-                              record[done:done + m], self.counters)
+                              record[done:done + m], self.counters, self._sc_t, self._sc_v)
             self.k += int(got)
             done += int(got)
             if got < m:
@@ -452,7 +462,7 @@ class HybridModel:
         last[S_W_RW], last[S_W_FW] = out["w_rw"], out["w_fw"]
         last[S_TAU_EN], last[S_TAU_VD] = tau_en, self._fb[1]
         last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
-        last[S_THR], last[S_F_BR] = thr, brake_force(self.time)
+        last[S_THR], last[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
         return record
 
 

@@ -147,7 +147,7 @@ def test_kernel_returns_false_on_nan() -> None:
     m = _model()
     ok = host_advance(0, m.n_sub, m.host_step, 170.0, math.inf, m.xe, m.pe, m.xb, m.pb, m.modes,
                       m.pbf, m.xbf, m.wbf, m.pbr, m.xbr, m.wbr, m._work, m._u,
-                      np.zeros(len(SIGNALS)), m.counters)
+                      np.zeros(len(SIGNALS)), m.counters, m._sc_t, m._sc_v)
     assert not ok
     assert m.counters[C_FAULT] == 1
 
