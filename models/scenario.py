@@ -226,10 +226,14 @@ _RUN_UP = [(0.0, 0.0, 0.0, 0.0), (5.0, 0.0, 0.0, 0.0), (9.0, THROTTLE_PLATEAU, 0
 
 
 def emergency_stop_scenario() -> Scenario:
-    """Cruise, then both brakes 0 -> 50 N in 40 ms at 18 s, held to standstill (30 s)."""
+    """Cruise (12.6 m/s), then both brakes 0 -> 50 N in 40 ms at 18 s, held to standstill.
+
+    The box maximum decelerates the nominal prototype by only ~0.8 m/s^2 (the Table 1 forces
+    are small), so the stop takes ~16 s; the scenario ends at 40 s, at rest.
+    """
     f = BRAKE_FORCE_PLATEAU_N
     times, values = _table([*_RUN_UP, (18.0, 0.0, 0.0, 0.0), (18.04, 0.0, f, f),
-                            (30.0, 0.0, f, f)])
+                            (40.0, 0.0, f, f)])
     return Scenario("emergency-stop", times, values,
                     "force step to the box maximum within 50 ms from cruising speed, held "
                     "until standstill: the hydraulic lag and the pad take-up dominate")
