@@ -1,14 +1,30 @@
 """HDF5 time-series recorder: one dataset per signal, appended in blocks, never silently lost.
 
+Layout (docs/recording.md): root dataset ``t`` [s] is an HDF5 dimension scale attached to every
+root signal; each dataset carries ``units`` and ``description``; a group (``delays``) has its own
+``t`` scale. Root attributes are native HDF5 types: strings, numbers, and booleans as ``uint8``
+0/1 (h5py's bool is an HDF5 enum that MATLAB and other readers do not map); nested values are
+JSON strings under a ``*_json`` name.
+
 The file is valid at every moment: datasets are chunked and resizable, blocks are flushed as they
-arrive, and the root attribute ``complete`` is written ``False`` at open and turned ``True`` only by
-``close(complete=True)``. A run that ends early (error, Ctrl-C, fault) keeps everything recorded so
-far and says why in ``incomplete_reason``.
+arrive, and the root attribute ``complete`` is 0 at open and turned 1 only by
+``close(complete=True)``. A run that ends early keeps everything recorded so far and says why in
+``incomplete_reason``.
+
+A write error (ENOSPC, EIO, quota) leaves HDF5's metadata cache inconsistent: the file on disk is
+unreadable, the handle cannot be closed, and the library's exit-time flush of that half-closed file
+is what segfaulted (not a thread race: h5py serialises every call). So after the first error the
+recorder never touches that handle again except to detach it from the disk (its descriptor is
+pointed at /dev/null so the pending flushes and the close succeed harmlessly), removes the broken
+file, and at :meth:`close` rewrites, from the copy it kept, exactly the rows appended before the
+error, marked incomplete with the reason. If even that cannot be written, no file is left that
+could claim anything, and :meth:`close` raises :class:`RecorderError`.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,6 +36,13 @@ import numpy as np
 
 from models._typing import FloatArray
 
+#: rows per chunk of the resizable datasets (32 KiB of float64)
+CHUNK_ROWS = 4096
+
+
+class RecorderError(OSError):
+    """A recording could not be written; ``reason`` says what failed and how many rows are kept."""
+
 
 class Hdf5Recorder:
     """Append-only recorder of named float64 series with units.
@@ -27,97 +50,187 @@ class Hdf5Recorder:
     Parameters
     ----------
     path : path of the ``.h5`` file (parent directories are created).
-    units : ``{signal name: unit}`` in column order of the blocks passed to :meth:`append`.
-    attrs : root attributes (JSON-encoded when not a scalar or string).
+    units : ``{signal name: unit}`` in column order of the blocks passed to :meth:`append`;
+        a ``t`` column [s] becomes the dimension scale of the others.
+    attrs : root attributes (native types; nested values stored as JSON under ``NAME_json``).
+    descriptions : ``{signal name: one line}`` stored as each dataset's ``description``.
     flush_every : flush the file after this many appended rows.
     """
 
     def __init__(self, path: str | Path, units: Mapping[str, str], attrs: Mapping[str, Any],
-                 *, flush_every: int = 5000) -> None:
+                 *, descriptions: Mapping[str, str] | None = None,
+                 flush_every: int = 5000) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._units = dict(units)
         self._names = list(units)
-        self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
-        self._file.attrs["complete"] = False
-        for key, value in attrs.items():
-            self._file.attrs[key] = _attr(value)
-        self._datasets = {}
-        for name, unit in units.items():
-            ds = self._file.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8",
-                                           chunks=(4096,))
-            ds.attrs["units"] = unit
-            self._datasets[name] = ds
-        self._groups: dict[str, dict[str, h5py.Dataset]] = {}
+        self._descriptions = dict(descriptions or {})
+        self._attrs: dict[str, Any] = {"complete": False, **attrs}
+        #: every block appended (kept to rewrite the file after a write error)
+        self._kept: list[FloatArray] = []
+        self._groups: dict[str, dict[str, str]] = {}
+        self._group_kept: dict[str, dict[str, list[FloatArray]]] = {}
+        self._group_ds: dict[str, dict[str, h5py.Dataset]] = {}
         self.rows = 0
+        #: the first write error (None while the file is healthy)
+        self.error: BaseException | None = None
         self._since_flush = 0
         self._flush_every = flush_every
-        self._file.flush()
+        self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
+        self._fd = self._file.id.get_vfd_handle()
+        try:
+            _set_attrs(self._file, self._attrs)
+            self._datasets = _create_table(self._file, self._units, self._descriptions, None)
+            self._file.flush()
+        except Exception as err:
+            self._fail(err)
+            self.path.unlink(missing_ok=True)
+            raise RecorderError(f"recorder {self.path}: cannot create the file: {err}") from err
 
-    def add_group(self, group: str, units: Mapping[str, str]) -> None:
-        """Create a group of extra series (e.g. per-exchange delay statistics)."""
-        assert self._file is not None
-        g = self._file.require_group(group)
-        table = {}
-        for name, unit in units.items():
-            ds = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,))
-            ds.attrs["units"] = unit
-            table[name] = ds
-        self._groups[group] = table
+    # -- writing ------------------------------------------------------------------------------
+    def add_group(self, group: str, units: Mapping[str, str],
+                  descriptions: Mapping[str, str] | None = None) -> None:
+        """Create a group of extra series (e.g. per-exchange delays), with its own ``t``."""
+        self._check_open()
+        self._groups[group] = dict(units)
+        self._group_kept[group] = {name: [] for name in units}
+        self._descriptions.update({f"{group}/{k}": v for k, v in (descriptions or {}).items()})
+        try:
+            g = self._file.require_group(group)  # type: ignore[union-attr]
+            self._group_ds[group] = _create_table(g, units, descriptions or {}, None)
+        except Exception as err:
+            raise self._fail(err) from err
 
     def append(self, block: FloatArray) -> None:
-        """Append rows, ``block`` shape (n_rows, n_signals) in the ``units`` order."""
-        block = np.asarray(block, dtype=np.float64)
+        """Append rows, ``block`` shape (n_rows, n_signals) in the ``units`` order.
+
+        Raises :class:`RecorderError` on a write error, and on every call after one.
+        """
+        block = np.array(block, dtype=np.float64)  # a copy: kept for a rewrite
         if block.ndim != 2 or block.shape[1] != len(self._names):
             raise ValueError(
                 f"recorder {self.path}: expected a block of shape (n, {len(self._names)}), "
                 f"got {block.shape}"
             )
-        if self._file is None:
-            raise ValueError(f"recorder {self.path}: already closed")
+        self._check_open()
         n = block.shape[0]
         if n == 0:
             return
-        for j, name in enumerate(self._names):
-            ds = self._datasets[name]
-            ds.resize((self.rows + n,))
-            ds[self.rows:] = block[:, j]
+        self._kept.append(block)
         self.rows += n
-        self._since_flush += n
-        if self._since_flush >= self._flush_every:
-            self.flush()
+        try:
+            for j, name in enumerate(self._names):
+                _extend(self._datasets[name], block[:, j])
+            self._since_flush += n
+            if self._since_flush >= self._flush_every:
+                self._file.flush()  # type: ignore[union-attr]
+                self._since_flush = 0
+        except Exception as err:
+            raise self._fail(err) from err
 
     def append_group(self, group: str, columns: Mapping[str, FloatArray]) -> None:
         """Append equal-length columns to a group made by :meth:`add_group`."""
-        table = self._groups[group]
-        for name, values in columns.items():
-            ds = table[name]
-            values = np.asarray(values, dtype=np.float64)
-            start = ds.shape[0]
-            ds.resize((start + values.shape[0],))
-            ds[start:] = values
+        self._check_open()
+        kept = self._group_kept[group]
+        values = {name: np.array(columns[name], dtype=np.float64) for name in kept}
+        for name, column in values.items():
+            kept[name].append(column)
+        try:
+            for name, column in values.items():
+                _extend(self._group_ds[group][name], column)
+        except Exception as err:
+            raise self._fail(err) from err
 
     def flush(self) -> None:
         """Push everything appended so far to disk."""
-        if self._file is not None:
-            self._file.flush()
-            self._since_flush = 0
+        if self._file is not None and self.error is None:
+            try:
+                self._file.flush()
+                self._since_flush = 0
+            except Exception as err:
+                raise self._fail(err) from err
 
     def set_attrs(self, **attrs: Any) -> None:
-        """Set (or overwrite) root attributes."""
-        if self._file is not None:
-            for key, value in attrs.items():
-                self._file.attrs[key] = _attr(value)
+        """Set (or overwrite) root attributes (kept for a rewrite too)."""
+        self._attrs.update(attrs)
+        if self._file is not None and self.error is None:
+            try:
+                _set_attrs(self._file, attrs)
+            except Exception as err:
+                raise self._fail(err) from err
 
+    # -- closing ------------------------------------------------------------------------------
     def close(self, *, complete: bool = False, reason: str = "") -> None:
-        """Mark the file complete or not (with the reason) and close it. Idempotent."""
-        if self._file is None:
+        """Mark the file complete or not (with the reason) and close it. Idempotent.
+
+        After a write error the file is rewritten with the rows kept, ``complete`` 0 and the
+        error in ``incomplete_reason``; :class:`RecorderError` if that fails too (no file left).
+        """
+        if self._file is None and self.error is None:
             return
-        self._file.attrs["complete"] = bool(complete)
-        if not complete:
-            self._file.attrs["incomplete_reason"] = reason or "run ended before its end time"
-        self._file.flush()
-        self._file.close()
+        marks: dict[str, Any] = {"complete": bool(complete) and self.error is None}
+        if not marks["complete"]:
+            marks["incomplete_reason"] = self._reason(reason)
+        self._attrs.update(marks)
+        if self.error is None:
+            try:
+                _set_attrs(self._file, marks)  # type: ignore[arg-type]
+                self._file.close()  # type: ignore[union-attr]
+                self._file = None
+                return
+            except Exception as err:
+                self._fail(err)
+        self._rewrite()
+
+    def _reason(self, reason: str) -> str:
+        if self.error is None:
+            return reason or "run ended before its end time"
+        text = (f"recording failed after {self.rows} rows: {type(self.error).__name__}: "
+                f"{' '.join(str(self.error).split())[:300]}")
+        return f"{reason}; {text}" if reason and text not in reason else text
+
+    def _rewrite(self) -> None:
+        """Write the kept rows to a fresh file in one go; leave no file if that fails."""
         self._file = None
+        self.error = self.error or RuntimeError("unknown write error")
+        try:
+            self.path.unlink(missing_ok=True)
+            with h5py.File(self.path, "w", locking=False) as f:
+                _set_attrs(f, self._attrs)
+                data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
+                _create_table(f, self._units, self._descriptions,
+                              {name: data[:, j] for j, name in enumerate(self._names)})
+                for group, units in self._groups.items():
+                    kept = self._group_kept[group]
+                    _create_table(f.require_group(group), units, self._group_descriptions(group),
+                                  {k: np.concatenate(v) if v else np.empty(0)
+                                   for k, v in kept.items()})
+        except Exception as err:
+            self.path.unlink(missing_ok=True)
+            raise RecorderError(f"recording {self.path} could not be written ({self._reason('')}); "
+                                f"rewriting it failed too ({type(err).__name__}: {err}): no file "
+                                f"left") from err
+
+    def _group_descriptions(self, group: str) -> dict[str, str]:
+        prefix = f"{group}/"
+        return {k[len(prefix):]: v for k, v in self._descriptions.items() if k.startswith(prefix)}
+
+    def _fail(self, err: BaseException) -> RecorderError:
+        """Remember the first write error and detach the broken handle from the disk."""
+        if self.error is None:
+            self.error = err
+            handle, self._file = self._file, None
+            if handle is not None:
+                _detach(handle, self._fd)
+        return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
+                             f"{type(self.error).__name__}: {self.error}")
+
+    def _check_open(self) -> None:
+        if self.error is not None:
+            raise RecorderError(f"recorder {self.path}: stopped by an earlier write error: "
+                                f"{type(self.error).__name__}: {self.error}")
+        if self._file is None:
+            raise ValueError(f"recorder {self.path}: already closed")
 
     def __enter__(self) -> Hdf5Recorder:
         return self
@@ -137,26 +250,116 @@ class Hdf5Recorder:
             self.close(complete=False, reason="recorder not properly closed")
 
 
-def _attr(value: Any) -> Any:
-    if isinstance(value, (str, bool, int, float, np.integer, np.floating)):
-        return value
-    return json.dumps(value, sort_keys=True)
+def _detach(handle: h5py.File, fd: int) -> None:
+    """Point a failed file's descriptor at /dev/null, then close it: HDF5's pending flushes
+    succeed there instead of failing again at exit, where they crashed the interpreter."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
+    try:
+        handle.close()
+    except Exception:  # nothing of that file is worth saving any more: it is rewritten
+        pass
+
+
+def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
+                  data: Mapping[str, FloatArray] | None) -> dict[str, h5py.Dataset]:
+    """One dataset per series (resizable when ``data`` is None), ``t`` as their scale."""
+    table: dict[str, h5py.Dataset] = {}
+    for name, unit in units.items():
+        if data is None:
+            ds = parent.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8",
+                                       chunks=(CHUNK_ROWS,))
+        else:
+            ds = parent.create_dataset(name, data=np.asarray(data[name], dtype="f8"))
+        ds.attrs["units"] = unit
+        ds.attrs["description"] = descriptions.get(name, "")
+        table[name] = ds
+    scale = table.get("t")
+    if scale is not None:
+        scale.make_scale("t")
+        for name, ds in table.items():
+            if name != "t":
+                ds.dims[0].attach_scale(scale)
+                ds.dims[0].label = "t"
+    return table
+
+
+def _extend(ds: h5py.Dataset, values: FloatArray) -> None:
+    start = ds.shape[0]
+    ds.resize((start + values.shape[0],))
+    ds[start:] = values
+
+
+def _set_attrs(target: h5py.File, attrs: Mapping[str, Any]) -> None:
+    for key, value in attrs.items():
+        name, native = _native(key, value)
+        target.attrs[name] = native
+
+
+def _native(key: str, value: Any) -> tuple[str, Any]:
+    """An attribute in a type every HDF5 reader maps: str, int, float; bool as uint8 0/1."""
+    if isinstance(value, (bool, np.bool_)):
+        return key, np.uint8(bool(value))
+    if isinstance(value, (str, int, float, np.integer, np.floating)):
+        return key, value
+    if isinstance(value, Path):
+        return key, str(value)
+    return f"{key}_json", json.dumps(value, sort_keys=True, default=str)
+
+
+def decode_attrs(raw: Mapping[str, Any]) -> dict[str, Any]:
+    """Root attributes back in Python types: uint8 -> bool, ``NAME_json`` -> NAME (decoded);
+    the ``prototype`` attribute (JSON since the first recordings) decoded as well."""
+    attrs: dict[str, Any] = {}
+    for key, value in raw.items():
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, (np.bool_, np.uint8)):
+            value = bool(value)
+        elif isinstance(value, np.generic):
+            value = value.item()
+        if key.endswith("_json") and isinstance(value, str):
+            key, value = key[:-len("_json")], json.loads(value)
+        elif key == "prototype" and isinstance(value, str) and value.startswith("{"):
+            value = json.loads(value)
+        attrs[key] = value
+    return attrs
 
 
 def read_recording(path: str | Path) -> tuple[dict[str, FloatArray], dict[str, Any]]:
-    """Read every root dataset and root attribute of a recording (attributes JSON-decoded)."""
-    with h5py.File(path, "r") as f:
+    """Read every root dataset and root attribute of a recording (see :func:`decode_attrs`)."""
+    with h5py.File(path, "r", locking=False) as f:
         data = {name: f[name][()] for name in f if isinstance(f[name], h5py.Dataset)}
-        attrs: dict[str, Any] = {}
-        for key, value in f.attrs.items():
-            if isinstance(value, bytes):
-                value = value.decode()
-            if isinstance(value, str):
-                try:
-                    value = json.loads(value)
-                except json.JSONDecodeError:
-                    pass
-            elif isinstance(value, np.bool_):
-                value = bool(value)
-            attrs[key] = value
+        attrs = decode_attrs(f.attrs)
     return data, attrs
+
+
+def read_group(path: str | Path, group: str) -> dict[str, FloatArray]:
+    """Every dataset of one group (e.g. ``delays``); empty when the recording has none."""
+    with h5py.File(path, "r", locking=False) as f:
+        if group not in f:
+            return {}
+        g = f[group]
+        return {name: g[name][()] for name in g if isinstance(g[name], h5py.Dataset)}
+
+
+def read_units(path: str | Path) -> tuple[dict[str, str], dict[str, str]]:
+    """``({path: unit}, {path: description})`` of every dataset (``delays/rtt_us`` in groups)."""
+    units: dict[str, str] = {}
+    descriptions: dict[str, str] = {}
+
+    def visit(name: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset):
+            units[name] = _text(obj.attrs.get("units", ""))
+            descriptions[name] = _text(obj.attrs.get("description", ""))
+
+    with h5py.File(path, "r", locking=False) as f:
+        f.visititems(visit)
+    return units, descriptions
+
+
+def _text(value: Any) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
