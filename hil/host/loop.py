@@ -42,16 +42,13 @@ from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.host.delays import DelayStats
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
-from hil.host.signals import SIGNAL_UNITS
+from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
 
 logger = logging.getLogger(__name__)
 
-#: names and units of the per-exchange delay series recorded next to the signals
-DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
-                               "compute_us": "us", "lateness_us": "us"}
 #: returned by Host._receive when no frame arrived in time
 NO_FRAME = object()
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
@@ -93,7 +90,12 @@ class HostConfig:
     rerun_file: Path | None = None
     rerun_connect: str | None = None
     log_frames: Path | None = None
+    #: replace existing output files (else they are refused)
+    overwrite: bool = False
     roms_dir: Path = Path("results/roms")
+    #: {brake: ROM artifact} used, and how the prototype was given: for the run metadata
+    rom_artifacts: dict[str, Path] = field(default_factory=dict)
+    prototype_label: str = "nominal"
     #: N: the run ends at the exchange where N exchanges in a row lacked fresh valid feedback
     #: (the last valid value is held over the first N - 1 of them)
     #: stream every n-th exchange to Rerun (the HDF5 keeps all): 4 -> 250 Hz at 1 kHz, light
@@ -171,14 +173,7 @@ class HostConfig:
         if self.inject_bench and not self.spawn_vps:
             problems.append(("--inject-vps", "needs --spawn-vps (pass --inject to your own "
                                              "vps-emulator instead)"))
-        for name, path in (("--out", self.out), ("--rerun", self.rerun_file),
-                           ("--log-frames", self.log_frames)):
-            if path is not None and not _writable(Path(path)):
-                problems.append((name, f"output path {path} is not writable"))
-        if self.log_frames is not None and Path(self.log_frames).suffix.lower() not in (
-                ".blf", ".asc", ".log", ".csv", ".trc"):
-            problems.append(("--log-frames", f"expected a .blf, .asc, .log, .csv or .trc file, "
-                                             f"got {self.log_frames}"))
+        problems += _output_problems(self)
         if problems:
             message = "; ".join(f"{f}: {m}" for f, m in problems)
             err = ConfigError(message)
@@ -186,16 +181,21 @@ class HostConfig:
             raise err
 
 
-def _writable(path: Path) -> bool:
-    parent = path.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".probe-{time.monotonic_ns()}"
-        probe.touch()
-        probe.unlink()
-    except OSError:
-        return False
-    return True
+def _output_problems(cfg: HostConfig) -> list[tuple[str, str]]:
+    """Output paths and formats (hil.host.recording.outputs): checked, nothing created."""
+    from hil.host.recording.frames import check_frame_log_suffix
+    from hil.host.recording.outputs import output_path_problems, recorder_for
+
+    problems = output_path_problems({"--out": cfg.out, "--rerun": cfg.rerun_file,
+                                     "--log-frames": cfg.log_frames}, overwrite=cfg.overwrite)
+    if cfg.out is not None:
+        try:
+            recorder_for(cfg.out)
+        except ValueError as err:
+            problems.append(("--out", str(err)))
+    if cfg.log_frames is not None and check_frame_log_suffix(cfg.log_frames):
+        problems.append(("--log-frames", check_frame_log_suffix(cfg.log_frames)))
+    return problems
 
 
 @dataclass
@@ -226,6 +226,8 @@ class HostResult:
     #: rejected (by E2E verdict), plus injected faults
     feedback: dict[str, int] = field(default_factory=dict)
     faults: dict[str, Any] = field(default_factory=dict)
+    #: what made the run (hil.host.recording.metadata), the same as in every recording
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -255,6 +257,7 @@ class HostResult:
             "feedback": self.feedback,
             "checks": d["checks"],
             **({"faults": self.faults} if self.faults else {}),
+            "metadata": self.metadata,
         }
 
 
@@ -319,6 +322,7 @@ class Host:
         self._flushed = 0
         self.recorder = None
         self.streamer = None
+        self.metadata: dict[str, Any] = {}
         try:
             if bus is None:
                 try:
@@ -357,16 +361,22 @@ class Host:
         logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
 
     def _open_outputs(self) -> None:
-        cfg = self.config
-        if cfg.out is not None:
-            from hil.host.recording.hdf5 import Hdf5Recorder
+        from hil.host.recording.metadata import run_metadata
 
-            self.recorder = Hdf5Recorder(cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals}, {
-                "brakes": cfg.brakes, "prototype": cfg.prototype.to_json(),
-                "duration_s": cfg.duration, "exchange_period_s": cfg.period_s,
-                "host_step_s": cfg.host_step, "sync": cfg.sync_mode, "pacing": cfg.pacing,
-                "bus": self.bus_spec, "source": "hil-host"})
-            self.recorder.add_group("delays", DELAY_UNITS)
+        cfg = self.config
+        self.metadata = run_metadata(
+            source="hil-host", brakes=cfg.brakes, seed=cfg.seed, prototype=cfg.prototype_label,
+            duration_s=cfg.duration, exchange_period_s=cfg.period_s, bus=self.bus_spec,
+            rom_artifacts=cfg.rom_artifacts, host_step_s=cfg.host_step, sync=cfg.sync_mode,
+            pacing=cfg.pacing, rerun_decimate=cfg.rerun_decimate)
+        if cfg.out is not None:
+            from hil.host.recording.outputs import open_recorder
+
+            self.recorder = open_recorder(
+                cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals},
+                {**self.metadata, "prototype": cfg.prototype.to_json()},
+                descriptions=SIGNAL_DESCRIPTIONS)
+            self.recorder.add_group("delays", {"t": "s", **DELAY_UNITS}, DELAY_DESCRIPTIONS)
         if cfg.rerun_file is not None or cfg.rerun_connect is not None:
             from hil.host.recording.rerun import RerunStreamer, Source
 
@@ -375,9 +385,11 @@ class Host:
                 t, [Source(self.record, self.signals), Source(self.delay_series,
                                                               list(DELAY_UNITS))],
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
-                decimate=cfg.rerun_decimate)
+                decimate=cfg.rerun_decimate, metadata=self.metadata)
         if cfg.log_frames is not None:
-            self._frame_log = can.Logger(str(cfg.log_frames))
+            from hil.host.recording.frames import FrameLog
+
+            self._frame_log = FrameLog(cfg.log_frames)
         if self.recorder is not None or self._frame_log is not None:
             self._writer = _output_writer(self)
 
@@ -406,7 +418,10 @@ class Host:
                                         frames_received=self.frames_received)
             except Exception as err:
                 errors.append(err)
-            self.recorder.close(complete=complete, reason=reason)
+            try:  # after a write error: rewrites the rows kept, marked incomplete
+                self.recorder.close(complete=complete and not errors, reason=reason)
+            except Exception as err:
+                errors.append(err)
         if self.streamer is not None:
             self.streamer.publish(rows)
             try:
@@ -446,7 +461,7 @@ class Host:
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                          timestamp=time.time())
+                          timestamp=time.time(), is_rx=False)  # logged as Tx
         try:
             if self.injector is not None:
                 for m in self.injector.outgoing(msg, t_sim):
@@ -576,6 +591,8 @@ class Host:
         fb_seen = fb_j
         missing = 0
         catch_up_ns = self.period_ns // 2
+        if self.streamer is not None:  # the wall_time timeline of the Rerun recording
+            self.streamer.wall_start_s = time.time()
         try:
             with clock:
                 for k in range(self.n):
@@ -617,6 +634,10 @@ class Host:
                         reason = (f"no valid feedback for {missing} periods at exchange {k} "
                                   f"(t = {k * cfg.period_s:.3f} s): bench lost")
                         detection = missing
+                        break
+                    failed = self._output_failure()
+                    if failed:  # a recording that cannot be written ends the run (exit 1)
+                        reason = f"{failed} at exchange {k}"
                         break
                     tau_en, w_vd, thr = model.host_command(w_en)
                     t_send = time.perf_counter_ns()
@@ -688,6 +709,14 @@ class Host:
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},
             faults=_fault_summary(self.injector))
 
+    def _output_failure(self) -> str:
+        """The error of the output thread or the Rerun logger ("" while both are fine)."""
+        for name, loop in (("output writer", self._writer), ("rerun logger", self.streamer)):
+            err = getattr(loop, "exception", None)
+            if err is not None:
+                return f"{name} failed: {type(err).__name__}: {err}"
+        return ""
+
     def _await_reply(self, k: int, timeout: float) -> tuple[int, float, float] | None:
         deadline = time.perf_counter() + timeout
         while True:
@@ -724,12 +753,12 @@ class Host:
                 log(msg)
 
     def _flush_hdf5(self, rows: int) -> None:
-        if self.recorder is None or rows <= self._flushed:
+        if self.recorder is None or rows <= self._flushed or self.recorder.error is not None:
             return
         self.recorder.append(self.record[self._flushed:rows])
-        self.recorder.append_group("delays", {
-            name: self.delay_series[self._flushed:min(rows, self.n), j]
-            for j, name in enumerate(DELAY_UNITS)})
+        delay_rows = slice(self._flushed, min(rows, self.n))
+        self.recorder.append_group("delays", {"t": self.record[delay_rows, 0], **{
+            name: self.delay_series[delay_rows, j] for j, name in enumerate(DELAY_UNITS)}})
         self.recorder.flush()
         self._flushed = rows
 

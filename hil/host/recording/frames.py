@@ -16,7 +16,11 @@ from typing import Any
 
 import can
 
+import hil.link.contract
 from hil.host.recording.hdf5 import RecorderError
+
+#: the packaged CAN contract, attached to MF4 frame logs
+CONTRACT_DBC = Path(hil.link.contract.__file__).with_name("motorcycle.dbc")
 
 #: frame-log formats by suffix (python-can writers)
 FRAME_LOG_SUFFIXES: tuple[str, ...] = (".blf", ".asc", ".mf4", ".log", ".csv", ".trc")
@@ -38,7 +42,7 @@ class FrameLog:
     database : DBC to attach (MF4 only: other formats have no place for it).
     """
 
-    def __init__(self, path: str | Path, *, database: str | Path | None = None) -> None:
+    def __init__(self, path: str | Path, *, database: str | Path | None = CONTRACT_DBC) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         kwargs: dict[str, Any] = {}

@@ -1,5 +1,12 @@
 """Streams recorded series to Rerun from a logger thread, batched with ``send_columns``.
 
+Layout: one unit per plot panel, every recorded entity in a panel, the run metadata as a text
+document (``run/metadata``), the streamed rate stated (``run/stream_rate_hz`` and the metadata's
+``rerun_decimate``), ``run/status`` and ``run/reason`` in a text-log view. Two timelines:
+``sim_time`` (simulated) and ``wall_time`` (wall clock of the exchange on the real-time clock: the
+loop's start plus the simulated time, so it lines up with the frame log's timestamps; the actual
+wake-up lateness is ``delays/lateness_us``).
+
 One ``rr.log`` per sample costs ~0.1 ms, far too much for a 1 ms loop. The loop therefore only
 writes into its preallocated record arrays and moves a watermark (:meth:`RerunStreamer.publish`);
 a named background loop (:class:`hil.link.threads.BackgroundLoop`) sends the new rows as columns every ``interval_s`` (one call per entity
@@ -19,18 +26,24 @@ import numpy as np
 from hil.link.threads import BackgroundLoop
 from models._typing import FloatArray
 
-#: plot panels of the default blueprint: title -> entity paths shown in it
+#: plot panels of the default blueprint: title (with its one unit) -> entity paths shown in it
 DEFAULT_PANELS: dict[str, tuple[str, ...]] = {
     "Vehicle speed [m/s]": ("vehicle/v",),
+    "Distance [m]": ("vehicle/x",),
     "Wheel speeds [rad/s]": ("wheels/w_rw", "wheels/w_fw"),
-    "Engine [rad/s, N m]": ("engine/w_en", "engine/tau_en"),
-    "Driveline [rad/s, N m]": ("driveline/w_vd", "driveline/tau_vd"),
+    "Engine and driveline speeds [rad/s]": ("engine/w_en", "driveline/w_vd"),
+    "Engine and driveline torques [N m]": ("engine/tau_en", "driveline/tau_vd"),
     "Brake torques [N m]": ("brakes/tau_rw", "brakes/tau_fw"),
-    "Inputs [-, N]": ("inputs/thr", "inputs/F_br"),
+    "Throttle [-]": ("inputs/thr",),
+    "Brake force [N]": ("inputs/F_br",),
     "Round trip [us]": ("delays/rtt_us",),
     "Compute and lateness [us]": ("delays/compute_us", "delays/lateness_us"),
     "Feedback age [periods]": ("delays/feedback_age",),
+    "Rerun stream rate [Hz]": ("run/stream_rate_hz",),
 }
+#: entity of the run metadata document and of the end-of-run marks
+METADATA_ENTITY = "run/metadata"
+STATUS_ENTITIES = ("run/status", "run/reason")
 
 #: entity path of every recorded signal
 ENTITY_OF: dict[str, str] = {
@@ -57,8 +70,11 @@ def default_blueprint():  # -> rrb.Blueprint
     """A grid of time-series plots: vehicle, wheels, engine, driveline, brakes, inputs, delays."""
     import rerun.blueprint as rrb
 
-    views = [rrb.TimeSeriesView(name=title, origin="/", contents=list(paths))
-             for title, paths in DEFAULT_PANELS.items()]
+    views: list = [rrb.TimeSeriesView(name=title, origin="/", contents=list(paths))
+                   for title, paths in DEFAULT_PANELS.items()]
+    views.append(rrb.TextDocumentView(name="Run metadata", origin=METADATA_ENTITY))
+    views.append(rrb.TextLogView(name="Run status", origin="/",
+                                 contents=list(STATUS_ENTITIES)))
     return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
 
 
@@ -71,18 +87,21 @@ class RerunStreamer:
     sources : the column blocks to stream, aligned with ``time``.
     path : write a ``.rrd`` file; and/or
     connect_url : stream to a running viewer (``rerun+http://127.0.0.1:9876/proxy``).
-    decimate : send every ``decimate``-th row (1 = all).
+    decimate : send every ``decimate``-th row (1 = all); stated in the recording.
     interval_s : how often the thread sends what was published.
+    metadata : the run metadata (hil.host.recording.metadata), logged as a text document.
+    spawn : open a Rerun viewer and stream to it.
     """
 
     def __init__(self, time: FloatArray, sources: Sequence[Source], *, path: str | Path | None = None,
                  connect_url: str | None = None, application_id: str = "rths-motorcycle",
                  recording_id: str | None = None, decimate: int = 1, interval_s: float = 0.1,
-                 entity_of: Mapping[str, str] | None = None) -> None:
+                 entity_of: Mapping[str, str] | None = None,
+                 metadata: Mapping[str, object] | None = None, spawn: bool = False) -> None:
         import rerun as rr
 
-        if path is None and connect_url is None:
-            raise ValueError("RerunStreamer: expected a path or a connect_url, got neither")
+        if path is None and connect_url is None and not spawn:
+            raise ValueError("RerunStreamer: expected a path, a connect_url or spawn, got none")
         if decimate < 1:
             raise ValueError(f"RerunStreamer: decimate must be >= 1, got {decimate}")
         self._rr = rr
@@ -97,10 +116,20 @@ class RerunStreamer:
             self.rec.save(str(path), default_blueprint=blueprint)
         if connect_url is not None:
             self.rec.connect_grpc(connect_url, default_blueprint=blueprint)
+        if spawn:
+            self.rec.spawn(default_blueprint=blueprint)
+        #: wall clock [s since the epoch] at sim_time 0 (set by the loop when it starts)
+        self.wall_start_s: float | None = None
+        meta = {**(metadata or {}), "rerun_decimate": self._decimate}
+        from hil.host.recording.metadata import as_text
+
+        rr.log(METADATA_ENTITY, rr.TextDocument(as_text(meta), media_type="text/markdown"),
+               recording=self.rec, static=True)
         # First use of the column path (lazy imports, arrow conversion) here, not in the
         # logger thread while the loop runs: on a fresh install it took ~100 ms with the GIL.
-        rr.send_columns("run/started", indexes=[rr.TimeColumn("sim_time", duration=[0.0])],
-                        columns=rr.Scalars.columns(scalars=[1.0]), recording=self.rec)
+        rate = 1.0 / (float(time[1] - time[0]) * self._decimate) if len(time) > 1 else 0.0
+        rr.send_columns("run/stream_rate_hz", indexes=[rr.TimeColumn("sim_time", duration=[0.0])],
+                        columns=rr.Scalars.columns(scalars=[rate]), recording=self.rec)
         self._published = 0
         self._sent = 0
         self._closed = False
@@ -122,12 +151,15 @@ class RerunStreamer:
             rows = index[index < source.array.shape[0]]  # sources may be shorter (n vs n + 1)
             if rows.size == 0:
                 continue
-            times = self._rr.TimeColumn("sim_time", duration=self._time[rows])
+            indexes = [self._rr.TimeColumn("sim_time", duration=self._time[rows])]
+            if self.wall_start_s is not None:
+                indexes.append(self._rr.TimeColumn(
+                    "wall_time", timestamp=self.wall_start_s + self._time[rows]))
             for j, name in enumerate(source.names):
                 entity = self._entity_of.get(name)
                 if entity is None:
                     continue
-                self._rr.send_columns(entity, indexes=[times],
+                self._rr.send_columns(entity, indexes=indexes,
                                       columns=self._rr.Scalars.columns(
                                           scalars=source.array[rows, j]),
                                       recording=self.rec)
