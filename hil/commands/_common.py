@@ -14,8 +14,9 @@ from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
 from models.scenario import SCENARIO_DURATION_S
 
-__all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_run_arguments", "check_writable", "emit",
-           "int_at_least", "positive_float"]
+__all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_overwrite_argument", "add_run_arguments",
+           "check_outputs", "check_writable", "emit", "int_at_least", "positive_float",
+           "rom_artifacts"]
 
 
 def positive_float(name: str, low: float = 0.0,
@@ -69,16 +70,32 @@ def emit(obj: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
-def check_writable(path: Path | None, field_name: str) -> None:
-    """Fail before anything starts when an output cannot be created at `path`."""
-    if path is None:
-        return
-    parent = Path(path).resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".write-probe-{id(path)}"
-        probe.touch()
-        probe.unlink()
-    except OSError as err:
-        raise ConfigError(f"output path {path} is not writable ({err.strerror})",
-                          field=field_name) from err
+def check_writable(path: Path | None, field_name: str, *, overwrite: bool = False) -> None:
+    """Fail before anything starts when an output cannot be created at `path` (creates
+    nothing: a missing parent directory is made only when the run starts)."""
+    check_outputs({field_name: path}, overwrite=overwrite)
+
+
+def check_outputs(outputs: dict[str, Path | None], *, overwrite: bool = False) -> None:
+    """One ConfigError naming the option of the first unusable output path (same file twice,
+    an existing directory, an existing file without --overwrite, an unwritable parent)."""
+    from hil.host.recording.outputs import output_path_problems
+
+    problems = output_path_problems(outputs, overwrite=overwrite)
+    if problems:
+        (option, first), rest = problems[0], problems[1:]
+        raise ConfigError("; ".join([first, *(f"{o}: {m}" for o, m in rest)]), field=option)
+
+
+def rom_artifacts(brakes: str, roms_dir: Path) -> dict[str, Path]:
+    """``{brake: artifact path}`` a brake configuration uses (empty for the FOM)."""
+    from hil.offline.roms import CONFIG_METHODS, artifact_path
+
+    return {brake: artifact_path(roms_dir, brake, method)
+            for brake, method in CONFIG_METHODS.get(brakes, {}).items()}
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace existing output files (without it an existing file is "
+                             "refused and kept)")

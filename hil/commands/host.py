@@ -17,9 +17,11 @@ from pathlib import Path
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
+    add_overwrite_argument,
     check_writable,
     emit,
     positive_float,
+    rom_artifacts,
 )
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
@@ -36,21 +38,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S)
-    p.add_argument("--rate", type=positive_float("--rate", 0.0, 10000.0), default=1000.0,
-                   help="exchange rate [Hz] (substructures integrated at 0.1 ms inside)")
+    p.add_argument("--exchange-rate", "--rate", dest="rate",
+                   type=positive_float("--exchange-rate", 0.0, 10000.0), default=1000.0,
+                   help="host <-> bench exchange rate [Hz] (not a CAN bitrate; substructures "
+                        "integrated at 0.1 ms inside); --rate is the old name")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
     p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
-    p.add_argument("--out", type=Path, default=None, help="HDF5 recording")
+    p.add_argument("--out", type=Path, default=None,
+                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
     p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
                    help="write a Rerun recording (.rrd)")
     p.add_argument("--rerun-connect", default=None,
                    help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
+                   default=250.0,
+                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
+                        "th exchange; the --out recording keeps all; stated in the recording)")
     p.add_argument("--log-frames", type=Path, default=None,
-                   help="record every frame (.blf or .asc, python-can loggers)")
+                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
+                        ".log, .csv, .trc")
+    add_overwrite_argument(p)
     p.add_argument("--max-feedback-loss", type=int, default=3,
                    help="N: the run stops at the N-th exchange in a row without fresh valid "
                         "feedback (the last valid value is held over the first N-1; free sync)")
@@ -89,6 +100,24 @@ def _check_roms_dir(roms: Path, brakes: str) -> None:
                               field="--roms")
 
 
+def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
+    """Every n-th exchange to Rerun; says so on stderr when that is not exactly the rate asked."""
+    decimate = max(1, round(rate_hz / rerun_rate_hz))
+    if abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
+        sys.stderr.write(f"hil-host: warning: --rerun-rate {rerun_rate_hz:g} Hz streams every "
+                         f"{decimate}-th exchange: {rate_hz / decimate:g} Hz\n")
+    return decimate
+
+
+def _bus_hint(err: ConfigError) -> str:
+    """A socketcan bus on a kernel without AF_CAN: say so and what to use instead."""
+    text = str(err)
+    if "socketcan" in text and ("Errno 97" in text or "Address family not supported" in text):
+        return (" (this kernel has no SocketCAN support, AF_CAN; use --bus auto for the "
+                "loopback transport between processes)")
+    return ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
@@ -108,7 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
             rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
             out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
-            log_frames=args.log_frames, roms_dir=args.roms,
+            log_frames=args.log_frames, roms_dir=args.roms, overwrite=args.overwrite,
+            rom_artifacts=rom_artifacts(args.brakes, args.roms), prototype_label=args.prototype,
+            rerun_decimate=_rerun_decimate(args.rate, args.rerun_rate),
             max_feedback_loss=args.max_feedback_loss, watchdog_periods=args.watchdog_periods,
             lockstep_timeout=args.lockstep_timeout, inject=args.inject,
             inject_bench=args.inject_vps, seed=args.seed,
@@ -123,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               f"{err}", field="--roms") from err
         host = Host(config, slots)
     except ConfigError as err:
-        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
+        sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}{_bus_hint(err)}\n")
         return 2
     try:
         with host:

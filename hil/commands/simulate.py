@@ -6,7 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import add_run_arguments, check_writable, emit, positive_float
+from hil.commands._common import (
+    add_overwrite_argument,
+    add_run_arguments,
+    check_outputs,
+    emit,
+    positive_float,
+    rom_artifacts,
+)
 from hil.link.errors import ConfigError
 
 
@@ -17,11 +24,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--exchange-period", type=positive_float("--exchange-period", 0.0, 0.1),
                      default=1e-3,
                      help="host <-> eCVT exchange period [s], a multiple of the 0.1 ms step")
-    sim.add_argument("--out", type=Path, default=None, help="HDF5 recording to write")
+    sim.add_argument("--out", type=Path, default=None,
+                     help="recording to write: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
+    add_overwrite_argument(sim)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.offline.simulate import check_exchange_period, simulate
+    from hil.host.recording.hdf5 import RecorderError
+    from hil.host.recording.outputs import recorder_for
+    from hil.offline.simulate import check_exchange_period
     from models.errors import ParameterError
     from models.parameters import resolve_prototype
 
@@ -30,11 +41,20 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
     check_exchange_period(args.exchange_period)
-    check_writable(args.out, "--out")
-    show = not args.quiet and sys.stderr.isatty()
-    result = simulate(prototype, args.brakes, duration=args.duration,
-                      exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                      progress=show)
+    if args.roms.exists() and not args.roms.is_dir():
+        raise ConfigError(f"expected a directory of ROM artifacts, got the file {args.roms}",
+                          field="--roms")
+    check_outputs({"--out": args.out}, overwrite=args.overwrite)
+    if args.out is not None:
+        try:
+            recorder_for(args.out)
+        except ValueError as err:
+            raise ConfigError(str(err), field="--out") from None
+    try:
+        result = _simulate(args, prototype)
+    except RecorderError as err:  # not even the rows kept could be written
+        sys.stderr.write(f"hil: run incomplete: {err}\n")
+        return 1
     if args.json:
         emit(result.summary())
     else:
@@ -50,3 +70,18 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"hil: run incomplete: {result.reason}\n")
         return 1
     return 0
+
+
+def _simulate(args: argparse.Namespace, prototype):  # -> SimulationResult
+    from hil.host.recording.metadata import run_metadata, utc_now
+    from hil.offline.simulate import simulate
+
+    started = utc_now()
+    return simulate(prototype, args.brakes, duration=args.duration,
+                    exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
+                    progress=not args.quiet and sys.stderr.isatty(),
+                    attrs=run_metadata(source="hil simulate", brakes=args.brakes, seed=args.seed,
+                                       prototype=args.prototype, duration_s=args.duration,
+                                       exchange_period_s=args.exchange_period,
+                                       rom_artifacts=rom_artifacts(args.brakes, args.roms),
+                                       started_utc=started))

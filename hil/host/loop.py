@@ -693,7 +693,12 @@ class Host:
         complete = not reason and self._rows_done == self.n
         if complete:
             self._final_row()
-        self.close(complete=complete, reason=reason)
+        try:
+            self.close(complete=complete, reason=reason)
+        except Exception as err:  # an output could not be finished: say so, keep the result
+            complete = False
+            failure = " ".join(f"output failed: {type(err).__name__}: {err}".split())
+            reason = "; ".join(filter(None, (reason, failure)))
         return HostResult(
             steps=self._rows_done, complete=complete, reason=reason,
             delays=stats.summary(), frames_sent=self.frames_sent,

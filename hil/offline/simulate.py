@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from hil.link.errors import ConfigError
-from hil.host.signals import SIGNAL_UNITS
+from hil.host.signals import SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from models._typing import FloatArray
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
@@ -41,6 +41,8 @@ class SimulationResult:
     complete: bool
     reason: str = ""
     counters: dict[str, int] = field(default_factory=dict)
+    #: what made the run (hil.host.recording.metadata), as stored in the recording
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     @property
     def realtime_factor(self) -> float:
@@ -59,6 +61,7 @@ class SimulationResult:
             "complete": self.complete,
             **({"reason": self.reason} if self.reason else {}),
             "counters": self.counters,
+            "metadata": self.metadata,
             "signals": {
                 name: {"min": float(np.min(v)), "max": float(np.max(v)), "final": float(v[-1])}
                 for name, v in self.signals.items() if name != "t" and v.size
@@ -95,7 +98,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
     """
-    from hil.host.recording.hdf5 import Hdf5Recorder
+    from hil.host.recording.outputs import open_recorder
     from hil.offline.roms import brake_slots
     from models.hybrid import SIGNALS, HybridModel
 
@@ -109,19 +112,25 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     units = {name: SIGNAL_UNITS[name] for name in SIGNALS}
     recorder = None
     if out is not None:
-        recorder = Hdf5Recorder(out, units, {
+        recorder = open_recorder(out, units, {
             "brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
             "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {}),
-        })
+        }, descriptions=SIGNAL_DESCRIPTIONS)
     bar = _progress(n_steps, progress, f"simulate {brakes}")
     flushed = 0  # rows of `record` already appended to the recorder
     compute = [0.0, time.perf_counter()]  # accumulated loop time, start of the current chunk
+
+    write_error: list[str] = []  # a recording that cannot be written stops the run
 
     def on_chunk(rows_done: int, rec: FloatArray) -> bool:
         nonlocal flushed
         compute[0] += time.perf_counter() - compute[1]
         if recorder is not None:
-            recorder.append(rec[flushed:rows_done])
+            try:
+                recorder.append(rec[flushed:rows_done])
+            except OSError as err:
+                write_error.append(f"recording failed: {err}")
+                return True
             flushed = rows_done
         if bar is not None:
             bar.update(rows_done - bar.n)
@@ -133,14 +142,16 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
         compute[1] = time.perf_counter()
         model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=on_chunk)
         compute[0] += time.perf_counter() - compute[1]
-        done = n_steps + 1
+        done = model.k if write_error else n_steps + 1
+        reason = write_error[0] if write_error else ""
     except NumericalFault as err:
         # Keep every row computed before the fault; the recording says why it stopped.
         reason = f"NumericalFault: {err}"
         done = model.k
     except BaseException as err:
         if recorder is not None:
-            recorder.append(record[flushed:model.k])
+            if recorder.error is None:
+                recorder.append(record[flushed:model.k])
             recorder.close(complete=False, reason=f"{type(err).__name__}: {err}")
         raise
     finally:
@@ -150,14 +161,18 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     complete = not reason
     counters = model.counter_dict()
     if recorder is not None:
-        recorder.append(record[flushed:done])
-        recorder.set_attrs(compute_s=compute_s, counters=counters)
-        recorder.close(complete=complete, reason=reason)
+        try:
+            if recorder.error is None:
+                recorder.append(record[flushed:done])
+                recorder.set_attrs(compute_s=compute_s, counters=counters)
+        except OSError as err:
+            complete, reason = False, reason or f"recording failed: {err}"
+        recorder.close(complete=complete, reason=reason)  # RecorderError: no file could be left
     signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
                             exchange_period_s=exchange_period, signals=signals, steps=max(done - 1, 0),
                             compute_s=compute_s, complete=complete, reason=reason,
-                            counters=counters)
+                            counters=counters, metadata=dict(attrs or {}))
 
 
 def _progress(total: int, enabled: bool, desc: str):
