@@ -698,7 +698,8 @@ class Host:
         except Exception as err:  # an output could not be finished: say so, keep the result
             complete = False
             failure = " ".join(f"output failed: {type(err).__name__}: {err}".split())
-            reason = "; ".join(filter(None, (reason, failure)))
+            if str(err) not in reason:  # not already the reason the loop stopped
+                reason = "; ".join(filter(None, (reason, failure)))
         return HostResult(
             steps=self._rows_done, complete=complete, reason=reason,
             delays=stats.summary(), frames_sent=self.frames_sent,

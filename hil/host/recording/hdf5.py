@@ -12,19 +12,22 @@ arrive, and the root attribute ``complete`` is 0 at open and turned 1 only by
 ``incomplete_reason``.
 
 A write error (ENOSPC, EIO, quota) leaves HDF5's metadata cache inconsistent: the file on disk is
-unreadable, the handle cannot be closed, and the library's exit-time flush of that half-closed file
-is what segfaulted (not a thread race: h5py serialises every call). So after the first error the
-recorder never touches that handle again except to detach it from the disk (its descriptor is
-pointed at /dev/null so the pending flushes and the close succeed harmlessly), removes the broken
-file, and at :meth:`close` rewrites, from the copy it kept, exactly the rows appended before the
-error, marked incomplete with the reason. If even that cannot be written, no file is left that
-could claim anything, and :meth:`close` raises :class:`RecorderError`.
+unreadable and the handle cannot be closed (H5Fclose fails half-way). The segfault of issue 14 is
+the library working on, and at exit flushing, such a half-closed file: reproduced without any
+thread (a failed flush, a close, exit -> SIGSEGV), so not a race (h5py serialises every call).
+After the first error the recorder therefore never touches that handle again: its descriptor is
+pointed at /dev/null and the handle is parked open until exit (pending flushes succeed harmlessly
+there), the broken file is removed, and :meth:`close` rewrites it, compressed, from the copy it
+kept: exactly the rows appended before the error, ``complete`` 0, the error in
+``incomplete_reason``. If even that cannot be written, no file is left that could claim anything,
+and :meth:`close` raises :class:`RecorderError`.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
@@ -185,8 +188,7 @@ class Hdf5Recorder:
     def _reason(self, reason: str) -> str:
         if self.error is None:
             return reason or "run ended before its end time"
-        text = (f"recording failed after {self.rows} rows: {type(self.error).__name__}: "
-                f"{' '.join(str(self.error).split())[:300]}")
+        text = f"recording failed after {self.rows} rows: {describe(self.error)}"
         return f"{reason}; {text}" if reason and text not in reason else text
 
     def _rewrite(self) -> None:
@@ -223,12 +225,12 @@ class Hdf5Recorder:
             if handle is not None:
                 _detach(handle, self._fd)
         return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
-                             f"{type(self.error).__name__}: {self.error}")
+                             f"{describe(self.error)}")
 
     def _check_open(self) -> None:
         if self.error is not None:
             raise RecorderError(f"recorder {self.path}: stopped by an earlier write error: "
-                                f"{type(self.error).__name__}: {self.error}")
+                                f"{describe(self.error)}")
         if self._file is None:
             raise ValueError(f"recorder {self.path}: already closed")
 
@@ -250,18 +252,34 @@ class Hdf5Recorder:
             self.close(complete=False, reason="recorder not properly closed")
 
 
+def describe(err: BaseException) -> str:
+    """One short line for a write error: HDF5's long messages reduced to the OS error they carry."""
+    text = " ".join(str(err).split())
+    found = re.search(r"errno = (\d+), error message = '([^']*)'", text)
+    if found:
+        head = text.split(" (", 1)[0]
+        return f"[Errno {found.group(1)}] {found.group(2)} (HDF5: {head})"
+    return f"{type(err).__name__}: {text[:300]}"
+
+
 def _detach(handle: h5py.File, fd: int) -> None:
-    """Point a failed file's descriptor at /dev/null, then close it: HDF5's pending flushes
-    succeed there instead of failing again at exit, where they crashed the interpreter."""
+    """Point a failed file's descriptor at /dev/null and park the handle until exit.
+
+    Closing it is not safe: H5Fclose fails half-way on the dirty cache, releases the descriptor
+    but keeps the file open inside the library, whose exit-time flush then writes through that
+    number into whatever file reuses it (here: the rewrite) and crashed the interpreter. Parked,
+    the descriptor stays /dev/null's, and every pending flush, now or at exit, succeeds there.
+    """
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
     finally:
         os.close(devnull)
-    try:
-        handle.close()
-    except Exception:  # nothing of that file is worth saving any more: it is rewritten
-        pass
+    _PARKED.append(handle)
+
+
+#: failed files, kept open on /dev/null until the interpreter exits (see _detach)
+_PARKED: list[h5py.File] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
@@ -273,7 +291,9 @@ def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Ma
             ds = parent.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8",
                                        chunks=(CHUNK_ROWS,))
         else:
-            ds = parent.create_dataset(name, data=np.asarray(data[name], dtype="f8"))
+            values = np.asarray(data[name], dtype="f8")  # the rewrite: as small as it gets
+            ds = parent.create_dataset(name, data=values, **(
+                {"compression": "gzip", "shuffle": True} if values.size else {}))
         ds.attrs["units"] = unit
         ds.attrs["description"] = descriptions.get(name, "")
         table[name] = ds
