@@ -20,6 +20,9 @@ COMMANDS: dict[str, str] = {
     "rom": "hil.commands.rom",
     "study": "hil.commands.study",
     "demo": "hil.commands.demo",
+    "export": "hil.commands.export",
+    "plot": "hil.commands.plot",
+    "view": "hil.commands.view",
 }
 
 

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     roms_dir = DEFAULT_ROMS_DIR
     print("1/3 brake ROMs (built once, then cached) ...", flush=True)
     slots = brake_slots(DEMO_BRAKES, roms_dir, progress=sys.stderr.isatty())
-    config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration,
+    config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration, overwrite=True,
                         pacing="realtime", spawn_vps=True, out=out / "run.h5",
                         rerun_file=out / "run.rrd", log_frames=out / "frames.blf",
                         roms_dir=roms_dir, progress=sys.stderr.isatty())
@@ -90,6 +90,10 @@ def run(args: argparse.Namespace) -> int:
         value = nrmse_pct(reference[name][:n], result.signals[name][:n])
         shown = f"{value:7.3f} %" if np.isfinite(value) else "    n/a (reference constant)"
         print(f"    {name:<7} {shown}")
+    from hil.offline.plot import plot_run
+
+    png = plot_run(out / "run.h5", against=out / "reference-fom.h5", out=out / "summary.png")
+    print(f"summary picture: {png}")
     print(f"recordings in {out}/ (run.h5, run.rrd, frames.blf)")
     print(f"open the Rerun recording with:  rerun {out / 'run.rrd'}   "
           f"(from the venv: .venv/bin/rerun {out / 'run.rrd'})")

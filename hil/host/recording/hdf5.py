@@ -366,19 +366,13 @@ def read_group(path: str | Path, group: str) -> dict[str, FloatArray]:
         return {name: g[name][()] for name in g if isinstance(g[name], h5py.Dataset)}
 
 
-def read_units(path: str | Path) -> tuple[dict[str, str], dict[str, str]]:
-    """``({path: unit}, {path: description})`` of every dataset (``delays/rtt_us`` in groups)."""
-    units: dict[str, str] = {}
-    descriptions: dict[str, str] = {}
-
-    def visit(name: str, obj: Any) -> None:
-        if isinstance(obj, h5py.Dataset):
-            units[name] = _text(obj.attrs.get("units", ""))
-            descriptions[name] = _text(obj.attrs.get("description", ""))
-
-    with h5py.File(path, "r", locking=False) as f:
-        f.visititems(visit)
-    return units, descriptions
+def read_table(group: h5py.Group) -> tuple[dict[str, str], dict[str, str], dict[str, FloatArray]]:
+    """``(units, descriptions, values)`` of the 1-D datasets of an open group, ``t`` first."""
+    names = [n for n in group if isinstance(group[n], h5py.Dataset) and group[n].ndim == 1]
+    names.sort(key=lambda n: n != "t")
+    units = {n: _text(group[n].attrs.get("units", "")) for n in names}
+    descriptions = {n: _text(group[n].attrs.get("description", "")) for n in names}
+    return units, descriptions, {n: group[n][()] for n in names}
 
 
 def _text(value: Any) -> str:
