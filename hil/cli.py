@@ -22,6 +22,9 @@ COMMANDS: dict[str, str] = {
     "demo": "hil.commands.demo",
     "latency": "hil.commands.latency",
     "transport": "hil.commands.transport",
+    "export": "hil.commands.export",
+    "plot": "hil.commands.plot",
+    "view": "hil.commands.view",
 }
 
 

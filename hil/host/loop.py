@@ -42,8 +42,8 @@ import can
 import numpy as np
 
 from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredictor
-from hil.host.delays import DELAY_UNITS, DelayStats
-from hil.host.signals import SIGNAL_UNITS
+from hil.host.delays import DelayStats
+from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
@@ -159,6 +159,11 @@ class HostConfig:
     rerun_file: Path | None = None
     rerun_connect: str | None = None
     log_frames: Path | None = None
+    #: replace existing output files (else they are refused)
+    overwrite: bool = False
+    #: {brake: ROM artifact} used, and how the prototype was given: for the run metadata
+    rom_artifacts: dict[str, Path] = field(default_factory=dict)
+    prototype_label: str = "nominal"
     #: stream every n-th exchange to Rerun (the HDF5 keeps all): 4 -> 250 Hz at 1 kHz, light
     #: enough that the logger thread never costs the loop its deadline
     rerun_decimate: int = 4
@@ -261,14 +266,7 @@ class HostConfig:
         if self.inject_bench and not self.spawn_vps:
             problems.append(("--inject-vps", "needs --spawn-vps (pass --inject to your own "
                                              "vps-emulator instead)"))
-        for name, path in (("--out", self.out), ("--rerun", self.rerun_file),
-                           ("--log-frames", self.log_frames)):
-            if path is not None and not _writable(Path(path)):
-                problems.append((name, f"output path {path} is not writable"))
-        if self.log_frames is not None and Path(self.log_frames).suffix.lower() not in (
-                ".blf", ".asc", ".log", ".csv", ".trc"):
-            problems.append(("--log-frames", f"expected a .blf, .asc, .log, .csv or .trc file, "
-                                             f"got {self.log_frames}"))
+        problems += _output_problems(self)
         if problems:
             message = "; ".join(f"{f}: {m}" for f, m in problems)
             err = ConfigError(message)
@@ -299,16 +297,21 @@ class HostConfig:
         return problems
 
 
-def _writable(path: Path) -> bool:
-    parent = path.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".probe-{time.monotonic_ns()}"
-        probe.touch()
-        probe.unlink()
-    except OSError:
-        return False
-    return True
+def _output_problems(cfg: HostConfig) -> list[tuple[str, str]]:
+    """Output paths and formats (hil.host.recording.outputs): checked, nothing created."""
+    from hil.host.recording.frames import check_frame_log_suffix
+    from hil.host.recording.outputs import output_path_problems, recorder_for
+
+    problems = output_path_problems({"--out": cfg.out, "--rerun": cfg.rerun_file,
+                                     "--log-frames": cfg.log_frames}, overwrite=cfg.overwrite)
+    if cfg.out is not None:
+        try:
+            recorder_for(cfg.out)
+        except ValueError as err:
+            problems.append(("--out", str(err)))
+    if cfg.log_frames is not None and check_frame_log_suffix(cfg.log_frames):
+        problems.append(("--log-frames", check_frame_log_suffix(cfg.log_frames)))
+    return problems
 
 
 def rate_range_hz(host_step: float) -> tuple[float, float]:
@@ -350,6 +353,8 @@ class HostResult:
     supervision: dict[str, Any] = field(default_factory=dict)
     #: mean cost per exchange of each host substructure [us] (HybridModel.substructure_us)
     substructure_us: dict[str, float] = field(default_factory=dict)
+    #: what made the run (hil.host.recording.metadata), the same as in every recording
+    metadata: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -381,6 +386,7 @@ class HostResult:
             "checks": d["checks"],
             "supervision": self.supervision,
             **({"faults": self.faults} if self.faults else {}),
+            "metadata": self.metadata,
         }
 
 
@@ -457,6 +463,7 @@ class Host:
         self._flushed = 0
         self.recorder = None
         self.streamer = None
+        self.metadata: dict[str, Any] = {}
         try:
             if bus is None:
                 try:
@@ -497,16 +504,22 @@ class Host:
         logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
 
     def _open_outputs(self) -> None:
-        cfg = self.config
-        if cfg.out is not None:
-            from hil.host.recording.hdf5 import Hdf5Recorder
+        from hil.host.recording.metadata import run_metadata
 
-            self.recorder = Hdf5Recorder(cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals}, {
-                "brakes": cfg.brakes, "prototype": cfg.prototype.to_json(),
-                "duration_s": cfg.duration, "exchange_period_s": cfg.period_s,
-                "host_step_s": cfg.host_step, "sync": cfg.sync_mode, "pacing": cfg.pacing,
-                "bus": self.bus_spec, "source": "hil-host"})
-            self.recorder.add_group("delays", DELAY_UNITS)
+        cfg = self.config
+        self.metadata = run_metadata(
+            source="hil-host", brakes=cfg.brakes, seed=cfg.seed, prototype=cfg.prototype_label,
+            duration_s=cfg.duration, exchange_period_s=cfg.period_s, bus=self.bus_spec,
+            rom_artifacts=cfg.rom_artifacts, host_step_s=cfg.host_step, sync=cfg.sync_mode,
+            pacing=cfg.pacing, rerun_decimate=cfg.rerun_decimate)
+        if cfg.out is not None:
+            from hil.host.recording.outputs import open_recorder
+
+            self.recorder = open_recorder(
+                cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals},
+                {**self.metadata, "prototype": cfg.prototype.to_json()},
+                descriptions=SIGNAL_DESCRIPTIONS)
+            self.recorder.add_group("delays", {"t": "s", **DELAY_UNITS}, DELAY_DESCRIPTIONS)
         if cfg.rerun_file is not None or cfg.rerun_connect is not None:
             from hil.host.recording.rerun import RerunStreamer, Source
 
@@ -515,9 +528,11 @@ class Host:
                 t, [Source(self.record, self.signals), Source(self.stats.series,
                                                               list(DELAY_UNITS))],
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
-                decimate=cfg.rerun_decimate)
+                decimate=cfg.rerun_decimate, metadata=self.metadata)
         if cfg.log_frames is not None:
-            self._frame_log = can.Logger(str(cfg.log_frames))
+            from hil.host.recording.frames import FrameLog
+
+            self._frame_log = FrameLog(cfg.log_frames)
         if self.recorder is not None or self._frame_log is not None:
             self._writer = _output_writer(self)
 
@@ -546,7 +561,10 @@ class Host:
                                         frames_received=self.frames_received)
             except Exception as err:
                 errors.append(err)
-            self.recorder.close(complete=complete, reason=reason)
+            try:  # after a write error: rewrites the rows kept, marked incomplete
+                self.recorder.close(complete=complete and not errors, reason=reason)
+            except Exception as err:
+                errors.append(err)
         if self.streamer is not None:
             self.streamer.publish(rows)
             try:
@@ -586,7 +604,7 @@ class Host:
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                          timestamp=time.time())
+                          timestamp=time.time(), is_rx=False)  # logged as Tx
         try:
             if self.injector is not None:
                 for m in self.injector.outgoing(msg, t_sim):
@@ -737,6 +755,8 @@ class Host:
         # reach: a full collection over it would stall a tick by tens of milliseconds.
         gc.collect()
         gc.freeze()
+        if self.streamer is not None:  # the wall_time timeline of the Rerun recording
+            self.streamer.wall_start_s = time.time()
         try:
             with clock:
                 self._exchanges(loop, clock, bar)
@@ -831,6 +851,10 @@ class Host:
             error = getattr(writer, "error", None)
             if error is not None:
                 return f"{option} writer failed: {error}"
+        for name, thread in (("output writer", self._writer), ("rerun logger", self.streamer)):
+            error = getattr(thread, "exception", None)  # a BackgroundLoop that died
+            if error is not None:
+                return f"{name} failed: {type(error).__name__}: {error}"
         return ""
 
     def _step(self, loop: _LoopState, k: int) -> int:
@@ -877,7 +901,13 @@ class Host:
         complete = not reason and self._rows_done == self.n
         if complete:
             self._final_row()
-        self.close(complete=complete, reason=reason)
+        try:
+            self.close(complete=complete, reason=reason)
+        except Exception as err:  # an output could not be finished: say so, keep the result
+            complete = False
+            failure = " ".join(f"output failed: {type(err).__name__}: {err}".split())
+            if str(err) not in reason:  # not already the reason the loop stopped
+                reason = "; ".join(filter(None, (reason, failure)))
         delays = self.stats.summary()
         rows = self._rows_done + (1 if complete else 0)
         return HostResult(
@@ -933,12 +963,12 @@ class Host:
                 log(msg)
 
     def _flush_hdf5(self, rows: int) -> None:
-        if self.recorder is None or rows <= self._flushed:
+        if self.recorder is None or rows <= self._flushed or self.recorder.error is not None:
             return
         self.recorder.append(self.record[self._flushed:rows])
-        self.recorder.append_group("delays", {
-            name: self.stats.series[self._flushed:min(rows, self.n), j]
-            for j, name in enumerate(DELAY_UNITS)})
+        delay_rows = slice(self._flushed, min(rows, self.n))
+        self.recorder.append_group("delays", {"t": self.record[delay_rows, 0], **{
+            name: self.stats.series[delay_rows, j] for j, name in enumerate(DELAY_UNITS)}})
         self.recorder.flush()
         self._flushed = rows
 
