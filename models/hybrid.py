@@ -239,7 +239,7 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
 # interface inputs (row k held over exchange k, as in the run) through that substructure's kernel
 # alone, timed around one compiled call per substructure.
 @njit(cache=True)
-def _replay_engine(record, n_sub, h, xe, pe, work, u):
+def _replay_engine(record, n_sub, h, xe, pe, work, u, sc_t, sc_v):
     """Engine alone: the run's crank-speed feedback held per exchange, throttle per host step."""
     acc = 0.0
     for k in range(record.shape[0]):
@@ -248,7 +248,7 @@ def _replay_engine(record, n_sub, h, xe, pe, work, u):
         for j in range(n_sub):
             t = (k * n_sub + j) * h
             u[0] = w_en
-            u[1] = throttle(t)
+            u[1] = scenario_inputs(sc_t, sc_v, t)[0]
             _engine_step(t, xe, u, pe, h, work)
     return acc
 
@@ -268,15 +268,16 @@ def _replay_body(record, n_sub, h, xb, pb, work, u):
 
 
 @njit(cache=True)
-def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters):  # noqa: PLR0913
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,  # noqa: PLR0913
+                   sc_t, sc_v):
     """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
     acc = 0.0
     for k in range(record.shape[0]):
         for j in range(n_sub):
-            force = brake_force((k * n_sub + j) * h)
-            acc += _brake(modes[0], pbf, xbf, wbf, force, record[k, S_W_FW], h, counters,
+            _, force_f, force_r = scenario_inputs(sc_t, sc_v, (k * n_sub + j) * h)
+            acc += _brake(modes[0], pbf, xbf, wbf, force_f, record[k, S_W_FW], h, counters,
                           C_CLAMP_FRONT)
-            acc += _brake(modes[1], pbr, xbr, wbr, force, record[k, S_W_RW], h, counters,
+            acc += _brake(modes[1], pbr, xbr, wbr, force_r, record[k, S_W_RW], h, counters,
                           C_CLAMP_REAR)
     return acc
 
@@ -559,12 +560,14 @@ class HybridModel:
         xbr, wbr = _brake_state(self.modes[1], self.pbr)
         xe = engine_initial_state(self.pe, float(rows[0, S_W_EN]))
         replays: dict[str, Callable[[FloatArray], float]] = {
-            "engine": lambda r: _replay_engine(r, n_sub, h, xe, self.pe, self._work, u),
+            "engine": lambda r: _replay_engine(r, n_sub, h, xe, self.pe, self._work, u, self._sc_t,
+                                              self._sc_v),
             "body": lambda r: _replay_body(r, n_sub, h, body_initial_state(self.pb), self.pb,
                                            self._work, u),
             "brakes": lambda r: _replay_brakes(r, n_sub, h, self.modes, self.pbf, xbf, wbf,
                                                self.pbr, xbr, wbr,
-                                               np.zeros(N_COUNTERS, dtype=np.int64)),
+                                               np.zeros(N_COUNTERS, dtype=np.int64),
+                                               self._sc_t, self._sc_v),
         }
         if ecvt:
             xc = self.ecvt.state.copy()
