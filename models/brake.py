@@ -262,6 +262,20 @@ class BrakeParameters:
             )
 
     @property
+    def cutoff_force(self) -> float:
+        """Largest lever force [N] whose settled torque is exactly 0, at every wheel speed.
+
+        The pads stay off the disc while the piston force does not overcome the seal rollback
+        over the running clearance, ``A_p p_mc <= k_s c``, i.e.
+        ``F <= (F_pre + A_mc k_s c / A_p) / i_lever`` (1.57 N front, 1.90 N rear). The ROMs
+        reproduce this dead zone exactly (``input_cutoff``, :mod:`models.rom.floor`).
+        """
+        a_mc = 0.25 * math.pi * self.mc_diameter**2
+        a_p = 0.25 * math.pi * self.piston_diameter**2
+        push_at_contact = a_mc * self.seal_stiffness * self.running_clearance / a_p
+        return (self.mc_preload + push_at_contact) / self.lever_ratio
+
+    @property
     def max_stable_omega(self) -> float:
         """Largest |omega| [rad/s] the wrappers accept: 0.9 x the RK4 bristle-stability limit."""
         g_min = min(self.mu_static, self.mu_coulomb)

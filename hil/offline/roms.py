@@ -40,7 +40,8 @@ BRAKE_CONFIGS: tuple[str, ...] = (*FOM_CONFIGS, *CONFIG_METHODS)
 #: cut-off is reproduced exactly (models.rom.floor)
 OUTPUT_FLOOR_NM = 0.0
 #: version of the training recipe below; a cached artifact of another recipe is rebuilt
-ROM_RECIPE = 2
+#: (3: the brake's static cut-off force is an exact input dead zone, ``input_cutoff``)
+ROM_RECIPE = 3
 VAL_FRACTION = 0.15
 TEST_FRACTION = 0.15
 
@@ -174,18 +175,28 @@ CONVERGENCE_TEST_SEED = 1000
 CONVERGENCE_TEST_POINTS = 200
 
 
+def brake_cutoff_force(brake: str) -> float:
+    """The static cut-off force [N] of one brake's FOM (the ROMs' exact dead zone)."""
+    from models.brake import FRONT_BRAKE, REAR_BRAKE
+
+    return {"front": FRONT_BRAKE, "rear": REAR_BRAKE}[brake].cutoff_force
+
+
 def _fit(method: str, design: Any, seed: int, test_fraction: float) -> tuple[Any, dict[str, Any]]:
     """Fit one ROM of ``method`` on ``design`` (the recipe of :func:`build_rom`)."""
     from models.rom.ffnn import BayesianFFNN
     from models.rom.pce import PolynomialChaos
 
+    cutoff = brake_cutoff_force(design.brake)
     if method == "pce":
-        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM)
+        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
+                                    input_cutoff=cutoff)
         estimator.fit(design.X, design.y)
         return estimator, {"degree": int(estimator.degree_),
                            "loo_error": float(estimator.loo_error_)}
     estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
-                             val_fraction=VAL_FRACTION, test_fraction=test_fraction)
+                             input_cutoff=cutoff, val_fraction=VAL_FRACTION,
+                             test_fraction=test_fraction)
     estimator.fit(design.X, design.y)
     return estimator, {"hidden": int(estimator.hidden_), "gamma": float(estimator.gamma_),
                        "log_evidence": float(estimator.log_evidence_)}

@@ -15,7 +15,10 @@ Packed layout (all float64; integers stored exactly as floats)::
     [9] length          total length of the array (integrity check)
     [10] has_floor      1 if the output is floored (see models.rom.floor), else 0
     [11] floor          output floor [N m] (ignored when has_floor is 0)
-    [12:] data
+    [12] has_cutoff     1 if the input has a dead zone (see models.rom.floor), else 0
+    [13] cutoff         force [N] at or below which the torque is exactly 0 (the brake's
+                        static cut-off; ignored when has_cutoff is 0)
+    [14:] data
         PCE:  P rows (a_F, a_w, c) sorted by (a_F, a_w); c = coef * sqrt(2 a_F + 1) sqrt(2 a_w + 1)
               multiplies the *plain* Legendre product P_aF(u_F) P_aw(u_w), evaluated by the
               three-term recurrence (k+1) P_{k+1} = (2k+1) u P_k - k P_{k-1}.
@@ -44,15 +47,15 @@ from models._typing import FloatArray, IntArray
 KIND_PCE = 1
 KIND_FFNN = 2
 KIND_NAMES = {KIND_PCE: "pce", KIND_FFNN: "ffnn"}
-PACKED_VERSION = 2
-HEADER = 12
+PACKED_VERSION = 3
+HEADER = 14
 
 
 # ---------------------------------------------------------------------------------------------
 # packing (Python side)
 # ---------------------------------------------------------------------------------------------
 def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int,  # noqa: PLR0913
-            floor: float | None = None) -> FloatArray:
+            floor: float | None = None, cutoff: float | None = None) -> FloatArray:
     b = np.asarray(bounds, dtype=np.float64)
     if b.shape != (2, 2):
         raise ValueError(
@@ -65,12 +68,15 @@ def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: in
     head[7], head[8], head[9] = size1, size2, HEADER + n_data
     if floor is not None:
         head[10], head[11] = 1.0, float(floor)
+    if cutoff is not None:
+        head[12], head[13] = 1.0, float(cutoff)
     return head
 
 
 def pack_pce(
     bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike,
     floor: float | None = None,
+    cutoff: float | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input orthonormal-Legendre PCE.
 
@@ -82,10 +88,13 @@ def pack_pce(
         Coefficients of the *orthonormal* basis.
     floor : float or None, [N m]
         Output floor (``output_floor`` of the estimator).
+    cutoff : float or None, [N]
+        Input dead zone (``input_cutoff`` of the estimator): torque exactly 0 for
+        ``force <= cutoff``.
 
     Returns
     -------
-    ndarray, shape (12 + 3 P,)
+    ndarray, shape (14 + 3 P,)
     """
     _header(KIND_PCE, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     alphas = np.asarray(multi_indices, dtype=np.int64)
@@ -100,7 +109,8 @@ def pack_pce(
     scaled = c[order] * np.sqrt(2.0 * a[:, 0] + 1.0) * np.sqrt(2.0 * a[:, 1] + 1.0)
     data = np.column_stack([a.astype(np.float64), scaled]).ravel()
     degree = int(a.sum(axis=1).max()) if a.size else 0
-    return np.concatenate([_header(KIND_PCE, bounds, a.shape[0], degree, data.size, floor), data])
+    return np.concatenate([_header(KIND_PCE, bounds, a.shape[0], degree, data.size, floor,
+                                   cutoff), data])
 
 
 def pack_ffnn(  # noqa: PLR0913
@@ -111,6 +121,7 @@ def pack_ffnn(  # noqa: PLR0913
     w2: npt.ArrayLike,
     b2: float,
     floor: float | None = None,
+    cutoff: float | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input, one-hidden-layer tanh network with [-1, 1] scalings.
 
@@ -124,10 +135,12 @@ def pack_ffnn(  # noqa: PLR0913
         Weights in scaled units.
     floor : float or None, [N m]
         Output floor (``output_floor`` of the estimator).
+    cutoff : float or None, [N]
+        Input dead zone (``input_cutoff`` of the estimator).
 
     Returns
     -------
-    ndarray, shape (12 + 2 + 4 H + 1,)
+    ndarray, shape (14 + 2 + 4 H + 1,)
     """
     _header(KIND_FFNN, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     w1a = np.asarray(w1, dtype=np.float64)
@@ -142,7 +155,7 @@ def pack_ffnn(  # noqa: PLR0913
     data = np.concatenate(
         [np.asarray(y_range, dtype=np.float64).reshape(2), w1a.ravel(), b1a, w2a, [float(b2)]]
     )
-    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size, floor), data])
+    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size, floor, cutoff), data])
 
 
 def check_packed(packed: npt.ArrayLike) -> FloatArray:
@@ -279,6 +292,8 @@ def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[flo
     elif omega > w_hi:
         omega = w_hi
         clamped = 1
+    if packed[12] != 0.0 and force <= packed[13]:
+        return 0.0, clamped  # the released brake: exactly the FOM's dead zone
     u0 = (2.0 * force - (f_lo + f_hi)) / (f_hi - f_lo)
     u1 = (2.0 * omega - (w_lo + w_hi)) / (w_hi - w_lo)
     if packed[0] == KIND_PCE:

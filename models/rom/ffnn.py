@@ -38,7 +38,7 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import validate_data
 
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 from models._typing import FloatArray, IntArray
 from models.rom.metrics import nrmse_pct
 from models.rom.pce import check_fitted
@@ -258,6 +258,10 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         Train only on the samples with ``y > output_floor`` and predict
         ``max(output_floor, network)`` (a dead zone reproduced exactly, see
         :mod:`models.rom.floor`); validation and test errors are those of the floored output.
+    input_cutoff : float or None, default None
+        Dead zone on the first input [its unit, N for the brakes]: where ``X[:, 0] <=
+        input_cutoff`` the output is exactly 0 and those samples are not trained on (they still
+        count in the validation and test errors, at their exact 0).
 
     Attributes
     ----------
@@ -301,6 +305,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         mu_max: float = 1e10,
         min_grad: float = 1e-7,
         output_floor: float | None = None,
+        input_cutoff: float | None = None,
     ) -> None:
         self.hidden = hidden
         self.hidden_range = hidden_range
@@ -316,6 +321,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         self.mu_max = mu_max
         self.min_grad = min_grad
         self.output_floor = output_floor
+        self.input_cutoff = input_cutoff
 
     # -- validation ---------------------------------------------------------------------------
     def _candidates(self, problems: list[str]) -> list[int]:
@@ -395,6 +401,10 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                 f"BayesianFFNN: n_samples = {n} leaves {idx_tr.size} training sample(s) after the "
                 f"validation/test split; at least 2 are needed"
             )
+        check_cutoff(self.input_cutoff, "BayesianFFNN")
+        live = live_mask(X, self.input_cutoff)
+        if live is not None:  # the dead zone is exact: nothing to learn there
+            idx_tr = idx_tr[live[idx_tr]]
         self.bounds_ = resolve_bounds(self.bounds, X)
         # the dead zone: samples at the floor are censored (the network only has to stay at or
         # below the floor there), the output scaling spans the active samples
@@ -422,7 +432,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                                            t_tr, cens))
         pred_all = apply_floor(
             self._unscale_y(np.array([self._forward(net, u_all) for net in nets])),  # (B, n)
-            self.output_floor,
+            self.output_floor, live,
         )
         sel_idx = idx_val if idx_val.size else idx_tr
         val = np.array([nrmse_pct(y[sel_idx], p[sel_idx]) for p in pred_all])
@@ -557,7 +567,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         check_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
         z = np.tanh(self._scale_x(X) @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_
-        return apply_floor(self._unscale_y(z), self.output_floor)
+        return apply_floor(self._unscale_y(z), self.output_floor, live_mask(X, self.input_cutoff))
 
     def to_packed(self) -> FloatArray:
         """Flat float64 array for :func:`models.rom.evaluator.evaluate_packed` (2 inputs only)."""
@@ -566,7 +576,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         check_fitted(self)
         return pack_ffnn(
             self.bounds_, (float(self.y_range_[0]), float(self.y_range_[1])),
-            self.W1_, self.b1_, self.W2_, self.b2_, self.output_floor,
+            self.W1_, self.b1_, self.W2_, self.b2_, self.output_floor, self.input_cutoff,
         )
 
     def to_torch(self) -> torch.nn.Module:
@@ -588,4 +598,19 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             net[3].bias.copy_(torch.tensor([y_lo + half * (self.b2_ + 1.0)], dtype=_DT))
         if self.output_floor is not None:
             net.append(torch.nn.Threshold(float(self.output_floor), float(self.output_floor)))
+        if self.input_cutoff is not None:
+            return _DeadZone(net, float(self.input_cutoff)).eval()
         return net.eval()
+
+
+class _DeadZone(torch.nn.Module):
+    """``net(x)`` where ``x[:, 0] > cutoff``, exactly 0 elsewhere (the ``input_cutoff``)."""
+
+    def __init__(self, net: torch.nn.Module, cutoff: float) -> None:
+        super().__init__()
+        self.net = net
+        self.cutoff = float(cutoff)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.net(x)
+        return torch.where(x[:, :1] > self.cutoff, out, torch.zeros_like(out))

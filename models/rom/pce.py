@@ -12,7 +12,7 @@ from sklearn.exceptions import NotFittedError as _SkNotFittedError
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 from models._typing import FloatArray, IntArray
 from models.errors import NotFittedError
 
@@ -187,6 +187,10 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         Fit only the samples with ``y > output_floor`` and predict ``max(output_floor, PCE)``
         (a dead zone reproduced exactly, see :mod:`models.rom.floor`). The moments and Sobol'
         indices are then those of the polynomial, i.e. of the active map.
+    input_cutoff : float or None, default None
+        Dead zone on the first input [its unit, N for the brakes]: where ``X[:, 0] <=
+        input_cutoff`` the output is exactly 0 and those samples are not fitted (the FOM's
+        released brake, :attr:`models.brake.BrakeParameters.cutoff_force`).
 
     Attributes
     ----------
@@ -229,6 +233,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         max_degree: int | None = None,
         solver: str = "ols",
         output_floor: float | None = None,
+        input_cutoff: float | None = None,
     ) -> None:
         self.bounds = bounds
         self.degree = degree
@@ -236,6 +241,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         self.max_degree = max_degree
         self.solver = solver
         self.output_floor = output_floor
+        self.input_cutoff = input_cutoff
 
     # -- validation ---------------------------------------------------------------------------
     def _check_params(self, n_features: int) -> list[str]:
@@ -280,8 +286,10 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         problems = self._check_params(m)
         if problems:
             raise ValueError("PolynomialChaos: invalid parameters: " + "; ".join(problems))
+        check_cutoff(self.input_cutoff, "PolynomialChaos")
         self.bounds_ = resolve_bounds(self.bounds, X)
-        active = active_mask(y, self.output_floor, "PolynomialChaos")
+        active = active_mask(y, self.output_floor, "PolynomialChaos",
+                             live_mask(X, self.input_cutoff))
         X, y = X[active], y[active]
         n = X.shape[0]
         u = self._standardise(X)
@@ -347,11 +355,12 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         check_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
         raw = design_matrix(self._standardise(X), self.multi_indices_) @ self.coef_
-        return apply_floor(raw, self.output_floor)
+        return apply_floor(raw, self.output_floor, live_mask(X, self.input_cutoff))
 
     def to_packed(self) -> FloatArray:
         """Flat float64 array for :func:`models.rom.evaluator.evaluate_packed` (2 inputs only)."""
         from models.rom.evaluator import pack_pce  # noqa: PLC0415  (evaluator owns the format)
 
         check_fitted(self)
-        return pack_pce(self.bounds_, self.multi_indices_, self.coef_, self.output_floor)
+        return pack_pce(self.bounds_, self.multi_indices_, self.coef_, self.output_floor,
+                        self.input_cutoff)

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from models.rom.evaluator import (
+    PACKED_VERSION,
     Evaluator,
     check_packed,
     evaluate_packed,
@@ -84,7 +85,7 @@ def test_check_packed_rejects_bad_arrays(estimator) -> None:
         check_packed(bad)
     bad = packed.copy()
     bad[1] = 99
-    with pytest.raises(ValueError, match="layout version 2, got 99"):
+    with pytest.raises(ValueError, match=f"layout version {PACKED_VERSION}, got 99"):
         check_packed(bad)
     with pytest.raises(ValueError, match="exactly 2 inputs"):
         pack_pce(np.zeros((3, 2)), np.zeros((1, 3), dtype=int), [1.0])

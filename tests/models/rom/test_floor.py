@@ -51,3 +51,51 @@ def test_floor_needs_samples_above_it() -> None:
     X = np.random.default_rng(0).random((20, 2)) * 50.0
     with pytest.raises(ValueError, match=r"output_floor=0: expected at least 2 samples above"):
         PolynomialChaos(bounds=BOUNDS, degree=1, output_floor=0.0).fit(X, np.zeros(20))
+
+
+@pytest.mark.parametrize("make", [
+    lambda: PolynomialChaos(bounds=BOUNDS, degree=3, output_floor=0.0, input_cutoff=2.0),
+    lambda: BayesianFFNN(hidden=4, n_init=1, seed=0, bounds=BOUNDS, max_epochs=100,
+                         output_floor=0.0, input_cutoff=2.0),
+], ids=["pce", "ffnn"])
+def test_input_cutoff_is_exact_in_predict_evaluator_and_torch(data, make) -> None:
+    X, y = data
+    rom = make().fit(X, y)
+    dead = np.column_stack([np.repeat([0.0, 1.0, 2.0], 40), np.tile(np.linspace(0, 50, 40), 3)])
+    assert np.all(rom.predict(dead) == 0.0)
+    evaluator = Evaluator(rom.to_packed())
+    assert np.all(evaluator.predict(dead) == 0.0)
+    assert evaluator(-1.0, 0.5) == (0.0, 1)  # clamped into the box, still released
+    grid = np.random.default_rng(9).random((2000, 2)) * 50.0
+    np.testing.assert_allclose(evaluator.predict(grid), rom.predict(grid), rtol=1e-12,
+                               atol=1e-12)
+    live = grid[:, 0] > 2.0
+    assert np.all(rom.predict(grid)[~live] == 0.0) and np.any(rom.predict(grid)[live] > 0.0)
+    if isinstance(rom, BayesianFFNN):
+        import torch
+
+        out = rom.to_torch()(torch.from_numpy(grid)).detach().numpy()[:, 0]
+        np.testing.assert_allclose(out, rom.predict(grid), rtol=1e-10, atol=1e-10)
+
+
+def test_input_cutoff_fits_only_the_live_samples(data) -> None:
+    """Samples in the dead zone carry no information: moving them must not move the fit."""
+    X, y = data
+    moved = y.copy()
+    moved[X[:, 0] <= 2.0] = 99.0  # nonsense targets inside the dead zone
+    a = PolynomialChaos(bounds=BOUNDS, degree=3, input_cutoff=2.0).fit(X, y)
+    b = PolynomialChaos(bounds=BOUNDS, degree=3, input_cutoff=2.0).fit(X, moved)
+    np.testing.assert_array_equal(a.coef_, b.coef_)
+    with pytest.raises(ValueError, match="input_cutoff: expected None or a finite float"):
+        PolynomialChaos(bounds=BOUNDS, degree=1, input_cutoff=float("nan")).fit(X, y)
+
+
+def test_front_and_rear_cutoff_force_is_the_static_dead_zone() -> None:
+    from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
+
+    for params in (FRONT_BRAKE, REAR_BRAKE):
+        c = params.cutoff_force
+        assert 1.0 < c < 2.5
+        for w in (0.1, 1.0, 30.0):
+            assert steady_state_torque(params, c * (1 - 1e-9), w) == 0.0
+            assert steady_state_torque(params, c * 1.01, w) > 0.0
