@@ -182,19 +182,26 @@ def brake_cutoff_force(brake: str) -> float:
     return {"front": FRONT_BRAKE, "rear": REAR_BRAKE}[brake].cutoff_force
 
 
-def _fit(method: str, design: Any, seed: int, test_fraction: float) -> tuple[Any, dict[str, Any]]:
-    """Fit one ROM of ``method`` on ``design`` (the recipe of :func:`build_rom`)."""
+def _fit(method: str, design: Any, seed: int, test_fraction: float, *,  # noqa: PLR0913
+         output_floor: float | None = OUTPUT_FLOOR_NM, dead_zone: bool = True
+         ) -> tuple[Any, dict[str, Any]]:
+    """Fit one ROM of ``method`` on ``design`` (the recipe of :func:`build_rom`).
+
+    ``output_floor`` and ``dead_zone`` (the brake's static cut-off as ``input_cutoff``) default
+    to the recipe; the other values exist for the like-for-like comparison of
+    ``bench/bench_dead_zone.py``.
+    """
     from models.rom.ffnn import BayesianFFNN
     from models.rom.pce import PolynomialChaos
 
-    cutoff = brake_cutoff_force(design.brake)
+    cutoff = brake_cutoff_force(design.brake) if dead_zone else None
     if method == "pce":
-        estimator = PolynomialChaos(bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
+        estimator = PolynomialChaos(bounds=design.bounds, output_floor=output_floor,
                                     input_cutoff=cutoff)
         estimator.fit(design.X, design.y)
         return estimator, {"degree": int(estimator.degree_),
                            "loo_error": float(estimator.loo_error_)}
-    estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=OUTPUT_FLOOR_NM,
+    estimator = BayesianFFNN(seed=seed, bounds=design.bounds, output_floor=output_floor,
                              input_cutoff=cutoff, val_fraction=VAL_FRACTION,
                              test_fraction=test_fraction)
     estimator.fit(design.X, design.y)
