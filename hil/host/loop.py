@@ -713,7 +713,7 @@ class Host:
             last_answered=int(fb_j), stop_exchange=int(k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},
-            faults=_fault_summary(self.injector))
+            faults=_fault_summary(self.injector), metadata=self.metadata)
 
     def _output_failure(self) -> str:
         """The error of the output thread or the Rerun logger ("" while both are fine)."""
