@@ -81,6 +81,7 @@ class Hdf5Recorder:
         self._flush_every = flush_every
         self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
         self._fd = self._file.id.get_vfd_handle()
+        self._held_fd: int | None = None
         try:
             _set_attrs(self._file, self._attrs)
             self._datasets = _create_table(self._file, self._units, self._descriptions, None)
@@ -196,6 +197,8 @@ class Hdf5Recorder:
         self._file = None
         self.error = self.error or RuntimeError("unknown write error")
         try:
+            if self._held_fd is not None:  # the failed file: emptied (frees its space), kept
+                os.ftruncate(self._held_fd, 0)
             self.path.unlink(missing_ok=True)
             with h5py.File(self.path, "w", locking=False) as f:
                 _set_attrs(f, self._attrs)
@@ -223,7 +226,7 @@ class Hdf5Recorder:
             self.error = err
             handle, self._file = self._file, None
             if handle is not None:
-                _detach(handle, self._fd)
+                self._held_fd = _detach(handle, self._fd)
         return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
                              f"{describe(self.error)}")
 
@@ -262,24 +265,29 @@ def describe(err: BaseException) -> str:
     return f"{type(err).__name__}: {text[:300]}"
 
 
-def _detach(handle: h5py.File, fd: int) -> None:
-    """Point a failed file's descriptor at /dev/null and park the handle until exit.
+def _detach(handle: h5py.File, fd: int) -> int:
+    """Point a failed file's descriptor at /dev/null and park the handle until exit; returns a
+    descriptor still open on the failed file.
 
     Closing it is not safe: H5Fclose fails half-way on the dirty cache, releases the descriptor
     but keeps the file open inside the library, whose exit-time flush then writes through that
     number into whatever file reuses it (here: the rewrite) and crashed the interpreter. Parked,
     the descriptor stays /dev/null's, and every pending flush, now or at exit, succeeds there.
+    The returned descriptor keeps the failed file's inode alive: the library still knows the
+    file by its inode and would refuse a new file that reused the number ("already open").
     """
+    held = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
     finally:
         os.close(devnull)
-    _PARKED.append(handle)
+    _PARKED.append((handle, held))
+    return held
 
 
-#: failed files, kept open on /dev/null until the interpreter exits (see _detach)
-_PARKED: list[h5py.File] = []
+#: failed files and a descriptor on each, kept open until the interpreter exits (see _detach)
+_PARKED: list[tuple[h5py.File, int]] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
