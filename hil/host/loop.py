@@ -429,11 +429,11 @@ class Host:
             except Exception as err:
                 errors.append(err)
         if self._frame_log is not None:
-            try:
-                self._drain_frames()
-                self._frame_log.stop()
-            except Exception as err:
-                errors.append(err)
+            for finish in (self._drain_frames, self._frame_log.stop):  # stop() even after an error
+                try:
+                    finish()
+                except Exception as err:
+                    errors.append(err)
         if self._child is not None:
             try:
                 self._child.wait(timeout=5.0)

@@ -79,5 +79,11 @@ class FrameLog:
             self._writer.stop()
         except Exception as err:
             self.error = self.error or err
+            file = getattr(self._writer, "file", None)
+            if file is not None and not file.closed:  # what was written stays, the handle goes
+                try:
+                    file.close()
+                except OSError:
+                    pass
         if self.error is not None:
             raise self._stopped_error()

@@ -41,6 +41,9 @@ DEFAULT_PANELS: dict[str, tuple[str, ...]] = {
     "Feedback age [periods]": ("delays/feedback_age",),
     "Rerun stream rate [Hz]": ("run/stream_rate_hz",),
 }
+#: the logger thread flushes the recording every this many batches (~1 s), to surface sink errors
+FLUSH_EVERY_BATCHES = 10
+FLUSH_TIMEOUT_S = 10.0
 #: entity of the run metadata document and of the end-of-run marks
 METADATA_ENTITY = "run/metadata"
 STATUS_ENTITIES = ("run/status", "run/reason")
@@ -131,6 +134,7 @@ class RerunStreamer:
         rr.send_columns("run/stream_rate_hz", indexes=[rr.TimeColumn("sim_time", duration=[0.0])],
                         columns=rr.Scalars.columns(scalars=[rate]), recording=self.rec)
         self._published = 0
+        self._batches = 0
         self._sent = 0
         self._closed = False
         self._loop = BackgroundLoop("rerun-streamer", self._send_published, interval_s,
@@ -167,6 +171,11 @@ class RerunStreamer:
 
     def _send_published(self) -> None:
         self._send(self._published)
+        self._batches += 1
+        if self._batches % FLUSH_EVERY_BATCHES == 0:
+            # The file sink reports a write error (ENOSPC, EIO) only on stderr and by failing
+            # the next flush: flush now and then so the error ends the run, not just the close.
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
 
     @property
     def exception(self) -> BaseException | None:
