@@ -120,3 +120,22 @@ def test_writer_error_stops_the_host(output, virtual_channel, tmp_path, monkeypa
         kept = int(re.search(r"recording failed after (\d+) rows", attrs["incomplete_reason"])[1])
         assert data["t"].shape[0] == kept > 0
         assert np.isfinite(data["v"]).all()
+
+
+@pytest.mark.timeout(300)
+def test_study_run_store_on_a_full_disk(small_disk) -> None:
+    """The second stored run does not fit: reported failed with the reason, the worker alive,
+    nothing on disk claims it, and a resume reuses the first and tries the second again."""
+    from hil.offline.study import StudyConfig, run_study
+
+    cfg = StudyConfig(prototypes=2, configs=("fom",), out=small_disk / "s", jobs=1,
+                      duration=2.0, progress=False)
+    result = run_study(cfg, build_slots=lambda config: FOM)
+    first, second = sorted(result.runs, key=lambda r: r.index)
+    assert first.complete and not second.complete
+    assert "No space left on device" in second.reason  # not a crashed worker
+    if second.path.exists():  # kept only if readable and marked incomplete
+        assert read_recording(second.path)[1]["complete"] is False
+    again = run_study(cfg, build_slots=lambda config: FOM)
+    assert again.summary()["runs"]["reused"] == 1
+    assert not sorted(again.runs, key=lambda r: r.index)[1].complete

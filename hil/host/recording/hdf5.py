@@ -196,25 +196,30 @@ class Hdf5Recorder:
         """Write the kept rows to a fresh file in one go; leave no file if that fails."""
         self._file = None
         self.error = self.error or RuntimeError("unknown write error")
+        f, fd = None, -1
         try:
             if self._held_fd is not None:  # the failed file: emptied (frees its space), kept
                 os.ftruncate(self._held_fd, 0)
             self.path.unlink(missing_ok=True)
-            with h5py.File(self.path, "w", locking=False) as f:
-                _set_attrs(f, self._attrs)
-                data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
-                _create_table(f, self._units, self._descriptions,
-                              {name: data[:, j] for j, name in enumerate(self._names)})
-                for group, units in self._groups.items():
-                    kept = self._group_kept[group]
-                    _create_table(f.require_group(group), units, self._group_descriptions(group),
-                                  {k: np.concatenate(v) if v else np.empty(0)
-                                   for k, v in kept.items()})
+            f = h5py.File(self.path, "w", locking=False)
+            fd = f.id.get_vfd_handle()
+            _set_attrs(f, self._attrs)
+            data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
+            _create_table(f, self._units, self._descriptions,
+                          {name: data[:, j] for j, name in enumerate(self._names)})
+            for group, units in self._groups.items():
+                kept = self._group_kept[group]
+                _create_table(f.require_group(group), units, self._group_descriptions(group),
+                              {k: np.concatenate(v) if v else np.empty(0)
+                               for k, v in kept.items()})
+            f.close()
         except Exception as err:
+            if f is not None:  # failed like the first: parked the same way
+                _detach(f, fd)
             self.path.unlink(missing_ok=True)
-            raise RecorderError(f"recording {self.path} could not be written ({self._reason('')}); "
-                                f"rewriting it failed too ({type(err).__name__}: {err}): no file "
-                                f"left") from err
+            raise RecorderError(f"recording {self.path} could not be written "
+                                f"({self._reason('')}); rewriting it failed too "
+                                f"({describe(err)}): no file left") from err
 
     def _group_descriptions(self, group: str) -> dict[str, str]:
         prefix = f"{group}/"
@@ -265,7 +270,7 @@ def describe(err: BaseException) -> str:
     return f"{type(err).__name__}: {text[:300]}"
 
 
-def _detach(handle: h5py.File, fd: int) -> int:
+def _detach(handle: h5py.File, fd: int) -> int | None:
     """Point a failed file's descriptor at /dev/null and park the handle until exit; returns a
     descriptor still open on the failed file.
 
@@ -276,7 +281,10 @@ def _detach(handle: h5py.File, fd: int) -> int:
     The returned descriptor keeps the failed file's inode alive: the library still knows the
     file by its inode and would refuse a new file that reused the number ("already open").
     """
-    held = os.dup(fd)
+    try:
+        held: int | None = os.dup(fd)
+    except OSError:  # a failed close already let go of it: take the number before anyone else
+        held = None
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
@@ -287,7 +295,7 @@ def _detach(handle: h5py.File, fd: int) -> int:
 
 
 #: failed files and a descriptor on each, kept open until the interpreter exits (see _detach)
-_PARKED: list[tuple[h5py.File, int]] = []
+_PARKED: list[tuple[h5py.File, int | None]] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
