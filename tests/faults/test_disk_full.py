@@ -124,18 +124,25 @@ def test_writer_error_stops_the_host(output, virtual_channel, tmp_path, monkeypa
 
 @pytest.mark.timeout(300)
 def test_study_run_store_on_a_full_disk(small_disk) -> None:
-    """The second stored run does not fit: reported failed with the reason, the worker alive,
-    nothing on disk claims it, and a resume reuses the first and tries the second again."""
+    """Three stored runs do not fit: each is either whole (complete, every row) or reported
+    failed with the reason, nothing on disk claims otherwise, no worker crashes, and a resume
+    reuses the whole ones and tries the others again."""
     from hil.offline.study import StudyConfig, run_study
 
-    cfg = StudyConfig(prototypes=2, configs=("fom",), out=small_disk / "s", jobs=1,
-                      duration=2.0, progress=False)
+    cfg = StudyConfig(prototypes=3, configs=("fom",), out=small_disk / "s", jobs=1,
+                      duration=4.0, progress=False)  # ~420 KiB per run in chunked form
     result = run_study(cfg, build_slots=lambda config: FOM)
-    first, second = sorted(result.runs, key=lambda r: r.index)
-    assert first.complete and not second.complete
-    assert "No space left on device" in second.reason  # not a crashed worker
-    if second.path.exists():  # kept only if readable and marked incomplete
-        assert read_recording(second.path)[1]["complete"] is False
+    hit = 0
+    for run in result.runs:
+        if run.complete:
+            data, attrs = read_recording(run.path)
+            assert attrs["complete"] is True and data["t"].shape == (4001,)
+            hit += "rewritten_after" in attrs
+        else:
+            hit += 1
+            assert "No space left on device" in run.reason  # not a crashed worker
+            if run.path.exists():
+                assert read_recording(run.path)[1]["complete"] is False
+    assert hit >= 1  # the disk really filled up
     again = run_study(cfg, build_slots=lambda config: FOM)
-    assert again.summary()["runs"]["reused"] == 1
-    assert not sorted(again.runs, key=lambda r: r.index)[1].complete
+    assert again.summary()["runs"]["reused"] == sum(r.complete for r in result.runs)

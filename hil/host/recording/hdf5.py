@@ -203,7 +203,9 @@ class Hdf5Recorder:
             self.path.unlink(missing_ok=True)
             f = h5py.File(self.path, "w", locking=False)
             fd = f.id.get_vfd_handle()
-            _set_attrs(f, self._attrs)
+            # says the file was rewritten; `complete` stays 1 only if every row had been handed
+            # over and just the final flush failed (then the rewrite holds them all)
+            _set_attrs(f, {**self._attrs, "rewritten_after": self._reason("")})
             data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
             _create_table(f, self._units, self._descriptions,
                           {name: data[:, j] for j, name in enumerate(self._names)})
