@@ -145,6 +145,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             inject_bench=args.inject_vps, seed=args.seed,
             progress=not args.quiet and sys.stderr.isatty())
         config.validate()
+        if (args.rerun_file or args.rerun_connect) and config.rerun_decimate > 1:
+            sys.stderr.write(f"hil-host: note: Rerun gets every {config.rerun_decimate}-th "
+                             f"exchange ({args.rate / config.rerun_decimate:g} Hz, --rerun-rate); "
+                             f"--out keeps all\n")
         if args.brakes != "fom":
             _check_roms_dir(args.roms, args.brakes)
         try:

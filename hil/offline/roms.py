@@ -119,12 +119,11 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
             recipe = artifact.metadata.get("metrics", {}).get("recipe")
             if recipe == ROM_RECIPE:
                 return artifact
-            if progress:
-                sys.stderr.write(f"hil: rebuilding {path.name}: training recipe {recipe}, "
-                                 f"expected {ROM_RECIPE}\n")
+            # on stderr whatever the output is (a pipe, --quiet): a rebuild is never silent
+            sys.stderr.write(f"hil: rebuilding {path.name}: training recipe {recipe}, "
+                             f"expected {ROM_RECIPE}\n")
         except ArtifactError as err:
-            if progress:
-                sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
+            sys.stderr.write(f"hil: rebuilding {path.name}: {err}\n")
     build_rom(brake, method, points=points, seed=seed, roms_dir=roms_dir, progress=progress)
     return load_rom(path, expect_brake=brake, expect_method=method, expect_design_hash=expected)
 
