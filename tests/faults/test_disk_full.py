@@ -97,7 +97,6 @@ def _failing(monkeypatch, module, name, after: int) -> None:
 def test_writer_error_stops_the_host(output, virtual_channel, tmp_path, monkeypatch) -> None:
     """EIO in the middle of the run, injected in each writer: exit reason, files readable."""
     import hil.host.recording.hdf5 as hdf5
-    import hil.host.recording.rerun as rerun
 
     config = HostConfig(bus=f"virtual:{virtual_channel}", brakes="fom", duration=5.0,
                         pacing="fast", sync="lockstep", out=tmp_path / "run.h5",

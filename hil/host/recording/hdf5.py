@@ -178,7 +178,7 @@ class Hdf5Recorder:
         self._attrs.update(marks)
         if self.error is None:
             try:
-                _set_attrs(self._file, marks)  # type: ignore[arg-type]
+                _set_attrs(self._file, marks)
                 self._file.close()  # type: ignore[union-attr]
                 self._file = None
                 return

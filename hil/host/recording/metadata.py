@@ -13,7 +13,7 @@ import os
 import subprocess
 import time
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -85,7 +85,7 @@ def as_json(meta: Mapping[str, Any]) -> str:
 
 def utc_now() -> str:
     """Wall-clock now, ISO 8601 UTC with microseconds (``2026-12-16T02:43:00.123456+00:00``)."""
-    return datetime.now(timezone.utc).isoformat()
+    return datetime.now(UTC).isoformat()
 
 
 def sha256(path: Path) -> str:
@@ -114,7 +114,8 @@ def git_revision() -> str:
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=2.0, check=True).stdout.strip()
         dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uno"],
-                               capture_output=True, text=True, timeout=2.0).stdout.strip()
+                               capture_output=True, text=True, timeout=2.0,
+                               check=False).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
     return f"{out}-dirty" if dirty else out

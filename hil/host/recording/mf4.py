@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import escape
@@ -94,7 +94,7 @@ class Mf4Recorder:
         mdf.header.comment = header_comment(self._attrs)
         started = self._attrs.get("started_utc")
         mdf.header.start_time = (datetime.fromisoformat(started) if started
-                                 else datetime.now(timezone.utc))
+                                 else datetime.now(UTC))
         data = np.concatenate(self._blocks) if self._blocks else np.empty((0, len(self._units)))
         _append_table(mdf, "signals", self._units, self._descriptions,
                       {name: data[:, j] for j, name in enumerate(self._units)})
