@@ -2,28 +2,12 @@
 
 from __future__ import annotations
 
-import signal
-
 import psutil
 import pytest
 
 from hil import cli
 from hil.commands import host as host_cli
-
-
-@pytest.fixture(autouse=True)
-def _keep_sigterm():
-    handler = signal.getsignal(signal.SIGTERM)
-    yield
-    signal.signal(signal.SIGTERM, handler)
-
-
-def _run(main, argv, capsys) -> tuple[int, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().err.strip()
+from tests.faults.test_config_errors import _keep_sigterm, _run  # noqa: F401 (autouse fixture)
 
 
 def _no_children() -> None:
