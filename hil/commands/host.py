@@ -164,9 +164,10 @@ def _fail(args: argparse.Namespace, code: int, message: str) -> int:
 
 
 def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
-    """Every n-th exchange to Rerun; says so on stderr when that is not exactly the rate asked."""
+    """Every n-th exchange to Rerun (all when the exchange rate is at most --rerun-rate); says
+    so on stderr when the rate streamed is not the one asked."""
     decimate = max(1, round(rate_hz / rerun_rate_hz))
-    if abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
+    if decimate > 1 and abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
         sys.stderr.write(f"hil-host: warning: --rerun-rate {rerun_rate_hz:g} Hz streams every "
                          f"{decimate}-th exchange: {rate_hz / decimate:g} Hz\n")
     return decimate
