@@ -139,7 +139,8 @@ def _build_host(args: argparse.Namespace) -> Host:
     config = _config(args)
     if (args.rerun_file or args.rerun_connect) and config.rerun_decimate > 1:
         _say(f"note: Rerun gets every {config.rerun_decimate}-th exchange "
-             f"({args.rate / config.rerun_decimate:g} Hz, --rerun-rate); --out keeps all")
+             f"({args.rate / config.rerun_decimate:g} Hz; --rerun-rate {args.rerun_rate:g} "
+             f"asked); --out keeps all")
     if args.brakes not in FOM_CONFIGS:
         _check_roms_dir(args.roms, args.brakes)
     try:
@@ -164,13 +165,8 @@ def _fail(args: argparse.Namespace, code: int, message: str) -> int:
 
 
 def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
-    """Every n-th exchange to Rerun (all when the exchange rate is at most --rerun-rate); says
-    so on stderr when the rate streamed is not the one asked."""
-    decimate = max(1, round(rate_hz / rerun_rate_hz))
-    if decimate > 1 and abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
-        sys.stderr.write(f"hil-host: warning: --rerun-rate {rerun_rate_hz:g} Hz streams every "
-                         f"{decimate}-th exchange: {rate_hz / decimate:g} Hz\n")
-    return decimate
+    """Every n-th exchange to Rerun (all when the exchange rate is at most --rerun-rate)."""
+    return max(1, round(rate_hz / rerun_rate_hz))
 
 
 def _bus_hint(err: ConfigError) -> str:

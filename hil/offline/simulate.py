@@ -90,7 +90,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
              attrs: dict[str, Any] | None = None, profile: bool = True) -> SimulationResult:
-    """Run the coupled hybrid model offline and optionally record it to HDF5.
+    """Run the coupled hybrid model offline and optionally record it (HDF5 or MF4).
 
     Parameters
     ----------
@@ -100,9 +100,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     duration : simulated time [s].
     exchange_period : host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
-    out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
-    profile : measure ``substructure_us`` after the run (a replay of each substructure alone;
-        costs about one more run of the brakes).
+    out : recording to write, .h5 or .mf4 (``complete`` set only at the end).
+    profile : measure ``substructure_us`` (replays each substructure: ~1 more brake run).
     """
     from hil.host.recording.outputs import open_recorder
     from hil.offline.roms import brake_slots
@@ -115,73 +114,99 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
                         exchange_period=exchange_period, host_step=HOST_STEP_S)
     n_steps = round(duration / exchange_period)
     record = np.full((n_steps + 1, len(SIGNALS)), np.nan)
-    units = {name: SIGNAL_UNITS[name] for name in SIGNALS}
-    recorder = None
-    if out is not None:
-        recorder = open_recorder(out, units, {
-            "brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
-            "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {}),
-        }, descriptions=SIGNAL_DESCRIPTIONS)
-    bar = _progress(n_steps, progress, f"simulate {brakes}")
-    flushed = 0  # rows of `record` already appended to the recorder
-    compute = [0.0, time.perf_counter()]  # accumulated loop time, start of the current chunk
-
-    write_error: list[str] = []  # a recording that cannot be written stops the run
-
-    def on_chunk(rows_done: int, rec: FloatArray) -> bool:
-        nonlocal flushed
-        compute[0] += time.perf_counter() - compute[1]
-        if recorder is not None:
-            try:
-                recorder.append(rec[flushed:rows_done])
-            except OSError as err:
-                write_error.append(f"recording failed: {err}")
-                return True
-            flushed = rows_done
-        if bar is not None:
-            bar.update(rows_done - bar.n)
-        compute[1] = time.perf_counter()
-        return False
-
-    reason = ""
+    recorder = None if out is None else open_recorder(
+        out, {name: SIGNAL_UNITS[name] for name in SIGNALS},
+        {"brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
+         "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {})},
+        descriptions=SIGNAL_DESCRIPTIONS)
+    chunks = _Chunks(recorder, _progress(n_steps, progress, f"simulate {brakes}"))
     try:
-        compute[1] = time.perf_counter()
-        model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=on_chunk)
-        compute[0] += time.perf_counter() - compute[1]
-        done = model.k if write_error else n_steps + 1
-        reason = write_error[0] if write_error else ""
+        chunks.start()
+        model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=chunks.on_chunk)
+        chunks.stop()
+        done = model.k if chunks.write_error else n_steps + 1
+        reason = chunks.write_error
     except NumericalFault as err:
         # Keep every row computed before the fault; the recording says why it stopped.
         reason = f"NumericalFault: {err}"
         done = model.k
     except BaseException as err:
-        if recorder is not None:
-            if recorder.error is None:
-                recorder.append(record[flushed:model.k])
-            recorder.close(complete=False, reason=f"{type(err).__name__}: {err}")
+        chunks.abort(record, model.k, f"{type(err).__name__}: {err}")
         raise
     finally:
-        if bar is not None:
-            bar.close()
-    compute_s = compute[0]
-    complete = not reason
-    counters = model.counter_dict()
-    exchanges = record[:max(done - 1, 0)] if complete else record[:done]  # last row: end state
+        chunks.close_bar()
+    compute_s, counters = chunks.compute_s, model.counter_dict()
+    exchanges = record[:max(done - 1, 0)] if not reason else record[:done]  # last: end state
     substructure_us = model.substructure_us(exchanges, ecvt=True) if profile else {}
-    if recorder is not None:
-        try:
-            if recorder.error is None:
-                recorder.append(record[flushed:done])
-                recorder.set_attrs(compute_s=compute_s, counters=counters)
-        except OSError as err:
-            complete, reason = False, reason or f"recording failed: {err}"
-        recorder.close(complete=complete, reason=reason)  # RecorderError: no file could be left
+    complete, reason = chunks.finish(record, done, reason, compute_s=compute_s, counters=counters)
     signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
                             exchange_period_s=exchange_period, signals=signals, steps=max(done - 1, 0),
                             compute_s=compute_s, complete=complete, reason=reason,
                             counters=counters, substructure_us=substructure_us,
                             metadata=dict(attrs or {}))
+
+
+class _Chunks:
+    """What happens between the kernel's chunks: append to the recorder, progress, timing.
+
+    A recording that cannot be written stops the run (``write_error``); the rows already
+    handed over stay with the recorder, which leaves them marked incomplete.
+    """
+
+    def __init__(self, recorder: Any, bar: Any) -> None:
+        self.recorder = recorder
+        self.bar = bar
+        self.flushed = 0  # rows of the record already appended to the recorder
+        self.write_error = ""
+        self.compute_s = 0.0  # accumulated loop time, without the recording
+        self._t0 = time.perf_counter()
+
+    def start(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def stop(self) -> None:
+        self.compute_s += time.perf_counter() - self._t0
+
+    def on_chunk(self, rows_done: int, rec: FloatArray) -> bool:
+        self.stop()
+        if self.recorder is not None:
+            try:
+                self.recorder.append(rec[self.flushed:rows_done])
+            except OSError as err:
+                self.write_error = f"recording failed: {err}"
+                return True
+            self.flushed = rows_done
+        if self.bar is not None:
+            self.bar.update(rows_done - self.bar.n)
+        self.start()
+        return False
+
+    def abort(self, record: FloatArray, rows: int, reason: str) -> None:
+        if self.recorder is not None:
+            if self.recorder.error is None:
+                self.recorder.append(record[self.flushed:rows])
+            self.recorder.close(complete=False, reason=reason)
+
+    def close_bar(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def finish(self, record: FloatArray, done: int, reason: str, **attrs: Any
+               ) -> tuple[bool, str]:
+        """Append the rest, mark the file; returns (complete, reason) as recorded.
+        RecorderError when not even the rows kept could be written (no file left)."""
+        complete = not reason
+        if self.recorder is None:
+            return complete, reason
+        try:
+            if self.recorder.error is None:
+                self.recorder.append(record[self.flushed:done])
+                self.recorder.set_attrs(**attrs)
+        except OSError as err:
+            complete, reason = False, reason or f"recording failed: {err}"
+        self.recorder.close(complete=complete, reason=reason)
+        return complete, reason
 
 
 def _progress(total: int, enabled: bool, desc: str):

@@ -1,10 +1,10 @@
 """Which recorder writes an ``--out`` file (by suffix), and the checks every output path passes
 before anything starts.
 
-The checks create nothing: an output is refused when it is an existing directory, when two
-outputs name the same file, when it exists and ``--overwrite`` was not given, or when its nearest
-existing parent is not a writable directory (a parent still to be created is created only when
-the run starts).
+The checks leave nothing behind: an output is refused when it is an existing directory, when
+two outputs name the same file, when it exists and ``--overwrite`` was not given, or when its
+nearest existing parent is not a directory one can create in (tried with a probe directory,
+removed at once); a parent still to be created is created only when the run starts.
 """
 
 from __future__ import annotations
@@ -72,6 +72,16 @@ def _path_problem(path: Path, overwrite: bool) -> str:
         parent = parent.parent
     if not parent.is_dir():
         return f"cannot create {path}: {parent} is a file, not a directory"
-    if not os.access(parent, os.W_OK | os.X_OK):
-        return f"cannot create {path}: {parent} is not writable"
+    return _probe(parent, path)
+
+
+def _probe(directory: Path, path: Path) -> str:
+    """Can a directory (hence a file) be made in ``directory``? Tried, then removed at once:
+    access() says yes to root on /proc or a read-only mount."""
+    probe = directory / f".hil-probe-{os.getpid()}-{id(path)}"
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as err:
+        return f"cannot create {path}: {directory} is not writable ({err.strerror})"
     return ""
