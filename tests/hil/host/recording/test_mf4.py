@@ -82,3 +82,14 @@ def test_stand_in_claims_incomplete_until_closed(tmp_path) -> None:
     rec.append(np.ones((2, 2)))
     rec.close(complete=True)
     assert read_mf4_metadata(path)["complete"] == "True"
+
+
+def test_cli_export_refuses_the_recording_itself_and_keeps_existing(tmp_path, capsys) -> None:
+    from hil import cli
+
+    h5 = tmp_path / "run.h5"
+    _write(Hdf5Recorder, h5)
+    assert cli.main(["export", str(h5), "--to", str(tmp_path / "run.mf4")]) == 0
+    assert cli.main(["export", str(h5), "--to", str(tmp_path / "run.mf4")]) == 2  # exists
+    assert "--overwrite" in capsys.readouterr().err
+    assert cli.main(["export", str(h5), "--to", str(tmp_path / "run.mf4"), "--overwrite"]) == 0
