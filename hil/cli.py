@@ -1,4 +1,4 @@
-"""The `hil` command line: simulate, rom, study, demo, latency, transport.
+"""The `hil` command line: simulate, rom, study, demo, latency, transport, export, plot, view.
 
 Configuration errors end before any run starts with exit code 2 and a one-line message naming the
 field and what is allowed; a run that fails part-way exits 1 and leaves its outputs flushed and
@@ -29,11 +29,15 @@ COMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from hil.commands._common import add_version_argument, explain
+
     parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    add_version_argument(parser)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                help="run `hil COMMAND --help` for its options")
     for module in COMMANDS.values():
         importlib.import_module(module).add_parser(sub)
-    return parser
+    return explain(parser)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -15,8 +15,8 @@ from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
 from models.scenario import SCENARIO_DURATION_S
 
 __all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_overwrite_argument", "add_run_arguments",
-           "check_outputs", "check_writable", "emit", "int_at_least", "positive_float",
-           "rom_artifacts"]
+           "add_version_argument", "check_outputs", "check_writable", "emit", "explain",
+           "int_at_least", "positive_float", "rom_artifacts"]
 
 
 def positive_float(name: str, low: float = 0.0,
@@ -94,6 +94,29 @@ def rom_artifacts(brakes: str, roms_dir: Path) -> dict[str, Path]:
 
     return {brake: artifact_path(roms_dir, brake, method)
             for brake, method in CONFIG_METHODS.get(brakes, {}).items()}
+
+
+def add_version_argument(parser: argparse.ArgumentParser) -> None:
+    from hil.host.recording.metadata import DISTRIBUTION, git_revision, software_version
+
+    revision = git_revision()
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s ({DISTRIBUTION}) {software_version()}"
+                                + (f", git {revision}" if revision else ""),
+                        help="print the version (and git revision) and exit")
+
+
+def explain(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Every (sub-)command shows its defaults in --help and has a description (its one-line
+    help when it has none of its own)."""
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {choice.dest: choice.help for choice in action._choices_actions}
+            for name, sub in action.choices.items():
+                sub.description = sub.description or helps.get(name)
+                explain(sub)
+    return parser
 
 
 def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
