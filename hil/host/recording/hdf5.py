@@ -108,9 +108,13 @@ class Hdf5Recorder:
     def append(self, block: FloatArray) -> None:
         """Append rows, ``block`` shape (n_rows, n_signals) in the ``units`` order.
 
-        Raises :class:`RecorderError` on a write error, and on every call after one.
+        Raises :class:`RecorderError` on a write error, and on every call after one. The block
+        is kept by reference until :meth:`close` (for a rewrite after an error): its rows must
+        not change once appended.
         """
-        block = np.array(block, dtype=np.float64)  # a copy: kept for a rewrite
+        # kept for a rewrite by reference, not copied (the loop's preallocated record): rows
+        # once appended must not change (they are final for every caller here)
+        block = np.asarray(block, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != len(self._names):
             raise ValueError(
                 f"recorder {self.path}: expected a block of shape (n, {len(self._names)}), "
@@ -136,7 +140,7 @@ class Hdf5Recorder:
         """Append equal-length columns to a group made by :meth:`add_group`."""
         self._check_open()
         kept = self._group_kept[group]
-        values = {name: np.array(columns[name], dtype=np.float64) for name in kept}
+        values = {name: np.asarray(columns[name], dtype=np.float64) for name in kept}
         for name, column in values.items():
             kept[name].append(column)
         try:
