@@ -10,24 +10,26 @@ from hil.commands import host as host_cli
 from tests.faults.test_config_errors import _keep_sigterm, _run  # noqa: F401 (autouse fixture)
 
 
-def _no_children() -> None:
-    assert psutil.Process().children(recursive=True) == []  # no emulator was spawned
+def _children() -> set[int]:
+    return {p.pid for p in psutil.Process().children(recursive=True)}
 
 
 @pytest.mark.parametrize("other", ["--rerun", "--log-frames"])
 def test_host_refuses_one_path_for_two_outputs(other, tmp_path, capsys) -> None:
     path = tmp_path / "x.blf" if other == "--log-frames" else tmp_path / "x.rrd"
+    before = _children()
     code, err = _run(host_cli.main, ["--spawn-vps", "--out", str(path), other, str(path)],
                      capsys)
     assert code == 2 and f"{other}: {path} is also the --out file" in err
     assert not path.exists()
-    _no_children()
+    assert _children() <= before  # no emulator was spawned
 
 
 def test_host_refuses_an_existing_directory_before_spawning(tmp_path, capsys) -> None:
+    before = _children()
     code, err = _run(host_cli.main, ["--spawn-vps", "--out", str(tmp_path)], capsys)
     assert code == 2 and "--out" in err and "existing directory" in err
-    _no_children()
+    assert _children() <= before  # no emulator was spawned
 
 
 def test_existing_recording_is_kept_without_overwrite(tmp_path, capsys) -> None:
