@@ -46,9 +46,11 @@ def _reference(out_dir: Path, duration: float, roms_dir: Path) -> dict[str, np.n
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     demo = sub.add_parser("demo", help="the main job on the embedded defaults")
-    demo.add_argument("--out", type=Path, default=Path("results") / "demo")
+    demo.add_argument("--out", type=Path, default=Path("results") / "demo",
+                      help="directory of run.h5, run.rrd, frames.blf, summary.png (replaced)")
     demo.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                      default=SCENARIO_DURATION_S)
+                      default=SCENARIO_DURATION_S,
+                      help="simulated time [s] of the real-time run")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
     add_overwrite_argument,
+    add_version_argument,
     check_writable,
     emit,
     positive_float,
@@ -31,25 +32,34 @@ from models.scenario import SCENARIO_DURATION_S
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_version_argument(p)
     p.add_argument("--bus", default="auto",
                    help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
                         "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
                         "with --spawn-vps on a port of the pair's own)")
-    p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
-    p.add_argument("--prototype", default="nominal")
+    p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
+                   help="brake substructures: fom (efficient full-order), fom-reference (the "
+                        "1 us all-RK4 FOM), pce, ffnn, or mixed (FFNN front + PCE rear)")
+    p.add_argument("--prototype", default="nominal",
+                   help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                   default=SCENARIO_DURATION_S)
+                   default=SCENARIO_DURATION_S,
+                   help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
     p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
                    help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
                         "substructures integrated at 0.1 ms inside); --rate is the old name")
-    p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
+    p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime",
+                   help="realtime: one exchange per period on the wall clock (SCHED_FIFO when "
+                        "granted); fast: as fast as the bench answers (validation)")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
-    p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
+    p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
+                   help="directory of ROM artifacts (missing ones are built there)")
     p.add_argument("--out", type=Path, default=None,
                    help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
     p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
@@ -84,9 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(docs/faults.md); seeded by --seed")
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--quiet", action="store_true")
-    p.add_argument("--verbose", "-v", action="count", default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.add_argument("--verbose", "-v", action="count", default=0,
+                   help="more log lines on stderr (-v info, -vv debug)")
     return p
 
 

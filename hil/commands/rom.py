@@ -15,17 +15,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rom = sub.add_parser("rom", help="reduced-order brake models")
     rom_sub = rom.add_subparsers(dest="rom_command", required=True)
     build = rom_sub.add_parser("build", help="build a brake ROM on its experimental design")
-    build.add_argument("--brake", choices=BRAKES, required=True)
-    build.add_argument("--method", choices=METHODS, required=True)
+    build.add_argument("--brake", choices=BRAKES, required=True,
+                       help="which brake substructure the ROM replaces")
+    build.add_argument("--method", choices=METHODS, required=True,
+                       help="polynomial chaos expansion or feed-forward neural network")
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
                        help="experimental-design size (Latin hypercube)")
     build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
-    build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
-    build.add_argument("--json", action="store_true")
-    build.add_argument("--quiet", action="store_true")
+    build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory (an existing artifact there is replaced)")
+    build.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    build.add_argument("--quiet", action="store_true", help="no progress bar")
     sobol = rom_sub.add_parser("sobol", help="Sobol' indices of a PCE artifact")
-    sobol.add_argument("file", type=Path)
-    sobol.add_argument("--json", action="store_true")
+    sobol.add_argument("file", type=Path, help="a PCE artifact (hil rom build --method pce)")
+    sobol.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
 
 
 def run(args: argparse.Namespace) -> int:

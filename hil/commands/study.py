@@ -13,20 +13,28 @@ from models.scenario import SCENARIO_DURATION_S
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     study = sub.add_parser("study", help="parametric study: prototypes x hybrid models")
-    study.add_argument("--prototypes", type=int_at_least("--prototypes", 1), default=30)
-    study.add_argument("--seed", type=int, default=0)
-    study.add_argument("--configs", default="fom,pce,ffnn,mixed")
-    study.add_argument("--out", type=Path, default=Path("results") / "study")
-    study.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None)
-    study.add_argument("--executor", choices=("local", "dask"), default="local")
+    study.add_argument("--prototypes", type=int_at_least("--prototypes", 1), default=30,
+                       help="number of prototypes drawn by the seeded Latin hypercube (Table 2)")
+    study.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")
+    study.add_argument("--configs", default="fom,pce,ffnn,mixed",
+                       help="comma-separated brake configurations to run (fom is the reference)")
+    study.add_argument("--out", type=Path, default=Path("results") / "study",
+                       help="study directory: runs/, report.md, report.json, figures (resumable)")
+    study.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None,
+                       help="parallel runs (default: the number of cores)")
+    study.add_argument("--executor", choices=("local", "dask"), default="local",
+                       help="local process pool or a Dask cluster (--scheduler)")
     study.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
     study.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                       default=SCENARIO_DURATION_S)
-    study.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
+                       default=SCENARIO_DURATION_S,
+                       help=f"simulated time per run [s], at most the {SCENARIO_DURATION_S:g} s "
+                            f"scenario")
+    study.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
+                       help="directory of ROM artifacts (missing ones are built there)")
     study.add_argument("--via-bus", action="store_true",
                        help="also cross-check a subset over the bus (hil-host --sync lockstep)")
-    study.add_argument("--json", action="store_true")
-    study.add_argument("--quiet", action="store_true")
+    study.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    study.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _validate(args: argparse.Namespace) -> tuple[str, ...]:
