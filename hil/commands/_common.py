@@ -99,10 +99,11 @@ def rom_artifacts(brakes: str, roms_dir: Path) -> dict[str, Path]:
 def add_version_argument(parser: argparse.ArgumentParser) -> None:
     from hil.host.recording.metadata import DISTRIBUTION, git_revision, software_version
 
-    revision = git_revision()
+    revision = git_revision()  # short: argparse wraps the version line at the terminal width
+    short = f"{revision[:12]}-dirty" if revision.endswith("-dirty") else revision[:12]
     parser.add_argument("--version", action="version",
                         version=f"%(prog)s ({DISTRIBUTION}) {software_version()}"
-                                + (f", git {revision}" if revision else ""),
+                                + (f", git {short}" if revision else ""),
                         help="print the version (and git revision) and exit")
 
 

@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     study.add_argument("--out", type=Path, default=Path("results") / "study",
                        help="study directory: runs/, report.md, report.json, figures (resumable)")
     study.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None,
-                       help="parallel runs (default: the number of cores)")
+                       help="parallel runs (None: the executor's own choice)")
     study.add_argument("--executor", choices=("local", "dask"), default="local",
                        help="local process pool or a Dask cluster (--scheduler)")
     study.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
