@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(docs/faults.md); seeded by --seed")
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
-    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON summary on stdout (full precision)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.add_argument("--verbose", "-v", action="count", default=0,
                    help="more log lines on stderr (-v info, -vv debug)")

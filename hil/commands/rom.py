@@ -22,12 +22,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
                        help="experimental-design size (Latin hypercube)")
     build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
-    build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory (an existing artifact there is replaced)")
-    build.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR,
+                       help="artifact directory (an existing artifact there is replaced)")
+    build.add_argument("--json", action="store_true",
+                       help="print one JSON summary on stdout (full precision)")
     build.add_argument("--quiet", action="store_true", help="no progress bar")
     sobol = rom_sub.add_parser("sobol", help="Sobol' indices of a PCE artifact")
     sobol.add_argument("file", type=Path, help="a PCE artifact (hil rom build --method pce)")
-    sobol.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    sobol.add_argument("--json", action="store_true",
+                       help="print one JSON summary on stdout (full precision)")
 
 
 def run(args: argparse.Namespace) -> int:

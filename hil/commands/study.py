@@ -33,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="directory of ROM artifacts (missing ones are built there)")
     study.add_argument("--via-bus", action="store_true",
                        help="also cross-check a subset over the bus (hil-host --sync lockstep)")
-    study.add_argument("--json", action="store_true", help="print one JSON summary on stdout (full precision)")
+    study.add_argument("--json", action="store_true",
+                       help="print one JSON summary on stdout (full precision)")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -141,7 +141,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     complete, reason = chunks.finish(record, done, reason, compute_s=compute_s, counters=counters)
     signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
-                            exchange_period_s=exchange_period, signals=signals, steps=max(done - 1, 0),
+                            exchange_period_s=exchange_period, signals=signals,
+                            steps=max(done - 1, 0),
                             compute_s=compute_s, complete=complete, reason=reason,
                             counters=counters, substructure_us=substructure_us,
                             metadata=dict(attrs or {}))
