@@ -60,20 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start vps-emulator as a child process on the same bus")
     p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
                    help="directory of ROM artifacts (missing ones are built there)")
-    p.add_argument("--out", type=Path, default=None,
-                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
-    p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
-                   help="write a Rerun recording (.rrd)")
-    p.add_argument("--rerun-connect", default=None,
-                   help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
-    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
-                   default=250.0,
-                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
-                        "th exchange; the --out recording keeps all; stated in the recording)")
-    p.add_argument("--log-frames", type=Path, default=None,
-                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
-                        ".log, .csv, .trc")
-    add_overwrite_argument(p)
+    _add_output_arguments(p)
     p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
                    help="the run stops when the oldest unanswered command has waited longer "
                         "than this [ms]; shorter gaps are bridged and counted (free sync)")
@@ -100,6 +87,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", "-v", action="count", default=0,
                    help="more log lines on stderr (-v info, -vv debug)")
     return p
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """Recordings: signals, Rerun, frame log (docs/recording.md)."""
+    p.add_argument("--out", type=Path, default=None,
+                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
+    p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
+                   help="write a Rerun recording (.rrd)")
+    p.add_argument("--rerun-connect", default=None,
+                   help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
+                   default=250.0,
+                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
+                        "th exchange; the --out recording keeps all; stated in the recording)")
+    p.add_argument("--log-frames", type=Path, default=None,
+                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
+                        ".log, .csv, .trc")
+    add_overwrite_argument(p)
 
 
 def _check_roms_dir(roms: Path, brakes: str) -> None:

@@ -142,9 +142,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
                             exchange_period_s=exchange_period, signals=signals,
-                            steps=max(done - 1, 0),
-                            compute_s=compute_s, complete=complete, reason=reason,
-                            counters=counters, substructure_us=substructure_us,
+                            steps=max(done - 1, 0), compute_s=compute_s, complete=complete,
+                            reason=reason, counters=counters, substructure_us=substructure_us,
                             metadata=dict(attrs or {}))
 
 
