@@ -631,11 +631,10 @@ class Host:
         now = time.perf_counter_ns()
         self.frames_received += 1
         self._log_frame(msg)
-        if msg.arbitration_id in self._host_ids:
-            self.foreign_host_frames += 1  # our own never come back (hil.link.bus)
-            return OTHER
         check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
         self.stats.on_check(check)
+        if check == Check.UNKNOWN_ID and msg.arbitration_id in self._host_ids:
+            self.foreign_host_frames += 1  # our own never come back (hil.link.bus)
         is_feedback = msg.arbitration_id == self._fb_id
         self.fb_received += is_feedback
         if check > Check.SKIPPED_COUNTER:

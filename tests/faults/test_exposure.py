@@ -1,5 +1,6 @@
 """Nothing listens on a non-loopback interface by default: a host + emulator run on the default
-bus (auto: the loopback transport) has every LISTEN socket of its processes on 127.0.0.1/::1."""
+bus (auto: interface-local UDP multicast, no TCP server) has every LISTEN socket of its
+processes on 127.0.0.1/::1."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def _listening(root: psutil.Process) -> list[tuple[int, str, int]]:
 def test_default_run_listens_on_loopback_only() -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--brakes", "fom", "--rate", "200",
-         "--duration", "3", "--max-feedback-loss", "50", "--watchdog-periods", "50", "--quiet"],
+         "--duration", "3", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
         cwd=PROJECT_ROOT)
     seen: set[tuple[int, str, int]] = set()
@@ -46,6 +47,6 @@ def test_default_run_listens_on_loopback_only() -> None:
     finally:
         _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 0, stderr
-    assert n_procs >= 3  # host, its loopback transport and the emulator were all watched
+    assert n_procs >= 2  # host and the emulator were both watched
     assert seen, "expected the loopback transport to listen"
     assert all(ip in LOOPBACK for _, ip, _ in seen), seen

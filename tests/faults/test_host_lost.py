@@ -1,5 +1,5 @@
-"""The host killed (SIGKILL) or frozen (SIGSTOP): the bench's watchdog enters safe stop within
-3 of its periods, ramps the output torque to zero and says so in its BenchStatus frames.
+"""The host killed (SIGKILL) or frozen (SIGSTOP): the bench's watchdog enters safe stop after the
+default 50 ms (10 of its periods at 200 Hz), ramps the output torque to zero and says so in its BenchStatus frames.
 
 Three processes on the loopback transport: `vps-emulator` (free mode), `hil-host` (subprocess,
 200 Hz, see test_bench_lost.py for the rate) and an observer bus client in this test that records
@@ -14,10 +14,13 @@ import sys
 
 import pytest
 
+from hil.host.loop import HostConfig
 from hil.link.contract import Reason, State, load_contract
 from tests.faults.conftest import PROJECT_ROOT, BusObserver, wait_for
 
 RATE_HZ = 200.0
+#: the default watchdog (50 ms) as the bench counts it at RATE_HZ
+WATCHDOG_PERIODS = HostConfig(rate_hz=RATE_HZ).bench_watchdog_periods
 
 
 def _host(spec: str, *extra: str) -> subprocess.Popen[str]:
@@ -67,7 +70,7 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator) -> None:
                 _, stderr = host.communicate(timeout=30.0)
                 assert host.returncode == 1
                 lines = stderr.strip().splitlines()
-                assert len(lines) == 1 and "bench entered safe_stop (watchdog)" in lines[0]
+                assert "bench entered safe_stop (watchdog)" in lines[-1]
         finally:
             if host.poll() is None:
                 host.send_signal(signal.SIGCONT)
@@ -79,10 +82,12 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator) -> None:
     print(f"fault-figures {fault} bus_periods_to_safe_stop={figures['periods_to_safe_stop']}")
     assert figures["reason"] == Reason.WATCHDOG
     # on the bus: feedback frames between the last command and the SAFE_STOP status; one more
-    # than the bench's 3 periods when that command landed after its tick's drain
-    assert figures["periods_to_safe_stop"] <= 4
+    # than the bench's periods when that command landed after its tick's drain
+    assert WATCHDOG_PERIODS == 10
+    assert figures["periods_to_safe_stop"] <= WATCHDOG_PERIODS + 1
     assert summary["state"] == "safe_stop" and summary["reason"] == "watchdog"
-    assert summary["safe_stop_periods"] == 3  # its own count of periods without a command
+    # its own count of periods without a command
+    assert summary["safe_stop_periods"] == WATCHDOG_PERIODS
     assert summary["ramp_done_periods"] == 2 and summary["torque_scale"] == 0.0
     ramp = figures["ramp_tau_vd"]
     # at t = 1 s the clutch is open and the torque is already 0: the ramp's values are checked

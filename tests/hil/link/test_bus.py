@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import ipaddress
 import os
 import shutil
 import subprocess
@@ -16,7 +17,17 @@ import psutil
 import pytest
 
 from hil.link import bus as hil_bus
-from hil.link.bus import BusSpec, open_bus, parse_bus_spec, resolve_bus, vcan_available
+from hil.link.bus import (
+    AUTO_GROUP,
+    AUTO_PORT,
+    BusSpec,
+    auto_spec,
+    open_bus,
+    parse_bus_spec,
+    private_spec,
+    resolve_bus,
+    vcan_available,
+)
 from hil.link.contract import Check, load_contract
 from hil.host.delays import DelayStats
 from hil.link.errors import BusConfigError, HilError, TransportError
@@ -285,19 +296,34 @@ def test_two_processes_exchange_over_loopback_transport():
     print("loopback transport RTT", json.dumps(summary["rtt_us"]))  # measured, not asserted
 
 
-@pytest.mark.timeout(60)
-def test_open_bus_auto_starts_and_stops_transport(monkeypatch):
+def test_auto_is_the_shared_interface_local_group(monkeypatch):
     monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": False)
-    a = open_bus("auto")
-    transport = a.hil_transport
-    pid = transport.pid
-    assert pid is not None
-    with a, open_bus(transport.spec) as b:
-        b.send(can.Message(arbitration_id=5, data=b"hi", is_extended_id=False))
-        msg = a.recv(5.0)
-        assert msg is not None and bytes(msg.data) == b"hi"
-    assert transport.returncode == 0 and not psutil.pid_exists(pid)
-    a.shutdown()  # idempotent, transport already stopped
+    monkeypatch.delenv("HIL_AUTO_PORT", raising=False)
+    assert auto_spec() == BusSpec("udp_multicast", AUTO_GROUP, {"port": AUTO_PORT})
+    assert ipaddress.ip_address(AUTO_GROUP).is_multicast and AUTO_GROUP.startswith("ff01:")
+    monkeypatch.setenv("HIL_AUTO_PORT", "47123")
+    assert auto_spec().options == {"port": 47123}
+    monkeypatch.setenv("HIL_AUTO_PORT", "0")
+    with pytest.raises(BusConfigError, match="HIL_AUTO_PORT: expected a UDP port 1..65535"):
+        auto_spec()
+
+
+@pytest.mark.timeout(60)
+def test_two_auto_opens_meet_and_never_see_their_own_frames(monkeypatch):
+    """What two shells with `--bus auto` get: one bus; each node sees only the other's frames."""
+    monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": False)
+    monkeypatch.setenv("HIL_AUTO_PORT", str(private_spec().options["port"]))  # not the shared one
+    with open_bus("auto") as host, open_bus("auto") as bench:
+        for i in range(20):
+            host.send(can.Message(arbitration_id=0x100, data=bytes([i]), is_extended_id=False))
+            bench.send(can.Message(arbitration_id=0x101, data=bytes([i]), is_extended_id=False))
+        got_bench = [bench.recv(2.0) for _ in range(20)]
+        got_host = [host.recv(2.0) for _ in range(20)]
+        assert [m.arbitration_id for m in got_bench] == [0x100] * 20
+        assert [bytes(m.data)[0] for m in got_bench] == list(range(20))
+        assert [m.arbitration_id for m in got_host] == [0x101] * 20
+        assert host.recv(0.2) is None and bench.recv(0.0) is None  # own copies all dropped
+        assert host.own_dropped == 20 and bench.own_dropped == 20
 
 
 def test_resolve_bus_auto(monkeypatch):
@@ -308,14 +334,15 @@ def test_resolve_bus_auto(monkeypatch):
         assert spec == BusSpec("virtual", "x")
 
 
-@pytest.mark.timeout(60)
-def test_resolve_bus_auto_transport(monkeypatch):
+def test_resolve_bus_auto_gives_a_pair_a_port_of_its_own(monkeypatch):
     monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": False)
-    with resolve_bus("auto") as spec:
-        assert spec.interface == "remote" and spec.channel.startswith("ws://127.0.0.1:")
-        with open_bus(spec) as a, open_bus(spec) as b:
-            a.send(can.Message(arbitration_id=7, data=b"x", is_extended_id=False))
-            assert b.recv(5.0) is not None
+    with resolve_bus("auto") as first, resolve_bus("auto") as second:
+        assert first.interface == second.interface == "udp_multicast"
+        assert first.channel == second.channel == AUTO_GROUP
+        assert AUTO_PORT != first.options["port"] != second.options["port"]
+    explicit = f"udp_multicast:{AUTO_GROUP},port=47999"
+    with resolve_bus(explicit) as spec:  # an explicit bus is used as given
+        assert str(spec) == explicit
 
 
 # ---------------------------------------------------------------------------- netns (optional)
