@@ -5,7 +5,9 @@ a feedback answering command j becomes usable at exchange j + 1 + d) and each
 ``--compensate none|linear|quadratic``, one host run against a spawned bench on its own bus:
 
 - ``lockstep``: ``--sync lockstep --pacing fast`` (deterministic: the same figures every run),
-  FOM brakes, against ``hil simulate --brakes fom`` (the offline FOM run);
+  FOM brakes, against ``hil simulate --brakes fom`` (the offline FOM run); the bench runs in a
+  thread of this process on a python-can ``virtual`` bus (same frames, same codec; no process
+  start-up per run);
 - ``realtime``: ``--sync free --pacing realtime`` at 1 kHz, PCE brakes (the FOM does not fit
   the 1 ms period reliably on 2 shared cores), against the offline run with the same PCE brakes,
   so the figure is the exchange's own error, not the ROM's.
@@ -19,21 +21,29 @@ Writes ``bench/results/compensation[.quick].json`` and ``.md``. ``--quick``: 10 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hil.host.loop import Host, HostConfig  # noqa: E402
-from hil.offline.roms import DEFAULT_ROMS_DIR, brake_slots  # noqa: E402
-from hil.offline.simulate import simulate  # noqa: E402
-from models.parameters import PrototypeParameters  # noqa: E402
-from models.rom.metrics import nrmse_pct  # noqa: E402
+from hil.host.loop import Host, HostConfig
+from hil.link.bus import open_bus
+from hil.link.errors import HilError
+from hil.offline.roms import DEFAULT_ROMS_DIR, brake_slots
+from hil.offline.simulate import simulate
+from models.parameters import PrototypeParameters
+from models.rom.metrics import nrmse_pct
+from vps_emulator.__main__ import _Stop, run
+from vps_emulator.node import EcvtNode
 
 DELAYS_MS = (0, 1, 2, 5)
 COMPENSATIONS = ("none", "linear", "quadratic")
@@ -44,15 +54,45 @@ MODES: dict[str, tuple[str, str, str]] = {"lockstep": ("fom", "lockstep", "fast"
 RESULTS = ROOT / "bench" / "results"
 
 
+@contextlib.contextmanager
+def _bench(mode: str, channel: str) -> Iterator[None]:
+    """Lockstep: the bench in a thread on ``virtual:channel``; real time: spawned by the host."""
+    if mode != "lockstep":
+        yield
+        return
+    stop = _Stop()
+    bus = open_bus(f"virtual:{channel}")
+    node = EcvtNode(bus, mode="lockstep")
+    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs={
+        "node": node, "pacing": "fast", "lockstep_timeout": 60.0, "exit_on_stop": False,
+        "idle_timeout": 0.0, "stop": stop})
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.requested = True
+        thread.join(timeout=10.0)
+        bus.shutdown()
+
+
 def one_run(mode: str, delay_ms: int, compensate: str, duration: float,
             reference: dict[str, Any]) -> dict[str, Any]:
     """One host run; its NRMSE per signal against ``reference`` and its delay figures."""
     brakes, sync, pacing = MODES[mode]
-    config = HostConfig(bus="auto", brakes=brakes, duration=duration, sync=sync, pacing=pacing,
-                        spawn_vps=True, compensate=compensate, feedback_delay_periods=delay_ms,
-                        feedback_timeout_ms=50.0 + delay_ms)
-    with Host(config, brake_slots(brakes, DEFAULT_ROMS_DIR, progress=False)) as host:
-        result = host.run()
+    channel = f"comp-{delay_ms}-{compensate}"
+    config = HostConfig(bus=f"virtual:{channel}" if mode == "lockstep" else "auto",
+                        brakes=brakes, duration=duration, sync=sync, pacing=pacing,
+                        spawn_vps=mode != "lockstep", compensate=compensate,
+                        feedback_delay_periods=delay_ms, feedback_timeout_ms=50.0 + delay_ms,
+                        start_timeout=180.0)
+    try:
+        with _bench(mode, channel), \
+                Host(config, brake_slots(brakes, DEFAULT_ROMS_DIR, progress=False)) as host:
+            result = host.run()
+    except HilError as err:  # a start-up failure is a result too (reported, not hidden)
+        return {"mode": mode, "brakes": brakes, "delay_ms": delay_ms, "compensate": compensate,
+                "complete": False, "reason": str(err), "nrmse_pct": dict.fromkeys(SIGNALS, math.nan),
+                "feedback_age_p50": math.nan, "deadline_misses": -1, "frames_lost": -1}
     s = result.summary()
     n = min(len(reference["t"]), len(result.signals["t"]))
     return {"mode": mode, "brakes": brakes, "delay_ms": delay_ms, "compensate": compensate,

@@ -15,7 +15,7 @@ import numpy as np
 
 from hil.link.clock import RealtimeClock
 
-__all__ = ["LatencyReport", "THRESHOLDS_MS", "probe"]
+__all__ = ["THRESHOLDS_MS", "LatencyReport", "probe"]
 
 #: lateness counts are reported above these [ms]
 THRESHOLDS_MS = (1.0, 3.0, 10.0)

@@ -1,0 +1,96 @@
+"""Healthy-bench campaign: N real-time 45 s runs in a row on the default bus, zero false stops.
+
+Each run is what a user types::
+
+    hil-host --spawn-vps --brakes mixed --pacing realtime --json --quiet
+
+(1 kHz, free sync, the default 50 ms supervision). A healthy bench never stops a run: every run
+must be complete. Per run: exit code, reason, deadline misses, frames lost, feedback age p50/max,
+round trip p50/p99, compute p99; totals and the load average (``uptime``) before and after.
+Writes ``bench/results/campaign[.quick].json`` and ``.md``.
+
+    python bench/campaign.py [--runs 20] [--duration 45] [--brakes mixed] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from bench_realtime import host_command
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _uptime() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip()
+
+
+def one_run(brakes: str, duration: float) -> dict[str, Any]:
+    cmd = [*host_command(), "--spawn-vps", "--brakes", brakes, "--pacing", "realtime", "--json",
+           "--quiet", "--duration", f"{duration:g}"]
+    started = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 300,
+                          check=False)
+    try:
+        s = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (json.JSONDecodeError, IndexError):
+        s = {"complete": False, "reason": proc.stderr.strip()[-300:]}
+    return {"exit_code": proc.returncode, "complete": bool(s.get("complete")),
+            "reason": s.get("reason", ""), "wall_s": round(time.monotonic() - started, 1),
+            "steps": s.get("steps"), "deadline_misses": s.get("deadline_misses"),
+            "frames_lost": s.get("frames_lost"), "feedback_age_periods":
+            s.get("feedback_age_periods"), "rtt_us": s.get("rtt_us"),
+            "compute_us": s.get("compute_us")}
+
+
+def markdown(meta: dict[str, Any], runs: list[dict[str, Any]]) -> str:
+    lines = [f"# Healthy-bench campaign: {len(runs)} x {meta['duration_s']:g} s, "
+             f"{meta['brakes']} brakes, real time 1 kHz", "",
+             f"`{meta['command']}`", "", f"load before: {meta['uptime_before']}  ",
+             f"load after: {meta['uptime_after']}", "",
+             f"complete: {meta['complete']}/{len(runs)}; false stops: {meta['false_stops']}", "",
+             "| run | exit | misses | lost | age p50/max | rtt p50/p99 [us] | compute p99 [us] "
+             "| reason |", "|" + "---|" * 8]
+    for i, r in enumerate(runs):
+        age, rtt, comp = (r.get(k) or {} for k in ("feedback_age_periods", "rtt_us",
+                                                   "compute_us"))
+        lines.append(f"| {i} | {r['exit_code']} | {r['deadline_misses']} | {r['frames_lost']} | "
+                     f"{age.get('p50')}/{age.get('max')} | {rtt.get('p50')}/{rtt.get('p99')} | "
+                     f"{comp.get('p99')} | {r['reason']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--duration", type=float, default=45.0)
+    p.add_argument("--brakes", default="mixed")
+    p.add_argument("--quick", action="store_true", help="results as campaign.quick.*")
+    args = p.parse_args(argv)
+    before = _uptime()
+    runs = []
+    for i in range(args.runs):
+        runs.append(one_run(args.brakes, args.duration))
+        print(f"run {i}: complete={runs[-1]['complete']} misses={runs[-1]['deadline_misses']} "
+              f"lost={runs[-1]['frames_lost']} {runs[-1]['reason']}", flush=True)
+    complete = sum(r["complete"] for r in runs)
+    meta = {"runs": args.runs, "duration_s": args.duration, "brakes": args.brakes,
+            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+            "uptime_before": before, "uptime_after": _uptime(), "complete": complete,
+            "false_stops": args.runs - complete}
+    suffix = ".quick" if args.quick else ""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"campaign{suffix}.json").write_text(json.dumps({**meta, "results": runs},
+                                                               indent=1) + "\n")
+    (RESULTS / f"campaign{suffix}.md").write_text(markdown(meta, runs))
+    return 0 if complete == args.runs else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
