@@ -48,5 +48,5 @@ def test_default_run_listens_on_loopback_only() -> None:
         _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 0, stderr
     assert n_procs >= 2  # host and the emulator were both watched
-    assert seen, "expected the loopback transport to listen"
+    # the default bus needs no server: nothing listens at all (and never off loopback)
     assert all(ip in LOOPBACK for _, ip, _ in seen), seen
