@@ -392,22 +392,11 @@ class Host:
     def __init__(self, config: HostConfig, slots: tuple[tuple[str, Any], tuple[str, Any]],
                  *, bus: can.BusABC | None = None, injector: Any = None,
                  notify: Callable[[str], None] | None = None) -> None:
-        from hil.link.bus import auto_spec, open_bus, parse_bus_spec, resolve_bus
         from models.hybrid import SIGNALS, HybridModel
 
         config.validate()
         self.config = config
-        self.contract = load_contract()
-        self.rx = self.contract.host_receiver()
-        self._tx_cmd = self.contract.command.sender_state()
-        self._tx_ctl = self.contract.control.sender_state()
-        self._tx_status = self.contract.host_status.sender_state()
-        self._seq_mod = 1 << self.contract.command.layouts["seq"].length
-        self._fb_id = self.contract.feedback.frame_id
-        self._cmd_id = self.contract.command.frame_id
-        #: frames only a host sends: received, they come from another host on this bus
-        self._host_ids = frozenset((self._cmd_id, self.contract.control.frame_id,
-                                    self.contract.host_status.frame_id))
+        self._init_contract()
         #: where start-up messages go ("waiting for the bench on ..."); the CLI prints them
         self.notify: Callable[[str], None] = notify or logger.info
         self._heartbeat = 0
@@ -432,19 +421,9 @@ class Host:
         self.signals = SIGNALS
         self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
-        self.frames_sent = 0
-        self.frames_received = 0
-        #: feedback frames received (after host-side injection), accepted, rejected
-        self.fb_received = 0
-        self.fb_accepted = 0
-        self.fb_rejected = 0
-        #: feedback frames that arrived corrupted and were then dropped/corrupted by our injector
-        self.fb_refaulted = 0
-        self.bench_state = State.INIT
-        self.bench_reason = Reason.NONE
+        self._init_counters()
         self._closed = False
         self._child: subprocess.Popen[bytes] | None = None
-        self._resolve_ctx = None
         self._own_bus = bus is None
         self._frame_log: can.Listener | None = None
         #: frames to log, appended by the loop and written by the output thread
@@ -455,30 +434,64 @@ class Host:
         self.recorder = None
         self.streamer = None
         try:
-            if bus is None:
-                try:
-                    if config.spawn_vps:
-                        self._resolve_ctx = resolve_bus(config.bus)
-                        self.bus_spec = str(self._resolve_ctx.__enter__())
-                    else:
-                        parsed = parse_bus_spec(config.bus)
-                        self.bus_spec = str(auto_spec() if parsed.interface == "auto"
-                                            else parsed)
-                    # the bus client's reader threads inherit RT priority (hil.link.clock)
-                    with realtime_io() if config.pacing == "realtime" else nullcontext():
-                        bus = open_bus(self.bus_spec)
-                except Exception as err:  # python-can's message names the cause; keep it
-                    raise ConfigError(f"cannot open bus {config.bus!r}: {err}",
-                                      field="--bus") from err
-            else:
-                self.bus_spec = "<given>"
-            self.bus = bus
+            self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
+            self.bus = bus if bus is not None else self._open_bus()
             if config.spawn_vps:
                 self._spawn_emulator()
             self._open_outputs()
         except BaseException:
             self.close()
             raise
+
+    def _init_contract(self) -> None:
+        self.contract = load_contract()
+        self.rx = self.contract.host_receiver()
+        self._tx_cmd = self.contract.command.sender_state()
+        self._tx_ctl = self.contract.control.sender_state()
+        self._tx_status = self.contract.host_status.sender_state()
+        self._seq_mod = 1 << self.contract.command.layouts["seq"].length
+        self._fb_id = self.contract.feedback.frame_id
+        self._cmd_id = self.contract.command.frame_id
+        #: frames only a host sends: received, they come from another host on this bus
+        self._host_ids = frozenset((self._cmd_id, self.contract.control.frame_id,
+                                    self.contract.host_status.frame_id))
+
+    def _init_counters(self) -> None:
+        self.frames_sent = 0
+        self.frames_received = 0
+        #: feedback frames received (after host-side injection), accepted, rejected
+        self.fb_received = 0
+        self.fb_accepted = 0
+        self.fb_rejected = 0
+        #: feedback frames that arrived corrupted and were then dropped/corrupted by our injector
+        self.fb_refaulted = 0
+        self.bench_state = State.INIT
+        self.bench_reason = Reason.NONE
+
+    def _resolve_spec(self) -> str:
+        """The concrete bus: ``auto`` is the shared group, or a port of the pair's own with
+        ``spawn_vps`` (a spawned pair must meet nobody else); other specs as given."""
+        from hil.link.bus import auto_spec, parse_bus_spec, private_spec
+
+        try:
+            parsed = parse_bus_spec(self.config.bus)
+            if parsed.interface == "auto":
+                parsed = private_spec() if self.config.spawn_vps else auto_spec()
+        except Exception as err:
+            raise ConfigError(f"cannot open bus {self.config.bus!r}: {err}",
+                              field="--bus") from err
+        return str(parsed)
+
+    def _open_bus(self) -> can.BusABC:
+        from hil.link.bus import open_bus
+
+        try:
+            # the bus client's reader threads inherit RT priority (hil.link.clock)
+            with realtime_io() if self.config.pacing == "realtime" else nullcontext():
+                return open_bus(self.bus_spec)
+        except Exception as err:  # python-can's message names the cause; keep it
+            raise ConfigError(f"cannot open bus {self.config.bus!r}: {err}",
+                              field="--bus") from err
 
     # -- lifecycle --------------------------------------------------------------------------
     def _spawn_emulator(self) -> None:
@@ -568,8 +581,6 @@ class Host:
                     self._child.wait()
         if bus is not None and self._own_bus:
             bus.shutdown()
-        if self._resolve_ctx is not None:
-            self._resolve_ctx.__exit__(None, None, None)
         if errors:
             raise errors[0]
 
