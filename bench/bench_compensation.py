@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(one_run(mode, delay_ms, compensate, duration, reference))
                 print(f"{mode} d={delay_ms} ms {compensate}: {rows[-1]['nrmse_pct']} "
                       f"({time.monotonic() - started:.0f} s)", flush=True)
-    suffix = ".quick" if args.quick else ""
+    suffix = (".quick" if args.quick else "") + (
+        "" if set(args.modes.split(",")) == set(MODES) else f".{args.modes}")
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {"duration_s": duration, "uptime": load, "command": " ".join(sys.argv)}
     (RESULTS / f"compensation{suffix}.json").write_text(json.dumps({**meta, "rows": rows},
