@@ -50,7 +50,8 @@ def one_run(brakes: str, duration: float) -> dict[str, Any]:
 
 
 def markdown(meta: dict[str, Any], runs: list[dict[str, Any]]) -> str:
-    lines = [f"# Healthy-bench campaign: {len(runs)} x {meta['duration_s']:g} s, "
+    lines = [f"# Healthy-bench campaign: {len(runs)} of {meta['planned']} x "
+             f"{meta['duration_s']:g} s, "
              f"{meta['brakes']} brakes, real time 1 kHz", "",
              f"`{meta['command']}`", "", f"load before: {meta['uptime_before']}  ",
              f"load after: {meta['uptime_after']}", "",
@@ -66,6 +67,20 @@ def markdown(meta: dict[str, Any], runs: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _write(args: argparse.Namespace, before: str, runs: list[dict[str, Any]]) -> int:
+    complete = sum(r["complete"] for r in runs)
+    meta = {"runs": len(runs), "planned": args.runs, "duration_s": args.duration,
+            "brakes": args.brakes, "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+            "uptime_before": before, "uptime_after": _uptime(), "complete": complete,
+            "false_stops": len(runs) - complete}
+    suffix = ".quick" if args.quick else ""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"campaign{suffix}.json").write_text(json.dumps({**meta, "results": runs},
+                                                               indent=1) + "\n")
+    (RESULTS / f"campaign{suffix}.md").write_text(markdown(meta, runs))
+    return complete
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=20)
@@ -74,22 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="results as campaign.quick.*")
     args = p.parse_args(argv)
     before = _uptime()
-    runs = []
+    runs: list[dict[str, Any]] = []
     for i in range(args.runs):
         runs.append(one_run(args.brakes, args.duration))
         print(f"run {i}: complete={runs[-1]['complete']} misses={runs[-1]['deadline_misses']} "
               f"lost={runs[-1]['frames_lost']} {runs[-1]['reason']}", flush=True)
-    complete = sum(r["complete"] for r in runs)
-    meta = {"runs": args.runs, "duration_s": args.duration, "brakes": args.brakes,
-            "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
-            "uptime_before": before, "uptime_after": _uptime(), "complete": complete,
-            "false_stops": args.runs - complete}
-    suffix = ".quick" if args.quick else ""
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"campaign{suffix}.json").write_text(json.dumps({**meta, "results": runs},
-                                                               indent=1) + "\n")
-    (RESULTS / f"campaign{suffix}.md").write_text(markdown(meta, runs))
-    return 0 if complete == args.runs else 1
+        complete = _write(args, before, runs)  # after every run: an interrupted campaign counts
+    return 0 if runs and complete == args.runs else 1
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ def one_line(s: dict[str, Any]) -> str:
     """The figures in one line (also what `hil demo` prints first)."""
     late, over = s["lateness_us"], s["over_ms"]
     return (f"latency {s['rate_hz']:g} Hz x {s['duration_s']:g} s ({s['sched']}): lateness p50 "
-            f"{late['p50']:.0f} us, p99 {late['p99']:.0f} us, p999 {late['p999']:.0f} us, max "
+            f"{late['p50']:.1f} us, p99 {late['p99']:.1f} us, p999 {late['p999']:.0f} us, max "
             f"{late['max'] / 1e3:.2f} ms; > 1/3/10 ms: {over['1']}/{over['3']}/{over['10']}")
 
 
