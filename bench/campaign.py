@@ -35,8 +35,15 @@ def one_run(brakes: str, duration: float) -> dict[str, Any]:
     cmd = [*host_command(), "--spawn-vps", "--brakes", brakes, "--pacing", "realtime", "--json",
            "--quiet", "--duration", f"{duration:g}"]
     started = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 300,
-                          check=False)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 300,
+                              check=False)
+    except subprocess.TimeoutExpired as err:  # a hang is a failed run, recorded as such
+        tail = (err.stderr or b"")[-300:]
+        return {"exit_code": None, "complete": False, "wall_s": round(time.monotonic() - started),
+                "reason": f"no result within {duration + 300:g} s; stderr: "
+                          f"{tail.decode(errors='replace') if isinstance(tail, bytes) else tail}",
+                "steps": None, "deadline_misses": None, "frames_lost": None}
     try:
         s = json.loads(proc.stdout.strip().splitlines()[-1])
     except (json.JSONDecodeError, IndexError):
