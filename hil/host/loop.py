@@ -531,7 +531,8 @@ class Host:
         if self.recorder is not None or self._frame_log is not None:
             self._writer = _output_writer(self)
 
-    def close(self, *, complete: bool = False, reason: str = "") -> None:
+    def close(self, *, complete: bool = False, reason: str = "",
+              delays: dict[str, Any] | None = None) -> None:
         """Stop the bench, flush and mark every output, release bus, child and transport."""
         if self._closed:
             return
@@ -552,7 +553,8 @@ class Host:
         if self.recorder is not None:
             try:
                 self._flush_hdf5(rows)
-                self.recorder.set_attrs(delays=self.stats.summary(), frames_sent=self.frames_sent,
+                self.recorder.set_attrs(delays=delays or self.stats.summary(),
+                                        frames_sent=self.frames_sent,
                                         frames_received=self.frames_received)
             except Exception as err:
                 errors.append(err)
@@ -884,8 +886,8 @@ class Host:
         complete = not reason and self._rows_done == self.n
         if complete:
             self._final_row()
-        self.close(complete=complete, reason=reason)
-        delays = self.stats.summary()
+        delays = self.stats.summary()  # once: the HDF5 attributes and the result share it
+        self.close(complete=complete, reason=reason, delays=delays)
         rows = self._rows_done + (1 if complete else 0)
         return HostResult(
             steps=self._rows_done, complete=complete, reason=reason, delays=delays,
