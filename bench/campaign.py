@@ -25,6 +25,8 @@ from typing import Any
 from bench_realtime import host_command
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: the runs start where a user would: the repository root (ROMs in results/roms)
+ROOT = RESULTS.parent.parent
 
 
 def _uptime() -> str:
@@ -37,7 +39,7 @@ def one_run(brakes: str, duration: float) -> dict[str, Any]:
     started = time.monotonic()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 300,
-                              check=False)
+                              check=False, cwd=ROOT)
     except subprocess.TimeoutExpired as err:  # a hang is a failed run, recorded as such
         tail = (err.stderr or b"")[-300:]
         return {"exit_code": None, "complete": False, "wall_s": round(time.monotonic() - started),
