@@ -17,9 +17,11 @@ from pathlib import Path
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
+    add_overwrite_argument,
     check_writable,
     emit,
     positive_float,
+    rom_artifacts,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
@@ -39,22 +41,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S)
-    p.add_argument("--rate", type=float, default=1000.0,
-                   help="exchange rate [Hz], [20, 10000] (checked with the run's configuration; "
-                        "substructures integrated at 0.1 ms inside)")
+    p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
+                   help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
+                        "substructures integrated at 0.1 ms inside); --rate is the old name")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
     p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
-    p.add_argument("--out", type=Path, default=None, help="HDF5 recording")
+    p.add_argument("--out", type=Path, default=None,
+                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
     p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
                    help="write a Rerun recording (.rrd)")
     p.add_argument("--rerun-connect", default=None,
                    help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
+                   default=250.0,
+                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
+                        "th exchange; the --out recording keeps all; stated in the recording)")
     p.add_argument("--log-frames", type=Path, default=None,
-                   help="record every frame (.blf or .asc, python-can loggers)")
+                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
+                        ".log, .csv, .trc")
+    add_overwrite_argument(p)
     p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
                    help="the run stops when the oldest unanswered command has waited longer "
                         "than this [ms]; shorter gaps are bridged and counted (free sync)")
@@ -111,7 +120,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
         bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
         rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
         out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
-        log_frames=args.log_frames, feedback_timeout_ms=args.feedback_timeout_ms,
+        log_frames=args.log_frames, overwrite=args.overwrite,
+        rom_artifacts=rom_artifacts(args.brakes, args.roms), prototype_label=args.prototype,
+        rerun_decimate=_rerun_decimate(args.rate, args.rerun_rate),
+        feedback_timeout_ms=args.feedback_timeout_ms,
         max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
         watchdog_periods=args.watchdog_periods, compensate=args.compensate,
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
@@ -122,10 +134,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
 
 
 def _build_host(args: argparse.Namespace) -> Host:
-    from hil.offline.roms import brake_slots
+    from hil.offline.roms import FOM_CONFIGS, brake_slots
 
     config = _config(args)
-    if args.brakes != "fom":
+    if args.brakes not in FOM_CONFIGS:
         _check_roms_dir(args.roms, args.brakes)
     try:
         slots = brake_slots(args.brakes, args.roms, progress=config.progress)
@@ -148,6 +160,24 @@ def _fail(args: argparse.Namespace, code: int, message: str) -> int:
     return code
 
 
+def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
+    """Every n-th exchange to Rerun; says so on stderr when that is not exactly the rate asked."""
+    decimate = max(1, round(rate_hz / rerun_rate_hz))
+    if abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
+        sys.stderr.write(f"hil-host: warning: --rerun-rate {rerun_rate_hz:g} Hz streams every "
+                         f"{decimate}-th exchange: {rate_hz / decimate:g} Hz\n")
+    return decimate
+
+
+def _bus_hint(err: ConfigError) -> str:
+    """A socketcan bus on a kernel without AF_CAN: say so and what to use instead."""
+    text = str(err)
+    if "socketcan" in text and ("Errno 97" in text or "Address family not supported" in text):
+        return (" (this kernel has no SocketCAN support, AF_CAN; use --bus auto for the "
+                "loopback transport between processes)")
+    return ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
@@ -157,7 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         host = _build_host(args)
     except ConfigError as err:
-        return _fail(args, 2, f"error: {' '.join(str(err).split())}")
+        return _fail(args, 2, f"error: {' '.join(str(err).split())}{_bus_hint(err)}")
     _say(f"bus {host.bus_spec}")
     try:
         with host:

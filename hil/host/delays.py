@@ -7,15 +7,15 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from hil.host.signals import DELAY_UNITS
 from hil.link.contract import Check
 
 __all__ = ["DELAY_UNITS", "DelayStats"]
 
 _NONE = -1
 
-#: the per-exchange delay series, their column in :attr:`DelayStats.series` and their units
-DELAY_UNITS: dict[str, str] = {"rtt_us": "us", "feedback_age": "periods",
-                               "compute_us": "us", "lateness_us": "us"}
+# the per-exchange delay series are the columns of :attr:`DelayStats.series`, in the order of
+# DELAY_UNITS (hil.host.signals: the one home of recorded names, units and descriptions)
 _RTT, _AGE, _COMPUTE, _LATENESS = range(len(DELAY_UNITS))
 
 
