@@ -22,6 +22,7 @@ def _config(channel: str, n_loss: int, **kw) -> HostConfig:
                       sync="free", max_feedback_loss=n_loss, watchdog_periods=20, **kw)
 
 
+@pytest.mark.realtime  # exact ages in a free-running real-time pair: a stall shifts them
 @pytest.mark.timeout(60)
 def test_lost_feedback_is_held_and_aged(virtual_channel, contract, linear_rom_slots) -> None:
     drops = DropFrames(contract.feedback.frame_id, drop={300, 301, 302, 303})
