@@ -129,3 +129,20 @@ def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:
     assert proc.returncode == 2
     assert "--bus" in proc.stderr and "nosuch" in proc.stderr
     assert proc.stdout == ""  # nothing ran
+
+
+@pytest.mark.timeout(120)
+def test_delayed_feedback_is_aged_exactly_in_lockstep(virtual_channel, linear_rom_slots) -> None:
+    """The deterministic twin of the real-time hold/age test: a fixed emulated delay of 2
+    exchanges gives feedback age 3 at every exchange once the line is full, with or without
+    compensation (the predictor itself: test_compensation.py)."""
+    for compensate in ("none", "linear"):
+        config = HostConfig(bus=f"virtual:{virtual_channel}-{compensate}", brakes="pce",
+                            duration=0.3, pacing="fast", sync="lockstep",
+                            feedback_delay_periods=2, compensate=compensate)
+        with bench_in_thread(f"{virtual_channel}-{compensate}"), \
+                Host(config, linear_rom_slots) as host:
+            result = host.run()
+        assert result.complete, result.reason
+        assert (host.stats.age[3:300] == 3).all()
+        assert result.summary()["supervision"]["compensate"] == compensate
