@@ -27,6 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--out", type=Path, default=None,
                      help="recording to write: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
     add_overwrite_argument(sim)
+    sim.add_argument("--rebuild", action="store_true",
+                     help="rebuild a ROM artifact in --roms that does not match (truncated, other "
+                          "version, other brake, other --points); without it such an artifact "
+                          "is refused, never overwritten")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
               f", complete={result.complete}")
         v = s["signals"]["v"]
         print(f"v [m/s]: max {v['max']:.2f}, final {v['final']:.2f}")
+        if result.substructure_us:
+            print("cost per exchange [us]: " + ", ".join(
+                f"{name} {us:.1f}" for name, us in result.substructure_us.items()))
         if args.out:
             print(f"recording: {args.out}")
     if not result.complete:
@@ -79,7 +86,7 @@ def _simulate(args: argparse.Namespace, prototype):  # -> SimulationResult
     started = utc_now()
     return simulate(prototype, args.brakes, duration=args.duration,
                     exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                    progress=not args.quiet and sys.stderr.isatty(),
+                    progress=not args.quiet and sys.stderr.isatty(), rebuild=args.rebuild,
                     attrs=run_metadata(source="hil simulate", brakes=args.brakes, seed=args.seed,
                                        prototype=args.prototype, duration_s=args.duration,
                                        exchange_period_s=args.exchange_period,

@@ -89,7 +89,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
-             attrs: dict[str, Any] | None = None, profile: bool = True) -> SimulationResult:
+             attrs: dict[str, Any] | None = None, profile: bool = True,
+             rebuild: bool = False) -> SimulationResult:
     """Run the coupled hybrid model offline and optionally record it (HDF5 or MF4).
 
     Parameters
@@ -101,6 +102,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     exchange_period : host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : recording to write, .h5 or .mf4 (``complete`` set only at the end).
+    rebuild : rebuild a ROM artifact that does not match (else a ConfigError names it).
     profile : measure ``substructure_us`` (replays each substructure: ~1 more brake run).
     """
     from hil.host.recording.outputs import open_recorder
@@ -109,7 +111,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
 
     check_exchange_period(exchange_period)
     if slots is None:
-        slots = brake_slots(brakes, roms_dir, progress=progress)
+        slots = brake_slots(brakes, roms_dir, progress=progress, rebuild=rebuild)
     model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
                         exchange_period=exchange_period, host_step=HOST_STEP_S)
     n_steps = round(duration / exchange_period)
@@ -124,12 +126,9 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
         chunks.start()
         model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=chunks.on_chunk)
         chunks.stop()
-        done = model.k if chunks.write_error else n_steps + 1
-        reason = chunks.write_error
-    except NumericalFault as err:
-        # Keep every row computed before the fault; the recording says why it stopped.
-        reason = f"NumericalFault: {err}"
-        done = model.k
+        reason, done = chunks.write_error, model.k if chunks.write_error else n_steps + 1
+    except NumericalFault as err:  # every row before the fault kept; the recording says why
+        reason, done = f"NumericalFault: {err}", model.k
     except BaseException as err:
         chunks.abort(record, model.k, f"{type(err).__name__}: {err}")
         raise

@@ -197,16 +197,29 @@ class Hdf5Recorder:
         return f"{reason}; {text}" if reason and text not in reason else text
 
     def _rewrite(self) -> None:
-        """Write the kept rows to a fresh file in one go; leave no file if that fails."""
+        """Write the kept rows to a fresh file in one go; leave no file if that fails.
+
+        The file is built in memory (HDF5 core driver) and written with plain file I/O, so a
+        second write error cannot leave another half-closed HDF5 file behind.
+        """
         self._file = None
         self.error = self.error or RuntimeError("unknown write error")
-        f, fd = None, -1
         try:
+            image = self._image()
             if self._held_fd is not None:  # the failed file: emptied (frees its space), kept
                 os.ftruncate(self._held_fd, 0)
             self.path.unlink(missing_ok=True)
-            f = h5py.File(self.path, "w", locking=False)
-            fd = f.id.get_vfd_handle()
+            with open(self.path, "wb") as fh:
+                fh.write(image)
+        except Exception as err:
+            self.path.unlink(missing_ok=True)
+            raise RecorderError(f"recording {self.path} could not be written "
+                                f"({self._reason('')}); rewriting it failed too "
+                                f"({describe(err)}): no file left") from err
+
+    def _image(self) -> bytes:
+        """The whole recording (kept rows, attributes, ``rewritten_after``) as file bytes."""
+        with h5py.File(f"rewrite-{id(self)}.h5", "w", driver="core", backing_store=False) as f:
             # says the file was rewritten; `complete` stays 1 only if every row had been handed
             # over and just the final flush failed (then the rewrite holds them all)
             _set_attrs(f, {**self._attrs, "rewritten_after": self._reason("")})
@@ -218,14 +231,8 @@ class Hdf5Recorder:
                 _create_table(f.require_group(group), units, self._group_descriptions(group),
                               {k: np.concatenate(v) if v else np.empty(0)
                                for k, v in kept.items()})
-            f.close()
-        except Exception as err:
-            if f is not None:  # failed like the first: parked the same way
-                _detach(f, fd)
-            self.path.unlink(missing_ok=True)
-            raise RecorderError(f"recording {self.path} could not be written "
-                                f"({self._reason('')}); rewriting it failed too "
-                                f"({describe(err)}): no file left") from err
+            f.flush()
+            return f.id.get_file_image()
 
     def _group_descriptions(self, group: str) -> dict[str, str]:
         prefix = f"{group}/"
