@@ -25,7 +25,7 @@ from typing import Any
 import can
 
 from hil.link.errors import BusConfigError
-from hil.link.transport import LoopbackTransport
+from hil.link.transport import LoopbackTransport, RemoteBus
 
 __all__ = ["AUTO", "BusSpec", "open_bus", "parse_bus_spec", "resolve_bus", "vcan_available"]
 
@@ -229,32 +229,10 @@ def open_bus(spec: str | BusSpec, **kw: Any) -> can.BusABC:
         return bus
     options = {**parsed.options, **kw}
     logger.debug("opening bus %s", parsed)
-    bus = can.Bus(interface=parsed.interface, channel=parsed.channel, **options)
     if parsed.interface == "remote":
-        _tolerate_gone_server(bus)
-    return bus
-
-
-def _tolerate_gone_server(bus: can.BusABC) -> None:
-    """Let a python-can-remote client shut down after its server is gone.
-
-    python-can-remote 0.3 ``RemoteBus.shutdown`` raises ``OSError`` (broken pipe / not connected)
-    when the server process has already exited, and leaves the bus half open. Finish the
-    shutdown instead: close the socket and mark the bus shut down. Other errors pass through.
-    """
-    remote_shutdown = bus.shutdown
-
-    def shutdown() -> None:
-        try:
-            remote_shutdown()
-        except OSError as err:
-            logger.info("remote bus %s: server already gone (%s); closing locally", bus, err)
-            sock = getattr(bus, "socket", None)
-            if sock is not None:
-                sock.close()
-            can.BusABC.shutdown(bus)
-
-    bus.shutdown = shutdown  # type: ignore[method-assign]
+        # bounded connect/handshake/send/shutdown (python-can-remote's own client waits forever)
+        return RemoteBus(parsed.channel, **options)
+    return can.Bus(interface=parsed.interface, channel=parsed.channel, **options)
 
 
 def _stop_with_bus(bus: can.BusABC, transport: LoopbackTransport) -> None:
