@@ -1,6 +1,7 @@
 """The CAN contract shared by host and bench: one DBC file and its codec."""
 
 from hil.link.contract.codec import (
+    NO_SESSION,
     Check,
     Contract,
     E2EReceiver,
@@ -11,11 +12,14 @@ from hil.link.contract.codec import (
     SignalLayout,
     State,
     crc8_sae_j1850,
+    implied_crc_register,
     load_contract,
+    new_session_id,
 )
 from hil.link.errors import ContractError
 
 __all__ = [
+    "NO_SESSION",
     "Check",
     "Contract",
     "ContractError",
@@ -27,5 +31,7 @@ __all__ = [
     "SignalLayout",
     "State",
     "crc8_sae_j1850",
+    "implied_crc_register",
     "load_contract",
+    "new_session_id",
 ]

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import collections
 import functools
 import importlib.resources
 import math
+import secrets
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -17,6 +19,7 @@ from hil.link.errors import ContractError
 
 __all__ = [
     "CRC8_POLY",
+    "NO_SESSION",
     "Check",
     "Contract",
     "E2EReceiver",
@@ -28,6 +31,7 @@ __all__ = [
     "State",
     "crc8_sae_j1850",
     "load_contract",
+    "new_session_id",
 ]
 
 #: CRC8 SAE-J1850 polynomial (x^8 + x^4 + x^3 + x^2 + 1), init 0xFF, final xor 0xFF, not reflected
@@ -43,6 +47,10 @@ SNA_NAME = "SNA"
 #: classic CAN only: every frame is exactly this long
 FRAME_LENGTH = 8
 _DBC_RESOURCE = "motorcycle.dbc"
+#: session identifier of no session: the CRC covers the data ID only (the session offer itself)
+NO_SESSION = 0
+#: a session identifier is a 32-bit value, mixed into every frame's CRC after the data ID
+SESSION_BITS = 32
 
 
 def _crc8_table() -> tuple[int, ...]:
@@ -56,6 +64,37 @@ def _crc8_table() -> tuple[int, ...]:
 
 
 _CRC8_TABLE = _crc8_table()
+#: inverse of the table: _CRC8_INVERSE[_CRC8_TABLE[i]] == i (the table is a permutation)
+_CRC8_INVERSE = tuple(sorted(range(256), key=_CRC8_TABLE.__getitem__))
+
+
+def new_session_id() -> int:
+    """A fresh random session identifier, 1..2**32-1 (0 is :data:`NO_SESSION`)."""
+    return secrets.randbelow((1 << SESSION_BITS) - 1) + 1
+
+
+def _crc_register(data_id: int, session: int) -> int:
+    """CRC register after the data ID (low, high) and, in a session, its 4 bytes (little-endian)."""
+    reg = _CRC8_INIT
+    prefix = [data_id & 0xFF, (data_id >> 8) & 0xFF]
+    if session != NO_SESSION:
+        prefix += list(session.to_bytes(4, "little"))
+    for byte in prefix:
+        reg = _CRC8_TABLE[reg ^ byte]
+    return reg
+
+
+def implied_crc_register(data: bytes | bytearray) -> int:
+    """The CRC start register under which an 8-byte frame's CRC would be right.
+
+    The CRC register update ``c -> T[c ^ b]`` is a permutation, so it can be run backwards from
+    the received CRC over bytes 7..1: a frame of another session yields *that* session's register
+    for its frame ID every time, a corrupted frame a register that depends on the error.
+    """
+    reg = data[0] ^ _CRC8_XOROUT
+    for byte in reversed(data[1:FRAME_LENGTH]):
+        reg = _CRC8_INVERSE[reg] ^ byte
+    return reg
 
 
 def crc8_sae_j1850(data: bytes | bytearray | Iterable[int], start: int = _CRC8_INIT) -> int:
@@ -85,10 +124,20 @@ def crc8_sae_j1850(data: bytes | bytearray | Iterable[int], start: int = _CRC8_I
 
 
 class Check(IntEnum):
-    """Result of checking a received frame, ordered by severity.
+    """Result of checking a received frame.
 
     ``check <= Check.SKIPPED_COUNTER`` means the frame is accepted: a skipped counter (frames lost
     in between, AUTOSAR E2E "OK, some lost") is reported but accepted by the default policy.
+    Values 0..7 are ordered by severity; 8.. (contract 2) are verdicts about *who* sent the
+    frame rather than how it arrived, each rejected:
+
+    * ``SECOND_SENDER``: another node sends this frame ID (one of this node's own IDs came in,
+      or two conflicting alive-counter streams interleave);
+    * ``WRONG_SESSION``: the CRC fails the same way repeatedly: consistent frames of another
+      session (an old log replayed, a second host), not bit errors;
+    * ``BAD_FRESHNESS`` / ``BAD_MAC``: authenticated mode only (:mod:`hil.link.auth`);
+    * ``IMPLAUSIBLE``: valid frame, values fail a plausibility check
+      (:mod:`hil.link.contract.plausibility`; set by the application, never by the receiver).
     """
 
     OK = 0
@@ -99,6 +148,11 @@ class Check(IntEnum):
     BAD_CRC = 5
     BAD_LENGTH = 6
     UNKNOWN_ID = 7
+    SECOND_SENDER = 8
+    WRONG_SESSION = 9
+    BAD_FRESHNESS = 10
+    BAD_MAC = 11
+    IMPLAUSIBLE = 12
 
 
 class State(IntEnum):
@@ -126,6 +180,14 @@ class Reason(IntEnum):
     CONTRACT_MISMATCH = 9
     INTERNAL_ERROR = 10
     PEER_FAULT = 11
+    #: contract 2: another node sends this node's frames, or a second peer answers
+    SECOND_NODE = 12
+    #: contract 2: a valid frame whose values fail a plausibility check (range / rate)
+    IMPLAUSIBLE = 13
+    #: contract 2: a session offer refused (while running, or issued too far from our clock)
+    SESSION_INVALID = 14
+    #: contract 2, authenticated mode: frames failed their MAC or freshness check
+    AUTH_ERROR = 15
 
 
 class Request(IntEnum):
@@ -144,6 +206,8 @@ _SKIPPED = Check.SKIPPED_COUNTER
 _STALE = Check.STALE_COUNTER
 _BAD_CRC = Check.BAD_CRC
 _UNKNOWN_ID = Check.UNKNOWN_ID
+_SECOND = Check.SECOND_SENDER
+_WRONG_SESSION = Check.WRONG_SESSION
 
 #: DBC signal name -> the IntEnum that must mirror its VAL_ table (checked at load)
 _ENUMS: dict[str, type[IntEnum]] = {"state": State, "reason": Reason, "request": Request}
@@ -202,7 +266,7 @@ class SignalLayout:
 
 
 EncodeFn = Callable[..., bytes]
-DecodeFn = Callable[[bytes | bytearray], tuple[Check, int, tuple[Any, ...] | None]]
+DecodeFn = Callable[..., tuple[Check, int, tuple[Any, ...] | None]]
 
 
 class FrameCodec:
@@ -254,12 +318,8 @@ class FrameCodec:
         self.layouts = {lay.name: lay for lay in layouts}
         self.sender = sender
         self.cycle_time_ms = cycle_time_ms
-        # CRC register after the two data-ID bytes (low, high): constant per frame
-        reg = _CRC8_INIT
-        for byte in (data_id & 0xFF, (data_id >> 8) & 0xFF):
-            reg = _CRC8_TABLE[reg ^ byte]
-        self._crc_start = reg
-        self.source = _generate_source(self.name, layouts, reg)
+        # CRC register after the two data-ID bytes (low, high): the default start (no session)
+        self.source = _generate_source(self.name, layouts, _crc_register(data_id, NO_SESSION))
         namespace: dict[str, Any] = {
             "_T": _CRC8_TABLE,
             "_NAN": math.nan,
@@ -279,6 +339,20 @@ class FrameCodec:
 
     def __repr__(self) -> str:
         return f"FrameCodec({self.name!r}, frame_id=0x{self.frame_id:03X}, signals={self.signals})"
+
+    def crc_start(self, session: int = NO_SESSION) -> int:
+        """CRC register start of this frame in ``session`` (``crc=`` of encode / decode).
+
+        Examples
+        --------
+        >>> fb = load_contract().feedback
+        >>> data = fb.encode(0, 100.0, 12.5, crc=fb.crc_start(0x1234ABCD))
+        >>> fb.decode(data, crc=fb.crc_start(0x1234ABCD))[0].name, fb.decode(data)[0].name
+        ('OK', 'BAD_CRC')
+        """
+        if not 0 <= session < 1 << SESSION_BITS:
+            raise ValueError(f"session: expected 0..2**32-1, got {session}")
+        return _crc_register(self.data_id, session)
 
     # -- convenience (not for the hot path) -------------------------------------------------
     def encode_dict(self, values: Mapping[str, Any], *, alive: int = 0) -> bytes:
@@ -310,21 +384,21 @@ class FrameCodec:
             return check, alive, None
         return check, alive, dict(zip(self.signals, values, strict=True))
 
-    def sender_state(self) -> E2ESender:
-        """A new E2E sender (alive counter starting at 0) for this frame."""
-        return E2ESender(self)
+    def sender_state(self, session: int = NO_SESSION) -> E2ESender:
+        """A new E2E sender (alive counter starting at 0) for this frame in ``session``."""
+        return E2ESender(self, session)
 
 
 def _generate_source(name: str, layouts: Sequence[SignalLayout], crc_start: int) -> str:
     """Python source for one frame's encode/decode, with every constant inlined."""
     args = ", ".join(lay.name for lay in layouts)
-    enc = [f"def encode({args}, *, alive=0):", "    w = (alive & 15) << 8"]
+    enc = [f"def encode({args}, *, alive=0, crc={crc_start}):", "    w = (alive & 15) << 8"]
     dec = [
-        "def decode(data):",
+        f"def decode(data, crc={crc_start}):",
         f"    if len(data) != {FRAME_LENGTH}:",
         "        return (_BADLEN, -1, None)",
         "    w = _from_bytes(data, 'little')",
-        f"    c = {crc_start}",
+        "    c = crc",
     ]
     for byte in range(1, FRAME_LENGTH):
         dec.append(f"    c = _T[c ^ ((w >> {8 * byte}) & 255)]")
@@ -362,7 +436,7 @@ def _generate_source(name: str, layouts: Sequence[SignalLayout], crc_start: int)
             f"        if ({v} < {lay.minimum!r} or {v} > {lay.maximum!r}) and s < _OOR:",
             "            s = _OOR",
         ]
-    enc += ["    c = " + str(crc_start)]
+    enc += ["    c = crc"]
     for byte in range(1, FRAME_LENGTH):
         enc.append(f"    c = _T[c ^ ((w >> {8 * byte}) & 255)]")
     enc.append(f"    return (w | (c ^ {_CRC8_XOROUT})).to_bytes({FRAME_LENGTH}, 'little')")
@@ -373,6 +447,13 @@ def _generate_source(name: str, layouts: Sequence[SignalLayout], crc_start: int)
 class E2ESender:
     """E2E protect side of one frame: owns the 4-bit alive counter (+1 per frame, mod 16).
 
+    Parameters
+    ----------
+    frame : FrameCodec
+        The frame to protect.
+    session : int
+        Session identifier mixed into the CRC (:data:`NO_SESSION`: data ID only).
+
     Examples
     --------
     >>> tx = load_contract().feedback.sender_state()
@@ -381,16 +462,24 @@ class E2ESender:
     1
     """
 
-    def __init__(self, frame: FrameCodec) -> None:
+    def __init__(self, frame: FrameCodec, session: int = NO_SESSION) -> None:
         #: the frame codec this sender protects
         self.frame = frame
         #: alive counter of the next frame
         self.alive = 0
         self._encode = frame.encode
+        self.session = session
+        self._crc = frame.crc_start(session)
+
+    def set_session(self, session: int) -> None:
+        """Protect the following frames for ``session`` and restart the alive counter."""
+        self.session = session
+        self._crc = self.frame.crc_start(session)
+        self.alive = 0
 
     def pack(self, *values: Any) -> bytes:
         """Encode one frame with the current alive counter and advance the counter."""
-        data = self._encode(*values, alive=self.alive)
+        data = self._encode(*values, alive=self.alive, crc=self._crc)
         self.alive = (self.alive + 1) & 15
         return data
 
@@ -399,8 +488,92 @@ class E2ESender:
         self.alive = 0
 
 
+#: second-sender detector: stream heads tracked per frame ID, and the evidence window [frames]
+_HEADS = 3
+#: frames after which a head that nobody continued is forgotten (< 15: no counter aliasing)
+_HEAD_TTL = 8
+_EVIDENCE_WINDOW = 32
+#: continuations of a second counter stream (or same-counter, other-content frames) within the
+#: window that mean two senders
+SECOND_SENDER_EVIDENCE = 8
+#: remembered frames this node sent per ID (echo filter)
+_SENT_HISTORY = 8
+_NO_HEAD, _TWIN, _REPEAT = -1, -2, -3
+
+
+class _Stream:
+    """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
+
+    __slots__ = ("flagged", "frames", "heads", "hits", "last", "last_implied", "next_id")
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.last_implied = -1
+        #: stream heads, most recently continued first: [counter, head id, last data, frame no]
+        self.heads: list[list[Any]] = []
+        self.frames = 0
+        self.hits: collections.deque[int] = collections.deque(maxlen=_EVIDENCE_WINDOW)
+        self.next_id = 0
+        self.flagged = False
+
+    def _continued_head(self, alive: int, data: bytes, max_delta: int) -> int:
+        """Index of the head this frame continues, or _TWIN / _REPEAT / _NO_HEAD."""
+        self.frames += 1
+        # a head not continued for _HEAD_TTL frames is gone (before its 4-bit counter can alias)
+        heads = self.heads = [h for h in self.heads if self.frames - h[3] <= _HEAD_TTL]
+        for index, head in enumerate(heads):
+            if (alive - head[0]) & 15 == 1:
+                return index
+        for head in heads:
+            if head[0] == alive:
+                return _TWIN if head[2] != data else _REPEAT
+        if heads and 2 <= (alive - heads[0][0]) & 15 <= max_delta:
+            return 0  # frames lost: only the current stream may skip ahead
+        return _NO_HEAD
+
+    def conflicts(self, alive: int, data: bytes, max_delta: int) -> bool:
+        """Note one CRC-valid frame; True once its counters show two senders.
+
+        Frames are followed as *stream heads*: a frame continues a head whose counter is one
+        below its own (or, after losses, the current head within ``max_delta``); a repeat of a
+        head's last frame changes nothing; any other frame starts a new head, placed last (at
+        most :data:`_HEADS`, least recently continued dropped). One sender
+        continues one head; a reordered frame starts a head that dies at once; a restart moves
+        to a new head. Two senders each continue their own head all the time. Declared when
+        the second most continued head (or the same-counter, other-content "twin" frames) has
+        :data:`SECOND_SENDER_EVIDENCE` hits in the last :data:`_EVIDENCE_WINDOW` frames; sticky
+        until :meth:`E2EReceiver.reset`.
+        """
+        if self.flagged:
+            return True
+        index = self._continued_head(alive, data, max_delta)
+        if index == _REPEAT:  # a duplicate: the same frame again, no news
+            return False
+        if index == _TWIN:
+            self.hits.append(_TWIN)
+        elif index == _NO_HEAD:
+            # a new head goes last: it becomes current only once something continues it
+            if len(self.heads) == _HEADS:
+                self.heads.pop()
+            self.heads.append([alive, self.next_id, data, self.frames])
+            self.next_id += 1
+            self.hits.append(_NO_HEAD)
+        else:
+            head = self.heads.pop(index)
+            head[0], head[2], head[3] = alive, data, self.frames
+            self.heads.insert(0, head)
+            self.hits.append(head[1])
+        counts = collections.Counter(self.hits)
+        twins = counts.pop(_TWIN, 0)
+        counts.pop(_NO_HEAD, None)
+        ranked = sorted(counts.values(), reverse=True)
+        second = ranked[1] if len(ranked) > 1 else 0
+        self.flagged = max(second, twins) >= SECOND_SENDER_EVIDENCE
+        return self.flagged
+
+
 class E2EReceiver:
-    """E2E check side for the frames one node receives: CRC, counter history, values.
+    """E2E check side for the frames one node receives: CRC, counter history, values, senders.
 
     Counter policy (per frame ID; ``delta = (alive - last) mod 16``):
 
@@ -415,16 +588,33 @@ class E2EReceiver:
     (``NAN_CODED``, ``OUT_OF_RANGE``) come after the counter check: the E2E layer accepted it,
     the application must not use it.
 
+    Who sent it (contract 2):
+
+    * ``SECOND_SENDER``: a frame with one of ``own`` IDs (this node sends them; the bus never
+      echoes a node's own frames, so another node sent it), or a frame ID whose counters show
+      two counter streams going on (see :meth:`_Stream.conflicts`); from then on every frame of that
+      ID is ``SECOND_SENDER`` until :meth:`reset`;
+    * ``WRONG_SESSION``: a CRC failure whose implied start register
+      (:func:`implied_crc_register`) equals that of the previous CRC failure of the same ID, or
+      that of no session: frames built for another session, not bit errors (a single-bit error
+      gives one of 64 registers; two in a row match by chance with probability < 1/64).
+
     Parameters
     ----------
     contract : Contract
         The loaded contract.
     frames : iterable of str
         Names of the frames this node accepts (others give ``UNKNOWN_ID``).
+    own : iterable of str
+        Names of the frames this node sends (received: ``SECOND_SENDER``).
+    session : int
+        Session whose CRC the frames must carry (:meth:`set_session` changes it).
     max_delta : int
         AUTOSAR ``MaxDeltaCounter``: largest counter jump still accepted (1..14).
     accept_skipped : bool
         Accept frames after a gap (reported as ``SKIPPED_COUNTER``).
+    plain : iterable of str
+        Frames always checked without a session (the session offer).
 
     Attributes
     ----------
@@ -432,6 +622,8 @@ class E2EReceiver:
         Number of frames per :class:`Check` value (index = check).
     lost : int
         Frames inferred lost from counter gaps.
+    second_sender : set of int
+        Frame IDs found sent by a second node.
     """
 
     def __init__(
@@ -439,8 +631,11 @@ class E2EReceiver:
         contract: Contract,
         frames: Iterable[str],
         *,
+        own: Iterable[str] = (),
+        session: int = NO_SESSION,
         max_delta: int = 7,
         accept_skipped: bool = True,
+        plain: Iterable[str] = (),
     ) -> None:
         if not 1 <= max_delta <= ALIVE_MODULUS - 2:
             raise ValueError(f"max_delta: expected 1..{ALIVE_MODULUS - 2}, got {max_delta}")
@@ -448,17 +643,65 @@ class E2EReceiver:
         for name in frames:
             codec = contract[name]
             self._decoders[codec.frame_id] = codec
+        self._own = frozenset(contract[name].frame_id for name in own)
+        self._plain = frozenset(contract[name].frame_id for name in plain)
         self.max_delta = max_delta
         self.accept_skipped = accept_skipped
-        self._last: dict[int, int] = {}
+        self._streams: dict[int, _Stream] = {}
         self.counts = [0] * len(Check)
         self.lost = 0
+        self.second_sender: set[int] = set()
+        self._sent: dict[int, collections.deque[bytes]] = {}
+        self.session = NO_SESSION
+        self._crc: dict[int, int] = {}
+        self._no_session_crc = {fid: c.crc_start(NO_SESSION) for fid, c in self._decoders.items()}
+        self.set_session(session)
+
+    def set_session(self, session: int) -> None:
+        """Accept frames of ``session`` from now on (counter history and counts restart)."""
+        self.session = session
+        self._crc = {
+            fid: codec.crc_start(NO_SESSION if fid in self._plain else session)
+            for fid, codec in self._decoders.items()
+        }
+        self.reset()
 
     def reset(self) -> None:
-        """Forget counter history and counts (e.g. after a peer reset)."""
-        self._last.clear()
+        """Forget counter history, counts and second senders (e.g. after a peer reset)."""
+        self._streams.clear()
         self.counts = [0] * len(Check)
         self.lost = 0
+        self.second_sender.clear()
+
+    def note_sent(self, frame_id: int, data: bytes) -> None:
+        """Remember a frame this node sent, so that its echo is not taken for another node's.
+
+        Some buses hand a node its own frames back (python-can ``udp_multicast`` does); an
+        own-ID frame that matches one of the last :data:`_SENT_HISTORY` sent is that echo
+        (``UNKNOWN_ID``, ignored), any other is ``SECOND_SENDER``.
+        """
+        sent = self._sent.get(frame_id)
+        if sent is None:
+            sent = self._sent[frame_id] = collections.deque(maxlen=_SENT_HISTORY)
+        sent.append(data)
+
+    def _stream(self, frame_id: int) -> _Stream:
+        stream = self._streams.get(frame_id)
+        if stream is None:
+            stream = self._streams[frame_id] = _Stream()
+        return stream
+
+    def _crc_failure(self, frame_id: int, data: bytes | bytearray) -> Check:
+        """``WRONG_SESSION`` if this CRC failure looks like another session's frame, else BAD_CRC."""
+        if len(data) != FRAME_LENGTH:
+            return _BAD_CRC
+        implied = implied_crc_register(data)
+        stream = self._stream(frame_id)
+        repeated = implied == stream.last_implied
+        stream.last_implied = implied
+        if repeated or (self.session != NO_SESSION and implied == self._no_session_crc[frame_id]):
+            return _WRONG_SESSION
+        return _BAD_CRC
 
     def check(
         self, frame_id: int, data: bytes | bytearray
@@ -470,28 +713,39 @@ class E2EReceiver:
         check : Check
             Verdict; accepted iff ``check <= Check.SKIPPED_COUNTER``.
         frame : FrameCodec or None
-            The frame's codec (None for ``UNKNOWN_ID``).
+            The frame's codec (None for ``UNKNOWN_ID`` and own frames).
         values : tuple or None
-            Decoded values in ``frame.signals`` order (None for unknown id, length, CRC).
+            Decoded values in ``frame.signals`` order (None for unknown id, length, CRC,
+            second sender).
         """
         codec = self._decoders.get(frame_id)
         counts = self.counts
         if codec is None:
-            counts[_UNKNOWN_ID] += 1
-            return _UNKNOWN_ID, None, None
-        status, alive, values = codec.decode(data)
+            verdict = _UNKNOWN_ID
+            if frame_id in self._own and bytes(data) not in self._sent.get(frame_id, ()):
+                verdict = _SECOND
+                self.second_sender.add(frame_id)
+            counts[verdict] += 1
+            return verdict, None, None
+        status, alive, values = codec.decode(data, self._crc[frame_id])
         if status >= _BAD_CRC:
+            if status == _BAD_CRC:
+                status = self._crc_failure(frame_id, data)
             counts[status] += 1
             return status, codec, None
-        last_map = self._last
-        last = last_map.get(frame_id)
+        stream = self._streams.get(frame_id) or self._stream(frame_id)
+        if stream.conflicts(alive, bytes(data), self.max_delta):
+            self.second_sender.add(frame_id)
+            counts[_SECOND] += 1
+            return _SECOND, codec, None
+        last = stream.last
         if last is not None:
             delta = (alive - last) & 15
             if delta != 1:
                 if delta == 0:
                     counts[_STALE] += 1
                     return _STALE, codec, values
-                last_map[frame_id] = alive
+                stream.last = alive
                 if delta > self.max_delta:
                     counts[_STALE] += 1
                     return _STALE, codec, values
@@ -499,9 +753,9 @@ class E2EReceiver:
                 if status == _OK:
                     status = _SKIPPED if self.accept_skipped else _STALE
             else:
-                last_map[frame_id] = alive
+                stream.last = alive
         else:
-            last_map[frame_id] = alive
+            stream.last = alive
         counts[status] += 1
         return status, codec, values
 
@@ -521,8 +775,8 @@ class Contract:
         Codec per DBC message name.
     by_id : dict of int to FrameCodec
         Codec per CAN identifier.
-    control, command, feedback, host_status, bench_status : FrameCodec
-        The five frames by role.
+    session_offer, control, command, feedback, host_status, bench_status : FrameCodec
+        The six frames by role.
     path : str
         Where the DBC was read from.
     """
@@ -550,6 +804,7 @@ class Contract:
                 cycle_time_ms=msg.cycle_time,
             )
         self.by_id = {c.frame_id: c for c in self.frames.values()}
+        self.session_offer = self.frames["HostSession"]
         self.control = self.frames["HostControl"]
         self.command = self.frames["HostCommand"]
         self.feedback = self.frames["BenchFeedback"]
@@ -588,13 +843,25 @@ class Contract:
         """Text of the packaged DBC (``hil/link/contract/motorcycle.dbc``)."""
         return importlib.resources.files("hil.link.contract").joinpath(_DBC_RESOURCE).read_text()
 
+    def frames_of(self, node: str) -> tuple[str, ...]:
+        """Names of the frames ``node`` (``Host`` or ``Bench``) sends, in DBC order."""
+        return tuple(name for name, codec in self.frames.items() if codec.sender == node)
+
     def host_receiver(self, **kw: Any) -> E2EReceiver:
-        """E2E receiver for the frames the host accepts (feedback, bench status)."""
-        return E2EReceiver(self, ("BenchFeedback", "BenchStatus"), **kw)
+        """E2E receiver for the frames the host accepts (feedback, bench status).
+
+        The host's own frames coming in are ``SECOND_SENDER`` (another host on the bus).
+        """
+        return E2EReceiver(self, self.frames_of("Bench"), own=self.frames_of("Host"), **kw)
 
     def bench_receiver(self, **kw: Any) -> E2EReceiver:
-        """E2E receiver for the frames the bench accepts (control, command, host status)."""
-        return E2EReceiver(self, ("HostControl", "HostCommand", "HostStatus"), **kw)
+        """E2E receiver for the frames the bench accepts (session, control, command, status).
+
+        The session offer is checked without a session; the bench's own frames coming in are
+        ``SECOND_SENDER`` (another bench on the bus).
+        """
+        return E2EReceiver(self, self.frames_of("Host"), own=self.frames_of("Bench"),
+                           plain=("HostSession",), **kw)
 
 
 _E2E_SIGNALS = frozenset({CRC_SIGNAL, ALIVE_SIGNAL})

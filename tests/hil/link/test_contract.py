@@ -64,8 +64,9 @@ def test_crc8_sae_j1850_check_value():
 
 
 def test_packaged_dbc_layout(contract):
-    assert contract.version == 1
+    assert contract.version == 2
     assert set(contract.frames) == {
+        "HostSession",
         "HostControl",
         "HostCommand",
         "BenchFeedback",
@@ -79,7 +80,7 @@ def test_packaged_dbc_layout(contract):
     assert len(set(data_ids)) == len(data_ids)
     for msg in contract.db.messages:
         assert msg.length == 8 and not msg.is_extended_frame and not msg.is_fd
-    assert contract.dbc_text().startswith('VERSION "rths-motorcycle-contract-1"')
+    assert contract.dbc_text().startswith('VERSION "rths-motorcycle-contract-2"')
     assert load_contract() is contract  # compiled once per process
 
 
@@ -280,9 +281,8 @@ def test_e2e_ok_sequence(contract, bench_rx):
 
 
 def test_e2e_unknown_id(contract, bench_rx):
-    fb = contract.feedback.encode(0, 1.0, 1.0)
-    assert bench_rx.check(contract.feedback.frame_id, fb)[0] == Check.UNKNOWN_ID  # not ours
     assert bench_rx.check(0x7FF, bytes(8)) == (Check.UNKNOWN_ID, None, None)
+    assert bench_rx.check(0x123, bytes(8))[0] == Check.UNKNOWN_ID
 
 
 def test_e2e_bad_length(contract, bench_rx):
