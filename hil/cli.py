@@ -2,7 +2,8 @@
 
 Configuration errors end before any run starts with exit code 2 and a one-line message naming the
 field and what is allowed; a run that fails part-way exits 1 and leaves its outputs flushed and
-marked incomplete; an interrupted one exits 130.
+marked incomplete; one ended by a signal (SIGINT, SIGTERM, SIGHUP) flushes and marks its outputs
+the same way and exits 128 + the signal number (130, 143, 129; see hil.commands._signals).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from hil.commands import _signals
 from hil.link.errors import ConfigError
 
 #: sub-command -> module with `add_parser(subparsers)` and `run(args) -> exit code`
@@ -33,14 +35,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    restore = _signals.install()
     try:
         return int(importlib.import_module(COMMANDS[args.command]).run(args))
     except ConfigError as err:
         sys.stderr.write(f"hil: error: {err}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("hil: interrupted; outputs flushed and marked incomplete\n")
-        return 130
+    except KeyboardInterrupt as err:
+        what = str(err) or "interrupted"
+        sys.stderr.write(f"hil: {what}; outputs flushed and marked incomplete\n")
+        return _signals.exit_code(err)
+    finally:
+        restore()
 
 
 if __name__ == "__main__":

@@ -2,18 +2,19 @@
 
 Exit codes: 0 complete; 1 the run ended early (bench lost, bus lost, numerical fault; outputs
 flushed and marked incomplete, one-line reason on stderr); 2 configuration error before anything
-started (the message names the option and what is allowed); 130 interrupted (SIGINT/SIGTERM).
+started (the message names the option and what is allowed); 129 / 130 / 143 ended by SIGHUP /
+SIGINT / SIGTERM (outputs flushed and marked incomplete).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from hil.commands import _signals
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
@@ -97,8 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from hil.offline.roms import brake_slots
     from models.parameters import resolve_prototype
 
-    # SIGTERM ends the run like Ctrl-C: outputs flushed and marked incomplete.
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # SIGTERM and SIGHUP end the run like Ctrl-C: outputs flushed and marked incomplete.
+    _signals.install()
     try:
         try:
             prototype = resolve_prototype(args.prototype, seed=args.seed)
@@ -128,9 +129,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with host:
             result = host.run()
-    except KeyboardInterrupt:
-        sys.stderr.write("hil-host: interrupted; outputs flushed and marked incomplete\n")
-        return 130
+    except KeyboardInterrupt as err:
+        what = str(err) or "interrupted"
+        sys.stderr.write(f"hil-host: {what}; outputs flushed and marked incomplete\n")
+        return _signals.exit_code(err)
     except HilError as err:  # before the loop: bench absent or faulted during the handshake
         sys.stderr.write(f"hil-host: error: {' '.join(str(err).split())}\n")
         return 1
