@@ -14,8 +14,12 @@ from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
 from models.scenario import SCENARIO_DURATION_S
 
-__all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_run_arguments", "check_writable", "emit",
-           "int_at_least", "positive_float"]
+__all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "MAX_SEED", "add_run_arguments",
+           "check_exchanges", "check_writable", "emit", "float_in_range", "int_at_least",
+           "positive_float", "seed_int"]
+
+#: seeds are stored as int64 in HDF5/JSON attributes and fed to numpy's SeedSequence (>= 0)
+MAX_SEED = 2**63 - 1
 
 
 def positive_float(name: str, low: float = 0.0,
@@ -46,6 +50,42 @@ def int_at_least(name: str, low: int) -> Callable[[str], int]:
     return parse
 
 
+def float_in_range(name: str, low: float, high: float) -> Callable[[str], float]:
+    """An argparse type accepting ``low <= value <= high``; the message names the option."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not (low <= value <= high):
+            raise argparse.ArgumentTypeError(
+                f"{name}: expected a value in [{low:g}, {high:g}], got {text}")
+        return value
+    return parse
+
+
+def seed_int(name: str = "--seed") -> Callable[[str], int]:
+    """An argparse type for seeds: integers in [0, 2**63 - 1]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected an integer, got {text!r}") from None
+        if not 0 <= value <= MAX_SEED:
+            raise argparse.ArgumentTypeError(
+                f"{name}: expected an integer in [0, 2**63 - 1], got {value}")
+        return value
+    return parse
+
+
+def check_exchanges(duration: float, period: float, field_name: str = "--duration") -> None:
+    """Refuse a run too short for a single exchange (it would record nothing, 'complete')."""
+    if duration < period * (1.0 - 1e-9):
+        raise ConfigError(f"expected at least one exchange period ({period:g} s), "
+                          f"got {duration:g} s: the run would have no exchange",
+                          field=field_name)
+
+
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `hil simulate` and `hil-host`: what to run."""
     parser.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
@@ -53,7 +93,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                              "(FFNN front + PCE rear)")
     parser.add_argument("--prototype", default="nominal",
                         help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
-    parser.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")
+    parser.add_argument("--seed", type=seed_int(), default=0,
+                        help="seed of the prototype LHS, in [0, 2**63 - 1]")
     parser.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                         default=SCENARIO_DURATION_S,
                         help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")

@@ -18,10 +18,14 @@ from hil.commands import _signals
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
+    check_exchanges,
     check_writable,
     emit,
+    float_in_range,
     positive_float,
+    seed_int,
 )
+from hil.link.contract import load_contract
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
@@ -34,11 +38,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "loopback transport on 127.0.0.1 started on demand)")
     p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
     p.add_argument("--prototype", default="nominal")
-    p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
+    p.add_argument("--seed", type=seed_int(), default=0,
+                   help="seed of the prototype LHS and injection, in [0, 2**63 - 1]")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S)
-    p.add_argument("--rate", type=positive_float("--rate", 0.0, 10000.0), default=1000.0,
-                   help="exchange rate [Hz] (substructures integrated at 0.1 ms inside)")
+    # the slowest rate is the longest period the control frame carries (16-bit period_us)
+    slowest_hz = 1.0 / load_contract().period_range_s[1]
+    p.add_argument("--rate", type=float_in_range("--rate", slowest_hz, 10000.0), default=1000.0,
+                   help=f"exchange rate [Hz], {slowest_hz:g}..10000 (substructures integrated at "
+                        "0.1 ms inside)")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
@@ -115,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             inject_bench=args.inject_vps, seed=args.seed,
             progress=not args.quiet and sys.stderr.isatty())
         config.validate()
+        check_exchanges(args.duration, 1.0 / args.rate)
         if args.brakes != "fom":
             _check_roms_dir(args.roms, args.brakes)
         try:

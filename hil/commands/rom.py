@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least
+from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, seed_int
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKES, METHODS
 
@@ -19,7 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--method", choices=METHODS, required=True)
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
                        help="experimental-design size (Latin hypercube)")
-    build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
+    build.add_argument("--seed", type=seed_int(), default=0,
+                       help="seed of the design and of training, in [0, 2**63 - 1]")
     build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
     build.add_argument("--json", action="store_true")
     build.add_argument("--quiet", action="store_true")

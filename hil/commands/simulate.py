@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import add_run_arguments, check_writable, emit, positive_float
+from hil.commands._common import (
+    add_run_arguments,
+    check_exchanges,
+    check_writable,
+    emit,
+    positive_float,
+)
 from hil.link.errors import ConfigError
 
 
@@ -30,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
     check_exchange_period(args.exchange_period)
+    check_exchanges(args.duration, args.exchange_period)
     check_writable(args.out, "--out")
     show = not args.quiet and sys.stderr.isatty()
     result = simulate(prototype, args.brakes, duration=args.duration,

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, positive_float
+from hil.commands._common import (
+    DEFAULT_ROMS_DIR,
+    emit,
+    int_at_least,
+    positive_float,
+    seed_int,
+)
 from hil.link.errors import ConfigError
 from models.scenario import SCENARIO_DURATION_S
 
@@ -14,7 +20,7 @@ from models.scenario import SCENARIO_DURATION_S
 def add_parser(sub: argparse._SubParsersAction) -> None:
     study = sub.add_parser("study", help="parametric study: prototypes x hybrid models")
     study.add_argument("--prototypes", type=int_at_least("--prototypes", 1), default=30)
-    study.add_argument("--seed", type=int, default=0)
+    study.add_argument("--seed", type=seed_int(), default=0)
     study.add_argument("--configs", default="fom,pce,ffnn,mixed")
     study.add_argument("--out", type=Path, default=Path("results") / "study")
     study.add_argument("--jobs", type=int_at_least("--jobs", 1), default=None)

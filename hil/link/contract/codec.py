@@ -843,6 +843,18 @@ class Contract:
         """Text of the packaged DBC (``hil/link/contract/motorcycle.dbc``)."""
         return importlib.resources.files("hil.link.contract").joinpath(_DBC_RESOURCE).read_text()
 
+    @property
+    def period_range_s(self) -> tuple[float, float]:
+        """Exchange periods the control frame can carry [s]: ``period_us``'s nominal range.
+
+        Examples
+        --------
+        >>> load_contract().period_range_s  # 20 Hz .. 20 kHz
+        (5e-05, 0.05)
+        """
+        lay = self.control.layouts["period_us"]
+        return lay.minimum * 1e-6, lay.maximum * 1e-6
+
     def frames_of(self, node: str) -> tuple[str, ...]:
         """Names of the frames ``node`` (``Host`` or ``Bench``) sends, in DBC order."""
         return tuple(name for name, codec in self.frames.items() if codec.sender == node)
