@@ -22,35 +22,38 @@ kernels they inline; clear ``models/__pycache__`` after changing those modules.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
 from numba import njit
 
 from models._typing import FloatArray, IntArray
-from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.body import N_STATES as BODY_STATES
+from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.brake import (
     FRONT_BRAKE,
     REAR_BRAKE,
     BrakeParameters,
     brake_advance,
+    brake_advance_efficient,
     brake_initial_state,
     brake_n_states,
+    efficient_parameters,
 )
 from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
     EngineParameters,
     engine_dynamics,
     engine_initial_state,
     engine_torque,
 )
-from models.engine import N_STATES as ENGINE_STATES
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
 from models.rom.evaluator import check_packed, evaluate_packed
-from models.scenario import brake_force, throttle
+from models.scenario import Scenario, paper_scenario, scenario_inputs
 
 #: recorded signals, in column order (docs/architecture.md)
 SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_en", "tau_vd",
@@ -59,9 +62,14 @@ SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_
  S_F_BR) = range(13)
 N_SIGNALS = len(SIGNALS)
 
-#: brake modes
+#: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
+#: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)
 MODE_FOM = 0
 MODE_ROM = 1
+MODE_FOM_EFFICIENT = 2
+#: brake-slot kinds (the first element of a BrakeSpec) and their modes
+SLOT_KINDS: dict[str, int] = {"fom": MODE_FOM_EFFICIENT, "fom-reference": MODE_FOM,
+                              "rom": MODE_ROM}
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -78,6 +86,8 @@ _BODY_WR = 13
 @njit(cache=True)
 def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
+    if mode == MODE_FOM_EFFICIENT:
+        return brake_advance_efficient(xb, pb, force, omega, h, wb)
     if mode == MODE_FOM:
         return brake_advance(xb, pb, force, omega, h, wb)
     tau, clamped = evaluate_packed(pb, force, omega)
@@ -121,7 +131,7 @@ def _body_step(t, x, u, p, h, work):
 
 @njit(cache=True)
 def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0913
-                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters):
+                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v):
     """Advance the host by one exchange period [t_k, t_k + n_sub h] with the feedback held.
 
     Parameters (all float64 arrays unless stated; updated in place)
@@ -142,6 +152,7 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     work : (5, 14) RK4 stages; u : (3,) input buffer.
     row : (13,) receives the signals at t_k (:data:`SIGNALS`).
     counters : int64 (4,) accumulated ROM clamps, fault flag and fault index.
+    sc_t, sc_v : scenario table (n,), (n, 3) (:func:`models.scenario.scenario_inputs`).
 
     Returns
     -------
@@ -159,14 +170,13 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     row[S_W_FW] = xb[_BODY_WF]
     row[S_TAU_EN] = engine_torque(xe, w_en, pe)
     row[S_TAU_VD] = tau_vd
-    row[S_THR] = throttle(t_k)
-    row[S_F_BR] = brake_force(t_k)
+    row[S_THR], row[S_F_BR], _ = scenario_inputs(sc_t, sc_v, t_k)
     for j in range(n_sub):
         t = (k * n_sub + j) * h
-        thr = throttle(t)
-        force = brake_force(t)
-        tau_f = _brake(modes[0], pbf, xbf, wbf, force, xb[_BODY_WF], h, counters, C_CLAMP_FRONT)
-        tau_r = _brake(modes[1], pbr, xbr, wbr, force, xb[_BODY_WR], h, counters, C_CLAMP_REAR)
+        thr, force_f, force_r = scenario_inputs(sc_t, sc_v, t)
+        tau_f = _brake(modes[0], pbf, xbf, wbf, force_f, xb[_BODY_WF], h, counters,
+                       C_CLAMP_FRONT)
+        tau_r = _brake(modes[1], pbr, xbr, wbr, force_r, xb[_BODY_WR], h, counters, C_CLAMP_REAR)
         if j == 0:
             row[S_TAU_RW] = tau_r
             row[S_TAU_FW] = tau_f
@@ -188,14 +198,16 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
 
 
 @njit(cache=True)
-def host_command(xe, pe, xb, pb, w_en, t):
+def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):  # noqa: PLR0913
     """Command the host sends at time t: (tau_en [N m], w_vd [rad/s], thr [-])."""
-    return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), throttle(t)
+    thr, _, _ = scenario_inputs(sc_t, sc_v, t)
+    return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), thr
 
 
 @njit(cache=True)
 def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
-                pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters):
+                pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters,
+                sc_t, sc_v):
     """Offline Jacobi co-simulation of exchanges k0 <= k < k1, the eCVT kernel called directly.
 
     ``xc, pc, hc, wc``: eCVT state, parameters, step [s] and work (:mod:`models.ecvt`);
@@ -207,7 +219,7 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
     for k in range(k0, k1):
         row = record[k - k0]
         ok = host_advance(k, n_sub, h, fb[0], fb[1], xe, pe, xb, pb, modes,
-                          pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters)
+                          pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v)
         if not ok:
             return k - k0
         # command_k was written to the row by host_advance (host outputs at t_k)
@@ -222,6 +234,64 @@ def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
     return k1 - k0
 
 
+# -- cost per substructure ---------------------------------------------------------------------
+# numba has no clock, so the cost of each substructure is measured by replaying a run's recorded
+# interface inputs (row k held over exchange k, as in the run) through that substructure's kernel
+# alone, timed around one compiled call per substructure.
+@njit(cache=True)
+def _replay_engine(record, n_sub, h, xe, pe, work, u, sc_t, sc_v):
+    """Engine alone: the run's crank-speed feedback held per exchange, throttle per host step."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        w_en = record[k, S_W_EN]
+        acc += engine_torque(xe, w_en, pe)
+        for j in range(n_sub):
+            t = (k * n_sub + j) * h
+            u[0] = w_en
+            u[1] = scenario_inputs(sc_t, sc_v, t)[0]
+            _engine_step(t, xe, u, pe, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_body(record, n_sub, h, xb, pb, work, u):
+    """Body alone: the run's eCVT torque and brake torques held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += output_shaft_speed(xb, pb)
+        u[0] = record[k, S_TAU_VD]
+        u[1] = record[k, S_TAU_RW]
+        u[2] = record[k, S_TAU_FW]
+        for j in range(n_sub):
+            _body_step((k * n_sub + j) * h, xb, u, pb, h, work)
+    return acc
+
+
+@njit(cache=True)
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,  # noqa: PLR0913
+                   sc_t, sc_v):
+    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        for j in range(n_sub):
+            _, force_f, force_r = scenario_inputs(sc_t, sc_v, (k * n_sub + j) * h)
+            acc += _brake(modes[0], pbf, xbf, wbf, force_f, record[k, S_W_FW], h, counters,
+                          C_CLAMP_FRONT)
+            acc += _brake(modes[1], pbr, xbr, wbr, force_r, record[k, S_W_RW], h, counters,
+                          C_CLAMP_REAR)
+    return acc
+
+
+@njit(cache=True)
+def _replay_ecvt(record, dt, xc, pc, hc, wc):
+    """The eCVT model alone (offline only): the run's commands held per exchange."""
+    acc = 0.0
+    for k in range(record.shape[0]):
+        acc += ecvt_advance(xc, pc, record[k, S_TAU_EN], record[k, S_W_VD], record[k, S_THR],
+                            record[k, S_T], dt, hc, wc)
+    return acc
+
+
 BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
 
 
@@ -233,14 +303,18 @@ class HybridModel:
     prototype : PrototypeParameters
         Table 2 parameters (M, K/Z of tires and suspension, J, mu).
     brakes_front, brakes_rear : (str, object)
-        ``("fom", None)`` (the preset :data:`models.brake.FRONT_BRAKE` / ``REAR_BRAKE``),
-        ``("fom", BrakeParameters)`` or ``("rom", packed)`` with a packed ROM array.
+        ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
+        ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) or ``("rom", packed)``.
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
     host_step : float
         Host RK4 step h [s] (default 0.1 ms), a multiple of the FOM brakes' own step.
     engine, ecvt, body : EngineParameters, EcvtParameters, BodyParameters
         Substructure constants (keyword-only; defaults are the calibrated ones).
+    scenario : Scenario, optional
+        Driving inputs (keyword-only; default :func:`models.scenario.paper_scenario`). The
+        recorded ``F_br`` is the front brake force.
 
     Attributes
     ----------
@@ -262,7 +336,7 @@ class HybridModel:
                  brakes_front: BrakeSpec = ("fom", None), brakes_rear: BrakeSpec = ("fom", None),
                  exchange_period: float = 1e-3, host_step: float = 1e-4, *,
                  engine: EngineParameters | None = None, ecvt: EcvtParameters | None = None,
-                 body: BodyParameters | None = None) -> None:
+                 body: BodyParameters | None = None, scenario: Scenario | None = None) -> None:
         if not isinstance(prototype, PrototypeParameters):
             raise TypeError(f"prototype: expected PrototypeParameters, got {type(prototype)!r}")
         if not (isinstance(host_step, (int, float)) and math.isfinite(host_step)
@@ -276,6 +350,10 @@ class HybridModel:
             raise ValueError(f'"exchange_period": expected a positive multiple of host_step='
                              f"{host_step} s, got {exchange_period!r}")
         self.prototype = prototype
+        self.scenario = scenario if scenario is not None else paper_scenario()
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f"scenario: expected Scenario, got {type(scenario)!r}")
+        self._sc_t, self._sc_v = self.scenario.times, self.scenario.values
         self.host_step = float(host_step)
         self.n_sub = int(n_sub)
         self.exchange_period = self.n_sub * self.host_step
@@ -324,8 +402,9 @@ class HybridModel:
                     self.pb, self.modes, self.pbf, self.xbf.copy(), self.wbf.copy(), self.pbr,
                     self.xbr.copy(), self.wbr.copy(), self._work, self._u,
                     self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self.ecvt._work,
-                    self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64))
-        host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0)
+                    self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64), self._sc_t,
+                    self._sc_v)
+        host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0, self._sc_t, self._sc_v)
 
     @property
     def time(self) -> float:
@@ -351,7 +430,7 @@ class HybridModel:
         """Command_k for the bench: ``(tau_en [N m], w_vd [rad/s], thr [-])`` at t_k, given the
         crank speed feedback ``w_en`` [rad/s] (the engine torque feeds it through via mu)."""
         tau_en, w_vd, thr = host_command(self.xe, self.pe, self.xb, self.pb, float(w_en),
-                                         self.time)
+                                         self.time, self._sc_t, self._sc_v)
         return float(tau_en), float(w_vd), float(thr)
 
     def advance_host(self, w_en: float, tau_vd: float, k: int | None = None) -> FloatArray:
@@ -373,7 +452,7 @@ class HybridModel:
         ok = host_advance(self.k, self.n_sub, self.host_step, float(w_en), float(tau_vd),
                           self.xe, self.pe, self.xb, self.pb, self.modes, self.pbf, self.xbf,
                           self.wbf, self.pbr, self.xbr, self.wbr, self._work, self._u, self._row,
-                          self.counters)
+                          self.counters, self._sc_t, self._sc_v)
         if not ok:
             raise NumericalFault(f"host: non-finite state at exchange {self.k} "
                                  f"(t = {self.time:.4f} s, feedback w_en={w_en!r}, "
@@ -432,7 +511,7 @@ class HybridModel:
                               self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
                               self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
                               self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
-                              record[done:done + m], self.counters)
+                              record[done:done + m], self.counters, self._sc_t, self._sc_v)
             self.k += int(got)
             done += int(got)
             if got < m:
@@ -452,39 +531,90 @@ class HybridModel:
         last[S_W_RW], last[S_W_FW] = out["w_rw"], out["w_fw"]
         last[S_TAU_EN], last[S_TAU_VD] = tau_en, self._fb[1]
         last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
-        last[S_THR], last[S_F_BR] = thr, brake_force(self.time)
+        last[S_THR], last[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
         return record
+
+    # -- cost per substructure ------------------------------------------------------------------
+    def substructure_us(self, record: FloatArray, *, ecvt: bool = False) -> dict[str, float]:
+        """Mean cost [us per exchange] of ``engine``, ``body``, ``brakes`` (and ``ecvt``).
+
+        Replays the run's recorded interface inputs (``record``, rows of :data:`SIGNALS`, one per
+        exchange; a partial run's rows are fine) through each substructure's compiled kernel
+        alone, from the initial state, on copies (the model is not touched), and times each
+        replay. Row k's inputs are held over exchange k as in the run; the brakes see the
+        scenario's force at every host step, as in the run. ``ecvt=True`` adds the offline eCVT
+        model (the bench's cost is not the host's). The `substructure_us` field of the
+        `hil simulate --json` and `hil-host --json` summaries.
+        """
+        rows = np.ascontiguousarray(record, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != N_SIGNALS:
+            raise ValueError(f'substructure_us "record": expected shape (n, {N_SIGNALS}), got '
+                             f"{rows.shape}")
+        n = rows.shape[0]
+        if n == 0:
+            return {name: math.nan for name in ("engine", "body", "brakes")
+                    + (("ecvt",) if ecvt else ())}
+        h, n_sub = self.host_step, self.n_sub
+        u = np.zeros(3)
+        xbf, wbf = _brake_state(self.modes[0], self.pbf)
+        xbr, wbr = _brake_state(self.modes[1], self.pbr)
+        xe = engine_initial_state(self.pe, float(rows[0, S_W_EN]))
+        replays: dict[str, Callable[[FloatArray], float]] = {
+            "engine": lambda r: _replay_engine(r, n_sub, h, xe, self.pe, self._work, u, self._sc_t,
+                                              self._sc_v),
+            "body": lambda r: _replay_body(r, n_sub, h, body_initial_state(self.pb), self.pb,
+                                           self._work, u),
+            "brakes": lambda r: _replay_brakes(r, n_sub, h, self.modes, self.pbf, xbf, wbf,
+                                               self.pbr, xbr, wbr,
+                                               np.zeros(N_COUNTERS, dtype=np.int64),
+                                               self._sc_t, self._sc_v),
+        }
+        if ecvt:
+            xc = self.ecvt.state.copy()
+            replays["ecvt"] = lambda r: _replay_ecvt(r, self.exchange_period, xc, self.ecvt.p,
+                                                     self.ecvt.step, self.ecvt._work.copy())
+        out = {}
+        for name, replay in replays.items():
+            replay(rows[:0])  # compile or load outside the timed call
+            t0 = time.perf_counter()
+            replay(rows)
+            out[name] = (time.perf_counter() - t0) / n * 1e6
+        return out
 
 
 def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: float
                 ) -> tuple[int, FloatArray]:
     """(mode, parameter-or-packed array) of one brake slot, checked."""
     if not (isinstance(spec, tuple) and len(spec) == 2 and isinstance(spec[0], str)):
-        raise ValueError(f'"{name}": expected ("fom", None | BrakeParameters) or '
-                         f'("rom", packed), got {spec!r}')
+        raise ValueError(f'"{name}": expected ("fom" | "fom-reference", None | BrakeParameters) '
+                         f'or ("rom", packed), got {spec!r}')
     kind, value = spec[0].lower(), spec[1]
-    if kind == "fom":
-        params = preset if value is None else value
-        if not isinstance(params, BrakeParameters):
-            raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
-                             f"{type(value).__name__}")
-        n = round(host_step / params.step)
-        if n < 1 or abs(n * params.step - host_step) > 1e-9 * host_step:
-            raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
-                                 f"brake FOM step {params.step} s", field="step")
-        return MODE_FOM, params.as_array()
-    if kind == "rom":
+    if kind not in SLOT_KINDS:
+        raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
+                         f"{list(SLOT_KINDS)}")
+    mode = SLOT_KINDS[kind]
+    if mode == MODE_ROM:
         try:
             packed = check_packed(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
         return MODE_ROM, packed
-    raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
-                     f"['fom', 'rom']")
+    params = preset if value is None else value
+    if not isinstance(params, BrakeParameters):
+        raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
+                         f"{type(value).__name__}")
+    if mode == MODE_FOM_EFFICIENT:  # same model; its own (hydraulic) step
+        params = efficient_parameters(params)
+    step = params.step
+    n = round(host_step / step)
+    if n < 1 or abs(n * step - host_step) > 1e-9 * host_step:
+        raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
+                             f"brake FOM step {step} s", field="step")
+    return mode, params.as_array()
 
 
 def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
-    if mode == MODE_FOM:
+    if mode != MODE_ROM:
         x = brake_initial_state(p)
         return x, rk4_workspace(int(brake_n_states(p)))
     return np.zeros(1), np.zeros((5, 1))

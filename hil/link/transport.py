@@ -19,7 +19,6 @@ it also dies with its parent), sends SIGTERM, and SIGKILL after ``stop_timeout``
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import base64
 import http.client
@@ -339,7 +338,8 @@ class _BoundedWebSocket(WebSocket):
     a send into a frozen peer, or a frame cut half-way, ends in ``TimeoutError`` too.
     """
 
-    def __init__(self, url: str, protocols: list[str], *, timeout: float, io_timeout: float) -> None:
+    def __init__(self, url: str, protocols: list[str], *, timeout: float,
+                 io_timeout: float) -> None:
         self._timeout = timeout
         self._io_timeout = io_timeout
         super().__init__(url, protocols)
@@ -615,7 +615,8 @@ class BusRelay:
         self.relayed += 1
         for client in binary + text:
             if client.transport.get_write_buffer_size() > MAX_CLIENT_BACKLOG:
-                logger.warning("transport: client %s stopped reading; dropped", client.remote_address)
+                logger.warning("transport: client %s stopped reading; dropped",
+                               client.remote_address)
                 self.clients.pop(client, None)
                 client.transport.abort()
 
@@ -660,6 +661,9 @@ async def _serve_async(host: str, port: int, ignore_sigterm: bool) -> int:
         sys.stdout.write(f"{_READY_PREFIX} {bound_host} {bound_port}\n")
         sys.stdout.flush()
         await stop.wait()
+        # stopping already: a SIGTERM that arrives now (the parent's, after closing our stdin)
+        # must not kill the shutdown half-way once the event loop drops its handler
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         server.close(close_connections=True)
         async with asyncio.timeout(CLOSE_TIMEOUT_S * 2):
             await server.wait_closed()
@@ -682,21 +686,40 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
         return 0
 
 
+_USAGE = "usage: python -m hil.link.transport [--host 127.0.0.1] [--port 0]"
+
+
+def _parse_child_args(argv: list[str]) -> tuple[str, int, bool]:
+    """``--host H --port P [--ignore-sigterm]``: the child's argv (argparse is for the CLI)."""
+    host, port, ignore_sigterm = "127.0.0.1", 0, False
+    args = iter(argv)
+    for arg in args:
+        if arg == "--ignore-sigterm":
+            ignore_sigterm = True
+        elif arg in ("--host", "--port"):
+            value = next(args, None)
+            if value is None:
+                raise ValueError(f"{arg}: expected a value")
+            if arg == "--host":
+                host = value
+            elif not value.isdigit() or not 0 <= int(value) <= 65535:
+                raise ValueError(f"--port: expected 0..65535 (0: any free port), got {value!r}")
+            else:
+                port = int(value)
+        else:
+            raise ValueError(f"unknown argument {arg!r}")
+    _check_loopback(host)
+    return host, port, ignore_sigterm
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hil.link.transport [--host 127.0.0.1] [--port 0]``: run the loopback server."""
-    parser = argparse.ArgumentParser(
-        "python -m hil.link.transport",
-        description="Loopback CAN transport (bus relay, python-can-remote protocol)",
-    )
-    parser.add_argument("--host", default="127.0.0.1", help="loopback address to bind")
-    parser.add_argument("--port", type=int, default=0, help="TCP port (0 = any free port)")
-    parser.add_argument("--ignore-sigterm", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
+    """``python -m hil.link.transport [--host 127.0.0.1] [--port 0]``: run the bus relay."""
     try:
-        _check_loopback(args.host)
-    except BusConfigError as err:
-        parser.error(str(err))
-    return _serve(args.host, args.port, args.ignore_sigterm)
+        host, port, ignore_sigterm = _parse_child_args(sys.argv[1:] if argv is None else argv)
+    except ValueError as err:  # BusConfigError included
+        sys.stderr.write(f"{_USAGE}\nerror: {err}\n")
+        return 2
+    return _serve(host, port, ignore_sigterm)
 
 
 if __name__ == "__main__":
