@@ -11,13 +11,15 @@ import sys
 import time
 from collections.abc import Sequence
 from contextlib import nullcontext
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import can
 
 from hil.link.bus import auto_spec, open_bus, parse_bus_spec
 from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.contract import State
+from hil.link.auth import Authenticator, AuthKeyError, load_key
+from hil.link.contract import State, load_contract
 from vps_emulator.node import EcvtNode
 
 if TYPE_CHECKING:
@@ -45,7 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--idle-timeout", type=float, default=0.0,
                         help="exit after this many seconds without any valid frame (0: never)")
     parser.add_argument("--inject", default="", help="fault injection, e.g. drop=0.01,crash@12s")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the fault injection, in [0, 2**63 - 1]")
+    parser.add_argument("--auth", type=Path, default=None, metavar="KEYFILE",
+                        help="authenticated mode (SecOC-like MAC + freshness on CAN FD frames; "
+                             "docs/security.md): the key file the host uses too, mode 0600")
     parser.add_argument("--ramp-periods", type=int, default=2,
                         help="safe stop: periods over which the output torque ramps to zero")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on exit")
@@ -177,7 +183,20 @@ def _validate(args: argparse.Namespace) -> list[str]:
                         f"{args.idle_timeout}")
     if not 1 <= args.ramp_periods <= 1000:
         problems.append(f"--ramp-periods: expected [1, 1000] periods, got {args.ramp_periods}")
+    if not 0 <= args.seed <= 2**63 - 1:
+        problems.append(f"--seed: expected an integer in [0, 2**63 - 1], got {args.seed}")
     return problems
+
+
+def _authenticator(args: argparse.Namespace, problems: list[str]) -> Authenticator | None:
+    """The authenticated mode's verifier/signer from ``--auth KEYFILE`` (or None)."""
+    if args.auth is None:
+        return None
+    try:
+        return Authenticator(load_key(args.auth), load_contract())
+    except AuthKeyError as err:
+        problems.append(str(err))
+        return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,8 +205,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s vps-emulator %(levelname)s %(message)s")
     problems = _validate(args)
+    auth = _authenticator(args, problems)
     injector = None
-    if args.inject:
+    if args.inject and not problems:
         from hil.link.faults import FaultInjector
 
         try:
@@ -218,7 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.stderr.flush()
     with bus:
         node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods,
-                        lockstep_timeout=args.lockstep_timeout)
+                        lockstep_timeout=args.lockstep_timeout, auth=auth)
         node.warm_up()  # compiled and exercised before the bench reports anything
         # as in the host loop: keep the collector off everything allocated at start-up
         gc.collect()

@@ -15,6 +15,13 @@ Watchdog (the policy: :mod:`vps_emulator.watchdog`): when it trips the bench ent
 (reason ``watchdog``) and ramps the output torque to zero over ``ramp_periods`` periods, the first
 ramp step in the detecting period. CONFIGURE is answered in every state but RUNNING (a bench
 serves host session after session); in RUNNING it is refused with a status frame.
+
+Sessions (issue 14): a ``HostSession`` offer switches the bench to the host's session (every
+later frame carries it in its CRC, and in its MAC with ``--auth``) unless it is RUNNING or the
+offer is stale; frames of any other session are rejected, so a STOP replayed from an old frame
+log does nothing. Commands are checked for plausibility (range, rate of change) before they are
+applied. A frame with one of the bench's own IDs (BenchFeedback, BenchStatus) comes from a second
+bench on the bus: FAULT with reason ``second_node``.
 """
 
 from __future__ import annotations
@@ -26,7 +33,10 @@ from dataclasses import dataclass, field
 
 import can
 
+from hil.link.auth import Authenticator
 from hil.link.contract import Check, Reason, Request, State, load_contract
+from hil.link.contract.plausibility import Plausibility
+from hil.link.session import SessionLink, offer_is_fresh
 from models.ecvt import Ecvt, EcvtParameters
 from vps_emulator.watchdog import START_GRACE_S, Watchdog
 
@@ -57,6 +67,8 @@ class NodeCounters:
     safe_stop_periods: int = 0
     #: periods from entering safe stop until the output torque was zero
     ramp_done_periods: int = -1
+    #: session offers refused (while running, or stale)
+    offers_refused: int = 0
 
 
 class EcvtNode:
@@ -74,7 +86,7 @@ class EcvtNode:
     def __init__(self, bus: can.BusABC, *, mode: str = "lockstep",
                  ecvt_params: EcvtParameters | None = None, ramp_periods: int = 2,
                  status_every: int = 10, injector=None, lockstep_timeout: float = 1.0,
-                 start_grace_s: float = START_GRACE_S) -> None:
+                 start_grace_s: float = START_GRACE_S, auth: Authenticator | None = None) -> None:
         if mode not in ("lockstep", "free"):
             raise ValueError(f"mode: expected 'lockstep' or 'free', got {mode!r}")
         self.bus = bus
@@ -83,6 +95,9 @@ class EcvtNode:
         self.rx = self.contract.bench_receiver()
         self._tx_feedback = self.contract.feedback.sender_state()
         self._tx_status = self.contract.bench_status.sender_state()
+        self.link = SessionLink(self.rx, (self._tx_feedback, self._tx_status), auth)
+        self._offer = self.contract.session_offer
+        self._plausible = Plausibility(self.contract.command, 1e-3)
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._cmd_id = self.contract.command.frame_id
         self.ecvt_params = ecvt_params or EcvtParameters()
@@ -108,7 +123,7 @@ class EcvtNode:
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes) -> None:
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        msg = self.link.message(frame_id, data)
         if self.injector is not None:
             for m in self.injector.outgoing(msg, self.sim_time()):
                 self.bus.send(m)
@@ -136,7 +151,12 @@ class EcvtNode:
     def on_message(self, msg: can.Message) -> None:
         """Check one received frame and act on it (rejected frames are only counted)."""
         self.counters.received += 1
-        check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
+        check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
+        if codec is self.contract.command and check <= Check.SKIPPED_COUNTER \
+                and self.state == State.RUNNING \
+                and self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
+            check = Check.IMPLAUSIBLE
+            self.rx.revert(self._cmd_id)  # the genuine command keeps its counter slot
         name = check.name.lower()
         self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
         is_command = msg.arbitration_id == self._cmd_id
@@ -148,12 +168,34 @@ class EcvtNode:
                 self.counters.commands_rejected += 1
             logger.log(FRAME_LOGGING_LEVEL, "bench: rejected 0x%03X: %s",
                        msg.arbitration_id, check.name)
+            if check == Check.SECOND_SENDER and self.state != State.FAULT:
+                logger.warning("bench: frame 0x%03X from another bench on this bus",
+                               msg.arbitration_id)
+                self._set_state(State.FAULT, Reason.SECOND_NODE)
             return
-        if codec is self.contract.command:
+        if codec is self._offer:
+            self._on_session_offer(*values)
+        elif codec is self.contract.command:
             self._on_command(values)
         elif codec is self.contract.control:
             self._on_control(values)
         # HostStatus: informative (the host's own view); nothing to apply.
+
+    def _on_session_offer(self, session: int, issued_s: int) -> None:
+        """Adopt the host's session unless running (another host's) or the offer is stale."""
+        if int(session) == self.link.session:
+            return  # the same offer repeated with every CONFIGURE
+        if self.state == State.RUNNING:
+            self.counters.offers_refused += 1
+            logger.warning("bench: session offer refused while running (another host?)")
+            return
+        if not offer_is_fresh(int(issued_s)):
+            self.counters.offers_refused += 1
+            logger.warning("bench: stale session offer refused (issued_s %d; a replay, or host "
+                           "and bench clocks more than 30 s apart)", issued_s)
+            return
+        self.link.set_session(int(session))
+        logger.info("bench: session %08x", int(session))
 
     def _on_control(self, values) -> None:
         request, inertia, period_us, watchdog_periods, version = values
@@ -169,6 +211,7 @@ class EcvtNode:
                 self._set_state(State.FAULT, Reason.CONFIG_INVALID)
                 return
             self.period_s = period_us * 1e-6
+            self._plausible = Plausibility(self.contract.command, self.period_s)
             self.watchdog_periods = max(1, int(watchdog_periods))
             self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
             self._reset_run()
@@ -199,6 +242,7 @@ class EcvtNode:
         assert self.ecvt is not None
         self.ecvt.reset()
         self.rx.reset()
+        self._plausible.reset()
         self._tx_feedback.reset()
         self._torque_scale = 1.0
         self._latest = None

@@ -86,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inject", default="",
                    help="fault injection on the host side, e.g. drop=0.01,corrupt=0.001 "
                         "(docs/faults.md); seeded by --seed")
+    p.add_argument("--auth", type=Path, default=None, metavar="KEYFILE",
+                   help="authenticated mode (SecOC-like MAC + freshness on CAN FD frames; "
+                        "docs/security.md): key file of 16..64 bytes, mode 0600, the same for "
+                        "vps-emulator --auth")
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
     p.add_argument("--json", action="store_true")
@@ -131,7 +135,7 @@ def _config(args: argparse.Namespace) -> HostConfig:
         max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
         watchdog_periods=args.watchdog_periods, compensate=args.compensate,
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
-        inject_bench=args.inject_vps, seed=args.seed,
+        inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
         progress=not args.quiet and sys.stderr.isatty())
     config.validate()
     check_exchanges(args.duration, config.period_s)

@@ -45,8 +45,10 @@ from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredic
 from hil.host.delays import DelayStats
 from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.contract import Check, Reason, Request, State, load_contract
+from hil.link.contract import Check, Reason, Request, State, load_contract, new_session_id
+from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
+from hil.link.session import SessionLink, offer_stamp
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
@@ -187,6 +189,8 @@ class HostConfig:
     inject: str = ""
     inject_bench: str = ""
     seed: int = 0
+    #: authenticated mode: the key file (hil.link.auth), the bench must use the same
+    auth: Path | None = None
     progress: bool = False
     #: upper bound of ``duration`` [s]: the 45 s scenario; only the soak (bench/soak.py) raises
     #: it (after 45 s the scenario idles: no throttle, no brake); the CLI keeps --duration <= 45
@@ -267,6 +271,13 @@ class HostConfig:
             problems.append(("--inject-vps", "needs --spawn-vps (pass --inject to your own "
                                              "vps-emulator instead)"))
         problems += _output_problems(self)
+        if self.auth is not None:
+            from hil.link.auth import AuthKeyError, load_key
+
+            try:
+                load_key(self.auth)
+            except AuthKeyError as err:
+                problems.append(("--auth", str(err).removeprefix("--auth: ")))
         if problems:
             message = "; ".join(f"{f}: {m}" for f, m in problems)
             err = ConfigError(message)
@@ -407,16 +418,13 @@ class Host:
         config.validate()
         self.config = config
         self.contract = load_contract()
-        self.rx = self.contract.host_receiver()
-        self._tx_cmd = self.contract.command.sender_state()
-        self._tx_ctl = self.contract.control.sender_state()
-        self._tx_status = self.contract.host_status.sender_state()
+        self._init_session(config)
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._fb_id = self.contract.feedback.frame_id
         self._cmd_id = self.contract.command.frame_id
         #: frames only a host sends: received, they come from another host on this bus
-        self._host_ids = frozenset((self._cmd_id, self.contract.control.frame_id,
-                                    self.contract.host_status.frame_id))
+        self._host_ids = frozenset(self.contract[name].frame_id
+                                   for name in self.contract.frames_of("Host"))
         #: where start-up messages go ("waiting for the bench on ..."); the CLI prints them
         self.notify: Callable[[str], None] = notify or logger.info
         self._heartbeat = 0
@@ -490,6 +498,30 @@ class Host:
             self.close()
             raise
 
+    def _init_session(self, config: HostConfig) -> None:
+        """This run's session (random identifier), its senders, receiver, MAC and plausibility."""
+        contract = self.contract
+        self.rx = contract.host_receiver()
+        self._tx_cmd = contract.command.sender_state()
+        self._tx_ctl = contract.control.sender_state()
+        self._tx_status = contract.host_status.sender_state()
+        self._tx_offer = contract.session_offer.sender_state()
+        auth = None
+        if config.auth is not None:
+            from hil.link.auth import Authenticator, load_key
+
+            auth = Authenticator(load_key(config.auth), contract)
+        self.link = SessionLink(self.rx, (self._tx_cmd, self._tx_ctl, self._tx_status), auth)
+        self.link.set_session(new_session_id())
+        self._fb_crc = contract.feedback.crc_start(self.link.session)
+        self._plausible = Plausibility(contract.feedback, config.period_s)
+        #: feedback/status frames found sent by a second bench, and implausible feedback
+        self.second_bench_frames = 0
+        self.fb_implausible = 0
+        #: host frames of another session (harmless to this run: the bench ignores them)
+        self.other_session_frames = 0
+        self._offered = False
+
     # -- lifecycle --------------------------------------------------------------------------
     def _spawn_emulator(self) -> None:
         mode = "lockstep" if self.config.sync_mode == "lockstep" else "free"
@@ -500,6 +532,8 @@ class Host:
             cmd += ["--pacing", "fast"]
         if self.config.inject_bench:
             cmd += ["--inject", self.config.inject_bench, "--seed", str(self.config.seed)]
+        if self.config.auth is not None:
+            cmd += ["--auth", str(self.config.auth)]
         self._child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
         logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
 
@@ -603,8 +637,8 @@ class Host:
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
-        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                          timestamp=time.time(), is_rx=False)  # logged as Tx
+        msg = self.link.message(frame_id, data, timestamp=time.time(),
+                                is_rx=False)  # logged as Tx
         try:
             if self.injector is not None:
                 for m in self.injector.outgoing(msg, t_sim):
@@ -619,6 +653,10 @@ class Host:
 
     def _send_control(self, request: Request) -> None:
         cfg = self.config
+        if request == Request.CONFIGURE:  # the session offer goes first, with every CONFIGURE
+            self._offered = True
+            offer = self._tx_offer.pack(self.link.session, offer_stamp())
+            self._send(self.contract.session_offer.frame_id, offer, 0.0)
         data = self._tx_ctl.pack(int(request), cfg.prototype.J, round(cfg.period_s * 1e6),
                                  cfg.bench_watchdog_periods, self.contract.version)
         self._send(self.contract.control.frame_id, data, 0.0)
@@ -652,10 +690,20 @@ class Host:
         now = time.perf_counter_ns()
         self.frames_received += 1
         self._log_frame(msg)
-        if msg.arbitration_id in self._host_ids:
-            self.foreign_host_frames += 1  # our own never come back (hil.link.bus)
+        if msg.arbitration_id in self._host_ids:  # our own never come back (hil.link.bus)
+            if self._in_our_session(msg):
+                self.foreign_host_frames += 1  # a node that sends host frames in this session
+            else:
+                self.other_session_frames += 1  # an old log replayed, or another host's run
             return OTHER
-        check, codec, values = self.rx.check(msg.arbitration_id, bytes(msg.data))
+        check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
+        if check == Check.SECOND_SENDER:
+            self.second_bench_frames += 1
+        elif codec is self.contract.feedback and check <= Check.SKIPPED_COUNTER and \
+                self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
+            check = Check.IMPLAUSIBLE
+            self.fb_implausible += 1
+            self.rx.revert(self._fb_id)
         self.stats.on_check(check)
         is_feedback = msg.arbitration_id == self._fb_id
         self.fb_received += is_feedback
@@ -669,6 +717,20 @@ class Host:
             self.bench_reason = Reason(int(values[1]))
         return OTHER
 
+    def _in_our_session(self, msg: can.Message) -> bool:
+        """True if a host frame from another node passes this run's session checks (CRC under
+        our session, and the MAC in authenticated mode): someone commands *our* bench."""
+        codec = self.contract.by_id[msg.arbitration_id]
+        data = bytes(msg.data)
+        if self.link.auth is not None:
+            verdict, pdu = self.link.auth.verify(msg.arbitration_id, data)
+            if verdict != Check.OK or pdu is None:
+                return False
+            data = pdu
+        if not self._offered:  # before our offer (the busy-bus check): any host frame counts
+            return True
+        return codec.decode(data, codec.crc_start(self.link.session))[0] < Check.BAD_CRC
+
     def _accept_feedback(self, values: tuple[Any, ...], now: int, k_now: int) -> Intake:
         self.fb_accepted += 1
         seq, w_en, tau_vd = values
@@ -681,7 +743,8 @@ class Host:
         orig = msg
         msg = self.injector.incoming(msg, k_now * self.config.period_s)
         if msg is not orig and orig.arbitration_id == self._fb_id and \
-                self.contract.feedback.decode(bytes(orig.data))[0] == Check.BAD_CRC:
+                self.contract.feedback.decode(bytes(orig.data)[:8], self._fb_crc)[0] \
+                == Check.BAD_CRC:
             # dropped or corrupted again here after the bench's injector corrupted it:
             # keeps the soak's stream accounting exact (only decoded on a fault event)
             self.fb_refaulted += 1
@@ -717,8 +780,12 @@ class Host:
             if got.j == -1:
                 initial = got
             if self.bench_state == State.FAULT:
-                raise BenchLostError(f"bench reports fault ({self.bench_reason.name.lower()}) "
-                                     f"during {request.name.lower()}", k=0)
+                second = (f"a second bench is on bus {self.bus_spec}: "
+                          if self.bench_reason == Reason.SECOND_NODE or self.second_bench_frames
+                          else "")
+                raise BenchLostError(f"{second}bench reports fault "
+                                     f"({self.bench_reason.name.lower()}) during "
+                                     f"{request.name.lower()}", k=0)
             if self.bench_state == wanted and (wanted != State.RUNNING or initial.arrived):
                 return initial
             if self._child is not None and self._child.poll() is not None:
@@ -827,11 +894,12 @@ class Host:
         self._release(loop, k)
 
     def _supervise(self, loop: _LoopState, k: int, lateness_ns: int) -> str:
-        """A stop reason, or "" to go on: the bench's own state, then the feedback timeout."""
-        if self.bench_state in (State.SAFE_STOP, State.FAULT):
+        """A stop reason, or "" to go on: other nodes, the bench's own state, then the feedback
+        timeout."""
+        problem = self._other_nodes(k) or self._bench_left_running(k)
+        if problem:
             loop.detection = k - 1 - loop.answered
-            return (f"bench entered {self.bench_state.name.lower()} "
-                    f"({self.bench_reason.name.lower()}) at exchange {k}")
+            return problem
         if k % OUTPUT_CHECK_EVERY == 0:
             problem = self._check_outputs()
             if problem:
@@ -843,6 +911,30 @@ class Host:
         loop.detection = k - 1 - loop.answered
         return (f"no valid feedback for {overdue / 1e6:.1f} ms ({loop.detection} periods) at "
                 f"exchange {k} (t = {k * self.config.period_s:.3f} s): bench lost")
+
+    def _other_nodes(self, k: int) -> str:
+        """A second bench answering, or another host sending, on this bus (issue 14)."""
+        if self.second_bench_frames:
+            ids = ", ".join(f"0x{i:03X}" for i in sorted(self.rx.second_sender))
+            return (f"a second bench is on bus {self.bus_spec}: {self.second_bench_frames} "
+                    f"frames of conflicting counter streams ({ids}) at exchange {k}")
+        if self.foreign_host_frames:
+            return (f"another node sends host frames in this run's session on bus "
+                    f"{self.bus_spec}: {self.foreign_host_frames} frames at exchange {k}")
+        return ""
+
+    def _bench_left_running(self, k: int) -> str:
+        """The bench reports a state other than RUNNING: say which and why, not 'bench lost'."""
+        state, reason = self.bench_state.name.lower(), self.bench_reason.name.lower()
+        if self.bench_state in (State.SAFE_STOP, State.FAULT):
+            if self.bench_reason == Reason.SECOND_NODE:
+                return (f"bench entered {state} (second_node: a second bench is on bus "
+                        f"{self.bus_spec}) at exchange {k}")
+            return f"bench entered {state} ({reason}) at exchange {k}"
+        if self.bench_state != State.RUNNING:
+            return (f"bench left running at exchange {k}: it reports {state} ({reason}); this "
+                    f"host sent no stop (a STOP/CONFIGURE/RESET from another node?)")
+        return ""
 
     def _check_outputs(self) -> str:
         """The one place the loop looks at its writers' health (an ``error`` attribute)."""
@@ -877,8 +969,10 @@ class Host:
             reply = self._await_reply(k, self._lockstep_timeout)
             wait_ns = time.perf_counter_ns() - t_send
             if not reply.arrived:
-                loop.reason = (f"bench did not answer command {k} within "
-                               f"{self._lockstep_timeout:g} s: bench lost")
+                # what the bench or another node did, if anything; else it is gone
+                loop.reason = self._other_nodes(k) or self._bench_left_running(k) or (
+                    f"bench did not answer command {k} within {self._lockstep_timeout:g} s: "
+                    f"bench lost")
                 loop.detection = 1
                 return wait_ns
         loop.age = k - loop.fb_j
@@ -936,7 +1030,8 @@ class Host:
             got = self._receive(remaining, k + 1)
             if got.j == k:
                 return got
-            if self.bench_state in (State.SAFE_STOP, State.FAULT):
+            if self.bench_state != State.RUNNING or self.second_bench_frames \
+                    or self.foreign_host_frames:
                 return NOTHING
 
     def _final_row(self) -> None:

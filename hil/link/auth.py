@@ -74,18 +74,18 @@ def load_key(path: str | Path) -> bytes:
     AuthKeyError
         Naming the file and what is wrong (the option is ``--auth``).
     """
-    where = f"--auth {path}"
+    where = f"key file {path}"
     try:
         info = os.stat(path)
         raw = Path(path).read_bytes()
     except OSError as err:
         raise AuthKeyError(f"{where}: cannot read the key file ({err.strerror})",
-                           field="auth") from None
+                           field="--auth") from None
     if not stat.S_ISREG(info.st_mode):
-        raise AuthKeyError(f"{where}: expected a regular file", field="auth")
+        raise AuthKeyError(f"{where}: expected a regular file", field="--auth")
     if info.st_mode & 0o077:
         raise AuthKeyError(f"{where}: readable by group or others (mode "
-                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400", field="auth")
+                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400", field="--auth")
     text = raw.strip()
     try:
         key = bytes.fromhex(text.decode("ascii"))
@@ -93,7 +93,7 @@ def load_key(path: str | Path) -> bytes:
         key = raw
     if not KEY_MIN_BYTES <= len(key) <= KEY_MAX_BYTES:
         raise AuthKeyError(f"{where}: expected a key of {KEY_MIN_BYTES}..{KEY_MAX_BYTES} bytes "
-                           f"(raw or hex), got {len(key)}", field="auth")
+                           f"(raw or hex), got {len(key)}", field="--auth")
     return key
 
 

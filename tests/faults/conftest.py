@@ -19,7 +19,7 @@ import can
 import numpy as np
 import pytest
 
-from hil.link.contract import FrameCodec, load_contract
+from hil.link.contract import FrameCodec, implied_crc_register, load_contract
 from hil.link.transport import LoopbackTransport
 
 PROJECT_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -42,6 +42,8 @@ class Tamper:
     codec: FrameCodec
     plan: dict[int, list[tuple[str, tuple[Any, ...]]]]
     other_ids: dict[int, FrameCodec] = field(default_factory=dict)
+    #: session of the other_ids frames (the genuine frames' session is read off them)
+    session: int = 0
     index: int = 0
     inserted: dict[str, int] = field(default_factory=dict)
 
@@ -55,16 +57,24 @@ class Tamper:
     def outgoing(self, msg: can.Message, t: float) -> list[can.Message]:
         if msg.arbitration_id != self.codec.frame_id:
             return [msg]
-        _, _, values = self.codec.decode(bytes(msg.data))
+        # the session's CRC start, read off the genuine frame: crafted frames are of this run
+        crc = implied_crc_register(bytes(msg.data))
+        self.tx._crc = crc
+        _, _, values = self.codec.decode(bytes(msg.data), crc)
         out = []
         for kind, bad in self.plan.get(self.index, ()):
             self.inserted[kind] = self.inserted.get(kind, 0) + 1
-            enc = self.codec.encode
+
+            def enc(*values: Any, alive: int, _crc: int = crc) -> bytes:
+                return self.codec.encode(*values, alive=alive, crc=_crc)
+
             if kind == "unknown_id":
                 out.append(self._msg(enc(*bad, alive=self.tx.alive), frame_id=0x555))
             elif kind == "foreign_id":  # a valid frame of another node's ID this one rejects
                 fid, codec = next(iter(self.other_ids.items()))
-                out.append(self._msg(codec.encode(*bad, alive=0), frame_id=fid))
+                out.append(self._msg(codec.encode(*bad, alive=0,
+                                                  crc=codec.crc_start(self.session)),
+                                     frame_id=fid))
             elif kind == "bad_length":
                 out.append(self._msg(enc(*bad, alive=self.tx.alive)[:7]))
             elif kind == "bad_crc":

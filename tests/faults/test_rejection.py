@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hil.link.bus import open_bus
-from hil.link.contract import Request
+from hil.link.contract import Request, implied_crc_register
 from hil.host.loop import Host, HostConfig
 from tests.faults.conftest import Tamper, after_exchange
 from tests.hil.conftest import bench_in_thread
@@ -53,7 +53,7 @@ def test_host_rejects_bad_feedback(contract, linear_rom_slots, reference) -> Non
     ref, _ = reference
     bad = (None, W_SENTINEL, TAU_SENTINEL)  # None: the genuine frame's seq (it would be used)
     plan = {
-        40: [("unknown_id", bad), ("foreign_id", (40, 50.0, 100.0, 0.5))],
+        40: [("unknown_id", bad)],
         60: [("bad_length", bad)],
         80: [("bad_crc", bad)],
         100: [("stale", bad)],
@@ -63,11 +63,11 @@ def test_host_rejects_bad_feedback(contract, linear_rom_slots, reference) -> Non
         180: [("nan", (None, 100.0, math.nan))],
         200: [("skip", (3,))],
     }
-    tamper = _SeqFiller(contract.feedback, plan, other_ids={0x100: contract.command})
+    tamper = _SeqFiller(contract.feedback, plan)
     result, _ = _run("rej-host", linear_rom_slots, bench_injector=tamper)
     assert result.complete, result.reason
     checks = result.summary()["checks"]
-    assert checks["unknown_id"] == 2
+    assert checks["unknown_id"] == 1
     assert checks["bad_length"] == 1
     assert checks["bad_crc"] == 1
     assert checks["stale_counter"] == 2  # a repeated counter and one 4 behind
@@ -76,7 +76,7 @@ def test_host_rejects_bad_feedback(contract, linear_rom_slots, reference) -> Non
     # accepted after a gap (contract policy, AUTOSAR "OK, some lost"): after "old" and "skip"
     assert checks["skipped_counter"] == 2
     assert result.feedback["rejected"] == 7  # every rejected frame with the feedback ID
-    assert result.frames_rejected == 9  # + the two unknown IDs
+    assert result.frames_rejected == 8  # + the unknown ID
     # never applied: the host's trajectory is the clean one, bit for bit
     for name, values in ref.signals.items():
         assert np.array_equal(values, result.signals[name], equal_nan=True), name
@@ -103,27 +103,27 @@ def test_bench_rejects_bad_commands_and_control(contract, linear_rom_slots, refe
     tamper = _SeqFiller(contract.command, plan)
     ctl = contract.control
     channel = "rej-bench"
-    rogue = open_bus(f"virtual:{channel}")
     host_ref: list[Host] = []
 
     def rogue_control() -> None:
         # STOP requests that must not stop the bench: bad CRC, wrong length, and a replay of
-        # the host's last control frame (its counter) carrying STOP
+        # the host's last control frame (its counter, this session) carrying STOP
         host = host_ref[0]
         last_alive = (host._tx_ctl.alive - 1) & 15
-        stop = ctl.encode(int(Request.STOP), 0.003, 1000, 3, contract.version, alive=last_alive)
+        stop = ctl.encode(int(Request.STOP), 0.003, 1000, 3, contract.version, alive=last_alive,
+                          crc=ctl.crc_start(host.link.session))
         crc_bad = bytes([stop[0] ^ 0xFF]) + stop[1:]
+        # sent through the host's own bus client: a host never receives its own frames, so
+        # these reach the bench only (from another node, the host would stop: another host)
         for data in (crc_bad, stop[:6], stop):
-            rogue.send(can.Message(arbitration_id=ctl.frame_id, data=data, is_extended_id=False))
+            host.bus.send(can.Message(arbitration_id=ctl.frame_id, data=data,
+                                      is_extended_id=False))
 
-    try:
-        with bench_in_thread(channel) as node, \
-                Host(_config(channel), linear_rom_slots, injector=tamper) as host:
-            host_ref.append(host)
-            with after_exchange(host, 200, rogue_control):
-                result = host.run()
-    finally:
-        rogue.shutdown()
+    with bench_in_thread(channel) as node, \
+            Host(_config(channel), linear_rom_slots, injector=tamper) as host:
+        host_ref.append(host)
+        with after_exchange(host, 200, rogue_control):
+            result = host.run()
     assert result.complete, result.reason
     c = node.counters
     assert c.checks["unknown_id"] == 1
@@ -146,7 +146,7 @@ class _SeqFiller(Tamper):
 
     def outgoing(self, msg, t):
         if msg.arbitration_id == self.codec.frame_id and self.index in self.plan:
-            _, _, values = self.codec.decode(bytes(msg.data))
+            _, _, values = self.codec.decode(bytes(msg.data), implied_crc_register(msg.data))
             self.plan[self.index] = [
                 (kind, (values[0], *bad[1:]) if bad and bad[0] is None else bad)
                 for kind, bad in self.plan[self.index]]

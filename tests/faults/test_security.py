@@ -63,8 +63,10 @@ def test_replayed_stop_from_earlier_session_rejected(contract):
     rx = _bench_rx_in(contract, SESSION_B)
     verdicts = [rx.check(fid, data)[0] for fid, data in old_log[1:]]
     assert all(v in (Check.BAD_CRC, Check.WRONG_SESSION) for v in verdicts), verdicts
-    # after the second frame of a stream, the failures are recognised as another session's
-    assert verdicts.count(Check.WRONG_SESSION) >= len(verdicts) - 3
+    # from the 4th failure of a stream on, recognised as another session's (the commands)
+    commands = [v for (fid, _), v in zip(old_log[1:], verdicts, strict=True)
+                if fid == contract.command.frame_id]
+    assert commands[3:] == [Check.WRONG_SESSION] * (len(commands) - 3), commands
 
 
 def test_replay_rejection_rate_over_random_sessions(contract):
@@ -111,19 +113,27 @@ def test_bit_errors_stay_bad_crc(contract):
 
 
 def test_session_less_frames_are_wrong_session(contract):
+    """A node without the session (contract 1, or one that missed the offer) is recognised."""
     rx = contract.host_receiver(session=SESSION_A)
-    plain = contract.bench_status.encode(2, 0, 1, 0, 0, 0)
-    assert rx.check(contract.bench_status.frame_id, plain)[0] == Check.WRONG_SESSION
+    tx = contract.bench_status.sender_state()
+    verdicts = [rx.check(contract.bench_status.frame_id, tx.pack(2, 0, k, 0, 0, 0))[0]
+                for k in range(6)]
+    assert verdicts == [Check.BAD_CRC] * 3 + [Check.WRONG_SESSION] * 3
+
+
+def test_duplicated_corruption_is_not_another_session(contract):
+    rx = contract.host_receiver(session=SESSION_A)
+    tx = contract.feedback.sender_state(SESSION_A)
+    bad = bytearray(tx.pack(0, 150.0, 2.0))
+    bad[3] ^= 4
+    verdicts = [rx.check(contract.feedback.frame_id, bytes(bad))[0] for _ in range(6)]
+    assert verdicts == [Check.BAD_CRC] * 6
 
 
 # ---------------------------------------------------------------------------- second senders
 def test_own_frame_id_from_the_bus_is_a_second_sender(contract):
     """Issue 14, item 7: a bench that receives BenchFeedback knows another bench is on the bus."""
     rx = contract.bench_receiver(session=SESSION_A)
-    tx = contract.feedback.sender_state(SESSION_A)
-    mine = tx.pack(0, 100.0, 1.0)
-    rx.note_sent(contract.feedback.frame_id, mine)
-    assert rx.check(contract.feedback.frame_id, mine)[0] == Check.UNKNOWN_ID  # our own echo
     other = contract.feedback.sender_state(SESSION_A).pack(0, 101.0, 1.0)
     assert rx.check(contract.feedback.frame_id, other)[0] == Check.SECOND_SENDER
     assert rx.second_sender == {contract.feedback.frame_id}

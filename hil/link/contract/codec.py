@@ -496,19 +496,25 @@ _EVIDENCE_WINDOW = 32
 #: continuations of a second counter stream (or same-counter, other-content frames) within the
 #: window that mean two senders
 SECOND_SENDER_EVIDENCE = 8
-#: remembered frames this node sent per ID (echo filter)
-_SENT_HISTORY = 8
+#: CRC failures in a row with one implied start register that mean another session's frames
+WRONG_SESSION_RUN = 4
 _NO_HEAD, _TWIN, _REPEAT = -1, -2, -3
 
 
 class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
-    __slots__ = ("flagged", "frames", "heads", "hits", "last", "last_implied", "next_id")
+    __slots__ = ("flagged", "frames", "heads", "hits", "implied_run", "last", "last_failed",
+                 "last_implied", "next_id", "previous")
 
     def __init__(self) -> None:
         self.last: int | None = None
+        #: the counter reference before the last frame (restored by E2EReceiver.revert)
+        self.previous: int | None = None
+        #: CRC failures: implied start register of the last, its bytes, and the run of equal ones
         self.last_implied = -1
+        self.last_failed = b""
+        self.implied_run = 0
         #: stream heads, most recently continued first: [counter, head id, last data, frame no]
         self.heads: list[list[Any]] = []
         self.frames = 0
@@ -590,14 +596,14 @@ class E2EReceiver:
 
     Who sent it (contract 2):
 
-    * ``SECOND_SENDER``: a frame with one of ``own`` IDs (this node sends them; the bus never
-      echoes a node's own frames, so another node sent it), or a frame ID whose counters show
+    * ``SECOND_SENDER``: a frame with one of ``own`` IDs (this node sends them; no bus hands
+      a node its own frames back, :class:`hil.link.bus.OwnFrameFilterBus` sees to that on
+      ``udp_multicast``, so another node sent it), or a frame ID whose counters show
       two counter streams going on (see :meth:`_Stream.conflicts`); from then on every frame of that
       ID is ``SECOND_SENDER`` until :meth:`reset`;
-    * ``WRONG_SESSION``: a CRC failure whose implied start register
-      (:func:`implied_crc_register`) equals that of the previous CRC failure of the same ID, or
-      that of no session: frames built for another session, not bit errors (a single-bit error
-      gives one of 64 registers; two in a row match by chance with probability < 1/64).
+    * ``WRONG_SESSION``: the :data:`WRONG_SESSION_RUN`-th CRC failure in a row of one ID with
+      the same implied start register (:func:`implied_crc_register`): frames built for another
+      session (an old log replayed, a second host), not bit errors (see :meth:`_crc_failure`).
 
     Parameters
     ----------
@@ -651,10 +657,8 @@ class E2EReceiver:
         self.counts = [0] * len(Check)
         self.lost = 0
         self.second_sender: set[int] = set()
-        self._sent: dict[int, collections.deque[bytes]] = {}
         self.session = NO_SESSION
         self._crc: dict[int, int] = {}
-        self._no_session_crc = {fid: c.crc_start(NO_SESSION) for fid, c in self._decoders.items()}
         self.set_session(session)
 
     def set_session(self, session: int) -> None:
@@ -673,17 +677,15 @@ class E2EReceiver:
         self.lost = 0
         self.second_sender.clear()
 
-    def note_sent(self, frame_id: int, data: bytes) -> None:
-        """Remember a frame this node sent, so that its echo is not taken for another node's.
+    def revert(self, frame_id: int) -> None:
+        """Undo the counter step of the last frame of ``frame_id``: the application refused it.
 
-        Some buses hand a node its own frames back (python-can ``udp_multicast`` does); an
-        own-ID frame that matches one of the last :data:`_SENT_HISTORY` sent is that echo
-        (``UNKNOWN_ID``, ignored), any other is ``SECOND_SENDER``.
+        A frame that passes E2E but fails a plausibility check (a forgery, most likely) must not
+        take the genuine frame's counter slot, or the genuine frame would be refused as stale.
         """
-        sent = self._sent.get(frame_id)
-        if sent is None:
-            sent = self._sent[frame_id] = collections.deque(maxlen=_SENT_HISTORY)
-        sent.append(data)
+        stream = self._streams.get(frame_id)
+        if stream is not None:
+            stream.last = stream.previous
 
     def _stream(self, frame_id: int) -> _Stream:
         stream = self._streams.get(frame_id)
@@ -692,16 +694,22 @@ class E2EReceiver:
         return stream
 
     def _crc_failure(self, frame_id: int, data: bytes | bytearray) -> Check:
-        """``WRONG_SESSION`` if this CRC failure looks like another session's frame, else BAD_CRC."""
+        """``WRONG_SESSION`` once CRC failures look like another session's frames, else BAD_CRC.
+
+        Another session's frames of one ID all imply the same CRC start register; bit errors
+        imply one of 64 (one per bit position, by linearity). :data:`WRONG_SESSION_RUN`
+        failures in a row with one implied register (and different contents: a duplicated
+        corrupted frame is one failure) are another session's; by chance (single-bit errors)
+        that happens with probability 64**-(WRONG_SESSION_RUN - 1) per failure.
+        """
         if len(data) != FRAME_LENGTH:
             return _BAD_CRC
         implied = implied_crc_register(data)
         stream = self._stream(frame_id)
-        repeated = implied == stream.last_implied
-        stream.last_implied = implied
-        if repeated or (self.session != NO_SESSION and implied == self._no_session_crc[frame_id]):
-            return _WRONG_SESSION
-        return _BAD_CRC
+        if bytes(data) != stream.last_failed:
+            stream.implied_run = stream.implied_run + 1 if implied == stream.last_implied else 1
+        stream.last_implied, stream.last_failed = implied, bytes(data)
+        return _WRONG_SESSION if stream.implied_run >= WRONG_SESSION_RUN else _BAD_CRC
 
     def check(
         self, frame_id: int, data: bytes | bytearray
@@ -722,7 +730,7 @@ class E2EReceiver:
         counts = self.counts
         if codec is None:
             verdict = _UNKNOWN_ID
-            if frame_id in self._own and bytes(data) not in self._sent.get(frame_id, ()):
+            if frame_id in self._own:
                 verdict = _SECOND
                 self.second_sender.add(frame_id)
             counts[verdict] += 1
@@ -738,7 +746,7 @@ class E2EReceiver:
             self.second_sender.add(frame_id)
             counts[_SECOND] += 1
             return _SECOND, codec, None
-        last = stream.last
+        last = stream.previous = stream.last
         if last is not None:
             delta = (alive - last) & 15
             if delta != 1:

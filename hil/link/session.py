@@ -1,0 +1,103 @@
+"""One node's side of a session: the session identifier, its E2E senders, and the optional MAC.
+
+A run is a *session*: the host draws a random identifier (:func:`new_session_id`), offers it in a
+``HostSession`` frame before every CONFIGURE, and from then on every frame of either node mixes
+it into its CRC (contract 2, docs/can.md); frames of another run fail. In authenticated mode
+(:mod:`hil.link.auth`) the MAC binds each frame to the session as well.
+
+:class:`SessionLink` keeps the pieces that change together with the session in one place, for
+both the host loop and the bench node: the E2E receiver, the node's E2E senders and the
+:class:`~hil.link.auth.Authenticator`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from typing import Any
+
+import can
+
+from hil.link.auth import Authenticator
+from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec
+
+__all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
+
+#: a session offer is taken only if issued within this distance of the receiver's clock [s]:
+#: an offer copied from an old frame log is refused (host and bench share a clock, or NTP)
+OFFER_WINDOW_S = 30
+_STAMP_MOD = 1 << 16
+
+
+def offer_stamp(now_s: float | None = None) -> int:
+    """``issued_s`` of a session offer: Unix seconds modulo 65536."""
+    return int(time.time() if now_s is None else now_s) % _STAMP_MOD
+
+
+def offer_is_fresh(issued_s: int, now_s: float | None = None) -> bool:
+    """True if ``issued_s`` lies within :data:`OFFER_WINDOW_S` of the clock (modulo 65536 s).
+
+    An offer replayed from a log exactly k * 65536 s (18.2 h) after it was made passes; the
+    authenticated mode's time freshness has no such wrap (64-bit milliseconds).
+
+    Examples
+    --------
+    >>> offer_is_fresh(offer_stamp(1000.0), now_s=1010.0), offer_is_fresh(5, now_s=1000.0)
+    (True, False)
+    """
+    distance = (offer_stamp(now_s) - int(issued_s)) % _STAMP_MOD
+    return min(distance, _STAMP_MOD - distance) <= OFFER_WINDOW_S
+
+
+class SessionLink:
+    """A node's receiver, senders and authenticator, switched to a session together.
+
+    Parameters
+    ----------
+    receiver : E2EReceiver
+        Checks the frames the node receives.
+    senders : iterable of E2ESender
+        The node's senders of session frames (not the session offer).
+    auth : Authenticator or None
+        Authenticated mode; None for plain frames.
+
+    Attributes
+    ----------
+    session : int
+        The current session (:data:`NO_SESSION` before the first).
+    """
+
+    def __init__(self, receiver: E2EReceiver, senders: Iterable[E2ESender],
+                 auth: Authenticator | None = None) -> None:
+        self.receiver = receiver
+        self.senders = tuple(senders)
+        self.auth = auth
+        self.session = NO_SESSION
+
+    def set_session(self, session: int) -> None:
+        """Switch everything to ``session`` (counters and freshness restart)."""
+        self.session = session
+        self.receiver.set_session(session)
+        for sender in self.senders:
+            sender.set_session(session)
+        if self.auth is not None:
+            self.auth.set_session(session)
+
+    def message(self, frame: FrameCodec | int, pdu: bytes, **kw: object) -> can.Message:
+        """The bus frame for an 8-byte PDU (a 20-byte CAN FD frame when authenticated)."""
+        frame_id = frame if isinstance(frame, int) else frame.frame_id
+        if self.auth is None:
+            return can.Message(arbitration_id=frame_id, data=pdu, is_extended_id=False, **kw)
+        return can.Message(arbitration_id=frame_id, data=self.auth.protect(frame_id, pdu),
+                           is_fd=True, is_extended_id=False, **kw)
+
+    def check(self, frame_id: int,
+              data: bytes) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
+        """MAC and freshness (authenticated mode), then the E2E receiver's verdict."""
+        if self.auth is not None:
+            verdict, pdu = self.auth.verify(frame_id, data)
+            if verdict not in (Check.OK, Check.UNKNOWN_ID):
+                self.receiver.counts[verdict] += 1
+                return verdict, None, None
+            data = pdu if pdu is not None else data
+        return self.receiver.check(frame_id, data)

@@ -1,0 +1,265 @@
+"""Issue 14 end to end (host loop + bench node on one virtual bus): replays, forgeries, second nodes.
+
+Each case failed before issue 14: a STOP replayed from an old frame log took the bench RUNNING ->
+READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
+complete; forged feedback jumps were applied; there was no authenticated mode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+
+import can
+import pytest
+
+from hil.host.loop import BenchLostError, Host, HostConfig
+from hil.link.auth import Authenticator, load_key
+from hil.link.bus import open_bus
+from hil.link.contract import Request, State, load_contract
+from tests.faults.conftest import after_exchange
+from vps_emulator.__main__ import _Stop, run
+from vps_emulator.node import EcvtNode
+
+pytestmark = pytest.mark.timeout(90)
+DURATION = 0.4
+
+
+def _config(channel: str, **kw) -> HostConfig:
+    return HostConfig(bus=f"virtual:{channel}", brakes="pce", duration=DURATION, pacing="fast",
+                      sync="lockstep", lockstep_timeout=5.0, start_timeout=10.0, **kw)
+
+
+@contextlib.contextmanager
+def _bench(channel: str, auth=None):
+    """An EcvtNode on ``virtual:<channel>`` in a thread (lockstep, fast)."""
+    stop = _Stop()
+    bus = open_bus(f"virtual:{channel}")
+    node = EcvtNode(bus, mode="lockstep", auth=auth)
+    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs=dict(
+        node=node, pacing="fast", lockstep_timeout=5.0, exit_on_stop=False, idle_timeout=0.0,
+        stop=stop), daemon=True)
+    thread.start()
+    try:
+        yield node
+    finally:
+        stop.requested = True
+        thread.join(timeout=10.0)
+        bus.shutdown()
+
+
+class _Recorder(can.Listener):
+    """The frames on the bus, as a frame log holds them."""
+
+    def __init__(self) -> None:
+        self.frames: list[can.Message] = []
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames.append(msg)
+
+
+def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_rom_slots):
+    contract = load_contract()
+    channel = "e2e-replay"
+    tap = open_bus(f"virtual:{channel}")
+    log = _Recorder()
+    notifier = can.Notifier(tap, [log])
+    try:
+        with _bench(channel) as node:
+            with Host(_config(channel), linear_rom_slots) as first:
+                assert first.run().complete
+            old = [m for m in log.frames if m.arbitration_id in (
+                contract.control.frame_id, contract.command.frame_id)]
+            stops = [m for m in old if m.arbitration_id == contract.control.frame_id
+                     and contract.control.decode(bytes(m.data), contract.control.crc_start(
+                         first.link.session))[2][0] == Request.STOP]
+            assert stops  # the old log holds the first run's STOP
+
+            def replay() -> None:
+                for msg in old:  # every control frame and command of the old run, STOP included
+                    tap.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                         is_extended_id=False))
+
+            with Host(_config(channel), linear_rom_slots) as second, \
+                    after_exchange(second, 100, replay):
+                result = second.run()
+    finally:
+        notifier.stop()
+        tap.shutdown()
+    assert result.complete, result.reason
+    checks = node.counters.checks
+    assert checks.get("bad_crc", 0) + checks.get("wrong_session", 0) >= len(old) - 1
+    assert checks.get("wrong_session", 0) > 0
+
+
+def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
+    """Before issue 14: complete=true with 3892 of 9978 feedback frames from the other bench."""
+    channel = "e2e-two-benches"
+    with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host, \
+            pytest.raises(BenchLostError) as info:
+        host.run()
+    assert "a second bench is on bus" in str(info.value), info.value
+
+
+def test_second_emulator_joining_mid_run_stops_it_naming_it(linear_rom_slots):
+    channel = "e2e-two-benches-late"
+    ref: list[contextlib.ExitStack] = []
+
+    def second_bench() -> None:
+        stack = contextlib.ExitStack()
+        stack.enter_context(_bench(channel)).send_status()  # as vps-emulator does at start
+        ref.append(stack)
+
+    try:
+        with _bench(channel), Host(_config(channel), linear_rom_slots) as host, \
+                after_exchange(host, 100, second_bench):
+            result = host.run()
+    finally:
+        for stack in ref:
+            stack.close()
+    assert not result.complete
+    assert "second bench" in result.reason or "second_node" in result.reason, result.reason
+
+
+def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slots):
+    """Its frames fail our session's CRC: the bench ignores them, the run goes on (and a second
+    host that starts later is refused before it sends anything: tests/vps_emulator)."""
+    contract = load_contract()
+    channel = "e2e-two-hosts"
+    other = open_bus(f"virtual:{channel}")
+
+    def other_host() -> None:  # another host's command stream (its own session)
+        tx = contract.command.sender_state(0x5EC0DD)
+        for k in range(5):
+            other.send(can.Message(arbitration_id=contract.command.frame_id,
+                                   data=tx.pack(k, 0.0, 0.0, 0.0), is_extended_id=False))
+
+    try:
+        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host, \
+                after_exchange(host, 50, other_host):
+            result = host.run()
+    finally:
+        other.shutdown()
+    assert result.complete, result.reason
+    assert host.other_session_frames == 5 and node.counters.applied == round(DURATION * 1000)
+
+
+def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
+    contract = load_contract()
+    channel = "e2e-same-session"
+    other = open_bus(f"virtual:{channel}")
+    ref: list[Host] = []
+
+    def intruder() -> None:  # knows the session (a forger): someone commands *our* bench
+        tx = contract.host_status.sender_state(ref[0].link.session)
+        other.send(can.Message(arbitration_id=contract.host_status.frame_id,
+                               data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
+
+    try:
+        with _bench(channel), Host(_config(channel), linear_rom_slots) as host:
+            ref.append(host)
+            with after_exchange(host, 50, intruder):
+                result = host.run()
+    finally:
+        other.shutdown()
+    assert not result.complete
+    assert "another node sends host frames in this run's session" in result.reason
+
+
+def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
+    """A STOP the host did not send (from a node that knows the session): not 'bench lost'."""
+    contract = load_contract()
+    channel = "e2e-left-running"
+    ref: list[Host] = []
+
+    def stop_from_inside() -> None:
+        host = ref[0]
+        data = contract.control.encode(int(Request.STOP), 0.003, 1000, 3, contract.version,
+                                       alive=host._tx_ctl.alive,
+                                       crc=contract.control.crc_start(host.link.session))
+        host.bus.send(can.Message(arbitration_id=contract.control.frame_id, data=data,
+                                  is_extended_id=False))
+
+    with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
+        ref.append(host)
+        with after_exchange(host, 100, stop_from_inside):
+            result = host.run()
+    assert not result.complete
+    assert "bench left running" in result.reason and "ready (host_request)" in result.reason, \
+        result.reason
+    assert "bench lost" not in result.reason
+    assert node.state == State.READY
+
+
+def test_forged_feedback_jump_is_refused(linear_rom_slots):
+    """Issue 14: forged feedback made w_en jump 167 -> 900 rad/s in one exchange."""
+    contract = load_contract()
+    channel = "e2e-forged-feedback"
+    ref: list[tuple[Host, EcvtNode]] = []
+
+    def forge() -> None:  # a node that knows the session and the next counter: values fail
+        host, node = ref[0]
+        rx = host.rx._streams[contract.feedback.frame_id]
+        data = contract.feedback.encode(101, 900.0, 10.0, alive=(rx.last + 1) & 15,  # its slot
+                                        crc=contract.feedback.crc_start(host.link.session))
+        # through the bench's bus client, so the bench does not take it for a second bench
+        node.bus.send(can.Message(arbitration_id=contract.feedback.frame_id, data=data,
+                                  is_extended_id=False))
+
+    with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
+        ref.append((host, node))
+        with after_exchange(host, 100, forge):
+            result = host.run()
+    assert result.complete, result.reason
+    assert host.fb_implausible == 1
+    assert result.signals["w_en"].max() < 900.0
+
+
+@pytest.fixture
+def key_file(tmp_path):
+    path = tmp_path / "bench.key"
+    path.write_text(os.urandom(32).hex())
+    path.chmod(0o600)
+    return path
+
+
+def test_authenticated_run_completes_and_plain_frames_do_nothing(linear_rom_slots, key_file):
+    contract = load_contract()
+    channel = "e2e-auth"
+    rogue = open_bus(f"virtual:{channel}")
+    ref: list[Host] = []
+
+    def forge() -> None:  # plain frames with the right session and counters: no MAC
+        host = ref[0]
+        data = contract.control.encode(int(Request.STOP), 0.003, 1000, 3, contract.version,
+                                       alive=host._tx_ctl.alive,
+                                       crc=contract.control.crc_start(host.link.session))
+        rogue.send(can.Message(arbitration_id=contract.control.frame_id, data=data,
+                               is_extended_id=False))
+
+    auth = Authenticator(load_key(key_file), contract)
+    try:
+        with _bench(channel, auth=auth) as node, \
+                Host(_config(channel, auth=key_file), linear_rom_slots) as host:
+            ref.append(host)
+            with after_exchange(host, 100, forge):
+                t0 = time.monotonic()
+                result = host.run()
+    finally:
+        rogue.shutdown()
+    assert result.complete, result.reason
+    assert node.counters.checks.get("bad_length", 0) >= 1  # the plain STOP, refused
+    assert node.counters.applied == round(DURATION * 1000)
+    assert time.monotonic() - t0 < 60
+
+
+def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_slots):
+    from hil.link.errors import ConfigError
+
+    loose = tmp_path / "loose.key"
+    loose.write_text("00" * 32)
+    loose.chmod(0o644)
+    with pytest.raises(ConfigError, match="--auth.*readable by group or others"):
+        _config("e2e-auth-bad", auth=loose).validate()
