@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
+from hil.link.auth import Authenticator, AuthKeyError, load_key
 from hil.link.bus import auto_spec, open_bus, parse_bus_spec
 from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.auth import Authenticator, AuthKeyError, load_key
 from hil.link.contract import State, load_contract
 from vps_emulator.node import EcvtNode
 

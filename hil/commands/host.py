@@ -33,6 +33,10 @@ from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
 
 
+_AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
+              " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0])
     p.add_argument("--bus", default="auto",
@@ -41,8 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "with --spawn-vps on a port of the pair's own)")
     p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
     p.add_argument("--prototype", default="nominal")
-    p.add_argument("--seed", type=seed_int(), default=0,
-                   help="seed of the prototype LHS and injection, in [0, 2**63 - 1]")
+    p.add_argument("--seed", type=seed_int(), default=0, help="LHS and injection seed, >= 0")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S)
     p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
@@ -86,10 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inject", default="",
                    help="fault injection on the host side, e.g. drop=0.01,corrupt=0.001 "
                         "(docs/faults.md); seeded by --seed")
-    p.add_argument("--auth", type=Path, default=None, metavar="KEYFILE",
-                   help="authenticated mode (SecOC-like MAC + freshness on CAN FD frames; "
-                        "docs/security.md): key file of 16..64 bytes, mode 0600, the same for "
-                        "vps-emulator --auth")
+    p.add_argument("--auth", type=Path, metavar="KEYFILE", help=_AUTH_HELP)
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
     p.add_argument("--json", action="store_true")

@@ -85,7 +85,8 @@ def load_key(path: str | Path) -> bytes:
         raise AuthKeyError(f"{where}: expected a regular file", field="--auth")
     if info.st_mode & 0o077:
         raise AuthKeyError(f"{where}: readable by group or others (mode "
-                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400", field="--auth")
+                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400",
+                           field="--auth")
     text = raw.strip()
     try:
         key = bytes.fromhex(text.decode("ascii"))

@@ -173,7 +173,8 @@ class LoopbackTransport:
         """
         if self._proc is not None:
             raise TransportError("loopback transport: already started")
-        cmd = [sys.executable, "-m", "hil.link.transport", "--host", self.host, "--port", str(self.port)]
+        cmd = [sys.executable, "-m", "hil.link.transport", "--host", self.host,
+               "--port", str(self.port)]
         if self.ignore_sigterm:
             cmd.append("--ignore-sigterm")
         env = dict(os.environ)

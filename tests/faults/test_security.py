@@ -295,7 +295,7 @@ def test_auth_replay_and_reorder_refused(contract, pair):
 
 
 def test_auth_other_session_and_key_refused(contract, pair):
-    host, bench = pair
+    _, bench = pair
     fid = contract.command.frame_id
     pdu = contract.command.encode(0, 5.0, 100.0, 0.2)
     old = Authenticator(KEY, contract, session=SESSION_B)
@@ -329,7 +329,7 @@ def test_key_file_rules(tmp_path):
     os.chmod(path, stat.S_IRUSR)
     path.chmod(0o600)
     path.write_bytes(b"short")
-    with pytest.raises(AuthKeyError, match="16..64 bytes"):
+    with pytest.raises(AuthKeyError, match=r"16\.\.64 bytes"):
         load_key(path)
     with pytest.raises(AuthKeyError, match="cannot read"):
         load_key(tmp_path / "missing")

@@ -1,4 +1,4 @@
-"""Issue 14 end to end (host loop + bench node on one virtual bus): replays, forgeries, second nodes.
+"""Issue 14 end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
 Each case failed before issue 14: a STOP replayed from an old frame log took the bench RUNNING ->
 READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
@@ -38,9 +38,9 @@ def _bench(channel: str, auth=None):
     stop = _Stop()
     bus = open_bus(f"virtual:{channel}")
     node = EcvtNode(bus, mode="lockstep", auth=auth)
-    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs=dict(
-        node=node, pacing="fast", lockstep_timeout=5.0, exit_on_stop=False, idle_timeout=0.0,
-        stop=stop), daemon=True)
+    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs={
+        "node": node, "pacing": "fast", "lockstep_timeout": 5.0, "exit_on_stop": False,
+        "idle_timeout": 0.0, "stop": stop}, daemon=True)
     thread.start()
     try:
         yield node
@@ -261,5 +261,5 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
     loose = tmp_path / "loose.key"
     loose.write_text("00" * 32)
     loose.chmod(0o644)
-    with pytest.raises(ConfigError, match="--auth.*readable by group or others"):
+    with pytest.raises(ConfigError, match=r"--auth.*readable by group or others"):
         _config("e2e-auth-bad", auth=loose).validate()

@@ -1,4 +1,4 @@
-"""`hil` ends on SIGTERM and SIGHUP as on Ctrl-C: outputs flushed and marked, 128 + signal (issue 14).
+"""`hil` ends on SIGTERM and SIGHUP as on Ctrl-C: outputs flushed, marked, exit 128 + N (issue 14).
 
 Before issue 14, ``hil simulate ... --out`` died of SIGTERM (exit -15): no message, no
 ``incomplete_reason``, and the rows of the last chunk lost.

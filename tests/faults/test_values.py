@@ -1,4 +1,4 @@
-"""Values that cannot work are refused before anything starts, naming the right option (issue 14, 8).
+"""Values that cannot work are refused before anything starts, naming the option (issue 14, 8).
 
 Before issue 14: ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` ended in tracebacks,
 ``--duration 0.0001`` ran zero exchanges and called it complete, ``--seed -1 --inject ...`` blamed

@@ -143,7 +143,7 @@ class Plausibility:
         self._previous = None
 
     def check(self, values: Sequence[float]) -> tuple[Check, str | None]:
-        """``(Check.OK, None)`` or ``(Check.IMPLAUSIBLE, signal)``; OK values become the reference."""
+        """``(OK, None)`` or ``(IMPLAUSIBLE, signal)``; accepted values become the reference."""
         bad = check_range(self.frame, values)
         previous = self._previous
         if bad is None and previous is not None:

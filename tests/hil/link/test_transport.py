@@ -25,7 +25,7 @@ def transport():
 
 
 def _raw_http(port: int, request: bytes, timeout: float = 5.0) -> bytes:
-    """Send REQUEST verbatim (no path normalisation, as ``curl --path-as-is``) and read the reply."""
+    """Send REQUEST verbatim (no path normalisation: ``curl --path-as-is``), read the reply."""
     with socket.create_connection(("127.0.0.1", port), timeout=timeout) as sock:
         sock.sendall(request)
         chunks = []
@@ -84,11 +84,13 @@ def test_loopback_origin_parser():
 
 
 def test_relay_between_clients_and_no_echo(transport):
-    with open_bus(transport.spec) as a, open_bus(transport.spec) as b, open_bus(transport.spec) as c:
+    spec = transport.spec
+    with open_bus(spec) as a, open_bus(spec) as b, open_bus(spec) as c:
         a.send(can.Message(arbitration_id=0x101, data=bytes(range(8)), is_extended_id=False))
         for bus in (b, c):
             msg = bus.recv(5.0)
-            assert msg is not None and msg.arbitration_id == 0x101 and bytes(msg.data) == bytes(range(8))
+            assert msg is not None and msg.arbitration_id == 0x101
+            assert bytes(msg.data) == bytes(range(8))
         assert a.recv(0.2) is None  # no echo to the sender, as the virtual interface
 
 
@@ -162,11 +164,12 @@ def test_frozen_transport_shutdown_bounded():
         transport.close()
 
 
-def test_client_that_sends_no_bus_request_is_dropped(transport, monkeypatch):
+def test_client_that_sends_no_bus_request_is_dropped(transport):
     import hil.link.transport as mod
 
     # a raw upgraded connection that never sends its bus request is closed by the relay
-    with socket.create_connection(("127.0.0.1", transport.port), timeout=mod.HANDSHAKE_TIMEOUT_S + 5) as s:
+    wait = mod.HANDSHAKE_TIMEOUT_S + 5
+    with socket.create_connection(("127.0.0.1", transport.port), timeout=wait) as s:
         s.sendall(_upgrade())
         t0 = time.monotonic()
         data = b""
