@@ -32,7 +32,6 @@ from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
 
-
 _AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
               " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
 
@@ -203,7 +202,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = host.run()
     except KeyboardInterrupt as err:
         what = str(err) or "interrupted"
-        return _fail(args, _signals.exit_code(err), f"{what}; outputs flushed and marked incomplete")
+        return _fail(args, _signals.exit_code(err),
+                     f"{what}; outputs flushed and marked incomplete")
     except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
         return _fail(args, 2, f"error: {' '.join(str(err).split())}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake
