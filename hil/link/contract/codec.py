@@ -504,8 +504,8 @@ _NO_HEAD, _TWIN, _REPEAT = -1, -2, -3
 class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
-    __slots__ = ("flagged", "frames", "heads", "hits", "implied_run", "last", "last_failed",
-                 "last_implied", "next_id", "previous")
+    __slots__ = ("counts", "flagged", "frames", "heads", "hits", "implied_run", "last",
+                 "last_failed", "last_implied", "next_id", "previous")
 
     def __init__(self) -> None:
         self.last: int | None = None
@@ -519,14 +519,21 @@ class _Stream:
         self.heads: list[list[Any]] = []
         self.frames = 0
         self.hits: collections.deque[int] = collections.deque(maxlen=_EVIDENCE_WINDOW)
+        #: hits per head id (or _TWIN / _NO_HEAD) within the window
+        self.counts: dict[int, int] = {}
         self.next_id = 0
         self.flagged = False
 
     def _continued_head(self, alive: int, data: bytes, max_delta: int) -> int:
         """Index of the head this frame continues, or _TWIN / _REPEAT / _NO_HEAD."""
         self.frames += 1
-        # a head not continued for _HEAD_TTL frames is gone (before its 4-bit counter can alias)
-        heads = self.heads = [h for h in self.heads if self.frames - h[3] <= _HEAD_TTL]
+        heads = self.heads
+        if heads and (alive - heads[0][0]) & 15 == 1:  # the common case, first
+            if len(heads) > 1:
+                self._expire()
+            return 0
+        self._expire()
+        heads = self.heads
         for index, head in enumerate(heads):
             if (alive - head[0]) & 15 == 1:
                 return index
@@ -536,6 +543,11 @@ class _Stream:
         if heads and 2 <= (alive - heads[0][0]) & 15 <= max_delta:
             return 0  # frames lost: only the current stream may skip ahead
         return _NO_HEAD
+
+    def _expire(self) -> None:
+        """Forget heads not continued for _HEAD_TTL frames (before a 4-bit counter aliases)."""
+        frames = self.frames
+        self.heads = [h for h in self.heads if frames - h[3] <= _HEAD_TTL or h is self.heads[0]]
 
     def conflicts(self, alive: int, data: bytes, max_delta: int) -> bool:
         """Note one CRC-valid frame; True once its counters show two senders.
@@ -555,26 +567,42 @@ class _Stream:
         index = self._continued_head(alive, data, max_delta)
         if index == _REPEAT:  # a duplicate: the same frame again, no news
             return False
-        if index == _TWIN:
-            self.hits.append(_TWIN)
+        heads = self.heads
+        if index == 0:  # the common case: the current stream goes on
+            head = heads[0]
+            head[0], head[2], head[3] = alive, data, self.frames
+            hit = head[1]
+        elif index >= 0:
+            head = heads.pop(index)
+            head[0], head[2], head[3] = alive, data, self.frames
+            heads.insert(0, head)
+            hit = head[1]
         elif index == _NO_HEAD:
             # a new head goes last: it becomes current only once something continues it
-            if len(self.heads) == _HEADS:
-                self.heads.pop()
-            self.heads.append([alive, self.next_id, data, self.frames])
+            if len(heads) == _HEADS:
+                heads.pop()
+            heads.append([alive, self.next_id, data, self.frames])
             self.next_id += 1
-            self.hits.append(_NO_HEAD)
+            hit = _NO_HEAD
         else:
-            head = self.heads.pop(index)
-            head[0], head[2], head[3] = alive, data, self.frames
-            self.heads.insert(0, head)
-            self.hits.append(head[1])
-        counts = collections.Counter(self.hits)
-        twins = counts.pop(_TWIN, 0)
-        counts.pop(_NO_HEAD, None)
-        ranked = sorted(counts.values(), reverse=True)
-        second = ranked[1] if len(ranked) > 1 else 0
-        self.flagged = max(second, twins) >= SECOND_SENDER_EVIDENCE
+            hit = _TWIN
+        return self._count_hit(hit)
+
+    def _count_hit(self, hit: int) -> bool:
+        """Slide the evidence window by one frame; True once two senders are evident."""
+        counts = self.counts
+        if len(self.hits) == _EVIDENCE_WINDOW:
+            old = self.hits[0]
+            counts[old] -= 1
+            if not counts[old]:
+                del counts[old]
+        self.hits.append(hit)
+        counts[hit] = counts.get(hit, 0) + 1
+        if len(counts) < 2:
+            return False
+        ranked = sorted(n for h, n in counts.items() if h >= 0)
+        second = ranked[-2] if len(ranked) > 1 else 0
+        self.flagged = max(second, counts.get(_TWIN, 0)) >= SECOND_SENDER_EVIDENCE
         return self.flagged
 
 
