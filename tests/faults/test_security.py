@@ -134,6 +134,9 @@ def test_duplicated_corruption_is_not_another_session(contract):
 def test_own_frame_id_from_the_bus_is_a_second_sender(contract):
     """Issue 14, item 7: a bench that receives BenchFeedback knows another bench is on the bus."""
     rx = contract.bench_receiver(session=SESSION_A)
+    old = contract.feedback.sender_state(SESSION_B).pack(0, 101.0, 1.0)
+    assert rx.check(contract.feedback.frame_id, old)[0] == Check.WRONG_SESSION  # a replay
+    assert not rx.second_sender
     other = contract.feedback.sender_state(SESSION_A).pack(0, 101.0, 1.0)
     assert rx.check(contract.feedback.frame_id, other)[0] == Check.SECOND_SENDER
     assert rx.second_sender == {contract.feedback.frame_id}

@@ -19,7 +19,7 @@ from hil.host.loop import BenchLostError, Host, HostConfig
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
 from hil.link.contract import Request, State, load_contract
-from tests.faults.conftest import after_exchange
+from tests.faults.conftest import Tamper, after_exchange
 from vps_emulator.__main__ import _Stop, run
 from vps_emulator.node import EcvtNode
 
@@ -33,11 +33,11 @@ def _config(channel: str, **kw) -> HostConfig:
 
 
 @contextlib.contextmanager
-def _bench(channel: str, auth=None):
+def _bench(channel: str, auth=None, injector=None):
     """An EcvtNode on ``virtual:<channel>`` in a thread (lockstep, fast)."""
     stop = _Stop()
     bus = open_bus(f"virtual:{channel}")
-    node = EcvtNode(bus, mode="lockstep", auth=auth)
+    node = EcvtNode(bus, mode="lockstep", auth=auth, injector=injector)
     thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs={
         "node": node, "pacing": "fast", "lockstep_timeout": 5.0, "exit_on_stop": False,
         "idle_timeout": 0.0, "stop": stop}, daemon=True)
@@ -103,7 +103,9 @@ def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
     assert "a second bench is on bus" in str(info.value), info.value
 
 
-def test_second_emulator_joining_mid_run_stops_it_naming_it(linear_rom_slots):
+def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
+    """A bench started later has no session (it never saw our offer): its status frames are of
+    another session to us, ours to it; it never runs, the run goes on."""
     channel = "e2e-two-benches-late"
     ref: list[contextlib.ExitStack] = []
 
@@ -119,8 +121,7 @@ def test_second_emulator_joining_mid_run_stops_it_naming_it(linear_rom_slots):
     finally:
         for stack in ref:
             stack.close()
-    assert not result.complete
-    assert "second bench" in result.reason or "second_node" in result.reason, result.reason
+    assert result.complete, result.reason
 
 
 def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slots):
@@ -194,26 +195,19 @@ def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
 
 
 def test_forged_feedback_jump_is_refused(linear_rom_slots):
-    """Issue 14: forged feedback made w_en jump 167 -> 900 rad/s in one exchange."""
+    """Issue 14: forged feedback made w_en jump 167 -> 900 rad/s in one exchange. Here a frame
+    in the session, with a fresh counter (it passes E2E), goes out just before the genuine
+    feedback of exchange 100 (the bench's own injector puts it there, so it is deterministic
+    and the bench does not take it for a second bench)."""
     contract = load_contract()
     channel = "e2e-forged-feedback"
-    ref: list[tuple[Host, EcvtNode]] = []
-
-    def forge() -> None:  # a node that knows the session and the next counter: values fail
-        host, node = ref[0]
-        rx = host.rx._streams[contract.feedback.frame_id]
-        data = contract.feedback.encode(101, 900.0, 10.0, alive=(rx.last + 1) & 15,  # its slot
-                                        crc=contract.feedback.crc_start(host.link.session))
-        # through the bench's bus client, so the bench does not take it for a second bench
-        node.bus.send(can.Message(arbitration_id=contract.feedback.frame_id, data=data,
-                                  is_extended_id=False))
-
-    with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
-        ref.append((host, node))
-        with after_exchange(host, 100, forge):
-            result = host.run()
+    forged = Tamper(contract.feedback, {100: [("out_of_range", (99, 900.0, 10.0))]})
+    with _bench(channel, injector=forged), Host(_config(channel), linear_rom_slots) as host:
+        result = host.run()
+    assert forged.inserted == {"out_of_range": 1}
     assert result.complete, result.reason
     assert host.fb_implausible == 1
+    assert result.summary()["checks"]["implausible"] == 1
     assert result.signals["w_en"].max() < 900.0
 
 
@@ -263,3 +257,27 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
     loose.chmod(0o644)
     with pytest.raises(ConfigError, match=r"--auth.*readable by group or others"):
         _config("e2e-auth-bad", auth=loose).validate()
+
+
+def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slots):
+    """Issue 14: one forged BenchStatus SAFE_STOP stopped the host ("watchdog")."""
+    contract = load_contract()
+    channel = "e2e-forged-status"
+    rogue = open_bus(f"virtual:{channel}")
+    tx = contract.bench_status.sender_state()  # a naive forger: no session
+
+    def forge() -> None:
+        for _ in range(5):
+            rogue.send(can.Message(arbitration_id=contract.bench_status.frame_id,
+                                   data=tx.pack(int(State.SAFE_STOP), 3, 1, 0, 0, 0),
+                                   is_extended_id=False))
+
+    try:
+        with _bench(channel), Host(_config(channel), linear_rom_slots) as host, \
+                after_exchange(host, 100, forge):
+            result = host.run()
+    finally:
+        rogue.shutdown()
+    assert result.complete, result.reason
+    checks = result.summary()["checks"]
+    assert checks.get("bad_crc", 0) + checks.get("wrong_session", 0) == 5

@@ -624,9 +624,11 @@ class E2EReceiver:
 
     Who sent it (contract 2):
 
-    * ``SECOND_SENDER``: a frame with one of ``own`` IDs (this node sends them; no bus hands
-      a node its own frames back, :class:`hil.link.bus.OwnFrameFilterBus` sees to that on
-      ``udp_multicast``, so another node sent it), or a frame ID whose counters show
+    * ``SECOND_SENDER``: a frame with one of ``own`` IDs valid in this session (this node sends
+      them; no bus hands a node its own frames back, :class:`hil.link.bus.OwnFrameFilterBus`
+      sees to that on ``udp_multicast``, so another node of this run sent it; an own-ID frame
+      of another session is ``WRONG_SESSION``: a replay, or a node of another run), or a frame
+      ID whose counters show
       two counter streams going on (see :meth:`_Stream.conflicts`); from then on every frame of that
       ID is ``SECOND_SENDER`` until :meth:`reset`;
     * ``WRONG_SESSION``: the :data:`WRONG_SESSION_RUN`-th CRC failure in a row of one ID with
@@ -677,7 +679,7 @@ class E2EReceiver:
         for name in frames:
             codec = contract[name]
             self._decoders[codec.frame_id] = codec
-        self._own = frozenset(contract[name].frame_id for name in own)
+        self._own = {contract[name].frame_id: contract[name] for name in own}
         self._plain = frozenset(contract[name].frame_id for name in plain)
         self.max_delta = max_delta
         self.accept_skipped = accept_skipped
@@ -704,6 +706,15 @@ class E2EReceiver:
         self.counts = [0] * len(Check)
         self.lost = 0
         self.second_sender.clear()
+
+    def _foreign_own(self, frame_id: int, data: bytes | bytearray) -> Check:
+        """One of this node's own IDs from another node: ``SECOND_SENDER`` if valid in this
+        session (a second node in our run), else ``WRONG_SESSION`` (an old log, another run)."""
+        own = self._own[frame_id]
+        if own.decode(data, own.crc_start(self.session))[0] >= _BAD_CRC:
+            return _WRONG_SESSION
+        self.second_sender.add(frame_id)
+        return _SECOND
 
     def revert(self, frame_id: int) -> None:
         """Undo the counter step of the last frame of ``frame_id``: the application refused it.
@@ -757,10 +768,7 @@ class E2EReceiver:
         codec = self._decoders.get(frame_id)
         counts = self.counts
         if codec is None:
-            verdict = _UNKNOWN_ID
-            if frame_id in self._own:
-                verdict = _SECOND
-                self.second_sender.add(frame_id)
+            verdict = self._foreign_own(frame_id, data) if frame_id in self._own else _UNKNOWN_ID
             counts[verdict] += 1
             return verdict, None, None
         status, alive, values = codec.decode(data, self._crc[frame_id])
