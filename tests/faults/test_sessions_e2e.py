@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import threading
 import time
 
 import can
@@ -20,8 +19,7 @@ from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
 from hil.link.contract import Request, State, load_contract
 from tests.faults.conftest import Tamper, after_exchange
-from vps_emulator.__main__ import _Stop, run
-from vps_emulator.node import EcvtNode
+from tests.hil.conftest import bench_in_thread
 
 pytestmark = pytest.mark.timeout(90)
 DURATION = 0.4
@@ -32,22 +30,9 @@ def _config(channel: str, **kw) -> HostConfig:
                       sync="lockstep", lockstep_timeout=5.0, start_timeout=10.0, **kw)
 
 
-@contextlib.contextmanager
 def _bench(channel: str, auth=None, injector=None):
-    """An EcvtNode on ``virtual:<channel>`` in a thread (lockstep, fast)."""
-    stop = _Stop()
-    bus = open_bus(f"virtual:{channel}")
-    node = EcvtNode(bus, mode="lockstep", auth=auth, injector=injector)
-    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs={
-        "node": node, "pacing": "fast", "lockstep_timeout": 5.0, "exit_on_stop": False,
-        "idle_timeout": 0.0, "stop": stop}, daemon=True)
-    thread.start()
-    try:
-        yield node
-    finally:
-        stop.requested = True
-        thread.join(timeout=10.0)
-        bus.shutdown()
+    """A lockstep bench on ``virtual:<channel>`` in a thread (tests/hil/conftest.py)."""
+    return bench_in_thread(channel, auth=auth, injector=injector)
 
 
 class _Recorder(can.Listener):

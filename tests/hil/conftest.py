@@ -18,11 +18,12 @@ _names = itertools.count()
 
 @contextlib.contextmanager
 def bench_in_thread(channel: str, *, mode: str = "lockstep", pacing: str = "fast",
-                    injector=None, lockstep_timeout: float = 5.0) -> Iterator[EcvtNode]:
+                    injector=None, lockstep_timeout: float = 5.0,
+                    auth=None) -> Iterator[EcvtNode]:
     """Run an EcvtNode on ``virtual:<channel>`` in a named thread until the block ends."""
     stop = _Stop()
     bus = open_bus(f"virtual:{channel}")
-    node = EcvtNode(bus, mode=mode, injector=injector)
+    node = EcvtNode(bus, mode=mode, injector=injector, auth=auth)
     errors: list[BaseException] = []
 
     def target() -> None:
