@@ -82,10 +82,14 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
 def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
     """Before issue 14: complete=true with 3892 of 9978 feedback frames from the other bench."""
     channel = "e2e-two-benches"
-    with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host, \
-            pytest.raises(BenchLostError) as info:
-        host.run()
-    assert "a second bench is on bus" in str(info.value), info.value
+    with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host:
+        try:  # found during the handshake (raised) or at the first exchanges (the result)
+            result = host.run()
+            assert not result.complete
+            reason = result.reason
+        except BenchLostError as err:
+            reason = str(err)
+    assert "a second bench is on bus" in reason or "second_node" in reason, reason
 
 
 def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
