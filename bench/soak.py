@@ -88,9 +88,9 @@ def _sched_of(pid: int | None) -> str:
 
 
 def _misses_per_minute(host: Host, steps: int, rate: float) -> list[int]:
-    late = host.stats.lateness_ns[:steps]
+    late_us = host.stats.lateness_us[:steps]  # DelayStats keeps lateness in us now
     per_min = round(60 * rate)
-    return [int(np.count_nonzero(late[i:i + per_min] > host.period_ns))
+    return [int(np.count_nonzero(late_us[i:i + per_min] > host.period_ns / 1e3))
             for i in range(0, steps, per_min)]
 
 
