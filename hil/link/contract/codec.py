@@ -897,7 +897,7 @@ class Contract:
         (5e-05, 0.05)
         """
         lay = self.control.layouts["period_us"]
-        return lay.minimum * 1e-6, lay.maximum * 1e-6
+        return lay.minimum / 1e6, lay.maximum / 1e6
 
     def frames_of(self, node: str) -> tuple[str, ...]:
         """Names of the frames ``node`` (``Host`` or ``Bench``) sends, in DBC order."""
