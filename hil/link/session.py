@@ -83,7 +83,7 @@ class SessionLink:
         if self.auth is not None:
             self.auth.set_session(session)
 
-    def message(self, frame: FrameCodec | int, pdu: bytes, **kw: object) -> can.Message:
+    def message(self, frame: FrameCodec | int, pdu: bytes, **kw: Any) -> can.Message:
         """The bus frame for an 8-byte PDU (a 20-byte CAN FD frame when authenticated)."""
         frame_id = frame if isinstance(frame, int) else frame.frame_id
         if self.auth is None:
