@@ -2,33 +2,39 @@
 
 Exit codes: 0 complete; 1 the run ended early (bench lost, bus lost, numerical fault; outputs
 flushed and marked incomplete, one-line reason on stderr); 2 configuration error before anything
-started (the message names the option and what is allowed); 130 interrupted (SIGINT/SIGTERM).
+started (the message names the option and what is allowed); 129 / 130 / 143 ended by SIGHUP /
+SIGINT / SIGTERM (outputs flushed and marked incomplete).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from hil.commands import _signals
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
     add_overwrite_argument,
     add_version_argument,
+    check_exchanges,
     check_writable,
     emit,
     positive_float,
     rom_artifacts,
+    seed_int,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
+
+_AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
+              " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "1 us all-RK4 FOM), pce, ffnn, or mixed (FFNN front + PCE rear)")
     p.add_argument("--prototype", default="nominal",
                    help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
-    p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
+    p.add_argument("--seed", type=seed_int(), default=0,
+                   help="seed of the prototype LHS and of fault injection, >= 0")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
                    default=SCENARIO_DURATION_S,
                    help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
@@ -79,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inject", default="",
                    help="fault injection on the host side, e.g. drop=0.01,corrupt=0.001 "
                         "(docs/faults.md); seeded by --seed")
+    p.add_argument("--auth", type=Path, metavar="KEYFILE", help=_AUTH_HELP)
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
     p.add_argument("--json", action="store_true",
@@ -144,9 +152,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
         max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
         watchdog_periods=args.watchdog_periods, compensate=args.compensate,
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
-        inject_bench=args.inject_vps, seed=args.seed,
+        inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
         progress=not args.quiet and sys.stderr.isatty())
     config.validate()
+    check_exchanges(args.duration, config.period_s)
     return config
 
 
@@ -199,8 +208,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s hil-host %(levelname)s %(message)s")
-    # SIGTERM ends the run like Ctrl-C: outputs flushed and marked incomplete.
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # SIGTERM and SIGHUP end the run like Ctrl-C: outputs flushed and marked incomplete.
+    _signals.install()
     try:
         host = _build_host(args)
     except ConfigError as err:
@@ -209,8 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with host:
             result = host.run()
-    except KeyboardInterrupt:
-        return _fail(args, 130, "interrupted; outputs flushed and marked incomplete")
+    except KeyboardInterrupt as err:
+        what = str(err) or "interrupted"
+        return _fail(args, _signals.exit_code(err),
+                     f"{what}; outputs flushed and marked incomplete")
     except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
         return _fail(args, 2, f"error: {' '.join(str(err).split())}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least
+from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, seed_int
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKES, METHODS
 
@@ -21,7 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="polynomial chaos expansion or feed-forward neural network")
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
                        help="experimental-design size (Latin hypercube)")
-    build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
+    build.add_argument("--seed", type=seed_int(), default=0,
+                       help="seed of the design and of training, in [0, 2**63 - 1]")
     build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
     build.add_argument("--rebuild", action="store_true",
                        help="overwrite an existing artifact (without it an existing one is kept "

@@ -9,6 +9,7 @@ from pathlib import Path
 from hil.commands._common import (
     add_overwrite_argument,
     add_run_arguments,
+    check_exchanges,
     check_outputs,
     emit,
     positive_float,
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
     check_exchange_period(args.exchange_period)
+    check_exchanges(args.duration, args.exchange_period)
     if args.roms.exists() and not args.roms.is_dir():
         raise ConfigError(f"expected a directory of ROM artifacts, got the file {args.roms}",
                           field="--roms")

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, positive_float
+from hil.commands._common import (
+    DEFAULT_ROMS_DIR,
+    emit,
+    int_at_least,
+    positive_float,
+    seed_int,
+)
 from hil.link.errors import ConfigError
 from models.scenario import SCENARIO_DURATION_S
 
@@ -15,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     study = sub.add_parser("study", help="parametric study: prototypes x hybrid models")
     study.add_argument("--prototypes", type=int_at_least("--prototypes", 1), default=30,
                        help="number of prototypes drawn by the seeded Latin hypercube (Table 2)")
-    study.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")
+    study.add_argument("--seed", type=seed_int(), default=0, help="seed of the prototype LHS")
     study.add_argument("--configs", default="fom,pce,ffnn,mixed",
                        help="comma-separated brake configurations to run (fom is the reference)")
     study.add_argument("--out", type=Path, default=Path("results") / "study",

@@ -42,6 +42,7 @@ import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 
 from hil.link.errors import BusConfigError
+from hil.link.transport import RemoteBus
 
 __all__ = ["AUTO", "AUTO_GROUP", "AUTO_PORT", "BusSpec", "OwnFrameFilterBus", "auto_spec",
            "open_bus", "parse_bus_spec", "private_spec", "resolve_bus", "vcan_available"]
@@ -307,29 +308,8 @@ def open_bus(spec: str | BusSpec, **kw: Any) -> can.BusABC:
     logger.debug("opening bus %s", parsed)
     if parsed.interface == "udp_multicast":
         return OwnFrameFilterBus(channel=parsed.channel, **options)
-    bus = can.Bus(interface=parsed.interface, channel=parsed.channel, **options)
     if parsed.interface == "remote":
-        _tolerate_gone_server(bus)
-    return bus
-
-
-def _tolerate_gone_server(bus: can.BusABC) -> None:
-    """Let a python-can-remote client shut down after its server is gone.
-
-    python-can-remote 0.3 ``RemoteBus.shutdown`` raises ``OSError`` (broken pipe / not connected)
-    when the server process has already exited, and leaves the bus half open. Finish the
-    shutdown instead: close the socket and mark the bus shut down. Other errors pass through.
-    """
-    remote_shutdown = bus.shutdown
-
-    def shutdown() -> None:
-        try:
-            remote_shutdown()
-        except OSError as err:
-            logger.info("remote bus %s: server already gone (%s); closing locally", bus, err)
-            sock = getattr(bus, "socket", None)
-            if sock is not None:
-                sock.close()
-            can.BusABC.shutdown(bus)
-
-    bus.shutdown = shutdown  # type: ignore[method-assign]
+        # bounded connect/handshake/send/shutdown, and a shutdown that tolerates a gone server
+        # (python-can-remote's own client waits forever and raises then)
+        return RemoteBus(parsed.channel, **options)
+    return can.Bus(interface=parsed.interface, channel=parsed.channel, **options)
