@@ -2,26 +2,30 @@
 
 Exit codes: 0 complete; 1 the run ended early (bench lost, bus lost, numerical fault; outputs
 flushed and marked incomplete, one-line reason on stderr); 2 configuration error before anything
-started (the message names the option and what is allowed); 130 interrupted (SIGINT/SIGTERM).
+started (the message names the option and what is allowed); 129 / 130 / 143 ended by SIGHUP /
+SIGINT / SIGTERM (outputs flushed and marked incomplete).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from hil.commands import _signals
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
     add_overwrite_argument,
+    add_version_argument,
+    check_exchanges,
     check_writable,
     emit,
     positive_float,
     rom_artifacts,
+    seed_int,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
@@ -29,41 +33,41 @@ from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 from models.scenario import SCENARIO_DURATION_S
 
+_AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
+              " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="hil-host", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_version_argument(p)
     p.add_argument("--bus", default="auto",
                    help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
                         "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
                         "with --spawn-vps on a port of the pair's own)")
-    p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
-    p.add_argument("--prototype", default="nominal")
-    p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
+    p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
+                   help="brake substructures: fom (efficient full-order), fom-reference (the "
+                        "1 us all-RK4 FOM), pce, ffnn, or mixed (FFNN front + PCE rear)")
+    p.add_argument("--prototype", default="nominal",
+                   help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
+    p.add_argument("--seed", type=seed_int(), default=0,
+                   help="seed of the prototype LHS and of fault injection, >= 0")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                   default=SCENARIO_DURATION_S)
+                   default=SCENARIO_DURATION_S,
+                   help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
     p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
                    help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
                         "substructures integrated at 0.1 ms inside); --rate is the old name")
-    p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
+    p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime",
+                   help="realtime: one exchange per period on the wall clock (SCHED_FIFO when "
+                        "granted); fast: as fast as the bench answers (validation)")
     p.add_argument("--sync", choices=("lockstep", "free"), default=None,
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
-    p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR)
-    p.add_argument("--out", type=Path, default=None,
-                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
-    p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
-                   help="write a Rerun recording (.rrd)")
-    p.add_argument("--rerun-connect", default=None,
-                   help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
-    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
-                   default=250.0,
-                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
-                        "th exchange; the --out recording keeps all; stated in the recording)")
-    p.add_argument("--log-frames", type=Path, default=None,
-                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
-                        ".log, .csv, .trc")
-    add_overwrite_argument(p)
+    p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
+                   help="directory of ROM artifacts (missing ones are built there)")
+    _add_output_arguments(p)
     p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
                    help="the run stops when the oldest unanswered command has waited longer "
                         "than this [ms]; shorter gaps are bridged and counted (free sync)")
@@ -82,12 +86,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inject", default="",
                    help="fault injection on the host side, e.g. drop=0.01,corrupt=0.001 "
                         "(docs/faults.md); seeded by --seed")
+    p.add_argument("--auth", type=Path, metavar="KEYFILE", help=_AUTH_HELP)
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--quiet", action="store_true")
-    p.add_argument("--verbose", "-v", action="count", default=0)
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON summary on stdout (full precision)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    p.add_argument("--verbose", "-v", action="count", default=0,
+                   help="more log lines on stderr (-v info, -vv debug)")
     return p
+
+
+def _add_output_arguments(p: argparse.ArgumentParser) -> None:
+    """Recordings: signals, Rerun, frame log (docs/recording.md)."""
+    p.add_argument("--out", type=Path, default=None,
+                   help="recording: RUN.h5 (HDF5) or RUN.mf4 (ASAM MDF 4)")
+    p.add_argument("--rerun", dest="rerun_file", type=Path, default=None,
+                   help="write a Rerun recording (.rrd)")
+    p.add_argument("--rerun-connect", default=None,
+                   help="stream to a Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--rerun-rate", type=positive_float("--rerun-rate", 0.0, 10000.0),
+                   default=250.0,
+                   help="rows per second streamed to Rerun [Hz] (every exchange-rate/rerun-rate-"
+                        "th exchange; the --out recording keeps all; stated in the recording)")
+    p.add_argument("--log-frames", type=Path, default=None,
+                   help="record every frame, Tx/Rx marked: .blf, .asc, .mf4 (DBC attached), "
+                        ".log, .csv, .trc")
+    add_overwrite_argument(p)
 
 
 def _check_roms_dir(roms: Path, brakes: str) -> None:
@@ -127,9 +152,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
         max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
         watchdog_periods=args.watchdog_periods, compensate=args.compensate,
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
-        inject_bench=args.inject_vps, seed=args.seed,
+        inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
         progress=not args.quiet and sys.stderr.isatty())
     config.validate()
+    check_exchanges(args.duration, config.period_s)
     return config
 
 
@@ -137,6 +163,10 @@ def _build_host(args: argparse.Namespace) -> Host:
     from hil.offline.roms import FOM_CONFIGS, brake_slots
 
     config = _config(args)
+    if (args.rerun_file or args.rerun_connect) and config.rerun_decimate > 1:
+        _say(f"note: Rerun gets every {config.rerun_decimate}-th exchange "
+             f"({args.rate / config.rerun_decimate:g} Hz; --rerun-rate {args.rerun_rate:g} "
+             f"asked); --out keeps all")
     if args.brakes not in FOM_CONFIGS:
         _check_roms_dir(args.roms, args.brakes)
     try:
@@ -161,12 +191,8 @@ def _fail(args: argparse.Namespace, code: int, message: str) -> int:
 
 
 def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
-    """Every n-th exchange to Rerun; says so on stderr when that is not exactly the rate asked."""
-    decimate = max(1, round(rate_hz / rerun_rate_hz))
-    if abs(rate_hz / decimate - rerun_rate_hz) > 1e-9 * rerun_rate_hz:
-        sys.stderr.write(f"hil-host: warning: --rerun-rate {rerun_rate_hz:g} Hz streams every "
-                         f"{decimate}-th exchange: {rate_hz / decimate:g} Hz\n")
-    return decimate
+    """Every n-th exchange to Rerun (all when the exchange rate is at most --rerun-rate)."""
+    return max(1, round(rate_hz / rerun_rate_hz))
 
 
 def _bus_hint(err: ConfigError) -> str:
@@ -182,8 +208,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s hil-host %(levelname)s %(message)s")
-    # SIGTERM ends the run like Ctrl-C: outputs flushed and marked incomplete.
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # SIGTERM and SIGHUP end the run like Ctrl-C: outputs flushed and marked incomplete.
+    _signals.install()
     try:
         host = _build_host(args)
     except ConfigError as err:
@@ -192,8 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with host:
             result = host.run()
-    except KeyboardInterrupt:
-        return _fail(args, 130, "interrupted; outputs flushed and marked incomplete")
+    except KeyboardInterrupt as err:
+        what = str(err) or "interrupted"
+        return _fail(args, _signals.exit_code(err),
+                     f"{what}; outputs flushed and marked incomplete")
     except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
         return _fail(args, 2, f"error: {' '.join(str(err).split())}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least
+from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, seed_int
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKES, METHODS
 
@@ -15,23 +15,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rom = sub.add_parser("rom", help="reduced-order brake models")
     rom_sub = rom.add_subparsers(dest="rom_command", required=True)
     build = rom_sub.add_parser("build", help="build a brake ROM on its experimental design")
-    build.add_argument("--brake", choices=BRAKES, required=True)
-    build.add_argument("--method", choices=METHODS, required=True)
+    build.add_argument("--brake", choices=BRAKES, required=True,
+                       help="which brake substructure the ROM replaces")
+    build.add_argument("--method", choices=METHODS, required=True,
+                       help="polynomial chaos expansion or feed-forward neural network")
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
                        help="experimental-design size (Latin hypercube)")
-    build.add_argument("--seed", type=int, default=0, help="seed of the design and of training")
+    build.add_argument("--seed", type=seed_int(), default=0,
+                       help="seed of the design and of training, in [0, 2**63 - 1]")
     build.add_argument("--out", type=Path, default=DEFAULT_ROMS_DIR, help="artifact directory")
     build.add_argument("--rebuild", action="store_true",
                        help="overwrite an existing artifact (without it an existing one is kept "
                             "and the command refuses)")
-    build.add_argument("--json", action="store_true")
-    build.add_argument("--quiet", action="store_true")
+    build.add_argument("--json", action="store_true",
+                       help="print one JSON summary on stdout (full precision)")
+    build.add_argument("--quiet", action="store_true", help="no progress bar")
     conv = rom_sub.add_parser(
         "convergence", help="ROM test error against the design size and the seed",
         description="Builds seeded designs of each size, fits one ROM on each and tests all on "
                     "one independent design (seed 1000, 200 points).")
-    conv.add_argument("--brake", choices=BRAKES, required=True)
-    conv.add_argument("--method", choices=METHODS, required=True)
+    conv.add_argument("--brake", choices=BRAKES, required=True,
+                      help="which brake substructure the ROM replaces")
+    conv.add_argument("--method", choices=METHODS, required=True,
+                      help="polynomial chaos expansion or feed-forward neural network")
     conv.add_argument("--points", type=_point_list, default=[50, 100, 200, 400],
                       help="comma-separated design sizes (default: 50,100,200,400)")
     conv.add_argument("--seeds", type=int_at_least("--seeds", 1), default=3,
@@ -41,8 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     conv.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     conv.add_argument("--quiet", action="store_true", help="no progress bar")
     sobol = rom_sub.add_parser("sobol", help="Sobol' indices of a PCE artifact")
-    sobol.add_argument("file", type=Path)
-    sobol.add_argument("--json", action="store_true")
+    sobol.add_argument("file", type=Path, help="a PCE artifact (hil rom build --method pce)")
+    sobol.add_argument("--json", action="store_true",
+                       help="print one JSON summary on stdout (full precision)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -81,6 +81,7 @@ class Hdf5Recorder:
         self._flush_every = flush_every
         self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
         self._fd = self._file.id.get_vfd_handle()
+        self._held_fd: int | None = None
         try:
             _set_attrs(self._file, self._attrs)
             self._datasets = _create_table(self._file, self._units, self._descriptions, None)
@@ -107,9 +108,13 @@ class Hdf5Recorder:
     def append(self, block: FloatArray) -> None:
         """Append rows, ``block`` shape (n_rows, n_signals) in the ``units`` order.
 
-        Raises :class:`RecorderError` on a write error, and on every call after one.
+        Raises :class:`RecorderError` on a write error, and on every call after one. The block
+        is kept by reference until :meth:`close` (for a rewrite after an error): its rows must
+        not change once appended.
         """
-        block = np.array(block, dtype=np.float64)  # a copy: kept for a rewrite
+        # kept for a rewrite by reference, not copied (the loop's preallocated record): rows
+        # once appended must not change (they are final for every caller here)
+        block = np.asarray(block, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != len(self._names):
             raise ValueError(
                 f"recorder {self.path}: expected a block of shape (n, {len(self._names)}), "
@@ -135,7 +140,7 @@ class Hdf5Recorder:
         """Append equal-length columns to a group made by :meth:`add_group`."""
         self._check_open()
         kept = self._group_kept[group]
-        values = {name: np.array(columns[name], dtype=np.float64) for name in kept}
+        values = {name: np.asarray(columns[name], dtype=np.float64) for name in kept}
         for name, column in values.items():
             kept[name].append(column)
         try:
@@ -177,7 +182,7 @@ class Hdf5Recorder:
         self._attrs.update(marks)
         if self.error is None:
             try:
-                _set_attrs(self._file, marks)  # type: ignore[arg-type]
+                _set_attrs(self._file, marks)
                 self._file.close()  # type: ignore[union-attr]
                 self._file = None
                 return
@@ -192,26 +197,42 @@ class Hdf5Recorder:
         return f"{reason}; {text}" if reason and text not in reason else text
 
     def _rewrite(self) -> None:
-        """Write the kept rows to a fresh file in one go; leave no file if that fails."""
+        """Write the kept rows to a fresh file in one go; leave no file if that fails.
+
+        The file is built in memory (HDF5 core driver) and written with plain file I/O, so a
+        second write error cannot leave another half-closed HDF5 file behind.
+        """
         self._file = None
         self.error = self.error or RuntimeError("unknown write error")
         try:
+            image = self._image()
+            if self._held_fd is not None:  # the failed file: emptied (frees its space), kept
+                os.ftruncate(self._held_fd, 0)
             self.path.unlink(missing_ok=True)
-            with h5py.File(self.path, "w", locking=False) as f:
-                _set_attrs(f, self._attrs)
-                data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
-                _create_table(f, self._units, self._descriptions,
-                              {name: data[:, j] for j, name in enumerate(self._names)})
-                for group, units in self._groups.items():
-                    kept = self._group_kept[group]
-                    _create_table(f.require_group(group), units, self._group_descriptions(group),
-                                  {k: np.concatenate(v) if v else np.empty(0)
-                                   for k, v in kept.items()})
+            with open(self.path, "wb") as fh:
+                fh.write(image)
         except Exception as err:
             self.path.unlink(missing_ok=True)
-            raise RecorderError(f"recording {self.path} could not be written ({self._reason('')}); "
-                                f"rewriting it failed too ({type(err).__name__}: {err}): no file "
-                                f"left") from err
+            raise RecorderError(f"recording {self.path} could not be written "
+                                f"({self._reason('')}); rewriting it failed too "
+                                f"({describe(err)}): no file left") from err
+
+    def _image(self) -> bytes:
+        """The whole recording (kept rows, attributes, ``rewritten_after``) as file bytes."""
+        with h5py.File(f"rewrite-{id(self)}.h5", "w", driver="core", backing_store=False) as f:
+            # says the file was rewritten; `complete` stays 1 only if every row had been handed
+            # over and just the final flush failed (then the rewrite holds them all)
+            _set_attrs(f, {**self._attrs, "rewritten_after": self._reason("")})
+            data = np.concatenate(self._kept) if self._kept else np.empty((0, len(self._names)))
+            _create_table(f, self._units, self._descriptions,
+                          {name: data[:, j] for j, name in enumerate(self._names)})
+            for group, units in self._groups.items():
+                kept = self._group_kept[group]
+                _create_table(f.require_group(group), units, self._group_descriptions(group),
+                              {k: np.concatenate(v) if v else np.empty(0)
+                               for k, v in kept.items()})
+            f.flush()
+            return f.id.get_file_image()
 
     def _group_descriptions(self, group: str) -> dict[str, str]:
         prefix = f"{group}/"
@@ -223,7 +244,7 @@ class Hdf5Recorder:
             self.error = err
             handle, self._file = self._file, None
             if handle is not None:
-                _detach(handle, self._fd)
+                self._held_fd = _detach(handle, self._fd)
         return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
                              f"{describe(self.error)}")
 
@@ -262,24 +283,32 @@ def describe(err: BaseException) -> str:
     return f"{type(err).__name__}: {text[:300]}"
 
 
-def _detach(handle: h5py.File, fd: int) -> None:
-    """Point a failed file's descriptor at /dev/null and park the handle until exit.
+def _detach(handle: h5py.File, fd: int) -> int | None:
+    """Point a failed file's descriptor at /dev/null and park the handle until exit; returns a
+    descriptor still open on the failed file.
 
     Closing it is not safe: H5Fclose fails half-way on the dirty cache, releases the descriptor
     but keeps the file open inside the library, whose exit-time flush then writes through that
     number into whatever file reuses it (here: the rewrite) and crashed the interpreter. Parked,
     the descriptor stays /dev/null's, and every pending flush, now or at exit, succeeds there.
+    The returned descriptor keeps the failed file's inode alive: the library still knows the
+    file by its inode and would refuse a new file that reused the number ("already open").
     """
+    try:
+        held: int | None = os.dup(fd)
+    except OSError:  # a failed close already let go of it: take the number before anyone else
+        held = None
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
     finally:
         os.close(devnull)
-    _PARKED.append(handle)
+    _PARKED.append((handle, held))
+    return held
 
 
-#: failed files, kept open on /dev/null until the interpreter exits (see _detach)
-_PARKED: list[h5py.File] = []
+#: failed files and a descriptor on each, kept open until the interpreter exits (see _detach)
+_PARKED: list[tuple[h5py.File, int | None]] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
