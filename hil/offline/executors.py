@@ -1,235 +1,167 @@
-"""Executors of a study's runs: a name registry of interchangeable pools (local processes, Dask).
+"""Executors of a study's runs: standard :class:`concurrent.futures.Executor` objects.
 
-Every executor runs the *same* module-level function on picklable items and hands back its result
-(or the exception it raised) as each run finishes, so a study's outputs do not depend on which
-executor ran it. Executors are context managers; :meth:`StudyExecutor.close` is idempotent.
+``local`` is a :class:`~concurrent.futures.ProcessPoolExecutor`; ``dask`` is the
+``Client.get_executor()`` of a :class:`distributed.Client` (a private LocalCluster, or a running
+scheduler). Both run the same module-level function on picklable items, so a study's outputs do
+not depend on which one ran it. :func:`open_executor` is a context manager yielding the executor
+and what it is (recorded with every run): on a normal exit it waits for the workers; on an
+exception, in particular the :class:`KeyboardInterrupt` that SIGINT, SIGTERM and SIGHUP raise in
+``hil`` (:mod:`hil.commands._signals`), it cancels the pending runs and ends the running workers,
+so no worker outlives the study (the interrupted runs stay incomplete on disk and are redone on
+resume).
 
-Registry: ``{"local": LocalExecutor, "dask": DaskExecutor}``, extended by the ``hil.executor``
-entry-point group (``name = "package.module:ClassName"``).
+Registry: :data:`EXECUTORS`, extended by the ``hil.executor`` entry-point group
+(``name = "package.module:factory"``, a factory with the signature of :func:`local_executor`).
 """
 
 from __future__ import annotations
 
 import importlib
+import multiprocessing
 import os
-import warnings
-from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Iterator
+import signal
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import AbstractContextManager, contextmanager
 from importlib.metadata import entry_points
-from types import TracebackType
-from typing import Any, ClassVar
+from typing import Any
 
-#: executor name -> (module, class); modules are imported only when the executor is chosen
-EXECUTORS: dict[str, tuple[str, str]] = {
-    "local": ("hil.offline.executors", "LocalExecutor"),
-    "dask": ("hil.offline.executors", "DaskExecutor"),
+#: executor name -> "module:factory"; modules are imported only when the executor is chosen
+EXECUTORS: dict[str, str] = {
+    "local": "hil.offline.executors:local_executor",
+    "dask": "hil.offline.executors:dask_executor",
 }
 ENTRY_POINT_GROUP = "hil.executor"
+#: seconds a terminated local worker gets before SIGKILL [s]
+WORKER_STOP_S = 5.0
+
+Factory = Callable[..., AbstractContextManager[tuple[Executor, dict[str, Any]]]]
 
 
-def _registry() -> dict[str, tuple[str, str]]:
+def _registry() -> dict[str, str]:
     reg = dict(EXECUTORS)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        module, _, attr = ep.value.partition(":")
-        reg.setdefault(ep.name, (module, attr))
+        reg.setdefault(ep.name, ep.value)
     return reg
 
 
 def executor_names() -> list[str]:
-    """Names accepted by :func:`get_executor` (built-in and entry points), sorted."""
+    """Names accepted by :func:`open_executor` (built-in and entry points), sorted."""
     return sorted(_registry())
 
 
-def get_executor(name: str, *, jobs: int | None = None, scheduler: str | None = None
-                 ) -> StudyExecutor:
-    """Create the executor registered under ``name``.
+def open_executor(name: str, *, jobs: int | None = None, scheduler: str | None = None
+                  ) -> AbstractContextManager[tuple[Executor, dict[str, Any]]]:
+    """Context manager yielding ``(executor, info)`` for the executor registered as ``name``.
 
     Parameters
     ----------
     name : str
         ``"local"``, ``"dask"`` or a ``hil.executor`` entry point.
     jobs : int or None
-        Number of concurrent runs (None: one per CPU core; ignored with a Dask ``scheduler``).
+        Concurrent runs (None: one per CPU core; ignored with a Dask ``scheduler``).
     scheduler : str or None
         Address of a running Dask scheduler (``tcp://host:port``); only for ``"dask"``.
 
     Raises
     ------
     ValueError
-        If ``name`` is not registered, or ``scheduler`` is given to an executor without one.
+        Unknown ``name``, ``jobs`` < 1, or a ``scheduler`` given to ``local``.
     """
     reg = _registry()
-    try:
-        module, attr = reg[name]
-    except KeyError:
-        raise ValueError(f"unknown executor '{name}'; expected one of {sorted(reg)}") from None
-    cls = getattr(importlib.import_module(module), attr)
-    return cls(jobs=jobs, scheduler=scheduler)
+    if name not in reg:
+        raise ValueError(f"unknown executor '{name}'; expected one of {sorted(reg)}")
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"executor {name!r}: expected jobs >= 1 or None, got {jobs!r}")
+    module, _, attr = reg[name].partition(":")
+    factory: Factory = getattr(importlib.import_module(module), attr)
+    return factory(jobs=jobs or os.cpu_count() or 1, scheduler=scheduler)
 
 
-class StudyExecutor(ABC):
-    """Runs one function over many picklable items; results come back as runs finish.
+def _worker_signals() -> None:
+    """Worker initializer: a forked worker must not run the parent's ``hil`` handlers.
 
-    Subclasses implement :meth:`_submit_internal`, :meth:`_as_completed_internal` and
-    :meth:`_close_internal`; :meth:`map_unordered` does the shared work (indexing, error capture).
-
-    Attributes
-    ----------
-    jobs : int
-        Runs that may execute at the same time (worker processes).
+    Ctrl-C reaches the whole process group: the parent handles it and ends the workers, so a
+    worker ignores SIGINT; SIGTERM and SIGHUP end a worker at once (its run stays incomplete).
     """
-
-    #: registry name, recorded with every run (timing honesty)
-    name: ClassVar[str] = ""
-
-    def __init__(self, *, jobs: int | None = None, scheduler: str | None = None) -> None:
-        if jobs is not None and (not isinstance(jobs, int) or jobs < 1):
-            raise ValueError(f"executor {self.name!r}: expected jobs >= 1 or None, got {jobs!r}")
-        #: concurrent runs
-        self.jobs: int = jobs or os.cpu_count() or 1
-        self._closed = False
-
-    def map_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]
-                      ) -> Iterator[tuple[int, Any, BaseException | None]]:
-        """Submit ``fn(item)`` for every item; yield ``(index, result, error)`` as each finishes.
-
-        ``error`` is the exception the run raised (``result`` is then None); a failed run never
-        stops the others.
-        """
-        if self._closed:
-            raise ValueError(f"executor {self.name!r}: already closed")
-        futures = {}
-        for index, item in enumerate(items):
-            futures[self._submit_internal(fn, item)] = index
-        for future in self._as_completed_internal(list(futures)):
-            index = futures[future]
-            try:
-                yield index, future.result(), None
-            except Exception as err:  # the run's own error, reported by the study
-                yield index, None, err
-
-    @abstractmethod
-    def _submit_internal(self, fn: Callable[[Any], Any], item: Any) -> Any:
-        """Submit one call; return a future with ``.result()``."""
-
-    @abstractmethod
-    def _as_completed_internal(self, futures: list[Any]) -> Iterable[Any]:
-        """Yield the futures as they complete."""
-
-    @abstractmethod
-    def _close_internal(self) -> None:
-        """Release workers (called once)."""
-
-    def describe(self) -> dict[str, Any]:
-        """What ran the runs: recorded in every run's attributes and in the report."""
-        return {"executor": self.name, "jobs": self.jobs}
-
-    def close(self) -> None:
-        """Shut the workers down. Idempotent."""
-        if not self._closed:
-            self._closed = True
-            self._close_internal()
-
-    def __enter__(self) -> StudyExecutor:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        if getattr(self, "_closed", True) is False:
-            warnings.warn(f"executor {self.name!r} was not properly shut down", ResourceWarning,
-                          stacklevel=1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
-class LocalExecutor(StudyExecutor):
-    """A :class:`concurrent.futures.ProcessPoolExecutor` of ``jobs`` processes on this machine.
+def _end_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the pending runs and end the running workers (SIGTERM, then SIGKILL)."""
+    # ProcessPoolExecutor has no public "terminate" before Python 3.14: its process table is
+    # the only handle on the workers
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in workers:
+        proc.join(WORKER_STOP_S)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+
+
+@contextmanager
+def local_executor(*, jobs: int, scheduler: str | None = None
+                   ) -> Iterator[tuple[Executor, dict[str, Any]]]:
+    """A :class:`ProcessPoolExecutor` of ``jobs`` processes on this machine.
 
     Workers are forked (POSIX) so they start without re-importing and re-compiling the model;
     a worker that dies makes its run (and the pending ones) fail, which the study reports.
     """
-
-    name = "local"
-
-    def __init__(self, *, jobs: int | None = None, scheduler: str | None = None) -> None:
-        super().__init__(jobs=jobs)
-        if scheduler is not None:
-            self._closed = True
-            raise ValueError(f"executor 'local': a scheduler address is only used by 'dask', "
-                             f"got {scheduler!r}")
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        self._pool = ProcessPoolExecutor(max_workers=self.jobs,
-                                         mp_context=multiprocessing.get_context(method))
-
-    def _submit_internal(self, fn: Callable[[Any], Any], item: Any) -> Any:
-        return self._pool.submit(fn, item)
-
-    def _as_completed_internal(self, futures: list[Any]) -> Iterable[Any]:
-        from concurrent.futures import as_completed
-
-        return as_completed(futures)
-
-    def _close_internal(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+    if scheduler is not None:
+        raise ValueError(f"executor 'local': a scheduler address is only used by 'dask', got "
+                         f"{scheduler!r}")
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context(method),
+                               initializer=_worker_signals)
+    try:
+        yield pool, {"executor": "local", "jobs": jobs}
+    except BaseException:
+        _end_workers(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
-class DaskExecutor(StudyExecutor):
-    """A :class:`dask.distributed.Client`: on ``scheduler`` if given, else a private LocalCluster.
+@contextmanager
+def dask_executor(*, jobs: int, scheduler: str | None = None
+                  ) -> Iterator[tuple[Executor, dict[str, Any]]]:
+    """``Client.get_executor()`` on ``scheduler`` if given, else on a private LocalCluster.
 
     The LocalCluster listens on 127.0.0.1 only, without a dashboard, with ``jobs`` worker
-    processes of one thread each; it is closed with the executor. With a remote scheduler, the
-    output directory must be on a file system the workers share.
-
-    Attributes
-    ----------
-    client : distributed.Client
-    scheduler : str
-        Address of the scheduler in use.
+    processes of one thread each; it is closed (its workers ended) on the way out, whatever
+    ended the study. With a remote scheduler, the output directory must be on a file system the
+    workers share, and an interrupted study cancels its pending runs there.
     """
+    from distributed import Client, LocalCluster
 
-    name = "dask"
-
-    def __init__(self, *, jobs: int | None = None, scheduler: str | None = None) -> None:
-        super().__init__(jobs=jobs)
-        from distributed import Client, LocalCluster
-
-        self._cluster = None
-        try:
-            if scheduler is None:
-                self._cluster = LocalCluster(n_workers=self.jobs, threads_per_worker=1,
-                                             processes=True, host="127.0.0.1",
-                                             dashboard_address=None, silence_logs=40)
-                self.client = Client(self._cluster)
-            else:
-                self.client = Client(scheduler)
-                self.jobs = max(1, sum(w.get("nthreads", 1) for w in
-                                       self.client.scheduler_info()["workers"].values()))
-        except BaseException:
-            self._closed = True
-            if self._cluster is not None:
-                self._cluster.close()
-            raise
-        #: scheduler address in use
-        self.scheduler: str = self.client.scheduler.address
-
-    def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "scheduler": self.scheduler,
-                "local_cluster": self._cluster is not None}
-
-    def _submit_internal(self, fn: Callable[[Any], Any], item: Any) -> Any:
+    cluster = None
+    client = None
+    try:
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None, silence_logs=40)
+            client = Client(cluster)
+        else:
+            client = Client(scheduler)
+            jobs = max(1, sum(w.get("nthreads", 1) for w in
+                              client.scheduler_info()["workers"].values()))
+        info = {"executor": "dask", "jobs": jobs, "scheduler": client.scheduler.address,
+                "local_cluster": cluster is not None}
         # pure=False: a re-run must really run (its file may have been deleted in between)
-        return self.client.submit(fn, item, pure=False)
-
-    def _as_completed_internal(self, futures: list[Any]) -> Iterable[Any]:
-        from distributed import as_completed
-
-        return as_completed(futures)
-
-    def _close_internal(self) -> None:
-        self.client.close()
-        if self._cluster is not None:
-            self._cluster.close()
+        executor = client.get_executor(pure=False)
+        try:
+            yield executor, info
+        except BaseException:
+            executor.shutdown(wait=False)
+            raise
+        executor.shutdown(wait=True)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()

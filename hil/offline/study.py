@@ -20,6 +20,7 @@ import math
 import platform
 import sys
 from collections.abc import Callable, Sequence
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -262,7 +263,7 @@ def run_study(cfg: StudyConfig, *,
     build_slots : ``config -> (front, rear)`` slots; default :func:`hil.offline.roms.brake_slots` on
         ``cfg.roms_dir`` (ROMs built or loaded once, here in the parent).
     """
-    from hil.offline.executors import get_executor
+    from hil.offline.executors import open_executor
     from hil.offline.roms import brake_slots
     from models.parameters import sample_prototypes
 
@@ -297,14 +298,14 @@ def run_study(cfg: StudyConfig, *,
     executor_info: dict[str, Any] = {"executor": cfg.executor, "jobs": cfg.jobs}
     if pending:
         executor_info = _run_pending(cfg, pending, records, len(records),
-                                     len(prototypes) * len(cfg.configs), get_executor)
+                                     len(prototypes) * len(cfg.configs), open_executor)
     ordered = [records[i, c] for i in range(len(prototypes)) for c in cfg.configs]
     return _compare(cfg, [p.to_dict() for p in prototypes], ordered, executor_info)
 
 
 def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                  records: dict[tuple[int, str], RunRecord], reused: int, total: int,
-                 get_executor: Callable[..., Any]) -> dict[str, Any]:
+                 open_executor: Callable[..., Any]) -> dict[str, Any]:
     bar = None
     if cfg.progress:  # a disabled tqdm would still start its monitor thread
         from tqdm import tqdm
@@ -312,8 +313,8 @@ def _run_pending(cfg: StudyConfig, pending: list[RunTask],
         bar = tqdm(total=total, initial=reused, desc="study", unit="run", file=sys.stderr,
                    dynamic_ncols=True)
     try:
-        with get_executor(cfg.executor, jobs=cfg.jobs, scheduler=cfg.scheduler) as executor:
-            info = executor.describe()
+        with open_executor(cfg.executor, jobs=cfg.jobs, scheduler=cfg.scheduler) as (
+                executor, info):
             stamp = {"study_executor": info["executor"], "study_jobs": int(info["jobs"]),
                      "study_seed": cfg.seed, "host": platform.node(),
                      "measured_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
@@ -324,8 +325,11 @@ def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                 for t in pending
             ]
             failed = 0
-            for k, result, error in executor.map_unordered(run_case, tasks):
-                task = tasks[k]
+            futures = {executor.submit(run_case, task): task for task in tasks}
+            for future in as_completed(futures):
+                task = futures[future]
+                error = future.exception()  # a failed run never stops the others
+                result = None if error is not None else future.result()
                 if error is not None:
                     rec = RunRecord(task.index, task.config, Path(task.out), False,
                                     reason=f"{type(error).__name__}: {error}")

@@ -1,15 +1,22 @@
-"""The study executors: registry, error capture, and identical results local vs Dask."""
+"""The study executors: registry, error capture, identical results local vs Dask, and a SIGTERM
+that ends the study leaves no worker behind and the study resumes to the same stored runs."""
 
 from __future__ import annotations
 
 import multiprocessing.resource_tracker
+import os
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
-from hil.offline.executors import DaskExecutor, LocalExecutor, executor_names, get_executor
+from hil.offline.executors import executor_names, open_executor
 from hil.offline.study import StudyConfig, run_study
 
 
@@ -42,31 +49,83 @@ def _process_wide_helpers() -> None:
     # process-wide offload thread pool, once per interpreter: start both before the per-test leak
     # guard takes its snapshot, so neither is counted as leaked (or waited for) by one test.
     multiprocessing.resource_tracker.ensure_running()
-    with DaskExecutor(jobs=1) as ex:
-        assert [r for _, r, _ in ex.map_unordered(abs, [-1])] == [1]
+    with open_executor("dask", jobs=1) as (ex, _):
+        assert ex.submit(abs, -1).result() == 1
 
 
 def test_registry_names_and_unknown() -> None:
     assert {"local", "dask"} <= set(executor_names())
     with pytest.raises(ValueError, match=r"unknown executor 'slurm'; expected one of \['dask', "
                                          r"'local'"):
-        get_executor("slurm")
+        open_executor("slurm")
 
 
 def test_local_rejects_scheduler_and_bad_jobs() -> None:
-    with pytest.raises(ValueError, match="scheduler"):
-        LocalExecutor(scheduler="tcp://127.0.0.1:8786")
+    with pytest.raises(ValueError, match="scheduler"), open_executor(
+            "local", scheduler="tcp://127.0.0.1:8786"):
+        pass
     with pytest.raises(ValueError, match="jobs >= 1"):
-        LocalExecutor(jobs=0)
+        open_executor("local", jobs=0)
 
 
 def test_local_captures_errors_without_stopping_others() -> None:
-    with get_executor("local", jobs=2) as ex:
-        out = {i: (r, e) for i, r, e in ex.map_unordered(_square_or_fail, [1, 2, 3, 4])}
-        assert ex.describe() == {"executor": "local", "jobs": 2}
-    assert [out[i][0] for i in (0, 1, 3)] == [1, 4, 16]
-    assert isinstance(out[2][1], ArithmeticError)
-    ex.close()  # idempotent
+    with open_executor("local", jobs=2) as (ex, info):
+        futures = {ex.submit(_square_or_fail, x): x for x in [1, 2, 3, 4]}
+        out = {futures[f]: (f.exception() or f.result()) for f in as_completed(futures)}
+        assert info == {"executor": "local", "jobs": 2}
+    assert [out[x] for x in (1, 2, 4)] == [1, 4, 16]
+    assert isinstance(out[3], ArithmeticError)
+
+
+def _children(pid: int) -> set[int]:
+    kids: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        text = (task / "children").read_text() if (task / "children").exists() else ""
+        kids |= {int(k) for k in text.split()}
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.slow  # three `hil study` processes: ~100 s on the shared 2-core VM
+def test_sigterm_ends_workers_and_the_study_resumes(tmp_path) -> None:
+    """SIGTERM to `hil study --jobs 2`: exit 143, no worker left, resume = uninterrupted runs."""
+    args = [sys.executable, "-m", "hil.cli", "study", "--configs", "fom",
+            "--prototypes", "4", "--duration", "10", "--jobs", "2", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[3])}
+    proc = subprocess.Popen([*args, "--out", str(tmp_path / "cut")], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    workers: set[int] = set()
+    deadline = time.monotonic() + 120.0
+    while (time.monotonic() < deadline and proc.poll() is None
+           and not list((tmp_path / "cut").glob("runs/*.h5"))):
+        workers |= _children(proc.pid)
+        time.sleep(0.05)
+    workers |= _children(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err.decode()
+    assert len(workers) >= 2
+    time.sleep(0.5)
+    assert [w for w in workers if _alive(w)] == []  # no orphaned worker
+    resumed = subprocess.run([*args, "--out", str(tmp_path / "cut")], env=env,
+                             capture_output=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr.decode()
+    whole = subprocess.run([*args, "--out", str(tmp_path / "whole")], env=env,
+                           capture_output=True, timeout=300)
+    assert whole.returncode == 0, whole.stderr.decode()
+    a, b = _stored(tmp_path / "cut"), _stored(tmp_path / "whole")
+    assert sorted(a) == sorted(b) and len(a) == 4
+    for name in a:
+        for signal_name in a[name]:
+            np.testing.assert_array_equal(a[name][signal_name], b[name][signal_name],
+                                          err_msg=name)
 
 
 def _stored(out: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -99,8 +158,15 @@ def test_local_and_dask_store_identical_runs(tmp_path) -> None:
 
 
 def test_dask_executor_closes_its_cluster() -> None:
-    ex = DaskExecutor(jobs=1)
-    with ex:
-        assert [r for _, r, _ in ex.map_unordered(_square_or_fail, [2])] == [4]
-    assert ex.client.status == "closed"
-    ex.close()
+    with open_executor("dask", jobs=1) as (ex, info):
+        assert ex.submit(_square_or_fail, 2).result() == 4
+        client = ex._client  # the executor's own client: closed with it
+    assert info["local_cluster"] and client.status == "closed"
+
+
+def test_dask_executor_ends_its_cluster_on_interrupt() -> None:
+    with pytest.raises(KeyboardInterrupt), open_executor("dask", jobs=1) as (ex, _):
+        client = ex._client
+        ex.submit(time.sleep, 30.0)
+        raise KeyboardInterrupt
+    assert client.status == "closed"
