@@ -446,15 +446,9 @@ def _timing_table(result: StudyResult) -> list[str]:
     return lines
 
 
-def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
-    """Write ``report.md``, ``report.json`` and ``figures/*.png`` under ``out_dir``.
-
-    Returns
-    -------
-    dict
-        ``{"markdown": path, "json": path, "figures": figures directory}``.
-    """
-    out_dir = Path(out_dir)
+def _figures(result: StudyResult, out_dir: Path
+             ) -> tuple[dict[str, Path | None], list[str], Any]:
+    """Draw every figure under ``out_dir/figures``: (figures, notes, Sobol' indices)."""
     fig_dir = out_dir / "figures"
     cfg = result.config
     figures: dict[str, Path | None] = {}
@@ -478,6 +472,21 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
         if p is None and name not in ("rom_surfaces", "sobol"):
             notes.append(f"figure {name} skipped: no complete run to draw")
 
+    return figures, notes, sobol
+
+
+def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
+    """Write ``report.md``, ``report.json`` and ``figures/*.png`` under ``out_dir``.
+
+    Returns
+    -------
+    dict
+        ``{"markdown": path, "json": path, "figures": figures directory}``.
+    """
+    out_dir = Path(out_dir)
+    fig_dir = out_dir / "figures"
+    cfg = result.config
+    figures, notes, sobol = _figures(result, out_dir)
     conditions = result.conditions
     cpu = os.cpu_count() or 1
     timing_note = (
@@ -542,6 +551,28 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
               "Our Table 3 compares the brake torques inside the coupled runs (each hybrid model "
               "with its own wheel speeds). '-' = undefined (e.g. std of one prototype); 'inf' = "
               "the FOM signal is constant over the run while the ROM's is not.", ""]
+    lines += _markdown_tables(result, report)
+    if result.via_bus is not None:
+        vb = result.via_bus
+        lines += ["## Cross-check over the bus", "",
+                  f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
+                  f" model re-run through `hil-host --sync lockstep` against the bench emulator "
+                  f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
+                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
+                  f" (max {vb['max_nrmse_pct']:.2g} %).", "",
+                  "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
+        lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
+        lines.append("")
+    lines += ["## Timing", ""]
+    lines += _timing_table(result)
+    lines += ["", report["timing_note"], ""]
+    lines += _markdown_tail(result, report, figures, out_dir)
+    return "\n".join(lines)
+
+
+def _markdown_tables(result: StudyResult, report: dict[str, Any]) -> list[str]:
+    """Tables 3 (both readings) and 4 of the report, or a line saying there are none."""
+    lines: list[str] = []
     if result.nrmse_pct:
         counts = ", ".join(f"{LABELS[c]} n = {report['nrmse_counts'][c]}"
                            for c in result.nrmse_pct)
@@ -562,20 +593,14 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
         lines.append("")
     else:
         lines += ["No ROM configuration was run: no NRMSE tables.", ""]
-    if result.via_bus is not None:
-        vb = result.via_bus
-        lines += ["## Cross-check over the bus", "",
-                  f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
-                  f" model re-run through `hil-host --sync lockstep` against the bench emulator "
-                  f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
-                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
-                  f" (max {vb['max_nrmse_pct']:.2g} %).", "",
-                  "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
-        lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
-        lines.append("")
-    lines += ["## Timing", ""]
-    lines += _timing_table(result)
-    lines += ["", report["timing_note"], ""]
+    return lines
+
+
+def _markdown_tail(result: StudyResult, report: dict[str, Any], figures: dict[str, Path | None],
+                   out_dir: Path) -> list[str]:
+    """Figures, Sobol' indices, notes and the reproducibility section of the report."""
+    cfg = result.config
+    lines: list[str] = []
     captions = {
         "fom_histories": "FOM front brake torque and speed of every prototype with the mean "
                          "(source Fig. 4).",
@@ -610,4 +635,4 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
               "- packages: " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()),
               f"- command: `hil study --prototypes {cfg.prototypes} --seed {cfg.seed} --configs "
               f"{','.join(cfg.configs)} --duration {cfg.duration:g} --out {cfg.out}`", ""]
-    return "\n".join(lines)
+    return lines

@@ -372,10 +372,8 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
     roms = [c for c in cfg.configs if c != "fom"]
     failed = [{"prototype": r.index, "config": r.config, "path": str(r.path),
                "reason": r.reason or "incomplete"} for r in runs if not r.complete]
-    nrmse_runs: dict[str, dict[str, list[float | None]]] = {
-        c: {s: [None] * len(prototypes) for s in COMPARED_SIGNALS} for c in roms}
-    braking_runs: dict[str, dict[str, list[float | None]]] = {
-        c: {s: [None] * len(prototypes) for s in COMPARED_SIGNALS} for c in roms}
+    nrmse_runs, braking_runs = ({c: {s: [None] * len(prototypes) for s in COMPARED_SIGNALS}
+                                 for c in roms} for _ in range(2))  # whole run, braking window
     window: FloatArray | None = None  # the braking window, F_br > 0
     sums: dict[str, dict[str, FloatArray]] = {}
     counts: dict[str, int] = dict.fromkeys(cfg.configs, 0)
@@ -391,41 +389,28 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
     for i in range(len(prototypes)):
         fom_rec = by_key[i, "fom"]
         if not fom_rec.complete:
-            for c in roms:
-                if by_key[i, c].complete:
-                    failed.append({"prototype": i, "config": c, "path": str(by_key[i, c].path),
-                                   "reason": "not compared: the FOM run of this prototype "
-                                             "failed"})
+            failed += [{"prototype": i, "config": c, "path": str(by_key[i, c].path),
+                        "reason": "not compared: the FOM run of this prototype failed"}
+                       for c in roms if by_key[i, c].complete]
             continue
         ref = _load(fom_rec.path, COMPARED_SIGNALS)
         if t_ref is None:
-            t_ref = ref["t"]
+            t_ref = _study_grid(fom_rec.path, ref["t"], cfg.exchange_period)
             window = braking_window(t_ref)
-            expected_t = np.arange(t_ref.size) * cfg.exchange_period
-            if not np.allclose(t_ref, expected_t, rtol=0.0, atol=1e-9 * cfg.exchange_period):
-                raise ValueError(f"run {fom_rec.path}: time grid is not k * "
-                                 f"{cfg.exchange_period:g} s")
         if not np.array_equal(ref["t"], t_ref):
             failed.append({"prototype": i, "config": "fom", "path": str(fom_rec.path),
                            "reason": "time grid differs from the study's grid"})
             continue
         accumulate("fom", ref)
-        fom_hist["tau_fw"].append(ref["tau_fw"])
-        fom_hist["v"].append(ref["v"])
+        for k, hist in fom_hist.items():
+            hist.append(ref[k])
         for c in roms:
-            rec = by_key[i, c]
-            if not rec.complete:
-                continue
-            data = _load(rec.path, COMPARED_SIGNALS)
-            if not np.array_equal(data["t"], t_ref):
-                failed.append({"prototype": i, "config": c, "path": str(rec.path),
-                               "reason": f"time grid ({data['t'].size} samples) differs from "
-                                         f"the FOM run's ({t_ref.size})"})
-                continue
-            for s in COMPARED_SIGNALS:
-                nrmse_runs[c][s][i] = nrmse_pct(ref[s], data[s])
-                braking_runs[c][s][i] = nrmse_pct(ref[s][window], data[s][window])
-            accumulate(c, data)
+            data = _compare_run(by_key[i, c], ref, window, failed)
+            if data is not None:
+                for s in COMPARED_SIGNALS:
+                    nrmse_runs[c][s][i] = nrmse_pct(ref[s], data[s])
+                    braking_runs[c][s][i] = nrmse_pct(ref[s][window], data[s][window])
+                accumulate(c, data)
 
     nrmse = {c: {s: _stats(nrmse_runs[c][s]) for s in COMPARED_SIGNALS} for c in roms}
     timing = _timing(cfg, runs)
@@ -438,6 +423,28 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
         t=t_ref if t_ref is not None else np.zeros(0), means=means, counts=counts,
         fom_histories={k: np.array(v) for k, v in fom_hist.items()},
         conditions=[{"executor": e, "jobs": j} for e, j in conditions], executor=executor_info)
+
+
+def _study_grid(path: Path, t: FloatArray, exchange_period: float) -> FloatArray:
+    """The first FOM run's time grid, checked to be ``k * exchange_period`` [s]."""
+    expected_t = np.arange(t.size) * exchange_period
+    if not np.allclose(t, expected_t, rtol=0.0, atol=1e-9 * exchange_period):
+        raise ValueError(f"run {path}: time grid is not k * {exchange_period:g} s")
+    return t
+
+
+def _compare_run(rec: RunRecord, ref: dict[str, FloatArray], window: FloatArray | None,
+                 failed: list[dict[str, Any]]) -> dict[str, FloatArray] | None:
+    """A complete ROM run's signals on the FOM run's grid, or None (a bad grid is listed)."""
+    if not rec.complete:
+        return None
+    data = _load(rec.path, COMPARED_SIGNALS)
+    if not np.array_equal(data["t"], ref["t"]):
+        failed.append({"prototype": rec.index, "config": rec.config, "path": str(rec.path),
+                       "reason": f"time grid ({data['t'].size} samples) differs from the FOM "
+                                 f"run's ({ref['t'].size})"})
+        return None
+    return data
 
 
 def braking_window(t: FloatArray) -> FloatArray:

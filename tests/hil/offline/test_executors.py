@@ -123,8 +123,8 @@ def test_sigterm_ends_workers_and_the_study_resumes(tmp_path) -> None:
     a, b = _stored(tmp_path / "cut"), _stored(tmp_path / "whole")
     assert sorted(a) == sorted(b) and len(a) == 4
     for name in a:
-        for signal_name in a[name]:
-            np.testing.assert_array_equal(a[name][signal_name], b[name][signal_name],
+        for key in a[name]:
+            np.testing.assert_array_equal(a[name][key], b[name][key],
                                           err_msg=name)
 
 
