@@ -34,6 +34,25 @@ def test_rom_build_json(method, roms_dir, capsys) -> None:
         "hidden" in out and "gamma" in out)
     assert 0.0 <= out["test_nrmse_pct"] < 10.0
     assert load_rom(artifact_path(roms_dir, "front", method)).method == method
+    _assert_released_brake_is_exact(load_rom(artifact_path(roms_dir, "front", method)).packed,
+                                    "front")
+
+
+def _assert_released_brake_is_exact(packed, brake: str) -> None:
+    """The built artifact carries the brake's static cut-off and gives exactly 0 below it."""
+    import numpy as np
+
+    from hil.offline.roms import brake_cutoff_force
+    from models.rom.evaluator import Evaluator
+
+    cutoff = brake_cutoff_force(brake)
+    assert packed[12] == 1.0 and packed[13] == cutoff
+    ev = Evaluator(packed)
+    w = np.linspace(0.0, 1.0, 101)  # the released-brake corner of issue 10
+    assert np.all(ev.predict(np.column_stack([np.zeros_like(w), w])) == 0.0)
+    w_all = np.linspace(0.0, float(packed[6]), 301)
+    for force in (0.5, 1.0, cutoff):
+        assert np.all(ev.predict(np.column_stack([np.full_like(w_all, force), w_all])) == 0.0)
 
 
 def test_rom_sobol(roms_dir, capsys) -> None:
