@@ -49,7 +49,13 @@ from models.engine import N_STATES as ENGINE_STATES
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
-from models.rom.evaluator import check_packed, evaluate_packed
+from models.rom.evaluator import (
+    check_narx_packed,
+    check_packed,
+    evaluate_packed,
+    narx_state,
+    narx_step,
+)
 from models.scenario import Scenario, paper_scenario, scenario_inputs
 
 #: recorded signals, in column order (docs/architecture.md)
@@ -62,6 +68,7 @@ N_SIGNALS = len(SIGNALS)
 #: brake modes
 MODE_FOM = 0
 MODE_ROM = 1
+MODE_NARX = 2
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -80,7 +87,10 @@ def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
     if mode == MODE_FOM:
         return brake_advance(xb, pb, force, omega, h, wb)
-    tau, clamped = evaluate_packed(pb, force, omega)
+    if mode == MODE_NARX:
+        tau, clamped = narx_step(pb, xb, force, omega)
+    else:
+        tau, clamped = evaluate_packed(pb, force, omega)
     if clamped == 1:
         counters[slot] += 1
     return tau
@@ -135,7 +145,7 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     xe, pe : engine state (1,) and parameters.
     xb, pb : body state (14,) and parameters.
     modes : int64 array (2,)
-        Brake modes [front, rear]: 0 FOM, 1 ROM.
+        Brake modes [front, rear]: 0 FOM, 1 static ROM, 2 NARX ROM (state in xbf / xbr).
     pbf, xbf, wbf / pbr, xbr, wbr :
         Front / rear brake: parameter or packed-ROM array, FOM state, FOM RK4 work (unused for
         ROM; pass any small arrays).
@@ -236,7 +246,8 @@ class HybridModel:
         Table 2 parameters (M, K/Z of tires and suspension, J, mu).
     brakes_front, brakes_rear : (str, object)
         ``("fom", None)`` (the preset :data:`models.brake.FRONT_BRAKE` / ``REAR_BRAKE``),
-        ``("fom", BrakeParameters)`` or ``("rom", packed)`` with a packed ROM array.
+        ``("fom", BrakeParameters)``, ``("rom", packed)`` with a packed static ROM array or
+        ``("narx", packed)`` with a packed dynamic ROM (:mod:`models.rom.narx`).
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
     host_step : float
@@ -489,12 +500,20 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
         return MODE_ROM, packed
+    if kind == "narx":
+        try:
+            packed = check_narx_packed(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as err:
+            raise ValueError(f'"{name}": invalid packed NARX ROM: {err}') from err
+        return MODE_NARX, packed
     raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
-                     f"['fom', 'rom']")
+                     f"['fom', 'rom', 'narx']")
 
 
 def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
     if mode == MODE_FOM:
         x = brake_initial_state(p)
         return x, rk4_workspace(int(brake_n_states(p)))
+    if mode == MODE_NARX:
+        return narx_state(p), np.zeros((5, 1))
     return np.zeros(1), np.zeros((5, 1))

@@ -403,3 +403,184 @@ def time_evaluator_us(
             gc.enable()
     return float(np.median(per_call))
 
+
+
+# ---------------------------------------------------------------------------------------------
+# NARX (dynamic) brake ROMs: packed layout in models.rom.narx; one compiled step with a state
+# ---------------------------------------------------------------------------------------------
+KIND_NARX_PCE = 3
+KIND_NARX_FFNN = 4
+NARX_KIND_NAMES = {KIND_NARX_PCE: "narx-pce", KIND_NARX_FFNN: "narx-ffnn"}
+NARX_VERSION = 1
+NARX_HEADER = 12
+#: largest degree the compiled PCE step supports (scratch space in the state)
+MAX_NARX_DEGREE = 6
+
+
+@njit(cache=True)
+def _friction(nodes, values, w):
+    """M(|w|) [m], linear between nodes, held beyond the last; 0 at w == 0."""
+    a = abs(w)
+    if a == 0.0:
+        return 0.0
+    k = nodes.shape[0]
+    if a >= nodes[k - 1]:
+        return values[k - 1]
+    i = np.searchsorted(nodes, a, side="right") - 1
+    f = (a - nodes[i]) / (nodes[i + 1] - nodes[i])
+    return values[i] * (1.0 - f) + values[i + 1] * f
+
+
+def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
+    """Validate a packed NARX array (header, length, finite data); return it contiguous."""
+    arr = np.ascontiguousarray(packed, dtype=np.float64)
+    if arr.ndim != 1 or arr.size < NARX_HEADER:
+        raise ValueError(f"packed NARX ROM: expected a 1-D array of at least {NARX_HEADER} "
+                         f"values, got shape {arr.shape}")
+    kind = int(arr[0])
+    if kind not in NARX_KIND_NAMES or arr[0] != kind or arr[1] != NARX_VERSION:
+        raise ValueError(f"packed NARX ROM: expected kind in {sorted(NARX_KIND_NAMES)} and "
+                         f"version {NARX_VERSION}, got {arr[:2].tolist()}")
+    m, size, k = int(arr[7]), int(arr[8]), int(arr[11])
+    n_reg = m + 1
+    model = size * (n_reg + 1) if kind == KIND_NARX_PCE else size * (n_reg + 2) + 1
+    expected = NARX_HEADER + m + 2 * k + model
+    if arr[9] != arr.size or arr.size != expected:
+        raise ValueError(f"packed NARX ROM: expected length {expected} (header says "
+                         f"{float(arr[9]):g}), got {arr.size}")
+    if not np.isfinite(arr).all():
+        raise ValueError("packed NARX ROM: non-finite values")
+    return arr
+
+
+def narx_state(packed: FloatArray) -> FloatArray:
+    """Zeroed state of one brake (the released brake at rest): m filter states + scratch."""
+    m = int(packed[7])
+    return np.zeros(m + (m + 1) * (MAX_NARX_DEGREE + 1))
+
+
+@njit(cache=True)
+def _pce_map(packed, base, size, n_reg, state, m):  # noqa: PLR0913
+    """PCE sum on the regressors ``state[scratch]`` (plain Legendre tables in scratch)."""
+    deg = MAX_NARX_DEGREE + 1
+    total = 0.0
+    for t in range(size):
+        row = base + t * (n_reg + 1)
+        prod = packed[row + n_reg]
+        for j in range(n_reg):
+            prod *= state[m + j * deg + int(packed[row + j])]
+        total += prod
+    return total
+
+
+@njit(cache=True)
+def _ffnn_map(packed, base, size, n_reg, z):  # noqa: PLR0913
+    """One-hidden-layer tanh network on the regressors ``z``."""
+    w1 = base
+    b1 = w1 + size * n_reg
+    w2 = b1 + size
+    out = packed[w2 + size]
+    for h in range(size):
+        a = packed[b1 + h]
+        for j in range(n_reg):
+            a += packed[w1 + h * n_reg + j] * z[j]
+        out += packed[w2 + h] * math.tanh(a)
+    return out
+
+
+@njit(cache=True)
+def narx_step(packed, state, force, omega):
+    """One host step of a NARX brake ROM: update ``state`` in place with ``force`` [N] held,
+    return ``(torque [N m], clamped)`` at wheel speed ``omega`` [rad/s].
+
+    ``clamped`` is 1 when an input left the box (clamped to it), -1 for a non-finite input
+    (torque NaN: a fault, state untouched), else 0. Allocates nothing.
+    """
+    if not (math.isfinite(force) and math.isfinite(omega)):
+        return math.nan, -1
+    clamped = 0
+    f_lo, f_hi, w_hi = packed[3], packed[4], packed[6]
+    if force < f_lo or force > f_hi:
+        force = min(max(force, f_lo), f_hi)
+        clamped = 1
+    if abs(omega) > w_hi:
+        clamped = 1
+    m = int(packed[7])
+    size = int(packed[8])
+    k = int(packed[11])
+    n_reg = m + 1
+    r0 = force / f_hi
+    z = state[m:m + n_reg]  # regressors on [-1, 1] (view into the scratch space)
+    for i in range(m):
+        state[i] = packed[NARX_HEADER + i] * state[i] + (1.0 - packed[NARX_HEADER + i]) * r0
+    base = NARX_HEADER + m + 2 * k
+    if packed[0] == KIND_NARX_FFNN:
+        z[0] = 2.0 * r0 - 1.0
+        for i in range(m):
+            z[i + 1] = 2.0 * state[i] - 1.0
+        y = _ffnn_map(packed, base, size, n_reg, z)
+    else:
+        _legendre_tables(state, m, r0)
+        y = _pce_map(packed, base, size, n_reg, state, m)
+    if y <= 0.0:
+        return 0.0, clamped
+    nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
+    values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
+    mu = _friction(nodes, values, omega)
+    return math.copysign(y * packed[10] * mu, omega), clamped
+
+
+@njit(cache=True)
+def _legendre_tables(state, m, r0):
+    """Plain Legendre P_0..P_D of every regressor into the scratch space of ``state``."""
+    deg = MAX_NARX_DEGREE + 1
+    for j in range(m + 1):
+        u = 2.0 * (r0 if j == 0 else state[j - 1]) - 1.0
+        at = m + j * deg
+        state[at] = 1.0
+        state[at + 1] = u
+        for n in range(1, deg - 1):
+            state[at + n + 1] = ((2 * n + 1) * u * state[at + n] - n * state[at + n - 1]) / (n + 1)
+
+
+@njit(cache=True)
+def _simulate(packed, X, state, out, flags):
+    for i in range(X.shape[0]):
+        out[i], flags[i] = narx_step(packed, state, X[i, 0], X[i, 1])
+
+
+def narx_simulate(packed: npt.ArrayLike, X: npt.ArrayLike,
+                  return_clamped: bool = False) -> FloatArray | tuple[FloatArray, IntArray]:
+    """Free-run torque [N m] over a sequence ``X`` (n, 2) [N, rad/s] from the released brake."""
+    arr = check_narx_packed(packed)
+    x = np.ascontiguousarray(X, dtype=np.float64)
+    out = np.empty(x.shape[0])
+    flags = np.empty(x.shape[0], dtype=np.int64)
+    _simulate(arr, x, narx_state(arr), out, flags)
+    return (out, flags) if return_clamped else out
+
+
+def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7,
+                 seed: int = 0) -> float:
+    """Median cost of one :func:`narx_step` [us] in a compiled loop, random box inputs."""
+    import gc  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    arr = check_narx_packed(packed)
+    X = np.random.default_rng(seed).uniform(arr[3:7:2], arr[4:7:2], size=(int(n_calls), 2))
+    out = np.empty(X.shape[0])
+    flags = np.empty(X.shape[0], dtype=np.int64)
+    state = narx_state(arr)
+    _simulate(arr, X, state, out, flags)
+    per_call = []
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(int(repeats)):
+            t0 = time.perf_counter_ns()
+            _simulate(arr, X, state, out, flags)
+            per_call.append((time.perf_counter_ns() - t0) / X.shape[0] / 1e3)
+    finally:
+        if was_enabled:
+            gc.enable()
+    return float(np.median(per_call))

@@ -1,0 +1,385 @@
+"""Dynamic brake ROMs ``narx-pce`` and ``narx-ffnn``: a nonlinear map of filtered input lags
+for the pad clamp force, times an identified friction curve (docs/narx.md).
+
+Structure (both methods; only the nonlinear map differs)::
+
+    r_0,k = F_k / F_hi                                  lever force, scaled to [0, 1]
+    e_i,k = a_i e_i,k-1 + (1 - a_i) r_0,k               i = 1..m, a_i = exp(-h / T_i)
+    c_k   = s max(0, f(2 r_k - 1))                      clamp force [N], r_k = (r_0,k, e_k)
+    tau_k = sign(w_k) c_k M(|w_k|)                      M: piecewise-linear friction curve [m]
+
+* ``f`` is a total-degree orthonormal-Legendre expansion (``narx-pce``: the PC-NARX basis of
+  Mai, Spiridonova & Sudret 2016, on the regressors instead of raw lags) or a one-hidden-layer
+  tanh network (``narx-ffnn``: a NARX network). Its regressors are the input lags compressed
+  into a bank of first-order filters (time constants ``T_i`` from 0.3 to 30 ms: the line and
+  contact modes to the clearance take-up), so the model's memory is a handful of numbers.
+* There is no output feedback: the filters are stable (``0 < a_i < 1``) and ``f`` is evaluated
+  on a bounded box, so free-run simulation cannot diverge, and the one-step-ahead fit is the
+  free-run fit. The hidden take-up of the running clearance (torque 0 while the piston moves)
+  is carried by the filter states, which an output-feedback NARX on the torque cannot see.
+* ``max(0, .)`` is the pad's one-sided contact; the fit is censored accordingly (samples with
+  a zero clamp force count only where the model predicts a positive one), so the released
+  brake is exactly 0 N m: :meth:`fit` checks that ``f`` is negative at the released state.
+* ``M`` is fitted by least squares from the design's torque / clamp-force pairs (the FOM's
+  LuGre friction settles in tens of microseconds away from standstill, so ``tau = c M(w)`` to
+  0.04 %); ``w = 0`` gives exactly 0 N m (the static ROMs' convention; the body applies no
+  brake torque at standstill anyway).
+
+Training data: :mod:`models.rom.dynamic_design` (the FOM's torque and its pad clamp force,
+an internal signal a simulation provides; the ROM then predicts both from the inputs only).
+``X`` of :meth:`NarxPCE.fit` / :meth:`predict` is one time-ordered sequence, shape (n, 2):
+force [N] and wheel speed [rad/s] held per ``step`` [s]; ``predict`` simulates in free run from
+the released brake.
+
+Packed layout (float64) for the compiled step :func:`narx_step`::
+
+    [0] kind 3 narx-pce / 4 narx-ffnn  [1] NARX_VERSION  [2] n_inputs 2
+    [3] F_lo [4] F_hi [5] w_lo [6] w_hi   box [N], [rad/s] (inputs clamped to it)
+    [7] m filters   [8] size: PCE terms P / FFNN hidden units H   [9] total length
+    [10] s clamp scale [N]   [11] K friction nodes
+    [12:] a (m), w nodes (K), M values (K) [m], then
+          PCE: P rows (alpha_0..alpha_m, c) with c scaled for plain Legendre products
+          FFNN: W1 (H x (m+1) row-major), b1 (H), W2 (H), b2
+The state of one brake is ``narx_state(packed)``: the m filter states, then scratch space.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from sklearn.base import BaseEstimator, RegressorMixin
+
+from models._typing import FloatArray
+from models.rom.evaluator import (
+    KIND_NARX_FFNN,
+    KIND_NARX_PCE,
+    MAX_NARX_DEGREE,
+    NARX_HEADER,
+    NARX_VERSION,
+    narx_simulate,
+)
+from models.rom.pce import check_fitted, design_matrix, multi_indices
+
+#: default filter time constants [s]
+DEFAULT_TIME_CONSTANTS = (3.0e-4, 1.0e-3, 3.0e-3, 1.0e-2, 3.0e-2)
+#: clamp-force samples below this fraction of the scale do not enter the friction-curve fit
+_FRICTION_FIT_FRACTION = 0.01
+
+
+# ---------------------------------------------------------------------------------------------
+# shared pieces: regressors, friction curve
+# ---------------------------------------------------------------------------------------------
+def friction_nodes(w_hi: float) -> FloatArray:
+    """Speed nodes of the friction curve [rad/s]: 0, 25 log-spaced to 2 rad/s (Stribeck),
+    20 linear to ``w_hi``."""
+    return np.concatenate([[0.0], np.geomspace(1.0e-3, 2.0, 25),
+                           np.linspace(2.5, w_hi, 20)])
+
+
+@njit(cache=True)
+def _filter_bank(poles, r0):
+    """Regressors (n, m + 1): r0 and its first-order filters, from zero initial states."""
+    n = r0.shape[0]
+    m = poles.shape[0]
+    out = np.empty((n, m + 1))
+    e = np.zeros(m)
+    for k in range(n):
+        out[k, 0] = r0[k]
+        for i in range(m):
+            e[i] = poles[i] * e[i] + (1.0 - poles[i]) * r0[k]
+            out[k, i + 1] = e[i]
+    return out
+
+
+def _hat_matrix(w: FloatArray, nodes: FloatArray) -> FloatArray:
+    """Linear-interpolation weights (n, K) of |w| on the nodes (held beyond the last)."""
+    a = np.minimum(np.abs(w), nodes[-1])
+    i = np.clip(np.searchsorted(nodes, a, side="right") - 1, 0, nodes.size - 2)
+    f = (a - nodes[i]) / (nodes[i + 1] - nodes[i])
+    out = np.zeros((a.size, nodes.size))
+    rows = np.arange(a.size)
+    out[rows, i] = 1.0 - f
+    out[rows, i + 1] += f
+    return out
+
+
+def fit_friction_curve(omega: FloatArray, clamp: FloatArray, torque: FloatArray,
+                       nodes: FloatArray) -> FloatArray:
+    """Least-squares node values [m] of ``torque ~ clamp M(omega)`` (samples with a clamp force
+    above 1 % of its maximum); nodes never reached keep the nearest fitted value."""
+    use = clamp > _FRICTION_FIT_FRACTION * clamp.max()
+    A = _hat_matrix(omega[use], nodes) * clamp[use, None]
+    values, *_ = np.linalg.lstsq(A, np.abs(torque[use]), rcond=None)
+    seen = A.any(axis=0)
+    if not seen.any():
+        raise ValueError("friction curve: no sample with a clamp force in the design")
+    idx = np.flatnonzero(seen)
+    return np.interp(nodes, nodes[idx], values[idx])
+
+
+def _check_sequence(X: npt.ArrayLike, owner: str) -> FloatArray:
+    x = np.asarray(X, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 2:
+        raise ValueError(f"{owner}: expected X of shape (n >= 2, 2) [force N, omega rad/s], "
+                         f"got {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError(f"{owner}: X must be finite")
+    return x
+
+
+class _NarxBase(BaseEstimator, RegressorMixin):  # type: ignore[misc]
+    """Shared fit/predict of the two NARX ROMs; subclasses fit and pack the map ``f``."""
+
+    _kind = 0
+
+    def _check_params(self) -> None:
+        b = np.asarray(self.bounds, dtype=float)
+        if b.shape != (2, 2) or not (np.isfinite(b).all() and np.all(b[:, 1] > b[:, 0])):
+            raise ValueError(f"bounds: expected [[F_lo, F_hi], [w_lo, w_hi]], got {self.bounds!r}")
+        T = np.asarray(self.time_constants, dtype=float)
+        if T.ndim != 1 or T.size < 1 or not np.all(T > 0.0):
+            raise ValueError(f"time_constants: expected positive seconds, got "
+                             f"{self.time_constants!r}")
+        if not (isinstance(self.stride, int) and self.stride >= 1):
+            raise ValueError(f"stride: expected an int >= 1, got {self.stride!r}")
+        if not (isinstance(self.step, float) and self.step > 0.0):
+            raise ValueError(f"step: expected a positive float [s], got {self.step!r}")
+
+    def _regressors(self, force: FloatArray) -> FloatArray:
+        """Scaled regressors on [-1, 1], shape (n, m + 1)."""
+        lo, hi = self.bounds_[0]
+        r0 = np.clip(force, lo, hi) / hi
+        return 2.0 * _filter_bank(self.poles_, np.ascontiguousarray(r0)) - 1.0
+
+    def fit(self, X: npt.ArrayLike, y: npt.ArrayLike, *, clamp: npt.ArrayLike) -> _NarxBase:
+        """Fit on one time-ordered design sequence.
+
+        Parameters
+        ----------
+        X : array_like, shape (n, 2)
+            Force [N] and wheel speed [rad/s], held per ``step``.
+        y : array_like, shape (n,)
+            FOM brake torque at the end of each step [N m].
+        clamp : array_like, shape (n,)
+            FOM pad clamp force [N] (the identified internal signal).
+        """
+        self._check_params()
+        x = _check_sequence(X, type(self).__name__ + ".fit")
+        tau = np.asarray(y, dtype=float).ravel()
+        c = np.asarray(clamp, dtype=float).ravel()
+        if tau.shape != (x.shape[0],) or c.shape != (x.shape[0],):
+            raise ValueError("fit: y and clamp must have one value per row of X")
+        self.bounds_ = np.asarray(self.bounds, dtype=float)
+        self.poles_ = np.exp(-self.step / np.asarray(self.time_constants, dtype=float))
+        self.scale_ = float(c.max())
+        self.nodes_ = friction_nodes(float(self.bounds_[1, 1]))
+        self.friction_ = fit_friction_curve(x[:, 1], c, tau, self.nodes_)
+        t0 = time.perf_counter()
+        rows = slice(None, None, int(self.stride))  # filters run on every sample
+        self._fit_map(self._regressors(x[:, 0])[rows], c[rows] / self.scale_)
+        self.fit_s_ = time.perf_counter() - t0
+        released = float(self._map(-np.ones((1, self.poles_.size + 1)))[0])
+        if released >= 0.0:
+            raise ValueError(f"{type(self).__name__}.fit: the map is {released:g} >= 0 at the "
+                             "released state, so the released brake would not be exact")
+        self.n_features_in_ = 2
+        return self
+
+    def predict(self, X: npt.ArrayLike) -> FloatArray:
+        """Free-run torque [N m] from the released brake (the compiled step, in a loop)."""
+        check_fitted(self)
+        x = _check_sequence(X, type(self).__name__ + ".predict")
+        return narx_simulate(self.to_packed(), x)
+
+    def predict_clamp(self, X: npt.ArrayLike) -> FloatArray:
+        """Clamp force [N] of the map, vectorised (for diagnostics)."""
+        check_fitted(self)
+        x = _check_sequence(X, type(self).__name__ + ".predict_clamp")
+        return self.scale_ * np.maximum(0.0, self._map(self._regressors(x[:, 0])))
+
+    def _pack_head(self, size: int, data: FloatArray) -> FloatArray:
+        m = self.poles_.size
+        k = self.nodes_.size
+        head = np.zeros(NARX_HEADER)
+        head[0], head[1], head[2] = self._kind, NARX_VERSION, 2
+        head[3:7] = self.bounds_.ravel()
+        head[7], head[8] = m, size
+        head[10], head[11] = self.scale_, k
+        body = np.concatenate([self.poles_, self.nodes_, self.friction_, data])
+        head[9] = NARX_HEADER + body.size
+        return np.concatenate([head, body])
+
+    def _fit_map(self, R: FloatArray, target: FloatArray) -> None:
+        raise NotImplementedError
+
+    def _map(self, R: FloatArray) -> FloatArray:
+        raise NotImplementedError
+
+
+# ---------------------------------------------------------------------------------------------
+# narx-pce
+# ---------------------------------------------------------------------------------------------
+class NarxPCE(_NarxBase):
+    """PC-NARX brake ROM: Legendre expansion of the filtered input lags (module docstring).
+
+    Parameters
+    ----------
+    bounds : array_like, shape (2, 2)
+        ``[[F_lo, F_hi], [w_lo, w_hi]]`` [N], [rad/s].
+    degree : int
+        Total degree of the expansion (1..6).
+    time_constants : tuple of float
+        Filter time constants [s].
+    step : float
+        Sample time [s] (the host step).
+    censor_iterations : int
+        Active-set iterations of the censored least squares.
+    stride : int
+        The map is fitted on every ``stride``-th sample (the filters see every sample).
+
+    Attributes
+    ----------
+    alphas_ : ndarray of int, shape (P, m + 1)
+    coef_ : ndarray, shape (P,)
+        Orthonormal-Legendre coefficients of the scaled clamp force.
+    poles_, nodes_, friction_ : ndarray
+        Filter poles, friction-curve nodes [rad/s] and values [m].
+    scale_ : float
+        Clamp-force scale [N].
+    mean_, variance_, sobol_first_, sobol_total_ :
+        Moments and Sobol' indices of the map under uniform regressors on [-1, 1].
+    """
+
+    _kind = KIND_NARX_PCE
+
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), degree: int = 2,
+                 time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS, step: float = 1e-4,
+                 censor_iterations: int = 8, stride: int = 4) -> None:
+        self.bounds = bounds
+        self.degree = degree
+        self.time_constants = time_constants
+        self.step = step
+        self.censor_iterations = censor_iterations
+        self.stride = stride
+
+    def _fit_map(self, R: FloatArray, target: FloatArray) -> None:
+        if not (isinstance(self.degree, int) and 1 <= self.degree <= MAX_NARX_DEGREE):
+            raise ValueError(f"degree: expected an int in [1, {MAX_NARX_DEGREE}], got "
+                             f"{self.degree!r}")
+        self.alphas_ = multi_indices(R.shape[1], self.degree)
+        psi = design_matrix(R, self.alphas_)
+        active = target > 0.0
+        use = active.copy()
+        for _ in range(int(self.censor_iterations)):
+            coef, *_ = np.linalg.lstsq(psi[use], target[use], rcond=None)
+            new = active | (psi @ coef > 0.0)
+            if np.array_equal(new, use):
+                break
+            use = new
+        self.coef_ = coef
+        self._set_sensitivity()
+
+    def _set_sensitivity(self) -> None:
+        c2 = self.coef_[1:] ** 2
+        nz = self.alphas_[1:] > 0
+        self.mean_ = float(self.coef_[0])
+        self.variance_ = float(c2.sum())
+        var = max(self.variance_, 1e-300)
+        only = nz & (nz.sum(axis=1, keepdims=True) == 1)
+        self.sobol_first_ = (c2[:, None] * only).sum(axis=0) / var
+        self.sobol_total_ = (c2[:, None] * nz).sum(axis=0) / var
+
+    def _map(self, R: FloatArray) -> FloatArray:
+        return design_matrix(R, self.alphas_) @ self.coef_
+
+    def to_packed(self) -> FloatArray:
+        """Packed array for :func:`narx_step` (module docstring)."""
+        check_fitted(self)
+        norm = np.prod(np.sqrt(2.0 * self.alphas_ + 1.0), axis=1)
+        rows = np.column_stack([self.alphas_.astype(float), self.coef_ * norm])
+        return self._pack_head(self.alphas_.shape[0], rows.ravel())
+
+
+# ---------------------------------------------------------------------------------------------
+# narx-ffnn
+# ---------------------------------------------------------------------------------------------
+class NarxFFNN(_NarxBase):
+    """NARX-network brake ROM: one tanh hidden layer on the filtered input lags.
+
+    Parameters
+    ----------
+    bounds, time_constants, step :
+        As :class:`NarxPCE`.
+    hidden : int
+        Hidden tanh units.
+    max_iter : int
+        L-BFGS iterations on the censored squared error.
+    seed : int
+        Initial weights.
+    stride : int
+        As :class:`NarxPCE`.
+
+    Attributes
+    ----------
+    W1_ (H, m + 1), b1_ (H,), W2_ (H,), b2_ (scalar array) : ndarray
+        Network of the scaled clamp force.
+    poles_, nodes_, friction_, scale_ :
+        As :class:`NarxPCE`.
+    """
+
+    _kind = KIND_NARX_FFNN
+
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), hidden: int = 12,
+                 time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS, step: float = 1e-4,
+                 max_iter: int = 200, seed: int = 0, stride: int = 4) -> None:
+        self.bounds = bounds
+        self.hidden = hidden
+        self.time_constants = time_constants
+        self.step = step
+        self.max_iter = max_iter
+        self.seed = seed
+        self.stride = stride
+
+    def _fit_map(self, R: FloatArray, target: FloatArray) -> None:
+        import torch  # noqa: PLC0415
+
+        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= 256):
+            raise ValueError(f"hidden: expected an int in [1, 256], got {self.hidden!r}")
+        torch.manual_seed(int(self.seed))
+        r = torch.as_tensor(R, dtype=torch.float64)
+        t = torch.as_tensor(target, dtype=torch.float64)
+        d = R.shape[1]
+        w1 = torch.nn.Parameter(torch.randn(self.hidden, d, dtype=torch.float64) / math.sqrt(d))
+        b1 = torch.nn.Parameter(0.1 * torch.randn(self.hidden, dtype=torch.float64))
+        w2 = torch.nn.Parameter(torch.randn(self.hidden, dtype=torch.float64)
+                                / math.sqrt(self.hidden))
+        b2 = torch.nn.Parameter(torch.zeros(1, dtype=torch.float64))
+        opt = torch.optim.LBFGS([w1, b1, w2, b2], max_iter=int(self.max_iter),
+                                tolerance_grad=1e-10, tolerance_change=1e-14,
+                                history_size=50, line_search_fn="strong_wolfe")
+
+        def closure() -> torch.Tensor:
+            opt.zero_grad()
+            out = torch.tanh(r @ w1.T + b1) @ w2 + b2
+            loss = torch.mean((torch.clamp(out, min=0.0) - t) ** 2)
+            loss.backward()  # type: ignore[no-untyped-call]
+            return loss
+
+        opt.step(closure)  # type: ignore[no-untyped-call]
+        self.W1_ = w1.detach().numpy().copy()
+        self.b1_ = b1.detach().numpy().copy()
+        self.W2_ = w2.detach().numpy().copy()
+        self.b2_ = b2.detach().numpy().copy()
+
+    def _map(self, R: FloatArray) -> FloatArray:
+        return np.tanh(R @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_[0]
+
+    def to_packed(self) -> FloatArray:
+        """Packed array for :func:`narx_step` (module docstring)."""
+        check_fitted(self)
+        data = np.concatenate([self.W1_.ravel(), self.b1_, self.W2_, self.b2_])
+        return self._pack_head(self.hidden, data)
