@@ -12,10 +12,10 @@ from typing import Any
 
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
-from models.scenario import SCENARIO_DURATION_S
+from models.scenario import MAX_SCENARIO_DURATION_S, SCENARIOS, Scenario
 
 __all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_run_arguments", "check_writable", "emit",
-           "int_at_least", "positive_float"]
+           "int_at_least", "positive_float", "resolve_scenario", "run_duration"]
 
 
 def positive_float(name: str, low: float = 0.0,
@@ -54,13 +54,50 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prototype", default="nominal",
                         help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     parser.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS")
-    parser.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                        default=SCENARIO_DURATION_S,
-                        help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
+    add_scenario_arguments(parser)
     parser.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
                         help="directory of ROM artifacts (missing ones are built and cached)")
     parser.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--scenario NAME|FILE`` and ``--duration`` (default: the scenario's own duration)."""
+    parser.add_argument("--scenario", default="paper",
+                        help=f"driving inputs: one of {', '.join(SCENARIOS)} or a CSV file with "
+                             "header t,thr,F_br (or F_br_front,F_br_rear) [s, -, N]")
+    parser.add_argument("--duration",
+                        type=positive_float("--duration", 0.0, MAX_SCENARIO_DURATION_S),
+                        default=None, help="simulated time [s], at most the scenario's "
+                                           "duration (default: all of it; paper: 45 s)")
+
+
+def resolve_scenario(spec: str) -> Scenario:
+    """The scenario a ``--scenario`` names: a named one, else a CSV file (ConfigError, exit 2,
+    naming the file's line and column when it is refused)."""
+    from models.errors import ParameterError
+    from models.scenario import named_scenario, parse_scenario_csv
+
+    if spec in SCENARIOS:
+        return named_scenario(spec)
+    path = Path(spec)
+    if not path.is_file():
+        raise ConfigError(f"expected one of {list(SCENARIOS)} or a CSV file, got {spec!r}",
+                          field="--scenario")
+    try:
+        return parse_scenario_csv(path.read_text(encoding="utf-8"), str(path))
+    except (ParameterError, UnicodeDecodeError) as err:
+        raise ConfigError(str(err), field="--scenario") from err
+
+
+def run_duration(duration: float | None, scenario: Scenario) -> float:
+    """``--duration`` checked against the scenario (its whole duration when None)."""
+    if duration is None:
+        return scenario.duration
+    if duration > scenario.duration + 1e-9:
+        raise ConfigError(f"expected at most the {scenario.name} scenario's "
+                          f"{scenario.duration:g} s, got {duration:g}", field="--duration")
+    return duration
 
 
 def emit(obj: dict[str, Any]) -> None:

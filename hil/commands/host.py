@@ -17,13 +17,15 @@ from pathlib import Path
 from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
+    add_scenario_arguments,
     check_writable,
     emit,
     positive_float,
+    resolve_scenario,
+    run_duration,
 )
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
-from models.scenario import SCENARIO_DURATION_S
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,8 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom")
     p.add_argument("--prototype", default="nominal")
     p.add_argument("--seed", type=int, default=0, help="seed of the prototype LHS and injection")
-    p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                   default=SCENARIO_DURATION_S)
+    add_scenario_arguments(p)
     p.add_argument("--rate", type=positive_float("--rate", 0.0, 10000.0), default=1000.0,
                    help="exchange rate [Hz] (substructures integrated at 0.1 ms inside)")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime")
@@ -104,8 +105,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             prototype = resolve_prototype(args.prototype, seed=args.seed)
         except ParameterError as err:
             raise ConfigError(str(err), field="--prototype") from err
+        scenario = resolve_scenario(args.scenario)
+        duration = run_duration(args.duration, scenario)
         config = HostConfig(
-            bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
+            bus=args.bus, brakes=args.brakes, prototype=prototype, duration=duration,
+            scenario=scenario, duration_limit=max(45.0, scenario.duration),
             rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
             out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
             log_frames=args.log_frames, roms_dir=args.roms,

@@ -6,7 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from hil.commands._common import add_run_arguments, check_writable, emit, positive_float
+from hil.commands._common import (
+    add_run_arguments,
+    check_writable,
+    emit,
+    positive_float,
+    resolve_scenario,
+    run_duration,
+)
 from hil.link.errors import ConfigError
 
 
@@ -29,12 +36,14 @@ def run(args: argparse.Namespace) -> int:
         prototype = resolve_prototype(args.prototype, seed=args.seed)
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
+    scenario = resolve_scenario(args.scenario)
+    duration = run_duration(args.duration, scenario)
     check_exchange_period(args.exchange_period)
     check_writable(args.out, "--out")
     show = not args.quiet and sys.stderr.isatty()
-    result = simulate(prototype, args.brakes, duration=args.duration,
+    result = simulate(prototype, args.brakes, duration=duration,
                       exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                      progress=show)
+                      progress=show, scenario=scenario)
     if args.json:
         emit(result.summary())
     else:

@@ -112,6 +112,8 @@ class HostConfig:
     #: upper bound of ``duration`` [s]: the 45 s scenario; only the soak (bench/soak.py) raises
     #: it (after 45 s the scenario idles: no throttle, no brake); the CLI keeps --duration <= 45
     duration_limit: float = 45.0
+    #: driving inputs (models.scenario.Scenario); None: the paper scenario
+    scenario: Any = None
 
     @property
     def period_s(self) -> float:
@@ -288,7 +290,8 @@ class Host:
         self.n = round(config.duration * config.rate_hz)
         self.period_ns = round(1e9 / config.rate_hz)
         self.model = HybridModel(config.prototype, brakes_front=slots[0], brakes_rear=slots[1],
-                                 exchange_period=config.period_s, host_step=config.host_step)
+                                 exchange_period=config.period_s, host_step=config.host_step,
+                                 scenario=config.scenario)
         # Compile the per-exchange path now, not in the first tick (then back to t = 0).
         self.model.host_command(0.0)
         self.model.advance_host(0.0, 0.0, 0)

@@ -22,13 +22,21 @@ from hil.link.errors import ConfigError
 
 #: where ROM artifacts (and their experimental designs) are cached by default
 DEFAULT_ROMS_DIR = Path("results") / "roms"
-METHODS = ("pce", "ffnn")
+METHODS = ("pce", "ffnn", "narx-pce", "narx-ffnn")
+#: dynamic ROMs (models.rom.narx): trained on a dynamic design of DYNAMIC_DESIGN_S seconds,
+#: tested in free run on an unseen sequence of DYNAMIC_TEST_S seconds (design seed + 1000)
+NARX_METHODS = ("narx-pce", "narx-ffnn")
+DYNAMIC_DESIGN_S = 60.0
+DYNAMIC_TEST_S = 10.0
 BRAKES = ("front", "rear")
 #: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear)
 CONFIG_METHODS: dict[str, dict[str, str]] = {
     "pce": {"front": "pce", "rear": "pce"},
     "ffnn": {"front": "ffnn", "rear": "ffnn"},
     "mixed": {"front": "ffnn", "rear": "pce"},
+    "narx-pce": {"front": "narx-pce", "rear": "narx-pce"},
+    "narx-ffnn": {"front": "narx-ffnn", "rear": "narx-ffnn"},
+    "narx-mixed": {"front": "narx-ffnn", "rear": "narx-pce"},
 }
 #: every brake configuration a run can use, in the order the study reports them
 BRAKE_CONFIGS: tuple[str, ...] = ("fom", *CONFIG_METHODS)
@@ -69,6 +77,8 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     if method not in METHODS:
         raise ConfigError(f"expected one of {list(METHODS)}, got {method!r}", field="--method")
     roms_dir = Path(roms_dir)
+    if method in NARX_METHODS:
+        return _build_narx(brake, method, seed, roms_dir)
     design = build_design(brake, n=points, seed=seed, cache_dir=roms_dir / "designs",
                           progress=progress)
     train, val, test = split_design(len(design.y), seed, VAL_FRACTION, TEST_FRACTION)
@@ -103,14 +113,51 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     return BuiltRom(path=path, summary=summary)
 
 
+def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
+    """One dynamic ROM on its dynamic design, free-run tested on an unseen sequence."""
+    from models.rom.dynamic_design import brake_preset, build_dynamic_design
+    from models.rom.evaluator import time_narx_us
+    from models.rom.metrics import nrmse_pct
+    from models.rom.narx import NarxFFNN, NarxPCE
+    from models.rom.store import save_rom
+
+    _, bounds = brake_preset(brake)
+    design = build_dynamic_design(brake, DYNAMIC_DESIGN_S, seed, roms_dir / "designs")
+    test = build_dynamic_design(brake, DYNAMIC_TEST_S, seed + 1000, roms_dir / "designs")
+    estimator = NarxPCE(bounds) if method == "narx-pce" else NarxFFNN(bounds, seed=seed)
+    t0 = time.perf_counter()
+    estimator.fit(np.column_stack([design.force, design.omega]), design.torque,
+                  clamp=design.clamp)
+    fit_s = time.perf_counter() - t0
+    pred = estimator.predict(np.column_stack([test.force, test.omega]))
+    summary: dict[str, Any] = {
+        "method": method, "brake": brake, "n_train": int(design.force.size), "n_val": 0,
+        "n_test": int(test.force.size), "test_nrmse_pct": nrmse_pct(test.torque, pred),
+        "fit_s": float(fit_s), "eval_us": time_narx_us(estimator.to_packed()),
+        "design_hash": design.hash, "design_s": DYNAMIC_DESIGN_S, "seed": int(seed),
+        "recipe": ROM_RECIPE}
+    path = artifact_path(roms_dir, brake, method)
+    save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
+    summary["path"] = str(path)
+    return BuiltRom(path=path, summary=summary)
+
+
+def _expected_design_hash(brake: str, method: str, points: int, seed: int) -> str:
+    from models.rom.design import design_hash
+    from models.rom.dynamic_design import dynamic_design_hash
+
+    if method in NARX_METHODS:
+        return dynamic_design_hash(brake, DYNAMIC_DESIGN_S, seed)
+    return design_hash(brake, n=points, seed=seed)
+
+
 def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, seed: int = 0,
                progress: bool = True):
     """Load the cached artifact when it matches the current FOM and design; else build it."""
     from models.errors import ArtifactError
-    from models.rom.design import design_hash
     from models.rom.store import load_rom
 
-    expected = design_hash(brake, n=points, seed=seed)
+    expected = _expected_design_hash(brake, method, points, seed)
     path = artifact_path(roms_dir, brake, method)
     if path.exists():
         try:
@@ -131,7 +178,7 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
 
 def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: bool = True
                 ) -> tuple[tuple[str, Any], tuple[str, Any]]:
-    """The (front, rear) brake slots of a hybrid configuration: ("fom", None) or ("rom", packed)."""
+    """The (front, rear) brake slots of a configuration: ("fom", None), ("rom" | "narx", packed)."""
     if config == "fom":
         return ("fom", None), ("fom", None)
     if config not in CONFIG_METHODS:
@@ -141,5 +188,5 @@ def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: boo
     for brake in BRAKES:
         artifact = ensure_rom(brake, CONFIG_METHODS[config][brake], roms_dir, points=points,
                               progress=progress)
-        slots.append(("rom", artifact.packed))
+        slots.append(("narx" if artifact.method in NARX_METHODS else "rom", artifact.packed))
     return slots[0], slots[1]

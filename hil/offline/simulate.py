@@ -83,7 +83,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
-             attrs: dict[str, Any] | None = None) -> SimulationResult:
+             attrs: dict[str, Any] | None = None, scenario: Any = None) -> SimulationResult:
     """Run the coupled hybrid model offline and optionally record it to HDF5.
 
     Parameters
@@ -94,6 +94,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     exchange_period : host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : HDF5 file to write (flushed per chunk, ``complete`` set only at the end).
+    scenario : driving inputs (:class:`models.scenario.Scenario`); None: the paper scenario.
     """
     from hil.host.recording.hdf5 import Hdf5Recorder
     from hil.offline.roms import brake_slots
@@ -103,7 +104,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     if slots is None:
         slots = brake_slots(brakes, roms_dir, progress=progress)
     model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
-                        exchange_period=exchange_period, host_step=HOST_STEP_S)
+                        exchange_period=exchange_period, host_step=HOST_STEP_S,
+                        scenario=scenario)
     n_steps = round(duration / exchange_period)
     record = np.full((n_steps + 1, len(SIGNALS)), np.nan)
     units = {name: SIGNAL_UNITS[name] for name in SIGNALS}
@@ -111,6 +113,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     if out is not None:
         recorder = Hdf5Recorder(out, units, {
             "brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
+            "scenario": model.scenario.name,
             "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {}),
         })
     bar = _progress(n_steps, progress, f"simulate {brakes}")

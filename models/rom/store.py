@@ -31,7 +31,7 @@ import numpy as np
 
 from models._typing import FloatArray
 from models.errors import ArtifactError
-from models.rom.evaluator import KIND_NAMES, check_packed
+from models.rom.evaluator import KIND_NAMES, NARX_KIND_NAMES, check_narx_packed, check_packed
 from models.rom.pce import check_fitted
 
 #: bump when the file layout changes; load_rom refuses any other version
@@ -41,6 +41,8 @@ BRAKES = ("front", "rear")
 METHODS = {
     "pce": ("models.rom.pce", "PolynomialChaos"),
     "ffnn": ("models.rom.ffnn", "BayesianFFNN"),
+    "narx-pce": ("models.rom.narx", "NarxPCE"),
+    "narx-ffnn": ("models.rom.narx", "NarxFFNN"),
 }
 INPUT_NAMES = {"front": ["F_br_fw", "w_fw"], "rear": ["F_br_rw", "w_rw"]}
 OUTPUT_NAMES = {"front": "tau_fw", "rear": "tau_rw"}
@@ -84,6 +86,14 @@ def _method_of(estimator: object) -> str:
         f"save_rom: unknown estimator type {type(estimator).__name__!r}; "
         f"expected one of {sorted(c for _, c in METHODS.values())}"
     )
+
+
+def _check_any_packed(packed: np.ndarray) -> FloatArray:
+    """A static (PCE/FFNN) or dynamic (NARX) packed array, validated by its own checker."""
+    arr = np.asarray(packed, dtype=np.float64)
+    if arr.ndim == 1 and arr.size and int(arr[0]) in NARX_KIND_NAMES:
+        return check_narx_packed(arr)
+    return check_packed(arr)
 
 
 def _sha256(arr: np.ndarray) -> str:
@@ -160,7 +170,7 @@ def save_rom(
             f"save_rom: metrics must map str to scalars (float, int, str, bool, None); "
             f"got non-scalar values for {bad}"
         )
-    packed = check_packed(estimator.to_packed())
+    packed = _check_any_packed(estimator.to_packed())
     arrays: dict[str, np.ndarray] = {"packed": packed}
     for key, value in vars(estimator).items():
         if key.endswith("_") and not key.startswith("_"):
@@ -272,10 +282,10 @@ def load_rom(
     for key, arr in arrays.items():
         _expect(p, f"sha256 of '{key}'", meta["checksums"].get(key), _sha256(arr))
     try:
-        packed = check_packed(arrays["packed"])
+        packed = _check_any_packed(arrays["packed"])
     except ValueError as err:
         raise ArtifactError(f"ROM file {p}: invalid packed array: {err}") from err
-    _expect(p, "packed kind", meta["method"], KIND_NAMES[int(packed[0])])
+    _expect(p, "packed kind", meta["method"], {**KIND_NAMES, **NARX_KIND_NAMES}[int(packed[0])])
     estimator = _rebuild(p, meta, arrays)
     packed.setflags(write=False)
     return RomArtifact(
