@@ -57,7 +57,7 @@ def unseen_profile_csv(seed: int = UNSEEN_SEED) -> str:
 
 def fit_narx(brake: str, roms: Path) -> dict[str, object]:
     """Both NARX ROMs of one brake on its dynamic design; returns {method: (estimator, s)}."""
-    params, bounds = brake_preset(brake)
+    _, bounds = brake_preset(brake)
     design = build_dynamic_design(brake, DESIGN_S, 0, roms / "designs")
     X = np.column_stack([design.force, design.omega])
     out = {}

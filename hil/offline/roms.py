@@ -131,8 +131,8 @@ def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
     fit_s = time.perf_counter() - t0
     pred = estimator.predict(np.column_stack([test.force, test.omega]))
     summary: dict[str, Any] = {
-        "method": method, "brake": brake, "n_train": int(design.force.size), "n_val": 0,
-        "n_test": int(test.force.size), "test_nrmse_pct": nrmse_pct(test.torque, pred),
+        "method": method, "brake": brake, "n_train": design.force.size, "n_val": 0,
+        "n_test": test.force.size, "test_nrmse_pct": nrmse_pct(test.torque, pred),
         "fit_s": float(fit_s), "eval_us": time_narx_us(estimator.to_packed()),
         "design_hash": design.hash, "design_s": DYNAMIC_DESIGN_S, "seed": int(seed),
         "recipe": ROM_RECIPE}

@@ -113,7 +113,7 @@ def force_sequence(duration: float, f_max: float, seed: int,
                    dt: float = DESIGN_STEP_S) -> FloatArray:
     """Seeded random brake-force sequence [N] in [0, ``f_max``] of ``duration`` [s] (module doc)."""
     rng = np.random.default_rng([seed, 1])
-    n_total = int(round(duration / dt))
+    n_total = round(duration / dt)
     out: list[float] = [0.0]
     while len(out) < n_total:
         kind = rng.choice(4, p=[0.35, 0.25, 0.2, 0.2])
@@ -147,7 +147,7 @@ def omega_sequence(duration: float, w_max: float, seed: int,
                    dt: float = DESIGN_STEP_S) -> FloatArray:
     """Seeded random wheel-speed sequence [rad/s] in [0, ``w_max``] (module doc)."""
     rng = np.random.default_rng([seed, 2])
-    n_total = int(round(duration / dt))
+    n_total = round(duration / dt)
     out: list[float] = [float(rng.uniform(0.0, w_max))]
     while len(out) < n_total:
         u = rng.uniform()

@@ -454,14 +454,15 @@ def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
 
 
 def narx_state(packed: FloatArray) -> FloatArray:
-    """Zeroed state of one brake (the released brake at rest): m filter states + scratch."""
+    """Zeroed state of one brake (the released brake at rest, never slid): m filter states,
+    the held friction level (signed M of the last nonzero wheel speed [m]), scratch space."""
     m = int(packed[7])
-    return np.zeros(m + (m + 1) * (MAX_NARX_DEGREE + 1))
+    return np.zeros(m + 1 + (m + 1) * (MAX_NARX_DEGREE + 1))
 
 
 @njit(cache=True)
 def _pce_map(packed, base, size, n_reg, state, m):  # noqa: PLR0913
-    """PCE sum on the regressors ``state[scratch]`` (plain Legendre tables in scratch)."""
+    """PCE sum on the plain Legendre tables in the scratch space ``state[m:]``."""
     deg = MAX_NARX_DEGREE + 1
     total = 0.0
     for t in range(size):
@@ -510,37 +511,43 @@ def narx_step(packed, state, force, omega):
     k = int(packed[11])
     n_reg = m + 1
     r0 = force / f_hi
-    z = state[m:m + n_reg]  # regressors on [-1, 1] (view into the scratch space)
+    scratch = state[m + 1:]
     for i in range(m):
         state[i] = packed[NARX_HEADER + i] * state[i] + (1.0 - packed[NARX_HEADER + i]) * r0
     base = NARX_HEADER + m + 2 * k
+    if omega != 0.0:  # sliding: the friction level of this speed, kept for a later standstill
+        nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
+        values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
+        state[m] = math.copysign(_friction(nodes, values, omega), omega)
     if packed[0] == KIND_NARX_FFNN:
-        z[0] = 2.0 * r0 - 1.0
+        scratch[0] = 2.0 * r0 - 1.0
         for i in range(m):
-            z[i + 1] = 2.0 * state[i] - 1.0
-        y = _ffnn_map(packed, base, size, n_reg, z)
+            scratch[i + 1] = 2.0 * state[i] - 1.0
+        y = _ffnn_map(packed, base, size, n_reg, scratch)
     else:
-        _legendre_tables(state, m, r0)
-        y = _pce_map(packed, base, size, n_reg, state, m)
+        last = base + (size - 1) * (n_reg + 1)  # rows are graded: the last has the top degree
+        top = 0
+        for j in range(n_reg):
+            top += int(packed[last + j])
+        _legendre_tables(scratch, state, m, r0, top)
+        y = _pce_map(packed, base, size, n_reg, scratch, 0)
     if y <= 0.0:
         return 0.0, clamped
-    nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
-    values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
-    mu = _friction(nodes, values, omega)
-    return math.copysign(y * packed[10] * mu, omega), clamped
+    return y * packed[10] * state[m], clamped
 
 
 @njit(cache=True)
-def _legendre_tables(state, m, r0):
-    """Plain Legendre P_0..P_D of every regressor into the scratch space of ``state``."""
+def _legendre_tables(scratch, state, m, r0, top):  # noqa: PLR0913
+    """Plain Legendre P_0..P_top of every regressor (r0, filter states) into ``scratch``."""
     deg = MAX_NARX_DEGREE + 1
     for j in range(m + 1):
         u = 2.0 * (r0 if j == 0 else state[j - 1]) - 1.0
-        at = m + j * deg
-        state[at] = 1.0
-        state[at + 1] = u
-        for n in range(1, deg - 1):
-            state[at + n + 1] = ((2 * n + 1) * u * state[at + n] - n * state[at + n - 1]) / (n + 1)
+        at = j * deg
+        scratch[at] = 1.0
+        scratch[at + 1] = u
+        for n in range(1, top):
+            scratch[at + n + 1] = ((2 * n + 1) * u * scratch[at + n]
+                                   - n * scratch[at + n - 1]) / (n + 1)
 
 
 @njit(cache=True)

@@ -6,7 +6,8 @@ Structure (both methods; only the nonlinear map differs)::
     r_0,k = F_k / F_hi                                  lever force, scaled to [0, 1]
     e_i,k = a_i e_i,k-1 + (1 - a_i) r_0,k               i = 1..m, a_i = exp(-h / T_i)
     c_k   = s max(0, f(2 r_k - 1))                      clamp force [N], r_k = (r_0,k, e_k)
-    tau_k = sign(w_k) c_k M(|w_k|)                      M: piecewise-linear friction curve [m]
+    tau_k = c_k mu_k,  mu_k = sign(w_k) M(|w_k|)        M: piecewise-linear friction curve [m]
+                       mu_k = mu_k-1 at w_k = 0          (standstill: the level is held)
 
 * ``f`` is a total-degree orthonormal-Legendre expansion (``narx-pce``: the PC-NARX basis of
   Mai, Spiridonova & Sudret 2016, on the regressors instead of raw lags) or a one-hidden-layer
@@ -22,8 +23,10 @@ Structure (both methods; only the nonlinear map differs)::
   brake is exactly 0 N m: :meth:`fit` checks that ``f`` is negative at the released state.
 * ``M`` is fitted by least squares from the design's torque / clamp-force pairs (the FOM's
   LuGre friction settles in tens of microseconds away from standstill, so ``tau = c M(w)`` to
-  0.04 %); ``w = 0`` gives exactly 0 N m (the static ROMs' convention; the body applies no
-  brake torque at standstill anyway).
+  0.04 %). At standstill (``w = 0`` exactly) the FOM's bristles keep the deflection of the
+  last sliding: from the released brake that is none (exactly 0 N m), after a stop while
+  braked the stiction torque. The ROM holds the signed friction level of the last nonzero
+  speed (initially 0), which reproduces both limits exactly (one more state number).
 
 Training data: :mod:`models.rom.dynamic_design` (the FOM's torque and its pad clamp force,
 an internal signal a simulation provides; the ROM then predicts both from the inputs only).
@@ -40,7 +43,8 @@ Packed layout (float64) for the compiled step :func:`narx_step`::
     [12:] a (m), w nodes (K), M values (K) [m], then
           PCE: P rows (alpha_0..alpha_m, c) with c scaled for plain Legendre products
           FFNN: W1 (H x (m+1) row-major), b1 (H), W2 (H), b2
-The state of one brake is ``narx_state(packed)``: the m filter states, then scratch space.
+The state of one brake is ``narx_state(packed)``: the m filter states, the held friction
+level, then scratch space.
 """
 
 from __future__ import annotations
@@ -193,7 +197,8 @@ class _NarxBase(BaseEstimator, RegressorMixin):  # type: ignore[misc]
         """Free-run torque [N m] from the released brake (the compiled step, in a loop)."""
         check_fitted(self)
         x = _check_sequence(X, type(self).__name__ + ".predict")
-        return narx_simulate(self.to_packed(), x)
+        tau, _ = narx_simulate(self.to_packed(), x, return_clamped=True)
+        return tau
 
     def predict_clamp(self, X: npt.ArrayLike) -> FloatArray:
         """Clamp force [N] of the map, vectorised (for diagnostics)."""

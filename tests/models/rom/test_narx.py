@@ -24,14 +24,14 @@ from models.rom.narx import NarxFFNN, NarxPCE, friction_nodes
 
 @pytest.fixture(scope="module")
 def design():  # noqa: ANN201
-    return build_dynamic_design("front", 6.0, 3)
+    return build_dynamic_design("front", 4.0, 3)
 
 
 @pytest.fixture(scope="module", params=["narx-pce", "narx-ffnn"])
 def rom(request, design):  # noqa: ANN001, ANN201
     X = np.column_stack([design.force, design.omega])
-    est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=2) if request.param == "narx-pce"
-           else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=8, max_iter=60, stride=2))
+    est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=4) if request.param == "narx-pce"
+           else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=6, max_iter=40, stride=4))
     return est.fit(X, design.torque, clamp=design.clamp)
 
 
@@ -63,17 +63,29 @@ def test_released_brake_is_exactly_zero(rom) -> None:  # noqa: ANN001
     assert np.all(tau[-500:] == 0.0)
 
 
-def test_standstill_is_exactly_zero(rom) -> None:  # noqa: ANN001
+def test_standstill_from_the_released_brake_is_exactly_zero(rom) -> None:  # noqa: ANN001
     X = np.column_stack([np.full(2000, 50.0), np.zeros(2000)])
     assert np.all(rom.predict(X) == 0.0)
+
+
+def test_stop_while_braked_holds_the_friction_level_like_the_fom(rom) -> None:  # noqa: ANN001
+    n = 3000
+    w = np.concatenate([np.linspace(2.0, 0.0, 1000), np.zeros(n - 1000)])
+    f = np.full(n, 30.0)
+    ref, _ = run_fom(FRONT_BRAKE, f, w)
+    tau = rom.predict(np.column_stack([f, w]))
+    assert ref[-1] > 5.0  # the FOM's bristles keep the stiction torque at rest
+    assert tau[-1] == pytest.approx(ref[-1], rel=0.05)
 
 
 def test_compiled_step_equals_the_python_map(rom) -> None:  # noqa: ANN001
     X = np.column_stack([force_sequence(2.0, 50.0, 11), omega_sequence(2.0, 51.3, 11)])
     from models.rom.narx import _hat_matrix  # noqa: PLC0415
 
-    m = _hat_matrix(X[:, 1], rom.nodes_) @ rom.friction_
-    m[X[:, 1] == 0.0] = 0.0
+    m = np.sign(X[:, 1]) * (_hat_matrix(X[:, 1], rom.nodes_) @ rom.friction_)
+    last = np.maximum.accumulate(np.where(X[:, 1] != 0.0, np.arange(len(m)), 0))
+    m = np.where(X[:, 1] != 0.0, m, m[last] * (X[last, 1] != 0.0))  # held at standstill
+    assert np.count_nonzero(X[:, 1] == 0.0) > 100
     np.testing.assert_allclose(rom.predict(X), rom.predict_clamp(X) * m, rtol=1e-9, atol=1e-9)
 
 
@@ -101,10 +113,8 @@ def test_tracks_the_fom_on_a_held_out_braking_sequence(rom) -> None:  # noqa: AN
     assert err < 5.0, err
 
 
-def test_friction_curve_matches_the_settled_fom() -> None:
-    d = build_dynamic_design("front", 6.0, 3)
-    est = NarxPCE(FRONT_DESIGN_BOUNDS, stride=4).fit(np.column_stack([d.force, d.omega]),
-                                                     d.torque, clamp=d.clamp)
+def test_friction_curve_matches_the_settled_fom(rom) -> None:  # noqa: ANN001
+    est = rom
     for w in (0.5, 5.0, 20.0, 45.0):
         ratio = steady_state_torque(FRONT_BRAKE, 50.0, w) / steady_state_torque(FRONT_BRAKE,
                                                                                  50.0, 45.0)
