@@ -134,6 +134,7 @@ def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
         "method": method, "brake": brake, "n_train": design.force.size, "n_val": 0,
         "n_test": test.force.size, "test_nrmse_pct": nrmse_pct(test.torque, pred),
         "fit_s": float(fit_s), "eval_us": time_narx_us(estimator.to_packed()),
+        "eval_cpu_us": time_narx_us(estimator.to_packed(), cpu=True),
         "design_hash": design.hash, "design_s": DYNAMIC_DESIGN_S, "seed": int(seed),
         "recipe": ROM_RECIPE}
     path = artifact_path(roms_dir, brake, method)

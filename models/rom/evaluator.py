@@ -568,8 +568,12 @@ def narx_simulate(packed: npt.ArrayLike, X: npt.ArrayLike,
 
 
 def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7,
-                 seed: int = 0) -> float:
-    """Median cost of one :func:`narx_step` [us] in a compiled loop, random box inputs."""
+                 seed: int = 0, cpu: bool = False) -> float:
+    """Median cost of one :func:`narx_step` [us] in a compiled loop, random box inputs.
+
+    Wall-clock time like :func:`time_evaluator_us`; ``cpu=True``: this thread's CPU time
+    instead (not inflated when other processes share the cores).
+    """
     import gc  # noqa: PLC0415
     import time  # noqa: PLC0415
 
@@ -584,9 +588,10 @@ def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int 
     gc.disable()
     try:
         for _ in range(int(repeats)):
-            t0 = time.perf_counter_ns()
+            clock = time.thread_time_ns if cpu else time.perf_counter_ns
+            t0 = clock()
             _simulate(arr, X, state, out, flags)
-            per_call.append((time.perf_counter_ns() - t0) / X.shape[0] / 1e3)
+            per_call.append((clock() - t0) / X.shape[0] / 1e3)
     finally:
         if was_enabled:
             gc.enable()
