@@ -128,8 +128,9 @@ class HostConfig:
     def validate(self) -> None:
         """Check every field; raise one :class:`ConfigError` listing all problems."""
         problems: list[tuple[str, str]] = []
-        if self.brakes not in ("fom", "pce", "ffnn", "mixed"):
-            problems.append(("--brakes", f"expected fom|pce|ffnn|mixed, got {self.brakes!r}"))
+        allowed = ("fom", "pce", "ffnn", "mixed", "narx-pce", "narx-ffnn", "narx-mixed")
+        if self.brakes not in allowed:
+            problems.append(("--brakes", f"expected {'|'.join(allowed)}, got {self.brakes!r}"))
         if not 0.0 < self.duration <= self.duration_limit:
             problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
                                            f"{self.duration}"))
