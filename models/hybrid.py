@@ -494,18 +494,14 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
             raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
                                  f"brake FOM step {params.step} s", field="step")
         return MODE_FOM, params.as_array()
-    if kind == "rom":
+    packed_kinds = {"rom": (MODE_ROM, check_packed, "ROM"),
+                    "narx": (MODE_NARX, check_narx_packed, "NARX ROM")}
+    if kind in packed_kinds:
+        mode, check, what = packed_kinds[kind]
         try:
-            packed = check_packed(value)  # type: ignore[arg-type]
+            return mode, check(value)  # type: ignore[operator]
         except (TypeError, ValueError) as err:
-            raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
-        return MODE_ROM, packed
-    if kind == "narx":
-        try:
-            packed = check_narx_packed(value)  # type: ignore[arg-type]
-        except (TypeError, ValueError) as err:
-            raise ValueError(f'"{name}": invalid packed NARX ROM: {err}') from err
-        return MODE_NARX, packed
+            raise ValueError(f'"{name}": invalid packed {what}: {err}') from err
     raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
                      f"['fom', 'rom', 'narx']")
 

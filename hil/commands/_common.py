@@ -15,7 +15,8 @@ from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
 from models.scenario import MAX_SCENARIO_DURATION_S, SCENARIOS, Scenario
 
 __all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "add_run_arguments", "check_writable", "emit",
-           "int_at_least", "positive_float", "resolve_scenario", "run_duration"]
+           "int_at_least", "positive_float", "resolve_scenario", "run_duration",
+           "scenario_and_duration"]
 
 
 def positive_float(name: str, low: float = 0.0,
@@ -98,6 +99,12 @@ def run_duration(duration: float | None, scenario: Scenario) -> float:
         raise ConfigError(f"expected at most the {scenario.name} scenario's "
                           f"{scenario.duration:g} s, got {duration:g}", field="--duration")
     return duration
+
+
+def scenario_and_duration(args: argparse.Namespace) -> tuple[Scenario, float]:
+    """The ``--scenario`` and the checked ``--duration`` of a run."""
+    scenario = resolve_scenario(args.scenario)
+    return scenario, run_duration(args.duration, scenario)
 
 
 def emit(obj: dict[str, Any]) -> None:

@@ -21,8 +21,7 @@ from hil.commands._common import (
     check_writable,
     emit,
     positive_float,
-    resolve_scenario,
-    run_duration,
+    scenario_and_duration,
 )
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
@@ -105,8 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             prototype = resolve_prototype(args.prototype, seed=args.seed)
         except ParameterError as err:
             raise ConfigError(str(err), field="--prototype") from err
-        scenario = resolve_scenario(args.scenario)
-        duration = run_duration(args.duration, scenario)
+        scenario, duration = scenario_and_duration(args)
         config = HostConfig(
             bus=args.bus, brakes=args.brakes, prototype=prototype, duration=duration,
             scenario=scenario, duration_limit=max(45.0, scenario.duration),

@@ -11,8 +11,7 @@ from hil.commands._common import (
     check_writable,
     emit,
     positive_float,
-    resolve_scenario,
-    run_duration,
+    scenario_and_duration,
 )
 from hil.link.errors import ConfigError
 
@@ -36,8 +35,7 @@ def run(args: argparse.Namespace) -> int:
         prototype = resolve_prototype(args.prototype, seed=args.seed)
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
-    scenario = resolve_scenario(args.scenario)
-    duration = run_duration(args.duration, scenario)
+    scenario, duration = scenario_and_duration(args)
     check_exchange_period(args.exchange_period)
     check_writable(args.out, "--out")
     show = not args.quiet and sys.stderr.isatty()
