@@ -24,14 +24,14 @@ from models.rom.narx import NarxFFNN, NarxPCE, friction_nodes
 
 @pytest.fixture(scope="module")
 def design():  # noqa: ANN201
-    return build_dynamic_design("front", 4.0, 3)
+    return build_dynamic_design("front", 6.0, 3)
 
 
 @pytest.fixture(scope="module", params=["narx-pce", "narx-ffnn"])
 def rom(request, design):  # noqa: ANN001, ANN201
     X = np.column_stack([design.force, design.omega])
-    est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=4) if request.param == "narx-pce"
-           else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=6, max_iter=40, stride=4))
+    est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=2) if request.param == "narx-pce"
+           else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=8, max_iter=60, stride=2))
     return est.fit(X, design.torque, clamp=design.clamp)
 
 
@@ -80,6 +80,7 @@ def test_stop_while_braked_holds_the_friction_level_like_the_fom(rom) -> None:  
 
 def test_compiled_step_equals_the_python_map(rom) -> None:  # noqa: ANN001
     X = np.column_stack([force_sequence(2.0, 50.0, 11), omega_sequence(2.0, 51.3, 11)])
+    X[5000:6000, 1] = 0.0  # a standstill while braked
     from models.rom.narx import _hat_matrix  # noqa: PLC0415
 
     m = np.sign(X[:, 1]) * (_hat_matrix(X[:, 1], rom.nodes_) @ rom.friction_)
