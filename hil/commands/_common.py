@@ -4,6 +4,7 @@ options of `hil simulate` and `hil-host`, the JSON emitter and the output-path p
 from __future__ import annotations
 
 import argparse
+import math
 import json
 import sys
 from collections.abc import Callable
@@ -69,7 +70,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"driving inputs: one of {', '.join(SCENARIOS)} or a CSV file with "
                              "header t,thr,F_br (or F_br_front,F_br_rear) [s, -, N]")
     parser.add_argument("--duration",
-                        type=positive_float("--duration", 0.0, MAX_SCENARIO_DURATION_S),
+                        type=positive_float("--duration", -math.inf, MAX_SCENARIO_DURATION_S),
                         default=None, help="simulated time [s], at most the scenario's "
                                            "duration (default: all of it; paper: 45 s)")
 
@@ -96,9 +97,10 @@ def run_duration(duration: float | None, scenario: Scenario) -> float:
     """``--duration`` checked against the scenario (its whole duration when None)."""
     if duration is None:
         return scenario.duration
-    if duration > scenario.duration + 1e-9:
-        raise ConfigError(f"expected at most the {scenario.name} scenario's "
-                          f"{scenario.duration:g} s, got {duration:g}", field="--duration")
+    if not 0.0 < duration <= scenario.duration + 1e-9:
+        raise ConfigError(f"expected a value in (0, {scenario.duration:g}] (the "
+                          f"{scenario.name} scenario's duration), got {duration:g}",
+                          field="--duration")
     return duration
 
 
