@@ -49,7 +49,13 @@ from models.engine import (
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
-from models.rom.evaluator import check_packed, evaluate_packed
+from models.rom.evaluator import (
+    check_narx_packed,
+    check_packed,
+    evaluate_packed,
+    narx_state,
+    narx_step,
+)
 from models.scenario import Scenario, paper_scenario, scenario_inputs
 
 #: recorded signals, in column order (docs/architecture.md)
@@ -64,9 +70,10 @@ N_SIGNALS = len(SIGNALS)
 MODE_FOM = 0
 MODE_ROM = 1
 MODE_FOM_EFFICIENT = 2
+MODE_NARX = 3
 #: brake-slot kinds (the first element of a BrakeSpec) and their modes
 SLOT_KINDS: dict[str, int] = {"fom": MODE_FOM_EFFICIENT, "fom-reference": MODE_FOM,
-                              "rom": MODE_ROM}
+                              "rom": MODE_ROM, "narx": MODE_NARX}
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -87,7 +94,10 @@ def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
         return brake_advance_efficient(xb, pb, force, omega, h, wb)
     if mode == MODE_FOM:
         return brake_advance(xb, pb, force, omega, h, wb)
-    tau, clamped = evaluate_packed(pb, force, omega)
+    if mode == MODE_NARX:
+        tau, clamped = narx_step(pb, xb, force, omega)
+    else:
+        tau, clamped = evaluate_packed(pb, force, omega)
     if clamped == 1:
         counters[slot] += 1
     return tau
@@ -142,7 +152,7 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
     xe, pe : engine state (1,) and parameters.
     xb, pb : body state (14,) and parameters.
     modes : int64 array (2,)
-        Brake modes [front, rear]: 0 FOM, 1 ROM.
+        Brake modes [front, rear]: 0 FOM, 1 static ROM, 2 NARX ROM (state in xbf / xbr).
     pbf, xbf, wbf / pbr, xbr, wbr :
         Front / rear brake: parameter or packed-ROM array, FOM state, FOM RK4 work (unused for
         ROM; pass any small arrays).
@@ -302,7 +312,8 @@ class HybridModel:
     brakes_front, brakes_rear : (str, object)
         ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
         ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
-        1 us all-RK4 reference FOM at ``BrakeParameters.step``) or ``("rom", packed)``.
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) ``("rom", packed)`` with a packed static ROM or
+        ``("narx", packed)`` with a packed dynamic ROM (:mod:`models.rom.narx`).
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
     host_step : float
@@ -590,12 +601,13 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
         raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
                          f"{list(SLOT_KINDS)}")
     mode = SLOT_KINDS[kind]
-    if mode == MODE_ROM:
+    packed_checks = {MODE_ROM: (check_packed, "ROM"), MODE_NARX: (check_narx_packed, "NARX ROM")}
+    if mode in packed_checks:
+        check, what = packed_checks[mode]
         try:
-            packed = check_packed(value)  # type: ignore[arg-type]
+            return mode, check(value)  # type: ignore[operator]
         except (TypeError, ValueError) as err:
-            raise ValueError(f'"{name}": invalid packed ROM: {err}') from err
-        return MODE_ROM, packed
+            raise ValueError(f'"{name}": invalid packed {what}: {err}') from err
     params = preset if value is None else value
     if not isinstance(params, BrakeParameters):
         raise ValueError(f'"{name}": the FOM slot takes None or BrakeParameters, got '
@@ -611,7 +623,9 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
 
 
 def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
-    if mode != MODE_ROM:
+    if mode in (MODE_FOM, MODE_FOM_EFFICIENT):
         x = brake_initial_state(p)
         return x, rk4_workspace(int(brake_n_states(p)))
+    if mode == MODE_NARX:
+        return narx_state(p), np.zeros((5, 1))
     return np.zeros(1), np.zeros((5, 1))

@@ -19,19 +19,20 @@ from hil.commands._common import (
     BRAKE_CONFIGS,
     DEFAULT_ROMS_DIR,
     add_overwrite_argument,
+    add_scenario_arguments,
     add_version_argument,
     check_exchanges,
     check_writable,
     emit,
     positive_float,
     rom_artifacts,
+    scenario_and_duration,
     seed_int,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
-from models.scenario import SCENARIO_DURATION_S
 
 _AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
               " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
@@ -47,14 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "with --spawn-vps on a port of the pair's own)")
     p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
                    help="brake substructures: fom (efficient full-order), fom-reference (the "
-                        "1 us all-RK4 FOM), pce, ffnn, or mixed (FFNN front + PCE rear)")
+                        "1 us all-RK4 FOM), pce, ffnn, mixed (FFNN front + PCE rear), narx-pce, "
+                        "narx-ffnn, narx-mixed (dynamic ROMs)")
     p.add_argument("--prototype", default="nominal",
                    help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     p.add_argument("--seed", type=seed_int(), default=0,
                    help="seed of the prototype LHS and of fault injection, >= 0")
-    p.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                   default=SCENARIO_DURATION_S,
-                   help=f"simulated time [s], at most the {SCENARIO_DURATION_S:g} s scenario")
+    add_scenario_arguments(p)
     p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
                    help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
                         "substructures integrated at 0.1 ms inside); --rate is the old name")
@@ -141,8 +141,10 @@ def _config(args: argparse.Namespace) -> HostConfig:
         prototype = resolve_prototype(args.prototype, seed=args.seed)
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
+    scenario, duration = scenario_and_duration(args)
     config = HostConfig(
-        bus=args.bus, brakes=args.brakes, prototype=prototype, duration=args.duration,
+        bus=args.bus, brakes=args.brakes, prototype=prototype, duration=duration,
+        scenario=scenario, duration_limit=max(45.0, scenario.duration),
         rate_hz=args.rate, pacing=args.pacing, sync=args.sync, spawn_vps=args.spawn_vps,
         out=args.out, rerun_file=args.rerun_file, rerun_connect=args.rerun_connect,
         log_frames=args.log_frames, overwrite=args.overwrite,
@@ -155,7 +157,7 @@ def _config(args: argparse.Namespace) -> HostConfig:
         inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
         progress=not args.quiet and sys.stderr.isatty())
     config.validate()
-    check_exchanges(args.duration, config.period_s)
+    check_exchanges(config.duration, config.period_s)
     return config
 
 

@@ -195,6 +195,8 @@ class HostConfig:
     #: upper bound of ``duration`` [s]: the 45 s scenario; only the soak (bench/soak.py) raises
     #: it (after 45 s the scenario idles: no throttle, no brake); the CLI keeps --duration <= 45
     duration_limit: float = 45.0
+    #: driving inputs (models.scenario.Scenario); None: the paper scenario
+    scenario: Any = None
 
     @property
     def period_s(self) -> float:
@@ -227,8 +229,9 @@ class HostConfig:
     def validate(self) -> None:
         """Check every field; raise one :class:`ConfigError` listing all problems."""
         problems: list[tuple[str, str]] = []
-        if self.brakes not in ("fom", "pce", "ffnn", "mixed"):
-            problems.append(("--brakes", f"expected fom|pce|ffnn|mixed, got {self.brakes!r}"))
+        allowed = ("fom", "pce", "ffnn", "mixed", "narx-pce", "narx-ffnn", "narx-mixed")
+        if self.brakes not in allowed:
+            problems.append(("--brakes", f"expected {'|'.join(allowed)}, got {self.brakes!r}"))
         if not 0.0 < self.duration <= self.duration_limit:
             problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
                                            f"{self.duration}"))
@@ -434,7 +437,8 @@ class Host:
         self.n = round(config.duration * config.rate_hz)
         self.period_ns = round(1e9 / config.rate_hz)
         self.model = HybridModel(config.prototype, brakes_front=slots[0], brakes_rear=slots[1],
-                                 exchange_period=config.period_s, host_step=config.host_step)
+                                 exchange_period=config.period_s, host_step=config.host_step,
+                                 scenario=config.scenario)
         # Compile the per-exchange path now, not in the first tick (then back to t = 0).
         self.model.host_command(0.0)
         self.model.advance_host(0.0, 0.0, 0)

@@ -90,7 +90,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
              out: Path | None = None, progress: bool = False,
              attrs: dict[str, Any] | None = None, profile: bool = True,
-             rebuild: bool = False) -> SimulationResult:
+             rebuild: bool = False, scenario: Any = None) -> SimulationResult:
     """Run the coupled hybrid model offline and optionally record it (HDF5 or MF4).
 
     Parameters
@@ -104,6 +104,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     out : recording to write, .h5 or .mf4 (``complete`` set only at the end).
     rebuild : rebuild a ROM artifact that does not match (else a ConfigError names it).
     profile : measure ``substructure_us`` (replays each substructure: ~1 more brake run).
+    scenario : driving inputs (:class:`models.scenario.Scenario`); None: the paper scenario.
     """
     from hil.host.recording.outputs import open_recorder
     from hil.offline.roms import brake_slots
@@ -113,13 +114,14 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     if slots is None:
         slots = brake_slots(brakes, roms_dir, progress=progress, rebuild=rebuild)
     model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
-                        exchange_period=exchange_period, host_step=HOST_STEP_S)
+                        exchange_period=exchange_period, host_step=HOST_STEP_S,
+                        scenario=scenario)
     n_steps = round(duration / exchange_period)
     record = np.full((n_steps + 1, len(SIGNALS)), np.nan)
     recorder = None if out is None else open_recorder(
         out, {name: SIGNAL_UNITS[name] for name in SIGNALS},
         {"brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
-         "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {})},
+         "scenario": model.scenario.name, "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {})},
         descriptions=SIGNAL_DESCRIPTIONS)
     chunks = _Chunks(recorder, _progress(n_steps, progress, f"simulate {brakes}"))
     try:
