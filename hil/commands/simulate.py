@@ -14,6 +14,7 @@ from hil.commands._common import (
     emit,
     positive_float,
     rom_artifacts,
+    scenario_and_duration,
 )
 from hil.link.errors import ConfigError
 
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         prototype = resolve_prototype(args.prototype, seed=args.seed)
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
+    scenario, args.duration = scenario_and_duration(args)
     check_exchange_period(args.exchange_period)
     check_exchanges(args.duration, args.exchange_period)
     if args.roms.exists() and not args.roms.is_dir():
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise ConfigError(str(err), field="--out") from None
     try:
-        result = _simulate(args, prototype)
+        result = _simulate(args, prototype, scenario)
     except RecorderError as err:  # not even the rows kept could be written
         sys.stderr.write(f"hil: run incomplete: {err}\n")
         return 1
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simulate(args: argparse.Namespace, prototype):  # -> SimulationResult
+def _simulate(args: argparse.Namespace, prototype, scenario):  # -> SimulationResult
     from hil.host.recording.metadata import run_metadata, utc_now
     from hil.offline.simulate import simulate
 
@@ -89,6 +91,7 @@ def _simulate(args: argparse.Namespace, prototype):  # -> SimulationResult
     return simulate(prototype, args.brakes, duration=args.duration,
                     exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
                     progress=not args.quiet and sys.stderr.isatty(), rebuild=args.rebuild,
+                    scenario=scenario,
                     attrs=run_metadata(source="hil simulate", brakes=args.brakes, seed=args.seed,
                                        prototype=args.prototype, duration_s=args.duration,
                                        exchange_period_s=args.exchange_period,
