@@ -22,12 +22,13 @@ from typing import Any
 
 import _timing as T  # noqa: N812
 import numpy as np
+from models.scenario import SCENARIO_DURATION_S
 
 VARIANTS = {"plain": {"output_floor": None, "dead_zone": False},
             "floor": {"output_floor": 0.0, "dead_zone": False},
             "floor+cutoff": {"output_floor": 0.0, "dead_zone": True}}
 SIGNALS = ("tau_fw", "tau_rw", "v", "w_fw", "w_rw")
-DURATION_S = {"full": 45.0, "quick": 10.0}
+DURATION_S = {"full": SCENARIO_DURATION_S, "quick": 10.0}
 
 
 def _corner(packed: np.ndarray, w_hi: float) -> dict[str, float]:

@@ -20,10 +20,11 @@ from typing import Any
 
 import _timing as T  # noqa: N812
 import numpy as np
+from models.scenario import SCENARIO_DURATION_S
 
 CONFIGS = ("fom", "fom-reference", "pce", "ffnn", "mixed")
 REPEATS = 3
-DURATION_S = {"full": 45.0, "quick": 10.0}
+DURATION_S = {"full": SCENARIO_DURATION_S, "quick": 10.0}
 #: the efficient FOM against the reference FOM (issue 10)
 TARGET_SPEEDUP = 4.0
 

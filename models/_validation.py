@@ -23,3 +23,18 @@ def range_problems(owner: str, obj: object, ranges: Iterable[tuple[str, float, f
                             f"{unit}, got {value!r}")
             first = first or name
     return problems, first
+
+
+def whole_steps(span: float, step: float) -> int:
+    """Number of ``step`` in ``span`` if ``span`` is a positive whole multiple of it, else 0.
+
+    The one home of the "whole multiple of the step" check (exchange period vs host step, run
+    duration vs exchange period, eCVT interval vs its step): ``n = round(span / step) >= 1`` and
+    ``|span / step - n| <= 1e-9 max(1, span / step)`` (relative: float rounding of decimal steps
+    such as 1e-4 s passes, a real remainder does not). Both in the same unit (s).
+    """
+    ratio = float(span) / float(step)
+    if not math.isfinite(ratio):
+        return 0
+    n = round(ratio)
+    return n if n >= 1 and abs(ratio - n) <= 1e-9 * max(1.0, ratio) else 0

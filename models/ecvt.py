@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray
-from models._validation import range_problems
+from models._validation import range_problems, whole_steps
 from models.errors import ParameterError
 from models.parameters import RPM_TO_RAD_S
 
@@ -382,8 +382,8 @@ class Ecvt:
                 raise ValueError(f'eCVT input "{name}": expected a finite number, got {value!r}')
         if not 0.0 <= float(thr) <= 1.0:
             raise ValueError(f'eCVT input "thr": expected within [0, 1], got {thr!r}')
-        n = round(float(dt) / self.step)
-        if n < 1 or abs(n * self.step - float(dt)) > 1e-9 * max(1.0, float(dt)):
+        n = whole_steps(float(dt), self.step)
+        if n == 0:
             raise ValueError(f'eCVT "dt": expected a positive multiple of step={self.step} s, '
                              f"got {dt!r}")
         self._tau_vd = float(ecvt_advance(self.state, self.p, float(tau_en), float(w_vd),

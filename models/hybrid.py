@@ -46,6 +46,7 @@ from models.engine import (
     engine_initial_state,
     engine_torque,
 )
+from models._validation import whole_steps
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
@@ -353,8 +354,8 @@ class HybridModel:
         if not (isinstance(exchange_period, (int, float)) and math.isfinite(exchange_period)):
             raise ValueError(f'"exchange_period": expected a finite number of seconds, got '
                              f"{exchange_period!r}")
-        n_sub = round(exchange_period / host_step)
-        if n_sub < 1 or abs(n_sub * host_step - exchange_period) > 1e-9 * exchange_period:
+        n_sub = whole_steps(exchange_period, host_step)
+        if n_sub == 0:
             raise ValueError(f'"exchange_period": expected a positive multiple of host_step='
                              f"{host_step} s, got {exchange_period!r}")
         self.prototype = prototype
@@ -499,8 +500,8 @@ class HybridModel:
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f'run "duration": expected a positive number of seconds, got '
                              f"{duration!r}")
-        n = round(duration / self.exchange_period)
-        if abs(n * self.exchange_period - duration) > 1e-9 * max(1.0, duration):
+        n = whole_steps(duration, self.exchange_period)
+        if n == 0:
             raise ValueError(f'run "duration": expected a multiple of the exchange period '
                              f"{self.exchange_period} s, got {duration!r}")
         if record is None:

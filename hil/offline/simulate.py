@@ -8,7 +8,6 @@ so an offline run is the exact reference of a lockstep run over the bus.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,8 +17,12 @@ import numpy as np
 
 from hil.link.errors import ConfigError
 from hil.host.signals import SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
+from hil.offline.roms import DEFAULT_ROMS_DIR
 from models._typing import FloatArray
+from models._validation import whole_steps
 from models.errors import NumericalFault
+from models.progress import progress_bar
+from models.scenario import SCENARIO_DURATION_S
 from models.parameters import PrototypeParameters
 
 #: simulated time per compiled chunk: bounds the progress-bar and flush granularity [s]
@@ -74,9 +77,8 @@ class SimulationResult:
 
 def check_exchange_period(exchange_period: float, host_step: float = HOST_STEP_S) -> int:
     """Host steps per exchange period; the period must be a whole multiple of the host step."""
-    ratio = exchange_period / host_step
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+    n = whole_steps(exchange_period, host_step)
+    if n == 0:
         raise ConfigError(
             f"expected a whole multiple of the {host_step * 1e3:g} ms host step "
             f"(e.g. 0.0001, 0.0005, 0.001), got {exchange_period:g} s",
@@ -85,21 +87,19 @@ def check_exchange_period(exchange_period: float, host_step: float = HOST_STEP_S
     return n
 
 
-def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 45.0,
-             exchange_period: float = 1e-3, roms_dir: Path = Path("results/roms"),
+def simulate(prototype: PrototypeParameters, brakes: str, *,
+             duration: float = SCENARIO_DURATION_S, exchange_period: float = 1e-3,
+             roms_dir: Path = DEFAULT_ROMS_DIR, out: Path | None = None, progress: bool = False,
              slots: tuple[tuple[str, Any], tuple[str, Any]] | None = None,
-             out: Path | None = None, progress: bool = False,
              attrs: dict[str, Any] | None = None, profile: bool = True,
              rebuild: bool = False, scenario: Any = None) -> SimulationResult:
-    """Run the coupled hybrid model offline and optionally record it (HDF5 or MF4).
+    """Run the hybrid model of ``prototype`` (a Table 2 set) offline; optionally record it.
 
     Parameters
     ----------
-    prototype : the Table 2 parameter set.
     brakes : one of :data:`hil.offline.roms.BRAKE_CONFIGS`: "fom" (efficient FOM),
         "fom-reference" (1 us all-RK4 FOM), "pce", "ffnn" or "mixed" (FFNN front, PCE rear).
-    duration : simulated time [s].
-    exchange_period : host <-> eCVT zero-order-hold period [s].
+    duration, exchange_period : simulated time and host <-> eCVT zero-order-hold period [s].
     slots : prebuilt (front, rear) brake slots (skips ROM loading, e.g. in study workers).
     out : recording to write, .h5 or .mf4 (``complete`` set only at the end).
     rebuild : rebuild a ROM artifact that does not match (else a ConfigError names it).
@@ -121,7 +121,8 @@ def simulate(prototype: PrototypeParameters, brakes: str, *, duration: float = 4
     recorder = None if out is None else open_recorder(
         out, {name: SIGNAL_UNITS[name] for name in SIGNALS},
         {"brakes": brakes, "prototype": prototype.to_json(), "duration_s": duration,
-         "scenario": model.scenario.name, "exchange_period_s": exchange_period, "host_step_s": HOST_STEP_S, **(attrs or {})},
+         "scenario": model.scenario.name, "exchange_period_s": exchange_period,
+         "host_step_s": HOST_STEP_S, **(attrs or {})},
         descriptions=SIGNAL_DESCRIPTIONS)
     chunks = _Chunks(recorder, _progress(n_steps, progress, f"simulate {brakes}"))
     try:
@@ -211,9 +212,4 @@ class _Chunks:
 
 
 def _progress(total: int, enabled: bool, desc: str):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, file=sys.stderr,
-                leave=False)
+    return progress_bar(total, enabled, desc, unit="step", unit_scale=True, leave=False)

@@ -18,7 +18,6 @@ import datetime as _dt
 import hashlib
 import math
 import platform
-import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass, field
@@ -29,9 +28,11 @@ import h5py
 import numpy as np
 
 from hil.link.errors import ConfigError
-from hil.offline.roms import CONFIG_METHODS
+from hil.offline.roms import CONFIG_METHODS, DEFAULT_ROMS_DIR
 from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from models._typing import FloatArray
+from models.progress import progress_bar
+from models.scenario import SCENARIO_DURATION_S
 
 #: every brake configuration a study can run; "fom" is the reference of every comparison
 STUDY_CONFIGS: tuple[str, ...] = ("fom", *CONFIG_METHODS)
@@ -132,9 +133,9 @@ class StudyConfig:
     jobs: int | None = None
     executor: str = "local"
     scheduler: str | None = None
-    duration: float = 45.0
+    duration: float = SCENARIO_DURATION_S
     exchange_period: float = EXCHANGE_PERIOD_S
-    roms_dir: Path = Path("results/roms")
+    roms_dir: Path = DEFAULT_ROMS_DIR
     progress: bool = False
     #: rebuild ROM artifacts that do not match (hil.offline.roms.ensure_rom)
     rebuild: bool = False
@@ -306,12 +307,8 @@ def run_study(cfg: StudyConfig, *,
 def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                  records: dict[tuple[int, str], RunRecord], reused: int, total: int,
                  open_executor: Callable[..., Any]) -> dict[str, Any]:
-    bar = None
-    if cfg.progress:  # a disabled tqdm would still start its monitor thread
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=reused, desc="study", unit="run", file=sys.stderr,
-                   dynamic_ncols=True)
+    bar = progress_bar(total, cfg.progress, "study", initial=reused, unit="run",
+                       dynamic_ncols=True)
     try:
         with open_executor(cfg.executor, jobs=cfg.jobs, scheduler=cfg.scheduler) as (
                 executor, info):

@@ -13,7 +13,6 @@ import hashlib
 import json
 import logging
 import os
-import sys
 import zipfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -26,6 +25,7 @@ import numpy.typing as npt
 from scipy.stats import qmc
 
 from models._typing import FloatArray
+from models.progress import progress_bar
 
 _log = logging.getLogger(__name__)
 
@@ -151,8 +151,6 @@ def evaluate_design(
     Exception
         Whatever ``torque_fn`` raises, with a note naming the design point.
     """
-    from tqdm import tqdm  # noqa: PLC0415
-
     x = np.asarray(X, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 2:
         raise ValueError(f"evaluate_design: expected X of shape (n, 2), got {x.shape}")
@@ -162,8 +160,7 @@ def evaluate_design(
         raise ValueError(f"evaluate_design: expected jobs None or an int >= 1, got {jobs!r}")
     fn = _default_torque_fn() if torque_fn is None else torque_fn
     y = np.full(x.shape[0], np.nan)
-    # no tqdm object at all without progress: even a disabled bar may start tqdm's monitor thread
-    bar = tqdm(total=x.shape[0], desc="design", file=sys.stderr) if progress else _NoBar()
+    bar = progress_bar(x.shape[0], progress, "design") or _NoBar()
     try:
         if jobs == 1 or x.shape[0] <= 1:
             for i, (f, w) in enumerate(x):
