@@ -361,6 +361,41 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
     return _save(fig, path), notes
 
 
+def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
+    """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs)."""
+    from hil.offline.roms import BRAKES, METHODS, convergence_path
+
+    found = {(b, m): json.loads(convergence_path(roms_dir, b, m).read_text(encoding="utf-8"))
+             for b in BRAKES for m in METHODS if convergence_path(roms_dir, b, m).is_file()}
+    if not found:
+        return None, [f"convergence figure skipped: no `hil rom convergence` result under "
+                      f"{Path(roms_dir) / 'convergence'}"]
+    fig = _figure(8.4, 3.6)
+    axes = np.atleast_1d(fig.subplots(1, len(BRAKES), sharey=True))
+    for ax, brake in zip(axes, BRAKES, strict=True):
+        for k, method in enumerate(METHODS):
+            colour = f"C{k}"
+            doc = found.get((brake, method))
+            if doc is None:
+                continue
+            recs = doc["records"]
+            ax.scatter([r["points"] for r in recs], [r["test_nrmse_pct"] for r in recs],
+                       s=12, color=colour, alpha=0.5)
+            med = doc["median_test_nrmse_pct"]
+            ax.plot([int(n) for n in med], list(med.values()), "o-", color=colour,
+                    label=f"{method.upper()} median of {len({r['seed'] for r in recs})} seeds")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("design points")
+        ax.set_title(f"{brake} brake", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        if ax.get_legend_handles_labels()[0]:  # a brake without any result has no legend
+            ax.legend(fontsize=7)
+    axes[0].set_ylabel(f"test NRMSE [%] ({next(iter(found.values()))['test_points']} points)")
+    fig.suptitle("ROM convergence in the design size (independent test design)", fontsize=10)
+    return _save(fig, path), []
+
+
 def figure_sobol(roms_dir: Path, path: Path, used: set[tuple[str, str]] | None = None
                  ) -> tuple[Path | None, list[str], dict[str, Any]]:
     """First-order and total Sobol' indices of each brake's PCE."""
@@ -467,9 +502,11 @@ def _figures(result: StudyResult, out_dir: Path
     figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png",
                                                       used)
     figures["sobol"], n2, sobol = figure_sobol(cfg.roms_dir, fig_dir / "sobol.png", used)
-    notes += sorted(set(n1 + n2))
+    figures["rom_convergence"], n3 = figure_convergence(cfg.roms_dir,
+                                                        fig_dir / "rom_convergence.png")
+    notes += sorted(set(n1 + n2 + n3))
     for name, p in figures.items():
-        if p is None and name not in ("rom_surfaces", "sobol"):
+        if p is None and name not in ("rom_surfaces", "sobol", "rom_convergence"):
             notes.append(f"figure {name} skipped: no complete run to draw")
 
     return figures, notes, sobol
@@ -612,6 +649,8 @@ def _markdown_tail(result: StudyResult, report: dict[str, Any], figures: dict[st
                      "Fig. 7); right: zoomed braking detail (shaded window).",
         "rom_surfaces": "Experimental-design points and fitted ROM surfaces per brake.",
         "sobol": "First-order and total Sobol' indices of each brake's PCE.",
+        "rom_convergence": "Test NRMSE of each ROM against the design size, every seed (dots) "
+                           "and the median (line), from `hil rom convergence` (docs/rom.md).",
     }
     lines += ["## Figures", ""]
     for name, p in figures.items():

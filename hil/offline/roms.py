@@ -10,6 +10,7 @@ change of the brake FOM, the bounds, the seed or the design size rebuilds them.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -288,6 +289,15 @@ def convergence(brake: str, method: str, points: list[int], seeds: int, *,
                             **extra})
     medians = {str(n): float(np.median([r["test_nrmse_pct"] for r in records if r["points"] == n]))
                for n in points}
-    return {"brake": brake, "method": method, "test_points": CONVERGENCE_TEST_POINTS,
-            "test_seed": CONVERGENCE_TEST_SEED, "records": records,
-            "median_test_nrmse_pct": medians}
+    result = {"brake": brake, "method": method, "test_points": CONVERGENCE_TEST_POINTS,
+              "test_seed": CONVERGENCE_TEST_SEED, "records": records,
+              "median_test_nrmse_pct": medians}
+    path = convergence_path(roms_dir, brake, method)  # the study report draws it from here
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    return result
+
+
+def convergence_path(roms_dir: Path, brake: str, method: str) -> Path:
+    """Where `hil rom convergence` stores its result (read by the study report)."""
+    return Path(roms_dir) / "convergence" / f"{brake}-{method}.json"

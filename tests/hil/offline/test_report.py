@@ -108,3 +108,21 @@ def test_rom_figures_from_artifacts(study, monkeypatch) -> None:
 def test_json_safe() -> None:
     assert json_safe({"a": float("nan"), "b": [np.float64(1.5), float("inf")],
                       "c": np.int64(2)}) == {"a": None, "b": [1.5, None], "c": 2}
+
+
+def test_convergence_figure_reads_the_convergence_json(tmp_path) -> None:
+    import json as _json
+
+    from hil.offline.report import figure_convergence
+    from hil.offline.roms import convergence_path
+
+    assert figure_convergence(tmp_path, tmp_path / "c.png")[0] is None  # nothing yet: a note
+    recs = [{"points": n, "seed": s, "test_nrmse_pct": 2.0 / n ** 0.5 + 0.01 * s}
+            for n in (50, 100) for s in (0, 1)]
+    doc = {"brake": "front", "method": "pce", "test_points": 200, "records": recs,
+           "median_test_nrmse_pct": {"50": 0.29, "100": 0.21}}
+    path = convergence_path(tmp_path, "front", "pce")
+    path.parent.mkdir(parents=True)
+    path.write_text(_json.dumps(doc))
+    png, notes = figure_convergence(tmp_path, tmp_path / "c.png")
+    assert png is not None and png.stat().st_size > 1000 and notes == []
