@@ -617,13 +617,14 @@ def _markdown_tables(result: StudyResult, report: dict[str, Any]) -> list[str]:
                   f"{counts}; the source's values are means over 30.", ""]
         lines += _nrmse_table(result, TABLE3_SIGNALS, SOURCE_TABLE3)
         lines += ["", "Variant shown above: mean over prototypes of each run's NRMSE, whole "
-                  "45 s run, ROMs with the output floor (torque exactly 0 in the dead zone).", "",
+                  "45 s run, ROMs with the output floor and the brake's cut-off force as an exact "
+                  "input dead zone (torque exactly 0 when released; docs/rom.md).", "",
                   "### Table 3 read both ways", "",
                   "The source's 'mean values of the 30 HS evaluations' can be the mean of the "
                   "per-run NRMSE or the NRMSE of the mean histories; the 28 s without braking "
                   "(both signals exactly 0) dilute the whole-run figure, so the braking window "
-                  "(F_br > 0) is given too. ROMs as run (with the floor); the figures without "
-                  "the floor on the nominal run are in docs/rom.md.", ""]
+                  "(F_br > 0) is given too. ROMs as run (floor and cut-off); the nominal run "
+                  "without them is in docs/rom.md.", ""]
         lines += _variants_table(result)
         lines += ["", "## Table 4: NRMSE [%] of the coupled responses", ""]
         lines += _nrmse_table(result, TABLE4_SIGNALS, SOURCE_TABLE4)
