@@ -363,6 +363,8 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
 
 def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
     """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs)."""
+    import matplotlib.ticker
+
     from hil.offline.roms import BRAKES, METHODS, convergence_path
 
     found = {(b, m): json.loads(convergence_path(roms_dir, b, m).read_text(encoding="utf-8"))
@@ -386,6 +388,9 @@ def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[st
                     label=f"{method.upper()} median of {len({r['seed'] for r in recs})} seeds")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        sizes = sorted({r["points"] for d in found.values() for r in d["records"]})
+        ax.set_xticks(sizes, [str(n) for n in sizes], minor=False)
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.set_xlabel("design points")
         ax.set_title(f"{brake} brake", fontsize=9)
         ax.grid(alpha=0.3, which="both")
