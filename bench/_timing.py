@@ -81,7 +81,7 @@ def run_meta(argv: Sequence[str] | None = None) -> dict[str, Any]:
     status = _git("status", "--porcelain", "--", "bench", "models", "hil", "vps_emulator")
     return {
         "command": " ".join(["python", script_txt, *argv[1:]]),
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "git_commit": _git("rev-parse", "HEAD"),
         "git_dirty": bool(status),
         "host": platform.node(),

@@ -21,10 +21,10 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-import _timing as T  # noqa: N812
-
 from hil.link.auth import Authenticator
 from hil.link.contract import load_contract
+
+import _timing as T  # noqa: N812
 
 SESSION = 0x5E55_1011
 KEY = bytes(range(32))

@@ -29,11 +29,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 import _timing as T  # noqa: N812
-
-import can  # noqa: E402
 
 PING_ID = 0x300
 PONG_ID = 0x301
@@ -138,7 +137,7 @@ def bench_loopback(n: int) -> dict[str, Any]:
     from hil.link.transport import LoopbackTransport
 
     with LoopbackTransport() as transport:
-        child = subprocess.Popen(  # noqa: S603
+        child = subprocess.Popen(
             [sys.executable, str(Path(__file__).resolve()), "--echo", transport.spec],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
         try:

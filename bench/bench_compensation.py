@@ -1,7 +1,8 @@
 """Delay compensation table: NRMSE against the offline run for fixed feedback delays.
 
-For each injected fixed delay d in {0, 1, 2, 5} ms (host side, ``HostConfig.feedback_delay_periods``:
-a feedback answering command j becomes usable at exchange j + 1 + d) and each
+For each injected fixed delay d in {0, 1, 2, 5} ms (host side,
+``HostConfig.feedback_delay_periods``: a feedback answering command j becomes usable at exchange
+j + 1 + d) and each
 ``--compensate none|linear|quadratic``, one host run against a spawned bench on its own bus:
 
 - ``lockstep``: ``--sync lockstep --pacing fast`` (deterministic: the same figures every run),
@@ -91,7 +92,8 @@ def one_run(mode: str, delay_ms: int, compensate: str, duration: float,
             result = host.run()
     except HilError as err:  # a start-up failure is a result too (reported, not hidden)
         return {"mode": mode, "brakes": brakes, "delay_ms": delay_ms, "compensate": compensate,
-                "complete": False, "reason": str(err), "nrmse_pct": dict.fromkeys(SIGNALS, math.nan),
+                "complete": False, "reason": str(err),
+                "nrmse_pct": dict.fromkeys(SIGNALS, math.nan),
                 "feedback_age_p50": math.nan, "deadline_misses": -1, "frames_lost": -1}
     s = result.summary()
     n = min(len(reference["t"]), len(result.signals["t"]))

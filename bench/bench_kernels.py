@@ -1,4 +1,5 @@
-"""Cost of each substructure kernel per call, and of one host exchange (advance_host) per brake kind.
+"""Cost of each substructure kernel per call, and of one host exchange (advance_host) per brake
+kind.
 
 Part 1, kernels (batch-averaged): each kernel runs ``per_batch`` times inside a compiled numba
 loop, the batch is timed with ``perf_counter_ns``, per-call = batch time / ``per_batch``; the
@@ -21,20 +22,19 @@ import time
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+from models.body import body_dynamics
+from models.brake import FRONT_BRAKE, REAR_BRAKE, brake_advance, brake_initial_state
+from models.ecvt import ecvt_advance, ecvt_workspace
+from models.engine import engine_dynamics
+from models.hybrid import HybridModel
+from models.integrate import rk4_workspace
+from models.parameters import PrototypeParameters
+from models.rom.evaluator import evaluate_packed
+from models.scenario import brake_force
 
 import _timing as T  # noqa: N812  (bench/ is on sys.path when run as a script)
-
-from numba import njit  # noqa: E402
-
-from models.body import body_dynamics  # noqa: E402
-from models.brake import FRONT_BRAKE, REAR_BRAKE, brake_advance, brake_initial_state  # noqa: E402
-from models.ecvt import ecvt_advance, ecvt_workspace  # noqa: E402
-from models.engine import engine_dynamics  # noqa: E402
-from models.hybrid import HybridModel  # noqa: E402
-from models.integrate import rk4_workspace  # noqa: E402
-from models.parameters import PrototypeParameters  # noqa: E402
-from models.rom.evaluator import evaluate_packed  # noqa: E402
-from models.scenario import brake_force  # noqa: E402
 
 #: batch sizes [calls per batch] and batch counts (full, quick) per kernel
 KERNELS: dict[str, dict[str, int]] = {
@@ -81,7 +81,7 @@ def _loop_body(n, x, u, p, dx, tau0):
 
 
 @njit
-def _loop_ecvt(n, x0, x, p, tau_en, w_vd, thr, dt, h, work):  # noqa: PLR0913
+def _loop_ecvt(n, x0, x, p, tau_en, w_vd, thr, dt, h, work):
     acc = 0.0
     m = x0.shape[0]
     for i in range(n):
@@ -92,7 +92,7 @@ def _loop_ecvt(n, x0, x, p, tau_en, w_vd, thr, dt, h, work):  # noqa: PLR0913
 
 
 @njit
-def _loop_brake(n, x0, x, p, force, omega, dt, work):  # noqa: PLR0913
+def _loop_brake(n, x0, x, p, force, omega, dt, work):
     acc = 0.0
     m = x0.shape[0]
     for i in range(n):

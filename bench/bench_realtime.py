@@ -62,7 +62,7 @@ def run_one(config: str, duration: float, extra: list[str] | None = None) -> dic
     load = T.loadavg()
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run(cmd, cwd=T.ROOT, capture_output=True, text=True,  # noqa: S603
+        proc = subprocess.run(cmd, cwd=T.ROOT, capture_output=True, text=True,
                               timeout=duration + SLACK_S, check=False)
         code, out, err = proc.returncode, proc.stdout, proc.stderr
     except subprocess.TimeoutExpired as exc:  # subprocess.run killed the child it started

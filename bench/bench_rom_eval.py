@@ -24,12 +24,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+from models.rom.evaluator import evaluate_packed
 
 import _timing as T  # noqa: N812
-
-from numba import njit  # noqa: E402
-
-from models.rom.evaluator import evaluate_packed  # noqa: E402
 
 #: single-call sample counts (full, quick) per method; chaospy costs milliseconds per call
 SAMPLES: dict[str, tuple[int, int]] = {

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import _timing as T  # noqa: N812
 import numpy as np
+
+import _timing as T  # noqa: N812
 
 CONFIGS = ("fom", "fom-reference", "pce", "ffnn", "mixed")
 REPEATS = 3

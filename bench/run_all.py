@@ -289,7 +289,7 @@ def main() -> int:
             print(f"== {name}: {' '.join(['python', 'bench/' + SCRIPTS[name], *cmd[2:]])}",
                   flush=True)
             t0 = time.perf_counter()
-            code = subprocess.call(cmd, cwd=BENCH_DIR.parent)  # noqa: S603
+            code = subprocess.call(cmd, cwd=BENCH_DIR.parent)
             print(f"== {name}: exit {code} after {time.perf_counter() - t0:.0f} s", flush=True)
             if code != 0:
                 failed[name] = code

@@ -38,10 +38,10 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hil.host.loop import Host, HostConfig  # noqa: E402
-from hil.offline.roms import brake_slots  # noqa: E402
-from hil.link.threads import BackgroundLoop  # noqa: E402
-from hil.link.transport import LoopbackTransport  # noqa: E402
+from hil.host.loop import Host, HostConfig
+from hil.link.threads import BackgroundLoop
+from hil.link.transport import LoopbackTransport
+from hil.offline.roms import brake_slots
 
 SAMPLE_S = 10.0
 INJECT = "drop=0.01,corrupt=0.001"
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.5)  # let the bench take the STOP
             if emu.poll() is None:
                 emu.send_signal(signal.SIGTERM)
-            bench_out, bench_err = emu.communicate(timeout=30)
+            bench_out, _ = emu.communicate(timeout=30)
     bench = json.loads([ln for ln in bench_out.splitlines() if ln.startswith("{")][-1])
     report = _report(args, result, host, bench, sampler.samples, transport_sched)
     (args.out / "soak.json").write_text(json.dumps(report, indent=2) + "\n")

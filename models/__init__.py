@@ -1,4 +1,7 @@
-"""Pure numerics of the case study: substructures, scenario, parameters, surrogates (no I/O, no clocks, no CAN)."""
+"""Pure numerics of the case study: substructures, scenario, parameters, surrogates.
+
+No I/O, no clocks, no CAN.
+"""
 
 from __future__ import annotations
 

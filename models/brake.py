@@ -455,7 +455,7 @@ def brake_torque(x, p, omega):
 
 
 @njit(cache=True)
-def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):  # noqa: PLR0913
+def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):
     """``n_steps`` classical RK4 steps of ``h`` (same formula as ``models.integrate.rk4_step``).
 
     Integrates the first ``n`` states (all when ``n < 0``); the efficient FOM passes
@@ -494,14 +494,14 @@ def _n_fom_steps(dt, h):
     if not dt > 0.0:
         return -1
     ratio = dt / h
-    n = int(math.floor(ratio + 0.5))
+    n = int(math.floor(ratio + 0.5))  # noqa: RUF046  (numba kernel: the integer type stated)
     if n < 1 or abs(ratio - n) > 1.0e-9 * ratio:
         return -1
     return n
 
 
 @njit(cache=True)
-def brake_advance(x, p, force, omega, dt, work):  # noqa: PLR0913
+def brake_advance(x, p, force, omega, dt, work):
     """Advance ``x`` in place by ``dt`` [s] with ``force`` [N] and ``omega`` [rad/s] held.
 
     ``dt`` must be a positive integer multiple of the FOM step ``p[step]`` (relative
@@ -542,7 +542,7 @@ def _bristle_exact(x, p, omega, dt):
 
 
 @njit(cache=True)
-def brake_advance_efficient(x, p, force, omega, dt, work):  # noqa: PLR0913
+def brake_advance_efficient(x, p, force, omega, dt, work):
     """Efficient FOM: advance ``x`` in place by ``dt`` [s] with ``force`` [N], ``omega`` held.
 
     Same model and state as :func:`brake_advance`; only the integration differs. The bristle
@@ -568,7 +568,7 @@ def brake_advance_efficient(x, p, force, omega, dt, work):  # noqa: PLR0913
 
 
 @njit(cache=True)
-def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: PLR0913
+def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,
             x, work, dx):
     """Advance from ``x`` in windows until settled; returns (torque, n_windows, status).
 
@@ -616,7 +616,7 @@ def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: 
 
 
 @njit(cache=True)
-def _simulate(p, forces, omegas, dt, x, work, efficient):  # noqa: PLR0913
+def _simulate(p, forces, omegas, dt, x, work, efficient):
     """Torque [N m] at the end of each interval of a piecewise-constant input sequence."""
     out = np.empty(forces.shape[0])
     for k in range(forces.shape[0]):
@@ -672,7 +672,7 @@ def steady_state_torque(params: BrakeParameters, force: float, omega: float) -> 
     return params.n_pads * mu * f_cl * params.effective_radius
 
 
-def torque_history(  # noqa: PLR0913
+def torque_history(
     params: BrakeParameters,
     forces: FloatArray,
     omegas: FloatArray,
@@ -724,7 +724,7 @@ def torque_history(  # noqa: PLR0913
     return out
 
 
-def settled_torque(  # noqa: PLR0913
+def settled_torque(
     params: BrakeParameters,
     force: float,
     omega: float,
@@ -785,7 +785,7 @@ def settled_torque(  # noqa: PLR0913
     x = brake_initial_state(p)
     work = rk4_workspace(n)
     dx = np.zeros(n)
-    max_windows = int(math.ceil(max_time / window))
+    max_windows = math.ceil(max_time / window)
     tau, _, status = _settle(p, f, w, window_steps, max_windows, float(rtol), float(horizon),
                              x, work, dx)
     if status == 2:

@@ -243,7 +243,7 @@ def ecvt_dynamics(t, x, u, p, dx):
 
 
 @njit(cache=True)
-def _rk4_steps(x, u, p, t0, h, n, work):  # noqa: PLR0913
+def _rk4_steps(x, u, p, t0, h, n, work):
     """n classical RK4 steps of ecvt_dynamics (the integrate.rk4_step scheme, spelled out here
     because numba cannot cache a kernel that passes another kernel as a first-class value)."""
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
@@ -274,7 +274,7 @@ def ecvt_initial_state(p):
 
 
 @njit(cache=True)
-def ecvt_advance(x, p, tau_en, w_vd, thr, t0, dt, h, work):  # noqa: PLR0913
+def ecvt_advance(x, p, tau_en, w_vd, thr, t0, dt, h, work):
     """Advance x in place over [t0, t0 + dt] with the inputs held (zero-order hold).
 
     RK4 sub-steps of ``h`` [s]; ``dt`` must be a multiple of ``h`` (rounded). ``work`` comes from

@@ -150,7 +150,8 @@ class EngineParameters:
 
 @njit(cache=True)
 def wot_torque(w, p):
-    """Full-load torque T_wot(w) [N m] at crank speed w [rad/s]: the baked PCHIP, clamped at ends."""
+    """Full-load torque T_wot(w) [N m] at crank speed w [rad/s]: the baked PCHIP, clamped at
+    the ends."""
     n = int(p[I_N_KNOTS])
     k0 = I_TABLE
     if w <= p[k0]:

@@ -24,5 +24,5 @@ class ArtifactError(ModelError, ValueError):
     """A saved ROM file is missing, corrupt, truncated or does not match what was asked for."""
 
 
-class NumericalFault(ModelError, FloatingPointError):
+class NumericalFault(ModelError, FloatingPointError):  # noqa: N818  (public name, kept)
     """A NaN or Inf appeared in a model state: a fault, never a silent continue."""

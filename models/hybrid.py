@@ -81,7 +81,7 @@ _BODY_WR = 13
 
 
 @njit(cache=True)
-def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
+def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
     if mode == MODE_FOM_EFFICIENT:
         return brake_advance_efficient(xb, pb, force, omega, h, wb)
@@ -127,7 +127,7 @@ def _body_step(t, x, u, p, h, work):
 
 
 @njit(cache=True)
-def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0913
+def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,
                  pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v):
     """Advance the host by one exchange period [t_k, t_k + n_sub h] with the feedback held.
 
@@ -195,14 +195,14 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
 
 
 @njit(cache=True)
-def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):  # noqa: PLR0913
+def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):
     """Command the host sends at time t: (tau_en [N m], w_vd [rad/s], thr [-])."""
     thr, _, _ = scenario_inputs(sc_t, sc_v, t)
     return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), thr
 
 
 @njit(cache=True)
-def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
+def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,
                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters,
                 sc_t, sc_v):
     """Offline Jacobi co-simulation of exchanges k0 <= k < k1, the eCVT kernel called directly.
@@ -265,9 +265,10 @@ def _replay_body(record, n_sub, h, xb, pb, work, u):
 
 
 @njit(cache=True)
-def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,  # noqa: PLR0913
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,
                    sc_t, sc_v):
-    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
+    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per
+    exchange."""
     acc = 0.0
     for k in range(record.shape[0]):
         for j in range(n_sub):
@@ -329,7 +330,7 @@ class HybridModel:
     (11, 13)
     """
 
-    def __init__(self, prototype: PrototypeParameters,  # noqa: PLR0913
+    def __init__(self, prototype: PrototypeParameters,
                  brakes_front: BrakeSpec = ("fom", None), brakes_rear: BrakeSpec = ("fom", None),
                  exchange_period: float = 1e-3, host_step: float = 1e-4, *,
                  engine: EngineParameters | None = None, ecvt: EcvtParameters | None = None,
@@ -549,8 +550,8 @@ class HybridModel:
                              f"{rows.shape}")
         n = rows.shape[0]
         if n == 0:
-            return {name: math.nan for name in ("engine", "body", "brakes")
-                    + (("ecvt",) if ecvt else ())}
+            names = ("engine", "body", "brakes", *(("ecvt",) if ecvt else ()))
+            return dict.fromkeys(names, math.nan)
         h, n_sub = self.host_step, self.n_sub
         u = np.zeros(3)
         xbf, wbf = _brake_state(self.modes[0], self.pbf)

@@ -26,7 +26,7 @@ from models._typing import FloatArray
 
 
 @njit(cache=True, fastmath=False)
-def rk4_step(f, t, x, u, p, h, k1, k2, k3, k4, xtmp):  # noqa: PLR0913
+def rk4_step(f, t, x, u, p, h, k1, k2, k3, k4, xtmp):
     """Advance ``x`` in place by one classical RK4 step of size ``h`` [s]."""
     n = x.shape[0]
     f(t, x, u, p, k1)
@@ -44,7 +44,7 @@ def rk4_step(f, t, x, u, p, h, k1, k2, k3, k4, xtmp):  # noqa: PLR0913
 
 
 @njit(cache=True)
-def rk4_advance(f, t0, x, u, p, h, n_steps, work):  # noqa: PLR0913
+def rk4_advance(f, t0, x, u, p, h, n_steps, work):
     """Advance ``x`` in place by ``n_steps`` RK4 steps of ``h`` from ``t0``; ``work`` is (5, n)."""
     t = t0
     for k in range(n_steps):

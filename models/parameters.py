@@ -1,7 +1,7 @@
 """The prototype parameter set of the source's Table 2, its bounds, and seeded LHS sampling.
 
-Every parameter is uniform on ``mean +- sqrt(3) std`` (the source's choice). Values are stored in SI;
-the engine's viscous friction ``mu`` is tabled in N m per (rev/min) and converted here once
+Every parameter is uniform on ``mean +- sqrt(3) std`` (the source's choice). Values are stored in
+SI; the engine's viscous friction ``mu`` is tabled in N m per (rev/min) and converted here once
 (0.001 N m/rpm = 9.549e-3 N m s/rad).
 """
 
@@ -25,7 +25,8 @@ NM_PER_RPM_TO_NM_S_PER_RAD = 1.0 / RPM_TO_RAD_S
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One row of Table 2: name, description, mean and std in SI, unit (SI) and the source's unit."""
+    """One row of Table 2: name, description, mean and std in SI, unit (SI) and the source's
+    unit."""
 
     name: str
     description: str

@@ -37,7 +37,7 @@ ROAD_FLAT_UNTIL_M = 2.0
 
 
 @njit(cache=True)
-def trapezoid(t, t_rise, t_top, t_fall, t_end, height):  # noqa: PLR0913
+def trapezoid(t, t_rise, t_top, t_fall, t_end, height):
     """Continuous trapezoid: 0, linear rise on [t_rise, t_top), plateau, linear fall to t_end."""
     if t < t_rise or t > t_end:
         return 0.0

@@ -26,9 +26,9 @@ def graph() -> grimp.ImportGraph:
 
 
 def _lint_imports(cwd: Path) -> subprocess.CompletedProcess[str]:
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(cwd)}
     return subprocess.run([str(LINT_IMPORTS), "--no-cache"], cwd=cwd, capture_output=True,
-                          text=True, timeout=120, env={"PATH": "/usr/bin:/bin",
-                                                       "PYTHONPATH": str(cwd)})
+                          check=False, text=True, timeout=120, env=env)
 
 
 def test_import_contracts_hold() -> None:
@@ -126,7 +126,8 @@ def test_argparse_only_in_the_command_line(graph: grimp.ImportGraph) -> None:
 
 def _long_functions(path: Path) -> list[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
-    return [f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1})"
+    rel = path.relative_to(ROOT)
+    return [f"{rel}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1})"
             for node in ast.walk(tree)
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
             and node.end_lineno is not None

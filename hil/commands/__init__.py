@@ -1,1 +1,4 @@
-"""Command-line front ends: argument parsing, printing and exit codes; the domain code lives below."""
+"""Command-line front ends: argument parsing, printing and exit codes.
+
+The domain code they call lives in the layers below (offline, host, link).
+"""

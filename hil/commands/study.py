@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(result, paths: dict[str, Path]) -> None:  # noqa: ANN001 (StudyResult, lazy)
+def _print_summary(result, paths: dict[str, Path]) -> None:
     s = result.summary()
     print(f"study: {s['prototypes']} prototypes x {len(s['configs'])} configs, "
           f"{s['runs']['run']} run, {s['runs']['reused']} reused, complete={s['complete']}")

@@ -32,7 +32,7 @@ def lagrange_extrapolate(xs: tuple[float, ...], ys: tuple[float, ...], x: float)
     9.0
     """
     total = 0.0
-    for i, (xi, yi) in enumerate(zip(xs, ys)):
+    for i, (xi, yi) in enumerate(zip(xs, ys, strict=True)):
         weight = 1.0
         for m, xm in enumerate(xs):
             if m != i:

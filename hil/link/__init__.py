@@ -1,1 +1,4 @@
-"""The link both nodes share: the CAN contract, buses and transports, clock, faults, threads, errors."""
+"""The link both nodes share.
+
+The CAN contract, buses and transports, clock, faults, threads, errors.
+"""

@@ -54,6 +54,7 @@ from can_remote.websocket import (  # type: ignore[import-untyped]
 )
 from websockets.typing import Subprotocol
 
+from hil.link.clock import request_realtime_io
 from hil.link.errors import BusConfigError, HilTimeoutError, TransportError
 
 __all__ = ["BusRelay", "LoopbackTransport", "RemoteBus", "loopback_origin", "main"]
@@ -181,8 +182,8 @@ class LoopbackTransport:
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (_PROJECT_ROOT, env.get("PYTHONPATH", "")) if p
         )
-        self._log = tempfile.TemporaryFile(prefix="hil-transport-")  # noqa: SIM115
-        self._proc = subprocess.Popen(  # noqa: S603
+        self._log = tempfile.TemporaryFile(prefix="hil-transport-")
+        self._proc = subprocess.Popen(
             cmd,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
@@ -207,7 +208,7 @@ class LoopbackTransport:
         return text[-2000:]
 
     def _wait_ready(self) -> int:
-        assert self._proc is not None and self._proc.stdout is not None  # noqa: S101 (internal)
+        assert self._proc is not None and self._proc.stdout is not None
         deadline = time.monotonic() + self.startup_timeout
         fd = self._proc.stdout.fileno()
         buf = b""
@@ -675,8 +676,6 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
     """Child main: relay the bus on host:port until stdin EOF or SIGTERM/SIGINT."""
     logging.basicConfig(format="%(asctime)s transport %(levelname)s %(message)s")
     logging.getLogger().setLevel(logging.WARNING)
-    from hil.link.clock import request_realtime_io
-
     # the relay's event loop runs in this thread: frames are relayed at RT priority
     sched = request_realtime_io()
     logging.getLogger(__name__).info("transport: %s", sched)

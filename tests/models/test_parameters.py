@@ -43,7 +43,8 @@ def test_lhs_is_seeded_stratified_and_in_bounds() -> None:
 def test_out_of_bounds_names_the_parameter_and_range() -> None:
     values = PrototypeParameters.nominal().to_dict()
     values["M"] = 400.0
-    with pytest.raises(ParameterError, match=r'"M".*expected within \[289\.6.*310\.3.*kg, got 400') as err:
+    expected = r'"M".*expected within \[289\.6.*310\.3.*kg, got 400'
+    with pytest.raises(ParameterError, match=expected) as err:
         PrototypeParameters.from_dict(values)
     assert err.value.field == "M"
     # The explicit override lets it through, but never a non-positive or non-finite value.

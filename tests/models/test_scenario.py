@@ -28,7 +28,8 @@ def test_brake_force_trapezoid(t: float, expected: float) -> None:
 
 def test_inputs_are_continuous() -> None:
     t = np.arange(0.0, 45.0, 1e-4)
-    for series, slope in ((scenario.throttle_series(t), 0.125), (scenario.brake_force_series(t), 10.0)):
+    ramps = ((scenario.throttle_series(t), 0.125), (scenario.brake_force_series(t), 10.0))
+    for series, slope in ramps:
         assert np.max(np.abs(np.diff(series))) <= slope * 1e-4 * (1 + 1e-9)
 
 

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree as ET
 from xml.sax.saxutils import escape
 
 import numpy as np
@@ -88,7 +89,7 @@ class Mf4Recorder:
         self._write()
 
     def _write(self) -> None:
-        from asammdf import MDF
+        from asammdf import MDF  # noqa: PLC0415  (asammdf costs ~1 s to import: only when an .mf4 is asked for)
 
         mdf = MDF(version="4.10")
         mdf.header.comment = header_comment(self._attrs)
@@ -116,7 +117,7 @@ class Mf4Recorder:
 
 def _append_table(mdf: Any, name: str, units: Mapping[str, str],
                   descriptions: Mapping[str, str], columns: Mapping[str, FloatArray]) -> None:
-    from asammdf import Signal
+    from asammdf import Signal  # noqa: PLC0415  (asammdf costs ~1 s to import: only when an .mf4 is asked for)
 
     t = columns["t"]
     signals = [Signal(samples=columns[ch], timestamps=t, name=ch, unit=unit,
@@ -136,9 +137,7 @@ def header_comment(attrs: Mapping[str, Any]) -> str:
 
 def read_mf4_metadata(path: str | Path) -> dict[str, str]:
     """The header properties of an MF4 written by :class:`Mf4Recorder` (all values as text)."""
-    import xml.etree.ElementTree as ET
-
-    from asammdf import MDF
+    from asammdf import MDF  # noqa: PLC0415  (asammdf costs ~1 s to import: only when an .mf4 is asked for)
 
     with MDF(path) as mdf:
         comment = mdf.header.comment

@@ -9,8 +9,9 @@ wake-up lateness is ``delays/lateness_us``).
 
 One ``rr.log`` per sample costs ~0.1 ms, far too much for a 1 ms loop. The loop therefore only
 writes into its preallocated record arrays and moves a watermark (:meth:`RerunStreamer.publish`);
-a named background loop (:class:`hil.link.threads.BackgroundLoop`) sends the new rows as columns every ``interval_s`` (one call per entity
-per batch). Errors in that thread are kept in ``.exception`` and re-raised by :meth:`close`.
+a named background loop (:class:`hil.link.threads.BackgroundLoop`) sends the new rows as columns
+every ``interval_s`` (one call per entity per batch). Errors in that thread are kept in
+``.exception`` and re-raised by :meth:`close`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from types import TracebackType
 
 import numpy as np
 
+from hil.host.recording.metadata import as_text
 from hil.link.threads import BackgroundLoop
 from models._typing import FloatArray
 
@@ -71,7 +73,7 @@ class Source:
 
 def default_blueprint():  # -> rrb.Blueprint
     """A grid of time-series plots: vehicle, wheels, engine, driveline, brakes, inputs, delays."""
-    import rerun.blueprint as rrb
+    import rerun.blueprint as rrb  # noqa: PLC0415  (rerun costs ~0.5 s to import: only when streaming)
 
     views: list = [rrb.TimeSeriesView(name=title, origin="/", contents=list(paths))
                    for title, paths in DEFAULT_PANELS.items()]
@@ -96,12 +98,13 @@ class RerunStreamer:
     spawn : open a Rerun viewer and stream to it.
     """
 
-    def __init__(self, time: FloatArray, sources: Sequence[Source], *, path: str | Path | None = None,
-                 connect_url: str | None = None, application_id: str = "rths-motorcycle",
+    def __init__(self, time: FloatArray, sources: Sequence[Source], *,
+                 path: str | Path | None = None, connect_url: str | None = None,
+                 application_id: str = "rths-motorcycle",
                  recording_id: str | None = None, decimate: int = 1, interval_s: float = 0.1,
                  entity_of: Mapping[str, str] | None = None,
                  metadata: Mapping[str, object] | None = None, spawn: bool = False) -> None:
-        import rerun as rr
+        import rerun as rr  # noqa: PLC0415  (costs ~0.5 s to import: only when streaming)
 
         if path is None and connect_url is None and not spawn:
             raise ValueError("RerunStreamer: expected a path, a connect_url or spawn, got none")
@@ -124,8 +127,6 @@ class RerunStreamer:
         #: wall clock [s since the epoch] at sim_time 0 (set by the loop when it starts)
         self.wall_start_s: float | None = None
         meta = {**(metadata or {}), "rerun_decimate": self._decimate}
-        from hil.host.recording.metadata import as_text
-
         rr.log(METADATA_ENTITY, rr.TextDocument(as_text(meta), media_type="text/markdown"),
                recording=self.rec, static=True)
         # First use of the column path (lazy imports, arrow conversion) here, not in the

@@ -331,7 +331,7 @@ class FrameCodec:
             "_round": round,
             "_from_bytes": int.from_bytes,
         }
-        exec(compile(self.source, f"<codec {name}>", "exec"), namespace)  # noqa: S102
+        exec(compile(self.source, f"<codec {name}>", "exec"), namespace)
         #: encode(*values, alive=0) -> 8 bytes (see class docstring)
         self.encode: EncodeFn = namespace["encode"]
         #: decode(data) -> (check, alive, values or None)
@@ -441,7 +441,7 @@ def _generate_source(name: str, layouts: Sequence[SignalLayout], crc_start: int)
         enc.append(f"    c = _T[c ^ ((w >> {8 * byte}) & 255)]")
     enc.append(f"    return (w | (c ^ {_CRC8_XOROUT})).to_bytes({FRAME_LENGTH}, 'little')")
     dec.append(f"    return (s, (w >> 8) & 15, ({args},))")
-    return f"# generated from the DBC for frame {name}\n" + "\n".join(enc + [""] + dec) + "\n"
+    return f"# generated from the DBC for frame {name}\n" + "\n".join([*enc, "", *dec]) + "\n"
 
 
 class E2ESender:
@@ -859,7 +859,8 @@ class Contract:
         try:
             return self.frames[name]
         except KeyError:
-            raise KeyError(f"unknown frame '{name}'; expected one of {sorted(self.frames)}") from None
+            known = sorted(self.frames)
+            raise KeyError(f"unknown frame '{name}'; expected one of {known}") from None
 
     def __repr__(self) -> str:
         return f"Contract(version={self.version}, frames={sorted(self.frames)})"

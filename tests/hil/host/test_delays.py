@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from hil.link.contract import Check
 from hil.host.delays import DELAY_UNITS, DelayStats
+from hil.link.contract import Check
 
 T = 1_000_000  # [ns]
 

@@ -1,4 +1,7 @@
-"""Tests of hil.link.clock: tick counting, absolute deadlines, scheduling fallback (no timing asserts)."""
+"""Tests of hil.link.clock: tick counting, absolute deadlines, scheduling fallback.
+
+No timing asserts (speed is measured in bench/).
+"""
 
 from __future__ import annotations
 

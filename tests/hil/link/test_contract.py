@@ -1,4 +1,5 @@
-"""Tests of hil.link.contract: the DBC, the compiled codec against cantools, E2E checks, quantisation."""
+"""Tests of hil.link.contract: the DBC, the compiled codec against cantools, E2E checks,
+quantisation."""
 
 from __future__ import annotations
 
@@ -103,7 +104,8 @@ def test_unknown_frame_name_lists_choices(contract):
 
 def test_broken_dbc_lists_every_problem(contract):
     text = contract.dbc_text()
-    text = text.replace(' SG_ crc : 0|8@1+ (1,0) [0|255] "" Bench', ' SG_ chk : 0|8@1+ (1,0) [0|255] "" Bench', 1)
+    text = text.replace(' SG_ crc : 0|8@1+ (1,0) [0|255] "" Bench',
+                        ' SG_ chk : 0|8@1+ (1,0) [0|255] "" Bench', 1)
     text = text.replace('VAL_ 257 w_en 4194303 "SNA" ;', "")
     text = text.replace('BA_ "E2EDataID" BO_ 1809 5905;', 'BA_ "E2EDataID" BO_ 1809 5904;')
     with pytest.raises(ContractError) as info:

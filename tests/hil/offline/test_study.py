@@ -13,9 +13,9 @@ import pytest
 import hil.offline.roms
 import hil.offline.simulate
 from hil.cli import main
-from hil.link.errors import ConfigError
 from hil.host.recording.hdf5 import Hdf5Recorder
 from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
+from hil.link.errors import ConfigError
 from hil.offline.simulate import SimulationResult
 from hil.offline.study import StudyConfig, parse_configs, run_study, stored_run
 

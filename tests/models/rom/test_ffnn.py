@@ -80,7 +80,7 @@ def test_torch_module_matches_predict(fitted, data) -> None:
 
 def test_invalid_parameters_listed_together(data) -> None:
     X, y = data
-    with pytest.raises(ValueError, match="hidden_range.*n_init.*val_fraction.*mu_max"):
+    with pytest.raises(ValueError, match=r"hidden_range.*n_init.*val_fraction.*mu_max"):
         BayesianFFNN(hidden_range=(5, 2), n_init=0, val_fraction=0.8, test_fraction=0.5,
                      mu_max=-1.0).fit(X, y)
     with pytest.raises(ValueError, match="n_samples = 2"):

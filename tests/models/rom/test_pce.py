@@ -13,6 +13,7 @@ from models.errors import NotFittedError
 from models.rom.pce import PolynomialChaos, legendre_orthonormal, multi_indices
 from tests.models.rom._smooth import BOUNDS, smooth_data
 
+
 @pytest.fixture(scope="module")
 def data() -> tuple[np.ndarray, np.ndarray]:
     return smooth_data(1, 120)
@@ -126,7 +127,7 @@ def test_hyperbolic_truncation_fits(data) -> None:
 
 def test_invalid_parameters_listed_together(data) -> None:
     X, y = data
-    with pytest.raises(ValueError, match="solver.*q_norm.*degree.*bounds"):
+    with pytest.raises(ValueError, match=r"solver.*q_norm.*degree.*bounds"):
         PolynomialChaos(np.zeros((3, 2)), degree=-1, q_norm=2.0, solver="lars").fit(X, y)
     with pytest.raises(ValueError, match="more than n_samples = 5"):
         PolynomialChaos(BOUNDS, degree=4).fit(X[:5], y[:5])

@@ -62,7 +62,7 @@ def test_round_trip(saved, data) -> None:
 
 
 def test_missing_file(tmp_path) -> None:
-    with pytest.raises(ArtifactError, match="nope.npz.*expected an existing file"):
+    with pytest.raises(ArtifactError, match=r"nope\.npz.*expected an existing file"):
         load_rom(tmp_path / "nope.npz")
 
 
