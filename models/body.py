@@ -330,7 +330,8 @@ class Body:
 
     def initial_state(self) -> FloatArray:
         """Static equilibrium at rest, shape (14,)."""
-        return body_initial_state(self.p)
+        x: FloatArray = body_initial_state(self.p)
+        return x
 
     def dynamics(self, t: float, x: FloatArray, u: FloatArray) -> FloatArray:
         """dx/dt, shape (14,), for ``x`` shape (14,) and ``u = [tau_vd, tau_rw, tau_fw]`` [N m].

@@ -669,7 +669,7 @@ def steady_state_torque(params: BrakeParameters, force: float, omega: float) -> 
     if v == 0.0:
         return 0.0
     mu = math.copysign(float(_stribeck(v, p)), v) + params.sigma2 * v
-    return params.n_pads * mu * f_cl * params.effective_radius
+    return float(params.n_pads * mu * f_cl * params.effective_radius)
 
 
 def torque_history(
@@ -717,8 +717,8 @@ def torque_history(
         if x.shape != (n,) or x.dtype != np.float64:
             raise ValueError(f"torque_history: len(state) must be {n} float64, got "
                              f"{x.shape} {x.dtype}")
-    out = _simulate(p, np.ascontiguousarray(f_arr), np.ascontiguousarray(w_arr), float(dt),
-                    x, rk4_workspace(n), scheme == "efficient")
+    out: FloatArray = _simulate(p, np.ascontiguousarray(f_arr), np.ascontiguousarray(w_arr),
+                                float(dt), x, rk4_workspace(n), scheme == "efficient")
     if not np.isfinite(out).all() or not np.isfinite(x).all():
         raise NumericalFault("torque_history: non-finite brake state (step too large?)")
     return out
@@ -851,7 +851,7 @@ class Brake:
         self._p = params.as_array()
         self._n = int(brake_n_states(self._p))
         self._work = rk4_workspace(self._n)
-        self._x = brake_initial_state(self._p)
+        self._x: FloatArray = brake_initial_state(self._p)
         brake_advance(self._x.copy(), self._p, 0.0, 0.0, params.step, self._work)  # compile
         self.torque = 0.0
 

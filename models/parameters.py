@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from scipy.stats import qmc
@@ -110,7 +111,8 @@ class PrototypeParameters:
     @classmethod
     def nominal(cls) -> PrototypeParameters:
         """The nominal prototype: every parameter at its Table 2 mean."""
-        return cls(**{s.name: s.mean for s in PARAMETER_TABLE})
+        means: dict[str, Any] = {s.name: s.mean for s in PARAMETER_TABLE}
+        return cls(**means)
 
     @classmethod
     def from_dict(cls, values: dict[str, float], *, allow_out_of_bounds: bool = False
@@ -149,7 +151,8 @@ def sample_prototypes(n: int, seed: int) -> list[PrototypeParameters]:
     high = np.array([s.high for s in PARAMETER_TABLE])
     values: FloatArray = qmc.scale(unit, low, high)
     names = [s.name for s in PARAMETER_TABLE]
-    return [PrototypeParameters(**dict(zip(names, map(float, row), strict=True))) for row in values]
+    rows: list[dict[str, Any]] = [dict(zip(names, map(float, row), strict=True)) for row in values]
+    return [PrototypeParameters(**row) for row in rows]
 
 
 def resolve_prototype(spec: str | int, seed: int = 0, n_prototypes: int = 30

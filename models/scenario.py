@@ -298,7 +298,7 @@ def parse_scenario_csv(text: str, source: str = "<csv>") -> Scenario:
     lines = text.splitlines()
     header = [c.strip() for c in lines[0].split(",")] if lines else []
     columns = _csv_columns(header, source)
-    rows = []
+    rows: list[list[float]] = []
     for number, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue

@@ -43,11 +43,11 @@ from types import TracebackType
 from typing import IO, Any
 
 import can
-import can_remote  # type: ignore[import-untyped]
-import can_remote.client  # type: ignore[import-untyped]
-import can_remote.protocol  # type: ignore[import-untyped]
+import can_remote
+import can_remote.client
+import can_remote.protocol
 import websockets
-from can_remote.websocket import (  # type: ignore[import-untyped]
+from can_remote.websocket import (
     WebSocket,
     WebsocketClosed,
     get_accept_key,
@@ -311,9 +311,10 @@ class LoopbackTransport:
         self.close()
 
     def __del__(self) -> None:
-        if getattr(self, "_proc", None) is not None and not getattr(self, "_closed", True):
+        proc = getattr(self, "_proc", None)  # __init__ may have failed before setting it
+        if proc is not None and not getattr(self, "_closed", True):
             warnings.warn(
-                f"LoopbackTransport pid {self._proc.pid} was not properly shut down",
+                f"LoopbackTransport pid {proc.pid} was not properly shut down",
                 ResourceWarning,
                 stacklevel=1,
             )

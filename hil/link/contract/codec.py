@@ -838,6 +838,7 @@ class Contract:
         self.version = int(version_attr.value) if version_attr is not None else 0
         self.frames: dict[str, FrameCodec] = {}
         for msg in db.messages:
+            assert msg.dbc is not None  # _validate found E2EDataID on every message
             layouts = [_layout(sig) for sig in msg.signals if sig.name not in _E2E_SIGNALS]
             self.frames[msg.name] = FrameCodec(
                 name=msg.name,
@@ -872,7 +873,7 @@ class Contract:
             db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
         except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
             raise ContractError(f"DBC {path}: cannot load: {err}") from err
-        return cls(db, path=str(path))
+        return cls(_can_database(db, str(path)), path=str(path))
 
     @classmethod
     def from_string(cls, text: str) -> Contract:
@@ -881,7 +882,7 @@ class Contract:
             db = cantools.database.load_string(text, database_format="dbc", strict=True)
         except cantools.database.UnsupportedDatabaseFormatError as err:
             raise ContractError(f"DBC <string>: cannot load: {err}") from err
-        return cls(db)
+        return cls(_can_database(db, "<string>"))
 
     @staticmethod
     def dbc_text() -> str:
@@ -941,6 +942,13 @@ def _layout(sig: Any) -> SignalLayout:
         sna_raw=int(sna[0]) if sna else None,
         unit=sig.unit or "",
     )
+
+
+def _can_database(db: object, where: str) -> cantools.database.can.Database:
+    """The loaded database as a CAN database (cantools types the loaders' result as a union)."""
+    if not isinstance(db, cantools.database.can.Database):
+        raise ContractError(f"DBC {where}: expected a CAN database, got {type(db).__name__}")
+    return db
 
 
 def _validate(db: Any) -> list[str]:
