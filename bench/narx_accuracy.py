@@ -68,7 +68,7 @@ def fit_narx(brake: str, roms: Path) -> dict[str, object]:
     return out
 
 
-def coupled(scenario, front, rear, cache: Path | None = None) -> np.ndarray:  # noqa: ANN001
+def coupled(scenario, front, rear, cache: Path | None = None) -> np.ndarray:
     """One coupled nominal run; cached when ``cache`` is given (FOM runs)."""
     if cache is not None and cache.exists():
         return np.load(cache)
@@ -84,14 +84,16 @@ def perfect_static(rec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact settled torques at the FOM run's own inputs (front force recorded; both equal
     in every scenario here)."""
     f = rec[:, S_F_BR]
-    tf = np.array([steady_state_torque(FRONT_BRAKE, fi, wi) for fi, wi in zip(f, rec[:, S_W_FW])])
-    tr = np.array([steady_state_torque(REAR_BRAKE, fi, wi) for fi, wi in zip(f, rec[:, S_W_RW])])
+    tf = np.array([steady_state_torque(FRONT_BRAKE, fi, wi) for fi, wi in
+                   zip(f, rec[:, S_W_FW], strict=True)])
+    tr = np.array([steady_state_torque(REAR_BRAKE, fi, wi) for fi, wi in
+                   zip(f, rec[:, S_W_RW], strict=True)])
     return tf, tr
 
 
 def _static_slots(roms: Path) -> dict[str, tuple]:
-    from models.errors import ArtifactError  # noqa: PLC0415
-    from models.rom.store import load_rom  # noqa: PLC0415
+    from models.errors import ArtifactError
+    from models.rom.store import load_rom
 
     out = {}
     for method in ("pce", "ffnn"):
@@ -112,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     scenarios = [named_scenario(n) for n in SCENARIOS]
     scenarios.append(parse_scenario_csv(UNSEEN_CSV.read_text(), "unseen_brake_profile.csv"))
     fits = {b: fit_narx(b, args.roms) for b in ("front", "rear")}
-    configs = {m: (("narx", fits["front"][m][0].to_packed()), ("narx", fits["rear"][m][0].to_packed()))
+    configs = {m: (("narx", fits["front"][m][0].to_packed()),
+                   ("narx", fits["rear"][m][0].to_packed()))
                for m in ("narx-pce", "narx-ffnn")}
     configs.update(_static_slots(args.roms))
     rom_info = {f"{b}/{m}": {"fit_s": round(s, 2), "eval_us": time_narx_us(e.to_packed())}

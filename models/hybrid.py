@@ -313,7 +313,8 @@ class HybridModel:
     brakes_front, brakes_rear : (str, object)
         ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
         ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
-        1 us all-RK4 reference FOM at ``BrakeParameters.step``) ``("rom", packed)`` with a packed static ROM or
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) ``("rom", packed)`` with a packed
+        static ROM or
         ``("narx", packed)`` with a packed dynamic ROM (:mod:`models.rom.narx`).
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
@@ -606,7 +607,8 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
     if mode in packed_checks:
         check, what = packed_checks[mode]
         try:
-            return mode, check(value)  # type: ignore[operator]
+            # a BrakeParameters or None here is the caller's error: check raises, reported below
+            return mode, check(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed {what}: {err}') from err
     params = preset if value is None else value

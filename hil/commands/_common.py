@@ -4,8 +4,8 @@ options of `hil simulate` and `hil-host`, the JSON emitter and the output-path p
 from __future__ import annotations
 
 import argparse
-import math
 import json
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path

@@ -23,12 +23,12 @@ from models.rom.narx import NarxFFNN, NarxPCE, friction_nodes
 
 
 @pytest.fixture(scope="module")
-def design():  # noqa: ANN201
+def design():
     return build_dynamic_design("front", 6.0, 3)
 
 
 @pytest.fixture(scope="module", params=["narx-pce", "narx-ffnn"])
-def rom(request, design):  # noqa: ANN001, ANN201
+def rom(request, design):
     X = np.column_stack([design.force, design.omega])
     est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=2) if request.param == "narx-pce"
            else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=8, max_iter=60, stride=2))
@@ -45,14 +45,14 @@ def test_design_is_seeded_and_covers_the_box() -> None:
     assert long_w.min() < 1e-2 and long_w.max() > 45.0
 
 
-def test_dynamic_design_cache_round_trip(tmp_path) -> None:  # noqa: ANN001
+def test_dynamic_design_cache_round_trip(tmp_path) -> None:
     a = build_dynamic_design("rear", 1.0, 5, tmp_path)
     b = build_dynamic_design("rear", 1.0, 5, tmp_path)
     assert a.hash == b.hash and np.array_equal(a.torque, b.torque)
     assert len(list(tmp_path.glob("dyn-rear-*.npz"))) == 1
 
 
-def test_released_brake_is_exactly_zero(rom) -> None:  # noqa: ANN001
+def test_released_brake_is_exactly_zero(rom) -> None:
     n = 4000
     f = np.zeros(n)
     f[500:1500] = 40.0  # apply, then release for 0.25 s
@@ -63,12 +63,12 @@ def test_released_brake_is_exactly_zero(rom) -> None:  # noqa: ANN001
     assert np.all(tau[-500:] == 0.0)
 
 
-def test_standstill_from_the_released_brake_is_exactly_zero(rom) -> None:  # noqa: ANN001
+def test_standstill_from_the_released_brake_is_exactly_zero(rom) -> None:
     X = np.column_stack([np.full(2000, 50.0), np.zeros(2000)])
     assert np.all(rom.predict(X) == 0.0)
 
 
-def test_stop_while_braked_holds_the_friction_level_like_the_fom(rom) -> None:  # noqa: ANN001
+def test_stop_while_braked_holds_the_friction_level_like_the_fom(rom) -> None:
     n = 3000
     w = np.concatenate([np.linspace(2.0, 0.0, 1000), np.zeros(n - 1000)])
     f = np.full(n, 30.0)
@@ -78,10 +78,10 @@ def test_stop_while_braked_holds_the_friction_level_like_the_fom(rom) -> None:  
     assert tau[-1] == pytest.approx(ref[-1], rel=0.05)
 
 
-def test_compiled_step_equals_the_python_map(rom) -> None:  # noqa: ANN001
+def test_compiled_step_equals_the_python_map(rom) -> None:
     X = np.column_stack([force_sequence(2.0, 50.0, 11), omega_sequence(2.0, 51.3, 11)])
     X[5000:6000, 1] = 0.0  # a standstill while braked
-    from models.rom.narx import _hat_matrix  # noqa: PLC0415
+    from models.rom.narx import _hat_matrix
 
     m = np.sign(X[:, 1]) * (_hat_matrix(X[:, 1], rom.nodes_) @ rom.friction_)
     last = np.maximum.accumulate(np.where(X[:, 1] != 0.0, np.arange(len(m)), 0))
@@ -90,7 +90,7 @@ def test_compiled_step_equals_the_python_map(rom) -> None:  # noqa: ANN001
     np.testing.assert_allclose(rom.predict(X), rom.predict_clamp(X) * m, rtol=1e-9, atol=1e-9)
 
 
-def test_free_run_is_bounded_far_outside_the_design(rom) -> None:  # noqa: ANN001
+def test_free_run_is_bounded_far_outside_the_design(rom) -> None:
     rng = np.random.default_rng(0)
     X = np.column_stack([rng.uniform(-20.0, 80.0, 50_000), rng.uniform(-80.0, 80.0, 50_000)])
     tau, flags = narx_simulate(rom.to_packed(), X, return_clamped=True)
@@ -105,7 +105,7 @@ def test_free_run_is_bounded_far_outside_the_design(rom) -> None:  # noqa: ANN00
     assert np.all(np.sign(tau[tau != 0.0]) == np.sign(X[tau != 0.0, 1]))
 
 
-def test_tracks_the_fom_on_a_held_out_braking_sequence(rom) -> None:  # noqa: ANN001
+def test_tracks_the_fom_on_a_held_out_braking_sequence(rom) -> None:
     t = np.arange(0.0, 1.5, 1e-4)
     f = np.clip(25.0 + 25.0 * np.sin(2 * np.pi * 2.0 * t), 0.0, 50.0)
     w = 40.0 - 20.0 * t
@@ -114,7 +114,7 @@ def test_tracks_the_fom_on_a_held_out_braking_sequence(rom) -> None:  # noqa: AN
     assert err < 5.0, err
 
 
-def test_friction_curve_matches_the_settled_fom(rom) -> None:  # noqa: ANN001
+def test_friction_curve_matches_the_settled_fom(rom) -> None:
     est = rom
     for w in (0.5, 5.0, 20.0, 45.0):
         ratio = steady_state_torque(FRONT_BRAKE, 50.0, w) / steady_state_torque(FRONT_BRAKE,
@@ -124,7 +124,7 @@ def test_friction_curve_matches_the_settled_fom(rom) -> None:  # noqa: ANN001
         assert got == pytest.approx(ratio, rel=5e-3)
 
 
-def test_packed_check_names_the_problem(rom) -> None:  # noqa: ANN001
+def test_packed_check_names_the_problem(rom) -> None:
     packed = rom.to_packed()
     assert np.array_equal(check_narx_packed(packed), packed)
     with pytest.raises(ValueError, match="expected length"):
@@ -135,14 +135,14 @@ def test_packed_check_names_the_problem(rom) -> None:  # noqa: ANN001
         check_narx_packed(bad)
 
 
-def test_non_finite_input_is_a_fault(rom) -> None:  # noqa: ANN001
+def test_non_finite_input_is_a_fault(rom) -> None:
     packed = rom.to_packed()
     state = narx_state(packed)
     tau, flag = narx_step(packed, state, math.nan, 10.0)
     assert math.isnan(tau) and flag == -1
 
 
-def test_sklearn_conventions(rom) -> None:  # noqa: ANN001
+def test_sklearn_conventions(rom) -> None:
     copy = clone(rom)
     assert copy.get_params().keys() == rom.get_params().keys()
     assert not hasattr(copy, "coef_") and not hasattr(copy, "W1_")
@@ -150,7 +150,7 @@ def test_sklearn_conventions(rom) -> None:  # noqa: ANN001
         rom.predict(np.zeros((3, 3)))
 
 
-def test_hybrid_runs_narx_slots(rom) -> None:  # noqa: ANN001
+def test_hybrid_runs_narx_slots(rom) -> None:
     packed = rom.to_packed()
     m = HybridModel(PrototypeParameters.nominal(), ("narx", packed), ("narx", packed))
     rec = m.run(0.05)
@@ -159,7 +159,7 @@ def test_hybrid_runs_narx_slots(rom) -> None:  # noqa: ANN001
         HybridModel(PrototypeParameters.nominal(), ("narx", packed[:-2]), ("fom", None))
 
 
-def test_pce_moments_and_sobol(rom) -> None:  # noqa: ANN001
+def test_pce_moments_and_sobol(rom) -> None:
     if not isinstance(rom, NarxPCE):
         pytest.skip("Sobol' indices come from PCE coefficients")
     assert rom.sobol_first_.shape == (rom.poles_.size + 1,)
