@@ -73,7 +73,8 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
     idle timeout).
 
     Free mode keeps its own clock while RUNNING and in SAFE_STOP (one :meth:`EcvtNode.free_tick`
-    per period: the watchdog counts periods, the safe-stop ramp advances one step per period).
+    per period: the watchdog is looked at after the period's frames, the safe-stop ramp advances
+    one step per period).
     Lockstep mode waits on the bus; in SAFE_STOP it ramps one step per period on a deadline.
     Bus errors propagate (python-can / socket / websocket exceptions).
     """
@@ -164,7 +165,9 @@ def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, 
         "state": node.state.name.lower(), "reason": node.reason.name.lower(),
         "received": c.received, "rejected": c.rejected, "applied": c.applied,
         "sent": c.sent, "steps": c.steps, "safe_stops": c.safe_stops,
-        "safe_stop_periods": c.safe_stop_periods, "ramp_done_periods": c.ramp_done_periods,
+        "safe_stop_periods": c.safe_stop_periods,
+        "safe_stop_silence_ms": round(c.safe_stop_silence_ms, 3),
+        "ramp_done_periods": c.ramp_done_periods,
         "torque_scale": node.output_torque_scale,
         "feedback_sent": c.feedback_sent, "commands_received": c.commands_received,
         "commands_rejected": c.commands_rejected,

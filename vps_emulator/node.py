@@ -63,8 +63,9 @@ class NodeCounters:
     feedback_sent: int = 0
     commands_received: int = 0
     commands_rejected: int = 0
-    #: periods without a fresh valid command when the last safe stop was entered
+    #: the silence that tripped the watchdog, in whole bench periods and in ms
     safe_stop_periods: int = 0
+    safe_stop_silence_ms: float = 0.0
     #: periods from entering safe stop until the output torque was zero
     ramp_done_periods: int = -1
     #: session offers refused (while running, or stale)
@@ -221,6 +222,7 @@ class EcvtNode:
             if self.state == State.READY and self.ecvt is not None:
                 self.watchdog = Watchdog(self.mode, limit_periods=self.watchdog_periods,
                                          lockstep_timeout_s=self.lockstep_timeout,
+                                         period_s=self.period_s,
                                          start_grace_s=self.start_grace_s)
                 self._set_state(State.RUNNING, Reason.HOST_REQUEST)
                 self._send_feedback(INITIAL_SEQ)  # outputs at t_0 answer "command -1"
@@ -283,11 +285,13 @@ class EcvtNode:
         data = self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
         self.counters.feedback_sent += 1
         self._send(self.contract.feedback.frame_id, data)
+        if self.watchdog is not None:
+            self.watchdog.sent()  # the watchdog's silence starts at the first reply
 
     def check_watchdog(self) -> bool:
         """Enter safe stop when commands stopped while running; True if it fired now.
 
-        Wall-clock check (lockstep mode, and the start grace before the first command).
+        Called after the received frames were handled (:mod:`vps_emulator.watchdog`).
         """
         if self.state != State.RUNNING or self.watchdog is None:
             return False
@@ -299,16 +303,17 @@ class EcvtNode:
     def free_tick(self) -> None:
         """One period of free mode, after the received frames were handled.
 
-        Counts periods without a fresh valid command; ``watchdog_periods`` in a row enter safe
-        stop in this period (first ramp step included); otherwise steps on the newest command.
+        When the watchdog trips (:mod:`vps_emulator.watchdog`: ``watchdog_periods`` periods of
+        time without a valid command, counted from the bench's first feedback after it), safe
+        stop starts in this period (first ramp step included); otherwise steps on the newest
+        command.
         """
         if self.state == State.SAFE_STOP:
             self.safe_stop_tick()
             return
         if self.state != State.RUNNING:
             return
-        if self.watchdog is not None and self.watchdog.period():
-            self._enter_safe_stop()
+        if self.check_watchdog():
             self.safe_stop_tick()
             return
         if self._latest is None:  # start grace: no command yet in this run
@@ -333,7 +338,9 @@ class EcvtNode:
     def _enter_safe_stop(self) -> None:
         self.safe_stop_ns = time.perf_counter_ns()
         self.counters.safe_stops += 1
-        self.counters.safe_stop_periods = self.watchdog.missed if self.watchdog else 0
+        self.counters.safe_stop_periods = self.watchdog.silence_periods if self.watchdog else 0
+        self.counters.safe_stop_silence_ms = (self.watchdog.silence_ns / 1e6 if self.watchdog
+                                              else 0.0)
         self.counters.ramp_done_periods = -1
         self._ramp_ticks = 0
         self._set_state(State.SAFE_STOP, Reason.WATCHDOG)

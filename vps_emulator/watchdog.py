@@ -1,79 +1,95 @@
 """The bench's command watchdog, the whole policy in one place: no valid command for too long ->
 safe stop.
 
-- Before the first command of a run (start grace, wall clock): :data:`START_GRACE_S`.
-- ``free`` mode, after the first command: ``limit_periods`` bench periods in a row without a fresh
-  valid command (counted on the bench's own clock, one :meth:`Watchdog.period` call per tick),
-  the AUTOSAR E2E style of a counter window. The host sends the limit in HostControl, derived
-  from its ``--watchdog-ms`` (default 50 ms: well above the 6-8 ms stalls of the platform).
-- ``lockstep`` mode, after the first command: ``lockstep_timeout_s`` of wall clock (the host
-  waits for each reply, so periods mean nothing there).
+The rule mirrors the host's feedback timeout (:func:`hil.host.loop.feedback_overdue_ns`, which
+counts from the host's own send, so a host stall is never taken for a silent bench): the bench's
+silence is counted from its **first feedback sent after the newest valid command**, never from the
+command itself. A stall of the bench process (it sends nothing, its clock then runs catch-up
+ticks) therefore never counts against the host: when it wakes, it drains the commands queued
+meanwhile before it looks at the watchdog, and a fresh silence only starts with its next
+feedback. A host that stops sending is still caught ``limit`` after the bench's next feedback,
+i.e. within one bench period of the limit (AUTOSAR E2E's timeout window, in time, not in the
+bench's period count: catch-up ticks run microseconds apart and would count as "missed" periods).
+
+- Before the first command of a run (start grace, wall clock since START): :data:`START_GRACE_S`,
+  generous on purpose: between the bench's RUNNING and command 0 the host freezes its collector
+  and starts its clock, which took over 2 s on a 2-core machine at load 16; a bench without
+  commands steps nothing and drives no torque, so waiting costs nothing.
+- ``free`` mode: ``limit_periods`` bench periods of time (the host sends the count in
+  HostControl, derived from its ``--watchdog-ms``; default 50 ms, well above the 6-8 ms stalls of
+  the platform).
+- ``lockstep`` mode: ``lockstep_timeout_s`` (the host waits for each reply, so its next command
+  comes one host step after the bench's feedback).
 """
 
 from __future__ import annotations
 
 import time
 
-#: how long a started bench waits for the host's first command before safe stop [s]
-START_GRACE_S = 2.0
+#: how long a started bench waits for the host's first command before safe stop [s]; the host
+#: waits as long for the bench (``HostConfig.start_timeout``)
+START_GRACE_S = 30.0
 
 
 class Watchdog:
-    """Fed by every valid command of a run; says when the bench must enter safe stop.
+    """Fed by every valid command of a run, told of every feedback sent; says when the bench must
+    enter safe stop.
 
     Parameters
     ----------
     mode : "free" or "lockstep".
-    limit_periods : free mode: periods in a row without a fresh command that trip it.
-    lockstep_timeout_s : lockstep mode: wall-clock silence that trips it [s].
-    start_grace_s : before the first command: wall-clock silence that trips it [s].
+    limit_periods : free mode: the limit in bench periods (of ``period_s``).
+    lockstep_timeout_s : lockstep mode: the limit [s].
+    period_s : the bench period [s].
+    start_grace_s : before the first command: wall-clock silence since START that trips it [s].
 
     Attributes
     ----------
-    missed : periods in a row without a fresh command (free mode).
+    silence_ns : the silence that tripped it [ns] (0 while not tripped).
     expired_at_ns : ``perf_counter_ns`` when it tripped (0 while not tripped).
     """
 
     def __init__(self, mode: str, *, limit_periods: int, lockstep_timeout_s: float,
-                 start_grace_s: float = START_GRACE_S) -> None:
-        if limit_periods < 1 or lockstep_timeout_s <= 0 or start_grace_s <= 0:
-            raise ValueError(f"watchdog: expected limit_periods >= 1 and timeouts > 0 s, got "
-                             f"{limit_periods}, {lockstep_timeout_s}, {start_grace_s}")
+                 period_s: float = 1e-3, start_grace_s: float = START_GRACE_S) -> None:
+        if limit_periods < 1 or min(lockstep_timeout_s, period_s, start_grace_s) <= 0:
+            raise ValueError(f"watchdog: expected limit_periods >= 1 and times > 0 s, got "
+                             f"{limit_periods}, {lockstep_timeout_s}, {period_s}, "
+                             f"{start_grace_s}")
         self.mode = mode
-        self.limit_periods = int(limit_periods)
-        self._lockstep_ns = int(lockstep_timeout_s * 1e9)
-        self._grace_ns = int(start_grace_s * 1e9)
-        self._last_ns = time.perf_counter_ns()
+        self.period_s = period_s
+        limit_s = limit_periods * period_s if mode == "free" else lockstep_timeout_s
+        self.limit_ns = round(limit_s * 1e9)
+        self._grace_ns = round(start_grace_s * 1e9)
+        self._since_ns: int | None = time.perf_counter_ns()  # START: the grace runs from here
         self.fed = False
-        self._fresh = False
-        self.missed = 0
+        self.silence_ns = 0
         self.expired_at_ns = 0
 
-    def feed(self, now_ns: int | None = None) -> None:
-        """A valid command arrived."""
-        self._last_ns = time.perf_counter_ns() if now_ns is None else now_ns
+    def feed(self) -> None:
+        """A valid command arrived: no silence until the bench answers it."""
         self.fed = True
-        self._fresh = True
+        self._since_ns = None
 
-    def period(self) -> bool:
-        """Free mode, once per bench period after the frames were handled: True if it trips."""
-        if not self.fed:
-            return self.expired()
-        self.missed = 0 if self._fresh else self.missed + 1
-        self._fresh = False
-        if self.missed >= self.limit_periods:
-            self.expired_at_ns = time.perf_counter_ns()
-            return True
-        return False
+    def sent(self, now_ns: int | None = None) -> None:
+        """The bench sent a feedback: the first one after a command starts the silence."""
+        if self.fed and self._since_ns is None:
+            self._since_ns = time.perf_counter_ns() if now_ns is None else now_ns
 
     def expired(self, now_ns: int | None = None) -> bool:
-        """Wall-clock check (start grace; lockstep mode): True once the silence is too long."""
-        if self.fed and self.mode == "free":
-            return False  # counted in periods
-        limit = self._lockstep_ns if self.fed else self._grace_ns
+        """True once the silence has lasted the limit (the start grace before the first
+        command). Call it after the received frames were handled."""
+        if self._since_ns is None:
+            return False
+        limit = self.limit_ns if self.fed else self._grace_ns
         now = time.perf_counter_ns() if now_ns is None else now_ns
-        if now - self._last_ns > limit:
-            if not self.expired_at_ns:
-                self.expired_at_ns = now
-            return True
-        return False
+        if now - self._since_ns < limit:
+            return False
+        if not self.expired_at_ns:
+            self.expired_at_ns = now
+            self.silence_ns = now - self._since_ns
+        return True
+
+    @property
+    def silence_periods(self) -> int:
+        """The tripping silence in whole bench periods (0 while not tripped)."""
+        return int(self.silence_ns * 1e-9 / self.period_s + 1e-9)

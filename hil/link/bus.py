@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import ipaddress
 import logging
 import os
 import socket
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +42,7 @@ from typing import Any
 
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
 
 from hil.link.errors import BusConfigError
 from hil.link.transport import RemoteBus
@@ -60,6 +63,8 @@ OWN_FRAME_MEMORY = 256
 #: network interface the ``auto`` choice looks for
 AUTO_VCAN = "vcan0"
 _SYS_CLASS_NET = Path("/sys/class/net")
+#: the kernel's IPv6 routes, multicast ones included (Linux)
+_IPV6_ROUTES = Path("/proc/net/ipv6_route")
 _FORMS = (
     "'INTERFACE:CHANNEL[,key=value...]' (e.g. 'socketcan:vcan0', 'virtual:hil', "
     "'remote:ws://127.0.0.1:54701/', 'udp_multicast:ff01::7079:7468:6f6e,port=47100') or 'auto'"
@@ -228,8 +233,61 @@ def resolve_bus(spec: str | BusSpec) -> Iterator[BusSpec]:
     yield private_spec() if parsed.interface == AUTO else parsed
 
 
-class OwnFrameFilterBus(UdpMulticastBus):  # type: ignore[misc]
-    """python-can ``udp_multicast`` that does not hand a node the frames it sent itself.
+def multicast_ifindex(group: str) -> int:
+    """The interface the kernel sends ``group`` out of: its most specific multicast route in
+    ``/proc/net/ipv6_route`` (``ff00::/8 dev eth0`` on a plain host). A receiver bound to a
+    scoped group must name that interface, and a sender pinned to it meets every receiver."""
+    address = ipaddress.IPv6Address(group)
+    best: tuple[int, int, str] | None = None  # (-prefix length, metric, device)
+    for line in _IPV6_ROUTES.read_text().splitlines():
+        dest, plen, *_, metric, _refs, _use, _flags, device = line.split()
+        net = ipaddress.IPv6Network((int(dest, 16), int(plen, 16)))
+        if net.is_multicast and address in net:
+            best = min(best or (1, 0, ""), (-net.prefixlen, int(metric, 16), device))
+    if best is None:
+        raise BusConfigError(f"udp_multicast:{group}: no IPv6 multicast route on this host "
+                             f"(ip -6 route show table local)", spec=group)
+    return socket.if_nametoindex(best[2])
+
+
+class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
+    """python-can's multicast socket, bound to the group address instead of ``("", port)``.
+
+    Bound to the group, the socket is not a UDP listener on any host address: Linux delivers it
+    only datagrams addressed to the group, so a unicast datagram from the network to the port
+    is never read as a frame (python-can binds every interface). IPv6 groups are pinned to the
+    interface of :func:`multicast_ifindex` (bind scope, sending and membership alike).
+    """
+
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        sock = socket.socket(address_family, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.timestamp_nanosecond = True
+            group = socket.inet_pton(address_family, self.group)
+            if address_family == socket.AF_INET:
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, self.hop_limit)
+                sock.bind((self.group, self.port))
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                                group + struct.pack("@I", socket.INADDR_ANY))
+                return sock
+            index = multicast_ifindex(self.group)
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, self.hop_limit)
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_IF, index)
+            sock.bind((self.group, self.port, 0, index))
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_JOIN_GROUP,
+                            group + struct.pack("@I", index))
+            return sock
+        except OSError:
+            sock.close()
+            raise
+
+
+class OwnFrameFilterBus(UdpMulticastBus):
+    """python-can ``udp_multicast`` bound to its group (:class:`_GroupBoundMulticast`) that does
+    not hand a node the frames it sent itself.
 
     The kernel loops every datagram back to the sending socket, in send order. Each sent frame's
     (id, payload) is remembered until its copy comes back; a received frame equal to a
@@ -237,8 +295,15 @@ class OwnFrameFilterBus(UdpMulticastBus):  # type: ignore[misc]
     peer's frame never equals a pending own one in practice). Peers' frames pass unchanged.
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, channel: str, port: int = AUTO_PORT, hop_limit: int = 1,
+                 fd: bool = True, **kwargs: Any) -> None:
+        if kwargs.pop("receive_own_messages", False):
+            raise can.CanInterfaceNotImplementedError(
+                "udp_multicast: receive_own_messages is not implemented")
+        # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
+        can.BusABC.__init__(self, channel, **kwargs)
+        self._multicast = _GroupBoundMulticast(channel, port, hop_limit)
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
         self._own: collections.deque[tuple[int, bytes]] = collections.deque(
             maxlen=OWN_FRAME_MEMORY)
         #: looped-back copies of own frames dropped on receive

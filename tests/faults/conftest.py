@@ -265,7 +265,10 @@ def assert_outputs_incomplete(result, out, rrd, blf) -> None:
 
 
 class BusObserver:
-    """Records every frame on a bus from a named thread: ``(perf_counter, id, check, values)``."""
+    """Records every frame on a bus from a named thread: ``(perf_counter, id, check, values)``.
+
+    Frames are decoded in the session the newest HostSession offer on the bus named (contract 2
+    mixes it into every CRC), as a passive node that heard the offer would."""
 
     def __init__(self, spec: str) -> None:
         from hil.link.bus import open_bus
@@ -273,6 +276,7 @@ class BusObserver:
         self.contract = load_contract()
         self.bus = open_bus(spec)
         self.frames: list[tuple[float, int, int, tuple[Any, ...] | None]] = []
+        self.session = 0
         self._stop = threading.Event()
         self.exception: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="bus-observer")
@@ -288,7 +292,11 @@ class BusObserver:
                 if codec is None:
                     self.frames.append((time.perf_counter(), msg.arbitration_id, -1, None))
                     continue
-                check, _, values = codec.decode(bytes(msg.data))
+                offer = codec is self.contract.session_offer  # itself in no session
+                check, _, values = codec.decode(
+                    bytes(msg.data), crc=codec.crc_start(0 if offer else self.session))
+                if offer and values is not None:
+                    self.session = int(values[0])
                 self.frames.append((time.perf_counter(), msg.arbitration_id, int(check), values))
         except BaseException as err:  # re-raised by close()
             self.exception = err

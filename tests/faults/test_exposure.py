@@ -1,9 +1,12 @@
-"""Nothing listens on a non-loopback interface by default: a host + emulator run on the default
-bus (auto: interface-local UDP multicast, no TCP server) has every LISTEN socket of its
-processes on 127.0.0.1/::1."""
+"""Nothing is reachable from a non-loopback address by default: a host + emulator run on the
+default bus (auto: interface-local UDP multicast, no TCP server) has no TCP listener off
+127.0.0.1/::1 and no UDP socket bound to a host address other than loopback (the bus sockets are
+bound to the multicast group itself, so a unicast datagram to their port is never read)."""
 
 from __future__ import annotations
 
+import ipaddress
+import socket
 import subprocess
 import sys
 import time
@@ -13,16 +16,23 @@ import pytest
 
 from tests.faults.conftest import PROJECT_ROOT
 
-LOOPBACK = ("127.0.0.1", "::1")
+
+def _reachable(ip: str) -> bool:
+    """A local address a datagram or connection from the network can be addressed to."""
+    address = ipaddress.ip_address(ip.split("%")[0])
+    return not (address.is_loopback or address.is_multicast)
 
 
-def _listening(root: psutil.Process) -> list[tuple[int, str, int]]:
+def _receiving(root: psutil.Process) -> list[tuple[int, str, str, int]]:
+    """(pid, kind, address, port) of every TCP listener and every bound UDP socket."""
     found = []
     for proc in [root, *root.children(recursive=True)]:
         try:
             for conn in proc.net_connections(kind="inet"):
-                if conn.status == psutil.CONN_LISTEN:
-                    found.append((proc.pid, conn.laddr.ip, conn.laddr.port))
+                if conn.type == socket.SOCK_STREAM and conn.status == psutil.CONN_LISTEN:
+                    found.append((proc.pid, "tcp", conn.laddr.ip, conn.laddr.port))
+                elif conn.type == socket.SOCK_DGRAM and conn.laddr:
+                    found.append((proc.pid, "udp", conn.laddr.ip, conn.laddr.port))
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             continue
     return found
@@ -31,22 +41,24 @@ def _listening(root: psutil.Process) -> list[tuple[int, str, int]]:
 @pytest.mark.timeout(90)
 def test_default_run_listens_on_loopback_only() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--brakes", "fom", "--rate", "200",
-         "--duration", "3", "--quiet"],
+        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--brakes", "fom", "--rate",
+         "200", "--duration", "3", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
         cwd=PROJECT_ROOT)
-    seen: set[tuple[int, str, int]] = set()
+    seen: set[tuple[int, str, str, int]] = set()
     n_procs = 0
     try:
         root = psutil.Process(proc.pid)
         deadline = time.monotonic() + 60
         while proc.poll() is None and time.monotonic() < deadline:
-            seen.update(_listening(root))
+            seen.update(_receiving(root))
             n_procs = max(n_procs, 1 + len(root.children(recursive=True)))
             time.sleep(0.1)
     finally:
         _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 0, stderr
     assert n_procs >= 2  # host and the emulator were both watched
-    # the default bus needs no server: nothing listens at all (and never off loopback)
-    assert all(ip in LOOPBACK for _, ip, _ in seen), seen
+    # the bus sockets were seen (the check looked at something), bound to the group
+    assert "udp" in {kind for _, kind, _, _ in seen}, seen
+    # the default bus needs no server; no socket takes datagrams addressed to this host
+    assert not [s for s in seen if _reachable(s[2])], seen

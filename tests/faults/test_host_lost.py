@@ -1,5 +1,6 @@
-"""The host killed (SIGKILL) or frozen (SIGSTOP): the bench's watchdog enters safe stop after the
-default 50 ms (10 of its periods at 200 Hz), ramps the output torque to zero and says so in its BenchStatus frames.
+"""The host killed (SIGKILL) or frozen (SIGSTOP): the bench's watchdog enters safe stop 50 ms (the
+default; 10 of its periods at 200 Hz) after its first reply to the host's last command, ramps the
+output torque to zero and says so in its BenchStatus frames.
 
 Three processes on the loopback transport: `vps-emulator` (free mode), `hil-host` (subprocess,
 200 Hz, see test_bench_lost.py for the rate) and an observer bus client in this test that records
@@ -86,8 +87,11 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator) -> None:
     assert WATCHDOG_PERIODS == 10
     assert figures["periods_to_safe_stop"] <= WATCHDOG_PERIODS + 1
     assert summary["state"] == "safe_stop" and summary["reason"] == "watchdog"
-    # its own count of periods without a command
-    assert summary["safe_stop_periods"] == WATCHDOG_PERIODS
+    # its own figure: the silence since its first reply after the last command, at least the
+    # limit, at most one period and one platform stall (8 ms) more
+    limit_ms = WATCHDOG_PERIODS * 1e3 / RATE_HZ
+    assert limit_ms <= summary["safe_stop_silence_ms"] <= limit_ms + 1e3 / RATE_HZ + 8.0
+    assert WATCHDOG_PERIODS <= summary["safe_stop_periods"] <= WATCHDOG_PERIODS + 2
     assert summary["ramp_done_periods"] == 2 and summary["torque_scale"] == 0.0
     ramp = figures["ramp_tau_vd"]
     # at t = 1 s the clutch is open and the torque is already 0: the ramp's values are checked

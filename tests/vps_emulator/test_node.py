@@ -1,4 +1,5 @@
-"""EcvtNode: the free-mode watchdog counts periods; safe stop ramps the torque to zero."""
+"""EcvtNode: the free-mode watchdog counts time from the bench's reply; safe stop ramps the
+torque to zero. Time is a fake clock here (the deterministic twins of tests/faults)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,28 @@ from hil.link.contract import Request, State, load_contract
 from vps_emulator.node import EcvtNode
 
 
+class FakeClock:
+    """Stands in for ``time.perf_counter_ns`` in the watchdog module."""
+
+    def __init__(self) -> None:
+        self.ns = 1_000_000_000
+
+    def perf_counter_ns(self) -> int:
+        return self.ns
+
+    def advance_ms(self, ms: float) -> None:
+        self.ns += round(ms * 1e6)
+
+
 @pytest.fixture
-def wired():
+def clock(monkeypatch):
+    fake = FakeClock()
+    monkeypatch.setattr("vps_emulator.watchdog.time", fake)
+    return fake
+
+
+@pytest.fixture
+def wired(clock):
     c = load_contract()
     with open_bus("virtual:node-test") as node_bus, open_bus("virtual:node-test") as peer:
         node = EcvtNode(node_bus, mode="free", ramp_periods=2)
@@ -26,28 +47,35 @@ def _drain(peer, c):
     return out
 
 
-@pytest.mark.parametrize("watchdog_periods", [1, 3, 5])
-def test_watchdog_counts_periods_and_ramps(wired, watchdog_periods) -> None:
-    c, node, peer = wired
+def _started(c, node, watchdog_periods):
+    """CONFIGURE (1 kHz) and START; returns a function that sends command ``seq``."""
     ctl, cmd = c.control.sender_state(), c.command.sender_state()
-
-    def control(request):
+    for request in (Request.CONFIGURE, Request.START):
         node.on_message(can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
                                     data=ctl.pack(int(request), 0.003, 1000, watchdog_periods,
                                                   c.version)))
-
-    control(Request.CONFIGURE)
-    control(Request.START)
     node.ecvt.advance = lambda *a: (150.0, 40.0)  # a loaded driveline: 40 N m out
     node.ecvt.outputs = lambda: (150.0, 40.0)
-    node.on_message(can.Message(arbitration_id=c.command.frame_id, is_extended_id=False,
-                                data=cmd.pack(0, 10.0, 50.0, 0.2)))
-    node.free_tick()  # fresh command: a normal step
+
+    def command(seq):
+        node.on_message(can.Message(arbitration_id=c.command.frame_id, is_extended_id=False,
+                                    data=cmd.pack(seq, 10.0, 50.0, 0.2)))
+    return command
+
+
+@pytest.mark.parametrize("watchdog_periods", [1, 3, 5])
+def test_watchdog_counts_time_and_ramps(wired, clock, watchdog_periods) -> None:
+    c, node, peer = wired
+    command = _started(c, node, watchdog_periods)
+    command(0)
+    node.free_tick()  # fresh command: a normal step, its reply starts the silence
     _drain(peer, c)
     for missed in range(1, watchdog_periods):
+        clock.advance_ms(1.0)
         node.free_tick()  # held command: still stepping
         assert node.state == State.RUNNING, missed
-    node.free_tick()  # the watchdog_periods-th period without a command
+    clock.advance_ms(1.0)
+    node.free_tick()  # watchdog_periods periods of time after the reply
     assert node.state == State.SAFE_STOP
     assert node.counters.safe_stop_periods == watchdog_periods
     node.free_tick()
@@ -58,3 +86,38 @@ def test_watchdog_counts_periods_and_ramps(wired, watchdog_periods) -> None:
     status = [v for name, v in frames if name == "BenchStatus"]
     assert status[0][0] == State.SAFE_STOP and status[-1][0] == State.SAFE_STOP
     assert node.counters.ramp_done_periods == 2 and node.output_torque_scale == 0.0
+
+
+def test_a_bench_stall_and_its_catch_up_ticks_do_not_trip_it(wired, clock) -> None:
+    """The bench itself stalls 40 ms (10 x its 3 ms watchdog) while the host keeps sending; it
+    wakes, drains the queued commands, then runs its catch-up ticks microseconds apart: none of
+    that is silence of the host. A host that really stops is then caught 3 ms after the reply."""
+    c, node, _ = wired
+    command = _started(c, node, 3)
+    command(0)
+    node.free_tick()
+    clock.advance_ms(40.0)  # the bench process was not scheduled
+    for seq in range(1, 41):  # what the host sent meanwhile, drained before the tick
+        command(seq)
+    for _ in range(40):  # catch-up ticks, 1 us apart, no new command among them
+        node.free_tick()
+        clock.advance_ms(0.001)
+    assert node.state == State.RUNNING
+    clock.advance_ms(2.9)
+    node.free_tick()
+    assert node.state == State.RUNNING
+    clock.advance_ms(0.2)
+    node.free_tick()
+    assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == 3
+
+
+def test_start_grace_is_generous_and_time_based(wired, clock) -> None:
+    """No command yet after START: the bench waits START_GRACE_S (30 s), not 2 s."""
+    from vps_emulator.watchdog import START_GRACE_S
+
+    c, node, _ = wired
+    _started(c, node, 3)
+    clock.advance_ms(START_GRACE_S * 1e3 - 1.0)
+    assert not node.check_watchdog() and node.state == State.RUNNING
+    clock.advance_ms(2.0)
+    assert node.check_watchdog() and node.state == State.SAFE_STOP

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import ipaddress
+import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import textwrap
@@ -16,6 +17,7 @@ import can
 import psutil
 import pytest
 
+from hil.host.delays import DelayStats
 from hil.link import bus as hil_bus
 from hil.link.bus import (
     AUTO_GROUP,
@@ -29,7 +31,6 @@ from hil.link.bus import (
     vcan_available,
 )
 from hil.link.contract import Check, load_contract
-from hil.host.delays import DelayStats
 from hil.link.errors import BusConfigError, HilError, TransportError
 from hil.link.transport import LoopbackTransport
 
@@ -162,7 +163,7 @@ def test_open_bus_kwargs_override_spec_options():
 
 @pytest.mark.skipif(vcan_available(), reason="vcan0 exists here")
 def test_python_can_errors_pass_through():
-    with pytest.raises(Exception) as info:  # noqa: PT011 - whatever python-can raises
+    with pytest.raises(Exception) as info:
         open_bus("socketcan:vcan0")
     assert not isinstance(info.value, BusConfigError)
     assert isinstance(info.value, (OSError, can.CanError))
@@ -324,6 +325,52 @@ def test_two_auto_opens_meet_and_never_see_their_own_frames(monkeypatch):
         assert [m.arbitration_id for m in got_host] == [0x101] * 20
         assert host.recv(0.2) is None and bench.recv(0.0) is None  # own copies all dropped
         assert host.own_dropped == 20 and bench.own_dropped == 20
+
+
+def _host_addresses() -> list[str]:
+    """This host's own IPv6 unicast addresses (loopback included), scoped where needed."""
+    found = []
+    for addrs in psutil.net_if_addrs().values():
+        for a in addrs:
+            if a.family == socket.AF_INET6:
+                found.append(a.address)
+    return found
+
+
+@pytest.mark.timeout(30)
+def test_bus_socket_reads_only_datagrams_sent_to_its_group():
+    """Issue 14 item 2: a unicast datagram to the bus port, addressed to any address of this host
+    (what a node on the network could send), is never read as a frame; the group's are."""
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    port = private_spec().options["port"]
+    spec = f"udp_multicast:{AUTO_GROUP},port={port}"
+    frame = pack_message(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+    with open_bus(spec) as bus, socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as sender:
+        addresses = _host_addresses()
+        assert "::1" in addresses
+        for address in addresses:
+            target = socket.getaddrinfo(address, port, socket.AF_INET6, socket.SOCK_DGRAM)[0][4]
+            sender.sendto(frame, target)
+        assert bus.recv(0.3) is None, addresses
+        with open_bus(spec) as peer:
+            peer.send(can.Message(arbitration_id=0x124, data=b"\x02", is_extended_id=False))
+            assert bus.recv(2.0).arbitration_id == 0x124
+
+
+def test_multicast_ifindex_takes_the_most_specific_multicast_route(tmp_path, monkeypatch):
+    routes = tmp_path / "ipv6_route"
+    zero = "0" * 32
+    routes.write_text(
+        f"ff000000000000000000000000000000 08 {zero} 00 {zero} 00000100 00000005 00000000 "
+        f"00000001       lo\n"
+        f"00000000000000000000000000000001 80 {zero} 00 {zero} 00000000 00000005 00000000 "
+        f"80200001       lo\n")
+    monkeypatch.setattr(hil_bus, "_IPV6_ROUTES", routes)
+    assert hil_bus.multicast_ifindex(AUTO_GROUP) == socket.if_nametoindex("lo")
+    routes.write_text("")
+    with pytest.raises(BusConfigError, match="no IPv6 multicast route"):
+        hil_bus.multicast_ifindex(AUTO_GROUP)
 
 
 def test_resolve_bus_auto(monkeypatch):
