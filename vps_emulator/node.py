@@ -183,20 +183,34 @@ class EcvtNode:
         # HostStatus: informative (the host's own view); nothing to apply.
 
     def _on_session_offer(self, session: int, issued_s: int) -> None:
-        """Adopt the host's session unless running (another host's) or the offer is stale."""
+        """Adopt the host's session unless running (another host's) or the offer is stale; a
+        refusal is answered to the offering host (:meth:`_refuse_session`)."""
         if int(session) == self.link.session:
             return  # the same offer repeated with every CONFIGURE
         if self.state == State.RUNNING:
-            self.counters.offers_refused += 1
             logger.warning("bench: session offer refused while running (another host?)")
+            self._refuse_session(int(session))
             return
         if not offer_is_fresh(int(issued_s)):
-            self.counters.offers_refused += 1
             logger.warning("bench: stale session offer refused (issued_s %d; a replay, or host "
                            "and bench clocks more than 30 s apart)", issued_s)
+            self._refuse_session(int(session))
             return
         self.link.set_session(int(session))
         logger.info("bench: session %08x", int(session))
+
+    def _refuse_session(self, session: int) -> None:
+        """Tell the offering host, in *its* session (the only one it checks), that its offer was
+        refused: a BenchStatus with this bench's state and reason ``session_invalid``. Plain
+        mode only: in authenticated mode the bench holds no MAC state for that session."""
+        self.counters.offers_refused += 1
+        if self.link.auth is not None:
+            return
+        data = self.contract.bench_status.sender_state(session).pack(
+            int(self.state), int(Reason.SESSION_INVALID), self._heartbeat, 0, 0, 0)
+        self.bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id, data=data,
+                                  is_extended_id=False))
+        self.counters.sent += 1
 
     def _on_control(self, values) -> None:
         request, inertia, period_us, watchdog_periods, version = values

@@ -792,6 +792,8 @@ class Host:
             got = self._receive(0.05, 0)
             if got.j == -1:
                 initial = got
+            if self.bench_reason == Reason.SESSION_INVALID:
+                raise BenchLostError(self._refusal(), k=0)
             if self.bench_state == State.FAULT:
                 second = (f"a second bench is on bus {self.bus_spec}: "
                           if self.bench_reason == Reason.SECOND_NODE or self.second_bench_frames
@@ -809,6 +811,15 @@ class Host:
                 waiting_said = True
         raise HilTimeoutError(f"bench did not reach {wanted.name.lower()} within {timeout:g} s "
                               f"on {self.bus_spec} (is vps-emulator running on that bus?)")
+
+    def _refusal(self) -> str:
+        """Why the bench refused this run's session offer (its answer names its state)."""
+        if self.bench_state == State.RUNNING:
+            why = "it is running another host's session (stop that host, or use another --bus)"
+        else:
+            why = (f"the offer was stale to it (bench in {self.bench_state.name.lower()}; host "
+                   f"and bench clocks more than 30 s apart?)")
+        return f"bench refused the session on {self.bus_spec}: {why}"
 
     def _handshake(self) -> Intake:
         """Configure and start the bench; returns its outputs at t_0 (the first feedback)."""

@@ -270,3 +270,19 @@ def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slo
     assert result.complete, result.reason
     checks = result.summary()["checks"]
     assert checks.get("bad_crc", 0) + checks.get("wrong_session", 0) == 5
+
+
+def test_a_refused_session_stops_the_host_with_that_reason(linear_rom_slots, monkeypatch):
+    """A bench refuses a stale offer (issued an hour off its clock): it answers in the offering
+    host's session, and the host stops at once with "bench refused the session", not after its
+    start timeout with "bench did not reach ready"."""
+    channel = "e2e-refused"
+    with _bench(channel) as node:
+        monkeypatch.setattr("hil.host.loop.offer_stamp", lambda: (int(time.time()) + 3600) % 65536)
+        started = time.monotonic()
+        with Host(_config(channel), linear_rom_slots) as host:
+            with pytest.raises(BenchLostError, match="bench refused the session on virtual:"
+                                                     "e2e-refused: the offer was stale"):
+                host.run()
+        assert time.monotonic() - started < 5.0  # well before start_timeout (10 s)
+        assert node.counters.offers_refused >= 1 and node.state == State.INIT

@@ -47,9 +47,9 @@ def _drain(peer, c):
     return out
 
 
-def _started(c, node, watchdog_periods):
+def _started(c, node, watchdog_periods, session=0):
     """CONFIGURE (1 kHz) and START; returns a function that sends command ``seq``."""
-    ctl, cmd = c.control.sender_state(), c.command.sender_state()
+    ctl, cmd = c.control.sender_state(session), c.command.sender_state(session)
     for request in (Request.CONFIGURE, Request.START):
         node.on_message(can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
                                     data=ctl.pack(int(request), 0.003, 1000, watchdog_periods,
@@ -121,3 +121,29 @@ def test_start_grace_is_generous_and_time_based(wired, clock) -> None:
     assert not node.check_watchdog() and node.state == State.RUNNING
     clock.advance_ms(2.0)
     assert node.check_watchdog() and node.state == State.SAFE_STOP
+
+
+def test_an_offer_refused_while_running_is_answered_in_the_offering_session(wired) -> None:
+    from hil.link.contract import Check, Reason
+    from hil.link.session import offer_stamp
+
+    c, node, peer = wired
+    offer = c.session_offer.sender_state()
+
+    def offer_session(session):
+        node.on_message(can.Message(arbitration_id=c.session_offer.frame_id,
+                                    is_extended_id=False, data=offer.pack(session, offer_stamp())))
+
+    offer_session(0x1111)
+    _started(c, node, 3, 0x1111)
+    assert node.state == State.RUNNING
+    while peer.recv(0.0) is not None:
+        pass
+    offer_session(0x2222)  # a second host's offer
+    assert node.state == State.RUNNING and node.link.session == 0x1111
+    msg = peer.recv(0.5)
+    assert msg.arbitration_id == c.bench_status.frame_id
+    check, _, values = c.bench_status.decode(bytes(msg.data), c.bench_status.crc_start(0x2222))
+    assert check == Check.OK
+    assert (State(values[0]), Reason(values[1])) == (State.RUNNING, Reason.SESSION_INVALID)
+    assert node.counters.offers_refused == 1
