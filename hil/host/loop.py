@@ -52,6 +52,7 @@ from hil.link.session import SessionLink, offer_stamp
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
+from models.rom.configs import BRAKE_CONFIGS
 
 logger = logging.getLogger(__name__)
 
@@ -227,8 +228,9 @@ class HostConfig:
     def validate(self) -> None:
         """Check every field; raise one :class:`ConfigError` listing all problems."""
         problems: list[tuple[str, str]] = []
-        if self.brakes not in ("fom", "pce", "ffnn", "mixed"):
-            problems.append(("--brakes", f"expected fom|pce|ffnn|mixed, got {self.brakes!r}"))
+        if self.brakes not in BRAKE_CONFIGS:
+            problems.append(("--brakes", f"expected {'|'.join(BRAKE_CONFIGS)}, got "
+                                         f"{self.brakes!r}"))
         if not 0.0 < self.duration <= self.duration_limit:
             problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
                                            f"{self.duration}"))

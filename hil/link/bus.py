@@ -170,6 +170,11 @@ def parse_bus_spec(spec: str | BusSpec) -> BusSpec:
     channel = channel.strip()
     if not channel:
         raise BusConfigError(f"bus spec {spec!r}: empty channel; expected {_FORMS}", spec=spec)
+    return BusSpec(interface, channel, _parse_options(spec, pairs))
+
+
+def _parse_options(spec: str, pairs: list[str]) -> dict[str, Any]:
+    """The ``key=value`` options of a bus spec; every bad one named in one error."""
     options: dict[str, Any] = {}
     problems = []
     for pair in pairs:
@@ -185,7 +190,7 @@ def parse_bus_spec(spec: str | BusSpec) -> BusSpec:
         raise BusConfigError(
             f"bus spec {spec!r}: " + "; ".join(problems) + f"; expected {_FORMS}", spec=spec
         )
-    return BusSpec(interface, channel, options)
+    return options
 
 
 def vcan_available(name: str = AUTO_VCAN) -> bool:

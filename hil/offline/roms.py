@@ -19,23 +19,12 @@ from typing import Any
 import numpy as np
 
 from hil.link.errors import ConfigError
+from models.rom.configs import BRAKE_CONFIGS, CONFIG_METHODS, FOM_CONFIGS  # re-exported
 
 #: where ROM artifacts (and their experimental designs) are cached by default
 DEFAULT_ROMS_DIR = Path("results") / "roms"
 METHODS = ("pce", "ffnn")
 BRAKES = ("front", "rear")
-#: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear)
-CONFIG_METHODS: dict[str, dict[str, str]] = {
-    "pce": {"front": "pce", "rear": "pce"},
-    "ffnn": {"front": "ffnn", "rear": "ffnn"},
-    "mixed": {"front": "ffnn", "rear": "pce"},
-}
-#: full-order configurations: the efficient FOM (exact bristles, 50 us hydraulic RK4) and the
-#: 1 us all-RK4 reference it is checked against (models.brake)
-FOM_CONFIGS: tuple[str, ...] = ("fom", "fom-reference")
-#: every brake configuration a run can use, in the order the study reports them (the one home
-#: of these names: the CLIs read it from here)
-BRAKE_CONFIGS: tuple[str, ...] = (*FOM_CONFIGS, *CONFIG_METHODS)
 #: brake torque cannot be negative for omega >= 0: the dead zone below the master cylinder's
 #: cut-off is reproduced exactly (models.rom.floor)
 OUTPUT_FLOOR_NM = 0.0

@@ -15,6 +15,7 @@ from hil.host.recording.hdf5 import read_recording
 from hil.host.signals import TABLE4_SIGNALS
 from hil.offline.simulate import simulate
 from models.parameters import PrototypeParameters
+from models.rom.configs import BRAKE_CONFIGS
 from models.rom.metrics import nrmse_pct
 from tests.hil.conftest import bench_in_thread
 
@@ -82,9 +83,14 @@ def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
         assert nrmse_pct(offline_launch.signals[name], data[name]) < 0.1, name
 
 
+@pytest.mark.realtime
 @pytest.mark.timeout(120)
 def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) -> None:
-    """A short real-time run with a free-running bench: every exchange accounted for."""
+    """A short real-time run with a free-running bench: every exchange accounted for.
+
+    A wall-clock verdict (the run completes only if no stall outlasts the loss limit): the
+    ``realtime`` marker; its deterministic twin is
+    :func:`test_lockstep_run_accounts_for_every_frame`."""
     config = HostConfig(bus=f"virtual:{virtual_channel}", brakes="pce", duration=1.0,
                         pacing="realtime", sync="free", max_feedback_loss=50,
                         watchdog_periods=50,
@@ -106,6 +112,34 @@ def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) 
     # HostStatus (0x710) every 10 exchanges, as the DBC's GenMsgCycleTime says
     status = [f for f in frames if f.arbitration_id == 0x710]
     assert len(status) == 100
+
+
+@pytest.mark.timeout(120)
+def test_lockstep_run_accounts_for_every_frame(virtual_channel, tmp_path,
+                                               linear_rom_slots) -> None:
+    """The deterministic twin of the real-time summary test: fast lockstep, every command
+    answered, every frame in the log, HostStatus every 10 exchanges."""
+    import can
+
+    config = HostConfig(bus=f"virtual:{virtual_channel}", brakes="pce", duration=1.0,
+                        pacing="fast", sync="lockstep", log_frames=tmp_path / "frames.blf")
+    with bench_in_thread(virtual_channel), Host(config, linear_rom_slots) as host:
+        result = host.run()
+    s = result.summary()
+    assert result.complete, result.reason
+    assert s["steps"] == 1001 and s["frames_lost"] == 0
+    assert result.delays["answered"] == 1000
+    frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
+    assert len(frames) >= s["frames_sent"]
+    assert len([f for f in frames if f.arbitration_id == 0x710]) == 100
+
+
+@pytest.mark.parametrize("brakes", BRAKE_CONFIGS)
+def test_every_brake_configuration_is_accepted(brakes) -> None:
+    """The host takes its brake names from models.rom.configs (fom-reference included)."""
+    HostConfig(brakes=brakes).validate()
+    with pytest.raises(ValueError, match=r"--brakes: expected fom\|fom-reference\|"):
+        HostConfig(brakes="nope").validate()
 
 
 def test_bad_configuration_names_the_field() -> None:
