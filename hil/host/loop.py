@@ -45,7 +45,15 @@ from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredic
 from hil.host.delays import DelayStats
 from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.contract import Check, Reason, Request, State, load_contract, new_session_id
+from hil.link.contract import (
+    NO_SESSION,
+    Check,
+    Reason,
+    Request,
+    State,
+    load_contract,
+    new_session_id,
+)
 from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.session import SessionLink, offer_stamp
@@ -536,6 +544,8 @@ class Host:
         #: host frames of another session (harmless to this run: the bench ignores them)
         self.other_session_frames = 0
         self._offered = False
+        #: a bench outside any session announced itself (its power-on BenchStatus): offer now
+        self._bench_announced = False
 
     # -- lifecycle --------------------------------------------------------------------------
     def _spawn_emulator(self) -> None:
@@ -712,6 +722,9 @@ class Host:
                 self.other_session_frames += 1  # an old log replayed, or another host's run
             return OTHER
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
+        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self._announces_power_on(msg):
+            self._bench_announced = True  # not an invalid frame: a bench that just started
+            return OTHER
         if check == Check.SECOND_SENDER:
             self.second_bench_frames += 1
         elif codec is self.contract.feedback and check <= Check.SKIPPED_COUNTER and \
@@ -731,6 +744,13 @@ class Host:
             self.bench_state = State(int(values[0]))
             self.bench_reason = Reason(int(values[1]))
         return OTHER
+
+    def _announces_power_on(self, msg: can.Message) -> bool:
+        """A BenchStatus of no session (plain mode): a bench started after our offer."""
+        codec = self.contract.bench_status
+        if msg.arbitration_id != codec.frame_id or self.link.auth is not None:
+            return False
+        return codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] < Check.BAD_CRC
 
     def _in_our_session(self, msg: can.Message) -> bool:
         """True if a host frame from another node passes this run's session checks (CRC under
@@ -792,6 +812,9 @@ class Host:
                 self._send_control(request)
                 next_send = time.monotonic() + 0.2
             got = self._receive(0.05, 0)
+            if self._bench_announced:  # it missed our offer: repeat it now, not in 0.2 s
+                self._bench_announced = False
+                next_send = 0.0
             if got.j == -1:
                 initial = got
             if self.bench_reason == Reason.SESSION_INVALID:

@@ -6,13 +6,12 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from hil.host.loop import Host, HostConfig
-from hil.link.bus import AUTO_GROUP, AUTO_PORT
 from hil.host.recording.hdf5 import read_recording
 from hil.host.signals import TABLE4_SIGNALS
+from hil.link.bus import AUTO_GROUP, AUTO_PORT
 from hil.offline.simulate import simulate
 from models.parameters import PrototypeParameters
 from models.rom.configs import BRAKE_CONFIGS
@@ -73,6 +72,9 @@ def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
     summary = json.loads(proc.stdout)
     assert summary["complete"] is True
     assert summary["steps"] == round(LAUNCH_S * 1000) + 1
+    # the bench's power-on status (sent before it joins our session) is an announcement, not a
+    # rejected frame; nothing else fails its checks on a clean bus
+    assert summary["frames_rejected"] == 0 and set(summary["checks"]) == {"ok"}, summary
     data, attrs = read_recording(out)
     assert attrs["complete"] is True and attrs["source"] == "hil-host"
     assert attrs["bus"].startswith(f"udp_multicast:{AUTO_GROUP},port=")
