@@ -722,7 +722,8 @@ class Host:
                 self.other_session_frames += 1  # an old log replayed, or another host's run
             return OTHER
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
-        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self._announces_power_on(msg):
+        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self.bench_state == State.INIT \
+                and self._announces_power_on(msg):
             self._bench_announced = True  # not an invalid frame: a bench that just started
             return OTHER
         if check == Check.SECOND_SENDER:
@@ -746,7 +747,8 @@ class Host:
         return OTHER
 
     def _announces_power_on(self, msg: can.Message) -> bool:
-        """A BenchStatus of no session (plain mode): a bench started after our offer."""
+        """A BenchStatus of no session (plain mode) before the bench answered: a bench that
+        started after our offer. Later, such a frame is a forgery and counted as rejected."""
         codec = self.contract.bench_status
         if msg.arbitration_id != codec.frame_id or self.link.auth is not None:
             return False

@@ -18,7 +18,7 @@ from hil.host.loop import BenchLostError, Host, HostConfig
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
 from hil.link.contract import Request, State, load_contract
-from tests.faults.conftest import Tamper, after_exchange
+from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
 
 pytestmark = pytest.mark.timeout(90)
@@ -55,12 +55,17 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
         with _bench(channel) as node:
             with Host(_config(channel), linear_rom_slots) as first:
                 assert first.run().complete
-            old = [m for m in log.frames if m.arbitration_id in (
+
+            def stops() -> list[can.Message]:
+                return [m for m in list(log.frames)
+                        if m.arbitration_id == contract.control.frame_id
+                        and contract.control.decode(bytes(m.data), contract.control.crc_start(
+                            first.link.session))[2][0] == Request.STOP]
+
+            # the notifier thread logs asynchronously: the STOP sent at close may come in late
+            assert wait_for(lambda: bool(stops()), 5.0)  # the old log holds the first run's STOP
+            old = [m for m in list(log.frames) if m.arbitration_id in (
                 contract.control.frame_id, contract.command.frame_id)]
-            stops = [m for m in old if m.arbitration_id == contract.control.frame_id
-                     and contract.control.decode(bytes(m.data), contract.control.crc_start(
-                         first.link.session))[2][0] == Request.STOP]
-            assert stops  # the old log holds the first run's STOP
 
             def replay() -> None:
                 for msg in old:  # every control frame and command of the old run, STOP included
