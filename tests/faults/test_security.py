@@ -221,8 +221,14 @@ def test_lost_frames_widen_the_allowance(contract):
     assert check_rate(contract.feedback, (0, 167.0, 12.0), (1, 197.0, 12.0), 1e-3,
                       RateLimits()) == "w_en"
     assert plaus.check((4, 197.0, 12.0)) == (Check.OK, None)
-    # but no frame may claim a longer gap than MAX_SEQ_GAP to widen its allowance
-    assert plaus.check((4 + MAX_SEQ_GAP + 1, 197.0, 12.0)) == (Check.IMPLAUSIBLE, "seq")
+    # but no frame may claim a longer gap than MAX_SEQ_GAP to widen its allowance: 21 periods
+    # of the largest w_en rate after a 26-period gap are refused ...
+    far = 4 + MAX_SEQ_GAP + 10
+    assert plaus.check((far, 197.0 + 20_000 * 21e-3, 12.0)) == (Check.IMPLAUSIBLE, "w_en")
+    # ... while a genuine frame after that gap (a host stall and its catch-up burst) passes, and
+    # the reference moves on (before: refused as "seq", every later frame too: "bench lost")
+    assert plaus.check((far, 198.0, 12.0)) == (Check.OK, None)
+    assert plaus.check((far + 1, 198.5, 12.0)) == (Check.OK, None)
 
 
 def test_genuine_fast_trajectory_passes(contract):

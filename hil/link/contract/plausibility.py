@@ -5,8 +5,12 @@ order; it cannot say the values make sense. A node that sends well-formed nonsen
 frame, a confused peer) passes E2E. Before a value is applied, the receiver checks:
 
 * range: the DBC's nominal ``[min|max]`` (the codec already reports ``OUT_OF_RANGE``);
-* sequence: ``seq`` advances by at most :data:`MAX_SEQ_GAP` from the last accepted frame (a
-  repeat counts as one period): a frame cannot claim a long gap to widen its allowance;
+* sequence: the allowance grows with the ``seq`` gap from the last accepted frame up to
+  :data:`MAX_SEQ_GAP` periods and no further (a repeat counts as one period): a frame cannot
+  claim a long gap to widen its allowance, and a genuine frame after a longer gap (the host
+  stalled 26 ms, caught up in a burst, and the bench answered the newest command) is checked
+  against 16 periods of change instead of being refused (refusing it locked the reference: every
+  later frame was refused too, and the run stopped "bench lost");
 * rate: ``|x_k - x_prev| <= rate_max * dt + 2 * resolution``, with ``dt`` the time between the
   two frames from their ``seq`` (``seq`` difference modulo 256 times the exchange period), so
   lost frames widen the allowance instead of tripping it.
@@ -42,8 +46,8 @@ from hil.link.contract.codec import Check, FrameCodec
 
 __all__ = ["MAX_SEQ_GAP", "Plausibility", "RateLimits", "check_range", "check_rate"]
 
-#: largest ``seq`` step from the last accepted frame [exchanges]: 16 lost frames in a row are far
-#: beyond the loss limits of a run, and a forged frame cannot claim more time than that
+#: largest ``seq`` step from the last accepted frame that widens the rate allowance [exchanges]:
+#: a forged frame cannot claim more time than that
 MAX_SEQ_GAP = 16
 
 
@@ -148,11 +152,10 @@ class Plausibility:
         previous = self._previous
         if bad is None and previous is not None:
             steps = (int(values[self._seq_index]) - int(previous[self._seq_index])) % self._seq_mod
-            if steps > MAX_SEQ_GAP:
-                bad = "seq"
-            else:
-                bad = check_rate(self.frame, previous, values, max(steps, 1) * self.period_s,
-                                 self.limits)
+            # a longer gap is genuine after a stall of the sender (a host catching up sends a
+            # burst, the bench answers the newest): allowed, but its allowance stays capped
+            steps = min(max(steps, 1), MAX_SEQ_GAP)
+            bad = check_rate(self.frame, previous, values, steps * self.period_s, self.limits)
         if bad is not None:
             self.refused[bad] = self.refused.get(bad, 0) + 1
             return Check.IMPLAUSIBLE, bad
