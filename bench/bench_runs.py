@@ -18,9 +18,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import _timing as T  # noqa: N812
 import numpy as np
 from models.scenario import SCENARIO_DURATION_S
+
+import _timing as T  # noqa: N812
 
 CONFIGS = ("fom", "fom-reference", "pce", "ffnn", "mixed")
 REPEATS = 3

@@ -469,7 +469,7 @@ def brake_torque(x, p, omega):
 
 
 @njit(cache=True)
-def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):  # noqa: PLR0913
+def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):
     """``n_steps`` classical RK4 steps of ``h`` (same formula as ``models.integrate.rk4_step``).
 
     Integrates the first ``n`` states (all when ``n < 0``); the efficient FOM passes
@@ -508,14 +508,14 @@ def _n_fom_steps(dt, h):
     if not dt > 0.0:
         return -1
     ratio = dt / h
-    n = int(math.floor(ratio + 0.5))
+    n = int(math.floor(ratio + 0.5))  # noqa: RUF046  (numba kernel: the integer type stated)
     if n < 1 or abs(ratio - n) > 1.0e-9 * ratio:
         return -1
     return n
 
 
 @njit(cache=True)
-def brake_advance(x, p, force, omega, dt, work):  # noqa: PLR0913
+def brake_advance(x, p, force, omega, dt, work):
     """Advance ``x`` in place by ``dt`` [s] with ``force`` [N] and ``omega`` [rad/s] held.
 
     ``dt`` must be a positive integer multiple of the FOM step ``p[step]`` (relative
@@ -556,7 +556,7 @@ def _bristle_exact(x, p, omega, dt):
 
 
 @njit(cache=True)
-def brake_advance_efficient(x, p, force, omega, dt, work):  # noqa: PLR0913
+def brake_advance_efficient(x, p, force, omega, dt, work):
     """Efficient FOM: advance ``x`` in place by ``dt`` [s] with ``force`` [N], ``omega`` held.
 
     Same model and state as :func:`brake_advance`; only the integration differs. The bristle
@@ -582,7 +582,7 @@ def brake_advance_efficient(x, p, force, omega, dt, work):  # noqa: PLR0913
 
 
 @njit(cache=True)
-def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: PLR0913
+def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,
             x, work, dx):
     """Advance from ``x`` in windows until settled; returns (torque, n_windows, status).
 
@@ -630,7 +630,7 @@ def _settle(p, force, omega, window_steps, max_windows, rtol, horizon,  # noqa: 
 
 
 @njit(cache=True)
-def _simulate(p, forces, omegas, dt, x, work, efficient):  # noqa: PLR0913
+def _simulate(p, forces, omegas, dt, x, work, efficient):
     """Torque [N m] at the end of each interval of a piecewise-constant input sequence."""
     out = np.empty(forces.shape[0])
     for k in range(forces.shape[0]):
@@ -683,10 +683,10 @@ def steady_state_torque(params: BrakeParameters, force: float, omega: float) -> 
     if v == 0.0:
         return 0.0
     mu = math.copysign(float(_stribeck(v, p)), v) + params.sigma2 * v
-    return params.n_pads * mu * f_cl * params.effective_radius
+    return float(params.n_pads * mu * f_cl * params.effective_radius)
 
 
-def torque_history(  # noqa: PLR0913
+def torque_history(
     params: BrakeParameters,
     forces: FloatArray,
     omegas: FloatArray,
@@ -731,14 +731,14 @@ def torque_history(  # noqa: PLR0913
         if x.shape != (n,) or x.dtype != np.float64:
             raise ValueError(f"torque_history: len(state) must be {n} float64, got "
                              f"{x.shape} {x.dtype}")
-    out = _simulate(p, np.ascontiguousarray(f_arr), np.ascontiguousarray(w_arr), float(dt),
-                    x, rk4_workspace(n), scheme == "efficient")
+    out: FloatArray = _simulate(p, np.ascontiguousarray(f_arr), np.ascontiguousarray(w_arr),
+                                float(dt), x, rk4_workspace(n), scheme == "efficient")
     if not np.isfinite(out).all() or not np.isfinite(x).all():
         raise NumericalFault("torque_history: non-finite brake state (step too large?)")
     return out
 
 
-def settled_torque(  # noqa: PLR0913
+def settled_torque(
     params: BrakeParameters,
     force: float,
     omega: float,
@@ -799,7 +799,7 @@ def settled_torque(  # noqa: PLR0913
     x = brake_initial_state(p)
     work = rk4_workspace(n)
     dx = np.zeros(n)
-    max_windows = int(math.ceil(max_time / window))
+    max_windows = math.ceil(max_time / window)
     tau, _, status = _settle(p, f, w, window_steps, max_windows, float(rtol), float(horizon),
                              x, work, dx)
     if status == 2:
@@ -865,7 +865,7 @@ class Brake:
         self._p = params.as_array()
         self._n = int(brake_n_states(self._p))
         self._work = rk4_workspace(self._n)
-        self._x = brake_initial_state(self._p)
+        self._x: FloatArray = brake_initial_state(self._p)
         brake_advance(self._x.copy(), self._p, 0.0, 0.0, params.step, self._work)  # compile
         self.torque = 0.0
 

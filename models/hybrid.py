@@ -89,7 +89,7 @@ _BODY_WR = 13
 
 
 @njit(cache=True)
-def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):  # noqa: PLR0913
+def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):
     """Brake torque [N m] held over the next host step (FOM advanced by h in place)."""
     if mode == MODE_FOM_EFFICIENT:
         return brake_advance_efficient(xb, pb, force, omega, h, wb)
@@ -138,7 +138,7 @@ def _body_step(t, x, u, p, h, work):
 
 
 @njit(cache=True)
-def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0913
+def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,
                  pbf, xbf, wbf, pbr, xbr, wbr, work, u, row, counters, sc_t, sc_v):
     """Advance the host by one exchange period [t_k, t_k + n_sub h] with the feedback held.
 
@@ -206,14 +206,14 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,  # noqa: PLR0
 
 
 @njit(cache=True)
-def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):  # noqa: PLR0913
+def host_command(xe, pe, xb, pb, w_en, t, sc_t, sc_v):
     """Command the host sends at time t: (tau_en [N m], w_vd [rad/s], thr [-])."""
     thr, _, _ = scenario_inputs(sc_t, sc_v, t)
     return engine_torque(xe, w_en, pe), output_shaft_speed(xb, pb), thr
 
 
 @njit(cache=True)
-def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,  # noqa: PLR0913
+def run_offline(k0, k1, n_sub, h, xe, pe, xb, pb, modes,
                 pbf, xbf, wbf, pbr, xbr, wbr, work, u, xc, pc, hc, wc, fb, record, counters,
                 sc_t, sc_v):
     """Offline Jacobi co-simulation of exchanges k0 <= k < k1, the eCVT kernel called directly.
@@ -276,9 +276,10 @@ def _replay_body(record, n_sub, h, xb, pb, work, u):
 
 
 @njit(cache=True)
-def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,  # noqa: PLR0913
+def _replay_brakes(record, n_sub, h, modes, pbf, xbf, wbf, pbr, xbr, wbr, counters,
                    sc_t, sc_v):
-    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per exchange."""
+    """Both brakes alone: the scenario's force per host step, the run's wheel speeds per
+    exchange."""
     acc = 0.0
     for k in range(record.shape[0]):
         for j in range(n_sub):
@@ -313,7 +314,8 @@ class HybridModel:
     brakes_front, brakes_rear : (str, object)
         ``("fom", None)`` (the efficient FOM of the preset :data:`models.brake.FRONT_BRAKE` /
         ``REAR_BRAKE``), ``("fom", BrakeParameters)``, the same with ``"fom-reference"`` (the
-        1 us all-RK4 reference FOM at ``BrakeParameters.step``) ``("rom", packed)`` with a packed static ROM or
+        1 us all-RK4 reference FOM at ``BrakeParameters.step``) ``("rom", packed)`` with a packed
+        static ROM or
         ``("narx", packed)`` with a packed dynamic ROM (:mod:`models.rom.narx`).
     exchange_period : float
         eCVT exchange period T [s] (default 1 ms), a multiple of ``host_step``.
@@ -341,7 +343,7 @@ class HybridModel:
     (11, 13)
     """
 
-    def __init__(self, prototype: PrototypeParameters,  # noqa: PLR0913
+    def __init__(self, prototype: PrototypeParameters,
                  brakes_front: BrakeSpec = ("fom", None), brakes_rear: BrakeSpec = ("fom", None),
                  exchange_period: float = 1e-3, host_step: float = 1e-4, *,
                  engine: EngineParameters | None = None, ecvt: EcvtParameters | None = None,
@@ -561,8 +563,8 @@ class HybridModel:
                              f"{rows.shape}")
         n = rows.shape[0]
         if n == 0:
-            return {name: math.nan for name in ("engine", "body", "brakes")
-                    + (("ecvt",) if ecvt else ())}
+            names = ("engine", "body", "brakes", *(("ecvt",) if ecvt else ()))
+            return dict.fromkeys(names, math.nan)
         h, n_sub = self.host_step, self.n_sub
         u = np.zeros(3)
         xbf, wbf = _brake_state(self.modes[0], self.pbf)
@@ -606,7 +608,8 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
     if mode in packed_checks:
         check, what = packed_checks[mode]
         try:
-            return mode, check(value)  # type: ignore[operator]
+            # a BrakeParameters or None here is the caller's error: check raises, reported below
+            return mode, check(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as err:
             raise ValueError(f'"{name}": invalid packed {what}: {err}') from err
     params = preset if value is None else value

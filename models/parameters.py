@@ -1,7 +1,7 @@
 """The prototype parameter set of the source's Table 2, its bounds, and seeded LHS sampling.
 
-Every parameter is uniform on ``mean +- sqrt(3) std`` (the source's choice). Values are stored in SI;
-the engine's viscous friction ``mu`` is tabled in N m per (rev/min) and converted here once
+Every parameter is uniform on ``mean +- sqrt(3) std`` (the source's choice). Values are stored in
+SI; the engine's viscous friction ``mu`` is tabled in N m per (rev/min) and converted here once
 (0.001 N m/rpm = 9.549e-3 N m s/rad).
 """
 
@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from scipy.stats import qmc
@@ -25,7 +26,8 @@ NM_PER_RPM_TO_NM_S_PER_RAD = 1.0 / RPM_TO_RAD_S
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One row of Table 2: name, description, mean and std in SI, unit (SI) and the source's unit."""
+    """One row of Table 2: name, description, mean and std in SI, unit (SI) and the source's
+    unit."""
 
     name: str
     description: str
@@ -109,7 +111,8 @@ class PrototypeParameters:
     @classmethod
     def nominal(cls) -> PrototypeParameters:
         """The nominal prototype: every parameter at its Table 2 mean."""
-        return cls(**{s.name: s.mean for s in PARAMETER_TABLE})
+        means: dict[str, Any] = {s.name: s.mean for s in PARAMETER_TABLE}
+        return cls(**means)
 
     @classmethod
     def from_dict(cls, values: dict[str, float], *, allow_out_of_bounds: bool = False
@@ -148,7 +151,8 @@ def sample_prototypes(n: int, seed: int) -> list[PrototypeParameters]:
     high = np.array([s.high for s in PARAMETER_TABLE])
     values: FloatArray = qmc.scale(unit, low, high)
     names = [s.name for s in PARAMETER_TABLE]
-    return [PrototypeParameters(**dict(zip(names, map(float, row), strict=True))) for row in values]
+    rows: list[dict[str, Any]] = [dict(zip(names, map(float, row), strict=True)) for row in values]
+    return [PrototypeParameters(**row) for row in rows]
 
 
 def resolve_prototype(spec: str | int, seed: int = 0, n_prototypes: int = 30

@@ -18,7 +18,7 @@ from hil.host.loop import BenchLostError, Host, HostConfig
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
 from hil.link.contract import Request, State, load_contract
-from tests.faults.conftest import Tamper, after_exchange
+from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
 
 pytestmark = pytest.mark.timeout(90)
@@ -55,12 +55,17 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
         with _bench(channel) as node:
             with Host(_config(channel), linear_rom_slots) as first:
                 assert first.run().complete
-            old = [m for m in log.frames if m.arbitration_id in (
+
+            def stops() -> list[can.Message]:
+                return [m for m in list(log.frames)
+                        if m.arbitration_id == contract.control.frame_id
+                        and contract.control.decode(bytes(m.data), contract.control.crc_start(
+                            first.link.session))[2][0] == Request.STOP]
+
+            # the notifier thread logs asynchronously: the STOP sent at close may come in late
+            assert wait_for(lambda: bool(stops()), 5.0)  # the old log holds the first run's STOP
+            old = [m for m in list(log.frames) if m.arbitration_id in (
                 contract.control.frame_id, contract.command.frame_id)]
-            stops = [m for m in old if m.arbitration_id == contract.control.frame_id
-                     and contract.control.decode(bytes(m.data), contract.control.crc_start(
-                         first.link.session))[2][0] == Request.STOP]
-            assert stops  # the old log holds the first run's STOP
 
             def replay() -> None:
                 for msg in old:  # every control frame and command of the old run, STOP included
@@ -270,3 +275,19 @@ def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slo
     assert result.complete, result.reason
     checks = result.summary()["checks"]
     assert checks.get("bad_crc", 0) + checks.get("wrong_session", 0) == 5
+
+
+def test_a_refused_session_stops_the_host_with_that_reason(linear_rom_slots, monkeypatch):
+    """A bench refuses a stale offer (issued an hour off its clock): it answers in the offering
+    host's session, and the host stops at once with "bench refused the session", not after its
+    start timeout with "bench did not reach ready"."""
+    channel = "e2e-refused"
+    with _bench(channel) as node:
+        monkeypatch.setattr("hil.host.loop.offer_stamp", lambda: (int(time.time()) + 3600) % 65536)
+        started = time.monotonic()
+        with Host(_config(channel), linear_rom_slots) as host:
+            with pytest.raises(BenchLostError, match="bench refused the session on virtual:"
+                                                     "e2e-refused: the offer was stale"):
+                host.run()
+        assert time.monotonic() - started < 5.0  # well before start_timeout (10 s)
+        assert node.counters.offers_refused >= 1 and node.state == State.INIT
