@@ -138,9 +138,10 @@ def simulate(prototype: PrototypeParameters, brakes: str, *,
     finally:
         chunks.close_bar()
     compute_s, counters = chunks.compute_s, model.counter_dict()
+    complete, reason = chunks.finish(record, done, reason, compute_s=compute_s, counters=counters)
+    # profiled after the recording is closed: a signal while profiling leaves it as the run was
     exchanges = record[:max(done - 1, 0)] if not reason else record[:done]  # last: end state
     substructure_us = model.substructure_us(exchanges, ecvt=True) if profile else {}
-    complete, reason = chunks.finish(record, done, reason, compute_s=compute_s, counters=counters)
     signals = {name: record[:done, j].copy() for j, name in enumerate(SIGNALS)}
     return SimulationResult(brakes=brakes, prototype=prototype, duration_s=duration,
                             exchange_period_s=exchange_period, signals=signals,
@@ -153,13 +154,14 @@ class _Chunks:
     """What happens between the kernel's chunks: append to the recorder, progress, timing.
 
     A recording that cannot be written stops the run (``write_error``); the rows already
-    handed over stay with the recorder, which leaves them marked incomplete.
+    handed over stay with the recorder, which leaves them marked incomplete. What is appended next
+    starts at the recorder's own row count (``recorder.rows``), not at a copy kept here: a signal
+    that lands between an append and our bookkeeping cannot write a block twice.
     """
 
     def __init__(self, recorder: Any, bar: Any) -> None:
         self.recorder = recorder
         self.bar = bar
-        self.flushed = 0  # rows of the record already appended to the recorder
         self.write_error = ""
         self.compute_s = 0.0  # accumulated loop time, without the recording
         self._t0 = time.perf_counter()
@@ -174,11 +176,10 @@ class _Chunks:
         self.stop()
         if self.recorder is not None:
             try:
-                self.recorder.append(rec[self.flushed:rows_done])
+                self.recorder.append(rec[self.recorder.rows:rows_done])
             except OSError as err:
                 self.write_error = f"recording failed: {err}"
                 return True
-            self.flushed = rows_done
         if self.bar is not None:
             self.bar.update(rows_done - self.bar.n)
         self.start()
@@ -187,7 +188,7 @@ class _Chunks:
     def abort(self, record: FloatArray, rows: int, reason: str) -> None:
         if self.recorder is not None:
             if self.recorder.error is None:
-                self.recorder.append(record[self.flushed:rows])
+                self.recorder.append(record[self.recorder.rows:rows])
             self.recorder.close(complete=False, reason=reason)
 
     def close_bar(self) -> None:
@@ -203,7 +204,7 @@ class _Chunks:
             return complete, reason
         try:
             if self.recorder.error is None:
-                self.recorder.append(record[self.flushed:done])
+                self.recorder.append(record[self.recorder.rows:done])
                 self.recorder.set_attrs(**attrs)
         except OSError as err:
             complete, reason = False, reason or f"recording failed: {err}"
