@@ -28,7 +28,8 @@ def test_simulate_signal_flushes_and_marks(tmp_path, signum, code):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(  # noqa: S603
         # the 1 us reference FOM takes ~25 s for 45 s: the signal lands inside the run
-        [sys.executable, "-m", "hil.cli", "simulate", "--brakes", "fom-reference", "--duration", "45",
+        [sys.executable, "-m", "hil.cli", "simulate", "--brakes", "fom-reference", "--duration",
+         "45",
          "--quiet", "--out", str(out)], env=env, cwd=tmp_path,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
