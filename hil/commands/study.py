@@ -8,13 +8,13 @@ from pathlib import Path
 
 from hil.commands._common import (
     DEFAULT_ROMS_DIR,
+    add_scenario_arguments,
     emit,
     int_at_least,
-    positive_float,
+    scenario_and_duration,
     seed_int,
 )
 from hil.link.errors import ConfigError
-from models.scenario import SCENARIO_DURATION_S
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,10 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     study.add_argument("--executor", choices=("local", "dask"), default="local",
                        help="local process pool or a Dask cluster (--scheduler)")
     study.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://...)")
-    study.add_argument("--duration", type=positive_float("--duration", 0.0, SCENARIO_DURATION_S),
-                       default=SCENARIO_DURATION_S,
-                       help=f"simulated time per run [s], at most the {SCENARIO_DURATION_S:g} s "
-                            f"scenario")
+    add_scenario_arguments(study)  # --scenario NAME|FILE (one manoeuvre per study), --duration
     study.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
                        help="directory of ROM artifacts (missing ones are built there)")
     study.add_argument("--via-bus", action="store_true",
@@ -77,12 +74,13 @@ def run(args: argparse.Namespace) -> int:
     from hil.offline.study import StudyConfig, cross_check_via_bus, run_study
 
     configs = _validate(args)
+    scenario, duration = scenario_and_duration(args)
     out = Path(args.out)
     show = not args.quiet and sys.stderr.isatty()
     cfg = StudyConfig(prototypes=args.prototypes, seed=args.seed, configs=configs, out=out,
                       jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
-                      duration=args.duration, roms_dir=args.roms, progress=show,
-                      rebuild=args.rebuild)
+                      duration=duration, roms_dir=args.roms, progress=show,
+                      rebuild=args.rebuild, scenario=scenario)
     result = run_study(cfg)
     if args.via_bus:
         result.via_bus = cross_check_via_bus(cfg, result)

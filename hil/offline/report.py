@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
+from hil.offline.manoeuvres import manoeuvre_markdown, manoeuvre_table
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -507,6 +508,7 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
         "figures": {k: (None if v is None else str(v.relative_to(out_dir)))
                     for k, v in figures.items()},
         "notes": notes,
+        "manoeuvre": manoeuvre_table(result),
         "versions": package_versions(),
         "machine": machine_info(),
     }
@@ -573,6 +575,7 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
                   "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
         lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
         lines.append("")
+    lines += manoeuvre_markdown(report["manoeuvre"])
     lines += ["## Timing", ""]
     lines += _timing_table(result)
     lines += ["", report["timing_note"], ""]
@@ -609,5 +612,6 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
               f"{m.get('memory_gb', '?')} GB, Python {m['python']}",
               "- packages: " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()),
               f"- command: `hil study --prototypes {cfg.prototypes} --seed {cfg.seed} --configs "
-              f"{','.join(cfg.configs)} --duration {cfg.duration:g} --out {cfg.out}`", ""]
+              f"{','.join(cfg.configs)} --scenario {report['manoeuvre']['scenario']} "
+              f"--duration {cfg.duration:g} --out {cfg.out}`", ""]
     return "\n".join(lines)

@@ -94,6 +94,8 @@ class RunTask:
     exchange_period: float
     out: str
     attrs: dict[str, Any] = field(default_factory=dict)
+    #: driving inputs (models.scenario.Scenario); None: the paper scenario
+    scenario: Any = None
 
 
 def run_case(task: RunTask) -> dict[str, Any]:
@@ -110,7 +112,7 @@ def run_case(task: RunTask) -> dict[str, Any]:
     result = hil.offline.simulate.simulate(
         PrototypeParameters.from_dict(task.prototype), task.config, duration=task.duration,
         exchange_period=task.exchange_period, slots=task.slots, out=Path(task.out),
-        progress=False, attrs=task.attrs)
+        progress=False, attrs=task.attrs, scenario=task.scenario)
     return {"index": task.index, "config": task.config, "path": task.out,
             "complete": bool(result.complete), "reason": result.reason,
             "compute_s": float(result.compute_s), "steps": int(result.steps),
@@ -137,6 +139,8 @@ class StudyConfig:
     progress: bool = False
     #: rebuild ROM artifacts that do not match (hil.offline.roms.ensure_rom)
     rebuild: bool = False
+    #: the one manoeuvre of the study (models.scenario.Scenario); None: the paper scenario
+    scenario: Any = None
 
 
 @dataclass
@@ -216,10 +220,21 @@ class StudyResult:
 
 # -- the study ------------------------------------------------------------------------------
 
+def scenario_attrs(scenario: Any) -> dict[str, str]:
+    """Run attributes that tie a stored run to its manoeuvre: the name, and for any other than
+    ``paper`` (whose runs predate scenarios as data) a SHA-256 of its table."""
+    if scenario is None or scenario.name == "paper":
+        return {"scenario": "paper"}
+    digest = hashlib.sha256(np.ascontiguousarray(scenario.times).tobytes()
+                            + np.ascontiguousarray(scenario.values).tobytes()).hexdigest()
+    return {"scenario": scenario.name, "scenario_hash": digest[:16]}
+
+
 def _expected_attrs(config: str, prototype_json: str, cfg: StudyConfig, digest: str
                     ) -> dict[str, Any]:
     return {"brakes": config, "prototype": prototype_json, "duration_s": cfg.duration,
-            "exchange_period_s": cfg.exchange_period, "slots_hash": digest}
+            "exchange_period_s": cfg.exchange_period, "slots_hash": digest,
+            **scenario_attrs(cfg.scenario)}
 
 
 def stored_run(path: Path, expected: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
@@ -292,7 +307,8 @@ def run_study(cfg: StudyConfig, *,
                     measured_at=str(attrs.get("measured_at", "")))
             else:
                 pending.append(RunTask(i, config, proto.to_dict(), slots[config], cfg.duration,
-                                       cfg.exchange_period, str(path)))
+                                       cfg.exchange_period, str(path),
+                                       attrs=scenario_attrs(cfg.scenario), scenario=cfg.scenario))
 
     executor_info: dict[str, Any] = {"executor": cfg.executor, "jobs": cfg.jobs}
     if pending:
@@ -319,8 +335,8 @@ def _run_pending(cfg: StudyConfig, pending: list[RunTask],
                      "measured_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")}
             tasks = [
                 RunTask(t.index, t.config, t.prototype, t.slots, t.duration, t.exchange_period,
-                        t.out, {**stamp, "prototype_index": t.index,
-                                "slots_hash": slots_hash(t.slots)})
+                        t.out, {**t.attrs, **stamp, "prototype_index": t.index,
+                                "slots_hash": slots_hash(t.slots)}, t.scenario)
                 for t in pending
             ]
             failed = 0
@@ -396,7 +412,7 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
         ref = _load(fom_rec.path, COMPARED_SIGNALS)
         if t_ref is None:
             t_ref = ref["t"]
-            window = braking_window(t_ref)
+            window = braking_window(t_ref, cfg.scenario)
             expected_t = np.arange(t_ref.size) * cfg.exchange_period
             if not np.allclose(t_ref, expected_t, rtol=0.0, atol=1e-9 * cfg.exchange_period):
                 raise ValueError(f"run {fom_rec.path}: time grid is not k * "
@@ -436,11 +452,14 @@ def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[Ru
         conditions=[{"executor": e, "jobs": j} for e, j in conditions], executor=executor_info)
 
 
-def braking_window(t: FloatArray) -> FloatArray:
-    """Boolean mask of the samples of ``t`` [s] where the scenario's brake force is > 0."""
+def braking_window(t: FloatArray, scenario: Any = None) -> FloatArray:
+    """Boolean mask of the samples of ``t`` [s] where the scenario's brake force is > 0 (either
+    brake; ``scenario`` None: the paper scenario)."""
     from models.scenario import brake_force
 
-    return np.array([brake_force(float(x)) > 0.0 for x in t], dtype=bool)
+    if scenario is None:
+        return np.array([brake_force(float(x)) > 0.0 for x in t], dtype=bool)
+    return np.asarray((scenario.inputs(t)[:, 1:] > 0.0).any(axis=1), dtype=bool)
 
 
 def _nrmse_variants(roms: list[str], whole: dict[str, dict[str, list[float | None]]],

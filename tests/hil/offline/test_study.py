@@ -47,7 +47,8 @@ def make_fake_simulate(log: Path, *, fail: set[tuple[str, str]] = frozenset(),
     workers) and records like the real one: attributes, then ``complete`` at the end."""
 
     def fake_simulate(prototype, brakes, *, duration=45.0, exchange_period=1e-3, roms_dir=None,
-                      slots=None, out=None, progress=False, attrs=None) -> SimulationResult:
+                      slots=None, out=None, progress=False, attrs=None,
+                      scenario=None) -> SimulationResult:
         with open(log, "a", encoding="utf-8") as f:
             f.write(f"{Path(out).name}\n")
         sig = fake_signals(prototype, brakes, duration, exchange_period)
