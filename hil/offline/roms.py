@@ -49,6 +49,8 @@ BRAKE_CONFIGS: tuple[str, ...] = (*FOM_CONFIGS, *CONFIG_METHODS)
 OUTPUT_FLOOR_NM = 0.0
 #: version of the training recipe below; a cached artifact of another recipe is rebuilt
 ROM_RECIPE = 2
+#: version of the dynamic (NARX) training recipe; 3: narx-pce of total degree 3 (was 2)
+NARX_RECIPE = 3
 VAL_FRACTION = 0.15
 TEST_FRACTION = 0.15
 
@@ -133,7 +135,7 @@ def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
         "fit_s": float(fit_s), "eval_us": time_narx_us(estimator.to_packed()),
         "eval_cpu_us": time_narx_us(estimator.to_packed(), cpu=True),
         "design_hash": design.hash, "design_s": DYNAMIC_DESIGN_S, "seed": int(seed),
-        "recipe": ROM_RECIPE}
+        "recipe": NARX_RECIPE}
     path = artifact_path(roms_dir, brake, method)
     save_rom(path, estimator, brake=brake, design_hash=design.hash, metrics=summary)
     summary["path"] = str(path)
@@ -179,9 +181,10 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
             artifact = load_rom(path, expect_brake=brake, expect_method=method,
                                 expect_design_hash=expected)
             recipe = artifact.metadata.get("metrics", {}).get("recipe")
-            if recipe == ROM_RECIPE:
+            want = NARX_RECIPE if method in NARX_METHODS else ROM_RECIPE
+            if recipe == want:
                 return artifact
-            problem = f"training recipe {recipe}, expected {ROM_RECIPE}"
+            problem = f"training recipe {recipe}, expected {want}"
         except ArtifactError as err:
             problem = str(err)
         if not rebuild:

@@ -1,5 +1,5 @@
 """Dynamic brake ROMs ``narx-pce`` and ``narx-ffnn``: a nonlinear map of filtered input lags
-for the pad clamp force, times an identified friction curve (docs/narx.md).
+for the pad clamp force, times an identified friction curve (docs/rom.md, dynamic ROMs).
 
 Structure (both methods; only the nonlinear map differs)::
 
@@ -236,7 +236,9 @@ class NarxPCE(_NarxBase):
     bounds : array_like, shape (2, 2)
         ``[[F_lo, F_hi], [w_lo, w_hi]]`` [N], [rad/s].
     degree : int
-        Total degree of the expansion (1..6).
+        Total degree of the expansion (1..6). 3 (84 terms in 6 regressors): degree 2 leaves the
+        clamp force ~5 % low at light forces (front ``creep-stop`` 3.5 % NRMSE, degree 3 1.2 %;
+        docs/rom.md).
     time_constants : tuple of float
         Filter time constants [s].
     step : float
@@ -261,7 +263,7 @@ class NarxPCE(_NarxBase):
 
     _kind = KIND_NARX_PCE
 
-    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), degree: int = 2,
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), degree: int = 3,
                  time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS, step: float = 1e-4,
                  censor_iterations: int = 8, stride: int = 4) -> None:
         self.bounds = bounds
