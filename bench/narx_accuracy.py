@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -115,8 +116,10 @@ def main(argv: list[str] | None = None) -> int:
     configs = {m: (("narx", fits["front"][m][0].to_packed()), ("narx", fits["rear"][m][0].to_packed()))
                for m in ("narx-pce", "narx-ffnn")}
     configs.update(_static_slots(args.roms))
-    rom_info = {f"{b}/{m}": {"fit_s": round(s, 2), "eval_us": time_narx_us(e.to_packed())}
+    rom_info = {f"{b}/{m}": {"fit_s": round(s, 2), "eval_us": time_narx_us(e.to_packed()),
+                             "eval_cpu_us": time_narx_us(e.to_packed(), cpu=True)}
                 for b, d in fits.items() for m, (e, s) in d.items()}
+    rom_info["load_average"] = os.getloadavg()
     table = {}
     for sc in tqdm(scenarios, desc="scenarios", file=sys.stderr):
         key = hashlib.sha256(sc.times.tobytes() + sc.values.tobytes()).hexdigest()[:12]

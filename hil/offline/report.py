@@ -507,8 +507,7 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
         "sobol": sobol,
         "figures": {k: (None if v is None else str(v.relative_to(out_dir)))
                     for k, v in figures.items()},
-        "notes": notes,
-        "manoeuvre": manoeuvre_table(result),
+        "notes": notes, "manoeuvre": manoeuvre_table(result),
         "versions": package_versions(),
         "machine": machine_info(),
     }
@@ -575,8 +574,7 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
                   "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
         lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
         lines.append("")
-    lines += manoeuvre_markdown(report["manoeuvre"])
-    lines += ["## Timing", ""]
+    lines += [*manoeuvre_markdown(report["manoeuvre"]), "## Timing", ""]
     lines += _timing_table(result)
     lines += ["", report["timing_note"], ""]
     captions = {

@@ -49,7 +49,8 @@ BRAKE_CONFIGS: tuple[str, ...] = (*FOM_CONFIGS, *CONFIG_METHODS)
 OUTPUT_FLOOR_NM = 0.0
 #: version of the training recipe below; a cached artifact of another recipe is rebuilt
 ROM_RECIPE = 2
-#: version of the dynamic (NARX) training recipe; 3: narx-pce of total degree 3 (was 2)
+#: version of the dynamic (NARX) training recipe; 3: narx-pce of total degree 3 (was 2),
+#: narx-ffnn of 16 hidden units and 400 L-BFGS iterations (was 12 and 200)
 NARX_RECIPE = 3
 VAL_FRACTION = 0.15
 TEST_FRACTION = 0.15

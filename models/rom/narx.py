@@ -322,7 +322,8 @@ class NarxFFNN(_NarxBase):
     bounds, time_constants, step :
         As :class:`NarxPCE`.
     hidden : int
-        Hidden tanh units.
+        Hidden tanh units. 16 with ``max_iter`` 400: 12 units and 200 iterations left the clamp
+        force low at light forces (front ``creep-stop`` 4.8 % NRMSE; 16 / 400: 1.6 %).
     max_iter : int
         L-BFGS iterations on the censored squared error.
     seed : int
@@ -340,9 +341,9 @@ class NarxFFNN(_NarxBase):
 
     _kind = KIND_NARX_FFNN
 
-    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), hidden: int = 12,
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), hidden: int = 16,
                  time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS, step: float = 1e-4,
-                 max_iter: int = 200, seed: int = 0, stride: int = 4) -> None:
+                 max_iter: int = 400, seed: int = 0, stride: int = 4) -> None:
         self.bounds = bounds
         self.hidden = hidden
         self.time_constants = time_constants

@@ -30,7 +30,9 @@ def design():  # noqa: ANN201
 @pytest.fixture(scope="module", params=["narx-pce", "narx-ffnn"])
 def rom(request, design):  # noqa: ANN001, ANN201
     X = np.column_stack([design.force, design.omega])
-    est = (NarxPCE(FRONT_DESIGN_BOUNDS, stride=2) if request.param == "narx-pce"
+    # sizes for the 6 s design: the production degree 3 (84 terms) needs the 60 s design
+    # (on 6 s it is unsupported between the samples; bench/narx_accuracy.py checks degree 3)
+    est = (NarxPCE(FRONT_DESIGN_BOUNDS, degree=2, stride=2) if request.param == "narx-pce"
            else NarxFFNN(FRONT_DESIGN_BOUNDS, hidden=8, max_iter=60, stride=2))
     return est.fit(X, design.torque, clamp=design.clamp)
 
