@@ -17,6 +17,9 @@ import h5py
 import numpy as np
 
 from models._typing import FloatArray
+from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
+from models.rom.metrics import nrmse_pct
+from models.scenario import paper_scenario
 
 #: (signal, brake) pairs of the table, front first
 BRAKE_SIGNALS: tuple[tuple[str, str], ...] = (("tau_fw", "front"), ("tau_rw", "rear"))
@@ -37,9 +40,6 @@ def perfect_static_torques(t: FloatArray, w_fw: FloatArray, w_rw: FloatArray,
     scenario : models.scenario.Scenario or None
         Brake forces per brake; None: the ``paper`` scenario.
     """
-    from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
-    from models.scenario import paper_scenario
-
     sc = paper_scenario() if scenario is None else scenario
     inputs = sc.inputs(t)
     front = np.array([steady_state_torque(FRONT_BRAKE, f, w)
@@ -51,8 +51,6 @@ def perfect_static_torques(t: FloatArray, w_fw: FloatArray, w_rw: FloatArray,
 
 def _perfect_static_nrmse(fom_paths: list[Path], scenario: Any) -> dict[str, float | None]:
     """Mean over the FOM runs of the perfect static map's NRMSE [%] per brake."""
-    from models.rom.metrics import nrmse_pct
-
     errors: dict[str, list[float]] = {brake: [] for _, brake in BRAKE_SIGNALS}
     for path in fom_paths:
         with h5py.File(path, "r", locking=False) as f:
