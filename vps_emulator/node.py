@@ -63,8 +63,9 @@ class NodeCounters:
     feedback_sent: int = 0
     commands_received: int = 0
     commands_rejected: int = 0
-    #: periods without a fresh valid command when the last safe stop was entered
+    #: the silence that tripped the watchdog, in whole bench periods and in ms
     safe_stop_periods: int = 0
+    safe_stop_silence_ms: float = 0.0
     #: periods from entering safe stop until the output torque was zero
     ramp_done_periods: int = -1
     #: session offers refused (while running, or stale)
@@ -182,20 +183,34 @@ class EcvtNode:
         # HostStatus: informative (the host's own view); nothing to apply.
 
     def _on_session_offer(self, session: int, issued_s: int) -> None:
-        """Adopt the host's session unless running (another host's) or the offer is stale."""
+        """Adopt the host's session unless running (another host's) or the offer is stale; a
+        refusal is answered to the offering host (:meth:`_refuse_session`)."""
         if int(session) == self.link.session:
             return  # the same offer repeated with every CONFIGURE
         if self.state == State.RUNNING:
-            self.counters.offers_refused += 1
             logger.warning("bench: session offer refused while running (another host?)")
+            self._refuse_session(int(session))
             return
         if not offer_is_fresh(int(issued_s)):
-            self.counters.offers_refused += 1
             logger.warning("bench: stale session offer refused (issued_s %d; a replay, or host "
                            "and bench clocks more than 30 s apart)", issued_s)
+            self._refuse_session(int(session))
             return
         self.link.set_session(int(session))
         logger.info("bench: session %08x", int(session))
+
+    def _refuse_session(self, session: int) -> None:
+        """Tell the offering host, in *its* session (the only one it checks), that its offer was
+        refused: a BenchStatus with this bench's state and reason ``session_invalid``. Plain
+        mode only: in authenticated mode the bench holds no MAC state for that session."""
+        self.counters.offers_refused += 1
+        if self.link.auth is not None:
+            return
+        data = self.contract.bench_status.sender_state(session).pack(
+            int(self.state), int(Reason.SESSION_INVALID), self._heartbeat, 0, 0, 0)
+        self.bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id, data=data,
+                                  is_extended_id=False))
+        self.counters.sent += 1
 
     def _on_control(self, values) -> None:
         request, inertia, period_us, watchdog_periods, version = values
@@ -221,6 +236,7 @@ class EcvtNode:
             if self.state == State.READY and self.ecvt is not None:
                 self.watchdog = Watchdog(self.mode, limit_periods=self.watchdog_periods,
                                          lockstep_timeout_s=self.lockstep_timeout,
+                                         period_s=self.period_s,
                                          start_grace_s=self.start_grace_s)
                 self._set_state(State.RUNNING, Reason.HOST_REQUEST)
                 self._send_feedback(INITIAL_SEQ)  # outputs at t_0 answer "command -1"
@@ -283,11 +299,13 @@ class EcvtNode:
         data = self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
         self.counters.feedback_sent += 1
         self._send(self.contract.feedback.frame_id, data)
+        if self.watchdog is not None:
+            self.watchdog.sent()  # the watchdog's silence starts at the first reply
 
     def check_watchdog(self) -> bool:
         """Enter safe stop when commands stopped while running; True if it fired now.
 
-        Wall-clock check (lockstep mode, and the start grace before the first command).
+        Called after the received frames were handled (:mod:`vps_emulator.watchdog`).
         """
         if self.state != State.RUNNING or self.watchdog is None:
             return False
@@ -299,16 +317,17 @@ class EcvtNode:
     def free_tick(self) -> None:
         """One period of free mode, after the received frames were handled.
 
-        Counts periods without a fresh valid command; ``watchdog_periods`` in a row enter safe
-        stop in this period (first ramp step included); otherwise steps on the newest command.
+        When the watchdog trips (:mod:`vps_emulator.watchdog`: ``watchdog_periods`` periods of
+        time without a valid command, counted from the bench's first feedback after it), safe
+        stop starts in this period (first ramp step included); otherwise steps on the newest
+        command.
         """
         if self.state == State.SAFE_STOP:
             self.safe_stop_tick()
             return
         if self.state != State.RUNNING:
             return
-        if self.watchdog is not None and self.watchdog.period():
-            self._enter_safe_stop()
+        if self.check_watchdog():
             self.safe_stop_tick()
             return
         if self._latest is None:  # start grace: no command yet in this run
@@ -333,7 +352,9 @@ class EcvtNode:
     def _enter_safe_stop(self) -> None:
         self.safe_stop_ns = time.perf_counter_ns()
         self.counters.safe_stops += 1
-        self.counters.safe_stop_periods = self.watchdog.missed if self.watchdog else 0
+        self.counters.safe_stop_periods = self.watchdog.silence_periods if self.watchdog else 0
+        self.counters.safe_stop_silence_ms = (self.watchdog.silence_ns / 1e6 if self.watchdog
+                                              else 0.0)
         self.counters.ramp_done_periods = -1
         self._ramp_ticks = 0
         self._set_state(State.SAFE_STOP, Reason.WATCHDOG)

@@ -45,13 +45,22 @@ from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredic
 from hil.host.delays import DelayStats
 from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.contract import Check, Reason, Request, State, load_contract, new_session_id
+from hil.link.contract import (
+    NO_SESSION,
+    Check,
+    Reason,
+    Request,
+    State,
+    load_contract,
+    new_session_id,
+)
 from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.session import SessionLink, offer_stamp
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
 from models.parameters import PrototypeParameters
+from models.rom.configs import BRAKE_CONFIGS
 
 logger = logging.getLogger(__name__)
 
@@ -229,9 +238,9 @@ class HostConfig:
     def validate(self) -> None:
         """Check every field; raise one :class:`ConfigError` listing all problems."""
         problems: list[tuple[str, str]] = []
-        allowed = ("fom", "pce", "ffnn", "mixed", "narx-pce", "narx-ffnn", "narx-mixed")
-        if self.brakes not in allowed:
-            problems.append(("--brakes", f"expected {'|'.join(allowed)}, got {self.brakes!r}"))
+        if self.brakes not in BRAKE_CONFIGS:
+            problems.append(("--brakes", f"expected {'|'.join(BRAKE_CONFIGS)}, got "
+                                         f"{self.brakes!r}"))
         if not 0.0 < self.duration <= self.duration_limit:
             problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
                                            f"{self.duration}"))
@@ -538,6 +547,8 @@ class Host:
         #: host frames of another session (harmless to this run: the bench ignores them)
         self.other_session_frames = 0
         self._offered = False
+        #: a bench outside any session announced itself (its power-on BenchStatus): offer now
+        self._bench_announced = False
 
     # -- lifecycle --------------------------------------------------------------------------
     def _spawn_emulator(self) -> None:
@@ -714,6 +725,10 @@ class Host:
                 self.other_session_frames += 1  # an old log replayed, or another host's run
             return OTHER
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
+        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self.bench_state == State.INIT \
+                and self._announces_power_on(msg):
+            self._bench_announced = True  # not an invalid frame: a bench that just started
+            return OTHER
         if check == Check.SECOND_SENDER:
             self.second_bench_frames += 1
         elif codec is self.contract.feedback and check <= Check.SKIPPED_COUNTER and \
@@ -733,6 +748,14 @@ class Host:
             self.bench_state = State(int(values[0]))
             self.bench_reason = Reason(int(values[1]))
         return OTHER
+
+    def _announces_power_on(self, msg: can.Message) -> bool:
+        """A BenchStatus of no session (plain mode) before the bench answered: a bench that
+        started after our offer. Later, such a frame is a forgery and counted as rejected."""
+        codec = self.contract.bench_status
+        if msg.arbitration_id != codec.frame_id or self.link.auth is not None:
+            return False
+        return codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] < Check.BAD_CRC
 
     def _in_our_session(self, msg: can.Message) -> bool:
         """True if a host frame from another node passes this run's session checks (CRC under
@@ -794,8 +817,13 @@ class Host:
                 self._send_control(request)
                 next_send = time.monotonic() + 0.2
             got = self._receive(0.05, 0)
+            if self._bench_announced:  # it missed our offer: repeat it now, not in 0.2 s
+                self._bench_announced = False
+                next_send = 0.0
             if got.j == -1:
                 initial = got
+            if self.bench_reason == Reason.SESSION_INVALID:
+                raise BenchLostError(self._refusal(), k=0)
             if self.bench_state == State.FAULT:
                 second = (f"a second bench is on bus {self.bus_spec}: "
                           if self.bench_reason == Reason.SECOND_NODE or self.second_bench_frames
@@ -813,6 +841,15 @@ class Host:
                 waiting_said = True
         raise HilTimeoutError(f"bench did not reach {wanted.name.lower()} within {timeout:g} s "
                               f"on {self.bus_spec} (is vps-emulator running on that bus?)")
+
+    def _refusal(self) -> str:
+        """Why the bench refused this run's session offer (its answer names its state)."""
+        if self.bench_state == State.RUNNING:
+            why = "it is running another host's session (stop that host, or use another --bus)"
+        else:
+            why = (f"the offer was stale to it (bench in {self.bench_state.name.lower()}; host "
+                   f"and bench clocks more than 30 s apart?)")
+        return f"bench refused the session on {self.bus_spec}: {why}"
 
     def _handshake(self) -> Intake:
         """Configure and start the bench; returns its outputs at t_0 (the first feedback)."""
