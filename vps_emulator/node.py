@@ -327,6 +327,8 @@ class EcvtNode:
             return
         if self.state != State.RUNNING:
             return
+        if self.watchdog is not None:
+            self.watchdog.woke()
         if self.check_watchdog():
             self.safe_stop_tick()
             return

@@ -11,6 +11,11 @@ feedback. A host that stops sending is still caught ``limit`` after the bench's 
 i.e. within one bench period of the limit (AUTOSAR E2E's timeout window, in time, not in the
 bench's period count: catch-up ticks run microseconds apart and would count as "missed" periods).
 
+- A stall of the whole machine (these VMs stop every process for up to 6-8 ms, measured: `hil
+  latency`; tens of ms under load) stops host and bench alike, so nothing is queued when the bench
+  wakes: the time the bench itself did not run is not the host's silence. :meth:`Watchdog.woke`,
+  called once per bench period, takes a gap of more than two periods between two wake-ups
+  (less the one period that is the bench's own) out of the silence.
 - Before the first command of a run (start grace, wall clock since START): :data:`START_GRACE_S`,
   generous on purpose: between the bench's RUNNING and command 0 the host freezes its collector
   and starts its clock, which took over 2 s on a 2-core machine at load 16; a bench without
@@ -64,11 +69,23 @@ class Watchdog:
         self.fed = False
         self.silence_ns = 0
         self.expired_at_ns = 0
+        self._period_ns = round(period_s * 1e9)
+        self._woke_ns: int | None = None
 
     def feed(self) -> None:
         """A valid command arrived: no silence until the bench answers it."""
         self.fed = True
         self._since_ns = None
+
+    def woke(self, now_ns: int | None = None) -> None:
+        """The bench's period starts (free mode): a wake-up more than two periods after the last
+        one means the bench itself did not run meanwhile; that time leaves the silence."""
+        now = time.perf_counter_ns() if now_ns is None else now_ns
+        if self._woke_ns is not None and self._since_ns is not None:
+            gap = now - self._woke_ns
+            if gap > 2 * self._period_ns:  # one period is the bench's own; the rest it missed
+                self._since_ns += gap - self._period_ns
+        self._woke_ns = now
 
     def sent(self, now_ns: int | None = None) -> None:
         """The bench sent a feedback: the first one after a command starts the silence."""

@@ -117,6 +117,8 @@ class _LoopState:
     age: int = 1
     reason: str = ""
     detection: int = 0
+    #: the host's previous wake-up [perf_counter_ns] (0: none yet)
+    woke_ns: int = 0
 
 
 def feedback_overdue_ns(send_ns: np.ndarray, answered: int, k: int, now_ns: int) -> int:
@@ -455,6 +457,9 @@ class Host:
         self.signals = SIGNALS
         self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
+        #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
+        #: any stall of the host itself since (see Host._excuse_own_stall)
+        self._wait_from_ns = np.zeros(self.n, dtype=np.int64)
         self._init_counters()
         self._closed = False
         self._child: subprocess.Popen[bytes] | None = None
@@ -902,6 +907,7 @@ class Host:
                 self._intake_until_tick(loop, clock, k)
             clock.wait()
             t_start = time.perf_counter_ns()
+            self._excuse_own_stall(loop, k, t_start)
             self._drain(loop, k)
             loop.reason = self._supervise(loop, k, clock.lateness_ns)
             if loop.reason:
@@ -947,6 +953,16 @@ class Host:
             self._take(loop, got)
         self._release(loop, k)
 
+    def _excuse_own_stall(self, loop: _LoopState, k: int, now_ns: int) -> None:
+        """A wake-up more than two periods after the last: the host did not run meanwhile, and in
+        a stall of the whole machine neither did the bench, so that time (less the one period
+        that is the host's own) is not the bench's silence (the bench's watchdog does the same:
+        vps_emulator.watchdog)."""
+        gap = now_ns - loop.woke_ns if loop.woke_ns else 0
+        loop.woke_ns = now_ns
+        if gap > 2 * self.period_ns:
+            self._wait_from_ns[loop.answered + 1:k] += gap - self.period_ns
+
     def _supervise(self, loop: _LoopState, k: int, lateness_ns: int) -> str:
         """A stop reason, or "" to go on: other nodes, the bench's own state, then the feedback
         timeout."""
@@ -958,7 +974,7 @@ class Host:
             problem = self._check_outputs()
             if problem:
                 return problem
-        overdue = feedback_overdue_ns(self.stats.send_ns, loop.answered, k,
+        overdue = feedback_overdue_ns(self._wait_from_ns, loop.answered, k,
                                       time.perf_counter_ns())
         if overdue <= self.config.feedback_timeout_ns:
             return ""
@@ -1013,6 +1029,7 @@ class Host:
         self._send(self._cmd_id, self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr),
                    k * cfg.period_s)
         self.stats.on_send(k, t_send)
+        self._wait_from_ns[k] = t_send
         if k % STATUS_EVERY == 0:
             self._send_status(k)
         wait_ns = 0

@@ -103,10 +103,36 @@ def test_a_bench_stall_and_its_catch_up_ticks_do_not_trip_it(wired, clock) -> No
         node.free_tick()
         clock.advance_ms(0.001)
     assert node.state == State.RUNNING
-    clock.advance_ms(2.9)
+    for ms in (1.0, 1.0, 0.9):  # the bench ticks on time again; the host sends nothing
+        clock.advance_ms(ms)
+        node.free_tick()
+        assert node.state == State.RUNNING
+    clock.advance_ms(0.2)
+    node.free_tick()
+    assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == 3
+
+
+def test_a_machine_wide_stall_does_not_trip_it(wired, clock) -> None:
+    """Host and bench both stop for 56 ms (a VM stall: nothing is queued when the bench wakes):
+    not the host's silence. A host that then really stops is caught 3 ms after the bench's next
+    reply, as without the stall (the demo's false stop of 2026-12-16, exchange 17565)."""
+    c, node, _ = wired
+    command = _started(c, node, 3)
+    command(0)
+    node.free_tick()
+    clock.advance_ms(1.0)
+    node.free_tick()
+    clock.advance_ms(56.0)  # nobody ran: no command queued
     node.free_tick()
     assert node.state == State.RUNNING
-    clock.advance_ms(0.2)
+    command(1)  # the host resumes
+    clock.advance_ms(1.0)
+    node.free_tick()
+    for _ in range(2):
+        clock.advance_ms(1.0)
+        node.free_tick()
+        assert node.state == State.RUNNING
+    clock.advance_ms(1.0)
     node.free_tick()
     assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == 3
 
