@@ -20,9 +20,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import _timing as T  # noqa: N812
 import numpy as np
+
 from models.scenario import SCENARIO_DURATION_S
+
+import _timing as T  # noqa: N812
 
 VARIANTS = {"plain": {"output_floor": None, "dead_zone": False},
             "floor": {"output_floor": 0.0, "dead_zone": False},

@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
 from models.scenario import SCENARIO_DURATION_S
 
 import _timing as T  # noqa: N812

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray, IntArray
+from models._validation import whole_steps
 from models.body import N_STATES as BODY_STATES
 from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
 from models.brake import (
@@ -46,7 +47,6 @@ from models.engine import (
     engine_initial_state,
     engine_torque,
 )
-from models._validation import whole_steps
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters

@@ -12,7 +12,6 @@ import warnings
 from collections.abc import Iterator
 from types import TracebackType
 
-
 __all__ = ["PACING", "RealtimeClock"]
 
 logger = logging.getLogger(__name__)

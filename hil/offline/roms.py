@@ -79,7 +79,7 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     if method == "pce":  # fitted on training + validation; its validation is the LOO error
         fit_idx = np.concatenate([train, val])
         estimator, extra = _fit(method, _subset(design, fit_idx), seed, TEST_FRACTION)
-        extra["n_terms"] = int(len(estimator.coef_))
+        extra["n_terms"] = len(estimator.coef_)
         n_train, n_val = len(fit_idx), 0
     else:  # splits the whole design itself, with the same seeded split
         estimator, extra = _fit(method, design, seed, TEST_FRACTION)
@@ -219,7 +219,7 @@ def brake_cutoff_force(brake: str) -> float:
     return {"front": FRONT_BRAKE, "rear": REAR_BRAKE}[brake].cutoff_force
 
 
-def _fit(method: str, design: Any, seed: int, test_fraction: float, *,  # noqa: PLR0913
+def _fit(method: str, design: Any, seed: int, test_fraction: float, *,
          output_floor: float | None = OUTPUT_FLOOR_NM, dead_zone: bool = True
          ) -> tuple[Any, dict[str, Any]]:
     """Fit one ROM of ``method`` on ``design`` (the recipe of :func:`build_rom`).

@@ -15,15 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from hil.link.errors import ConfigError
 from hil.host.signals import SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
+from hil.link.errors import ConfigError
 from hil.offline.roms import DEFAULT_ROMS_DIR
 from models._typing import FloatArray
 from models._validation import whole_steps
 from models.errors import NumericalFault
+from models.parameters import PrototypeParameters
 from models.progress import progress_bar
 from models.scenario import SCENARIO_DURATION_S
-from models.parameters import PrototypeParameters
 
 #: simulated time per compiled chunk: bounds the progress-bar and flush granularity [s]
 CHUNK_S = 0.5

@@ -27,9 +27,9 @@ from typing import Any
 import h5py
 import numpy as np
 
+from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from hil.link.errors import ConfigError
 from hil.offline.roms import CONFIG_METHODS, DEFAULT_ROMS_DIR
-from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from models._typing import FloatArray
 from models.progress import progress_bar
 from models.scenario import SCENARIO_DURATION_S

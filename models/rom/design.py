@@ -280,7 +280,7 @@ def _read_cache(path: Path, digest: str, n: int) -> Design | None:
     return Design(X=X, y=y, bounds=bounds, hash=digest, brake=brake)
 
 
-def build_design(  # noqa: PLR0913
+def build_design(
     brake: str,
     n: int = 200,
     seed: int = 0,

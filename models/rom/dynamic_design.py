@@ -163,7 +163,7 @@ def omega_sequence(duration: float, w_max: float, seed: int,
 
 
 @njit(cache=True)
-def _run_fom(p, forces, omegas, dt, x, work, contact):  # noqa: PLR0913
+def _run_fom(p, forces, omegas, dt, x, work, contact):
     """FOM over a piecewise-constant sequence: (torque [N m], clamp force [N]) at step ends.
 
     ``contact`` = (clamp index, clearance [m], pad stiffness [N/m], pad damping [N s/m]): the

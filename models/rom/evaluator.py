@@ -54,7 +54,7 @@ HEADER = 14
 # ---------------------------------------------------------------------------------------------
 # packing (Python side)
 # ---------------------------------------------------------------------------------------------
-def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int,  # noqa: PLR0913
+def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int,
             floor: float | None = None, cutoff: float | None = None) -> FloatArray:
     b = np.asarray(bounds, dtype=np.float64)
     if b.shape != (2, 2):
@@ -113,7 +113,7 @@ def pack_pce(
                                    cutoff), data])
 
 
-def pack_ffnn(  # noqa: PLR0913
+def pack_ffnn(
     bounds: npt.ArrayLike,
     y_range: tuple[float, float],
     w1: npt.ArrayLike,
@@ -476,7 +476,7 @@ def narx_state(packed: FloatArray) -> FloatArray:
 
 
 @njit(cache=True)
-def _pce_map(packed, base, size, n_reg, state, m):  # noqa: PLR0913
+def _pce_map(packed, base, size, n_reg, state, m):
     """PCE sum on the plain Legendre tables in the scratch space ``state[m:]``."""
     deg = MAX_NARX_DEGREE + 1
     total = 0.0
@@ -490,7 +490,7 @@ def _pce_map(packed, base, size, n_reg, state, m):  # noqa: PLR0913
 
 
 @njit(cache=True)
-def _ffnn_map(packed, base, size, n_reg, z):  # noqa: PLR0913
+def _ffnn_map(packed, base, size, n_reg, z):
     """One-hidden-layer tanh network on the regressors ``z``."""
     w1 = base
     b1 = w1 + size * n_reg
@@ -552,7 +552,7 @@ def narx_step(packed, state, force, omega):
 
 
 @njit(cache=True)
-def _legendre_tables(scratch, state, m, r0, top):  # noqa: PLR0913
+def _legendre_tables(scratch, state, m, r0, top):
     """Plain Legendre P_0..P_top of every regressor (r0, filter states) into ``scratch``."""
     deg = MAX_NARX_DEGREE + 1
     for j in range(m + 1):

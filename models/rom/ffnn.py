@@ -37,9 +37,9 @@ import torch
 from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.utils.validation import validate_data
 
+from models._typing import FloatArray, IntArray
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
 from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
-from models._typing import FloatArray, IntArray
 from models.rom.metrics import nrmse_pct
 from models.rom.pce import check_fitted
 
@@ -108,7 +108,7 @@ def _normal_matrices(batch: _Batch, w: torch.Tensor, u: torch.Tensor, a: torch.T
     return jac.transpose(1, 2) @ jac, (jac.transpose(1, 2) @ r[:, :, None])[:, :, 0]
 
 
-def _trainbr(  # noqa: PLR0913
+def _trainbr(
     batch: _Batch,
     u: torch.Tensor,
     t: torch.Tensor,
@@ -289,7 +289,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
     n_features_in_ : int
     """
 
-    def __init__(  # noqa: PLR0913
+    def __init__(
         self,
         hidden: int | None = None,
         hidden_range: tuple[int, int] = (2, 20),

@@ -11,10 +11,10 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import NotFittedError as _SkNotFittedError
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 from models._typing import FloatArray, IntArray
 from models.errors import NotFittedError
+from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 
 #: hard ceiling on the automatic degree search when ``max_degree`` is None
 DEFAULT_MAX_DEGREE = 25

@@ -13,9 +13,8 @@ import can
 import numpy as np
 import pytest
 
-from hil.link.bus import open_bus
-from hil.link.contract import Request, implied_crc_register
 from hil.host.loop import Host, HostConfig
+from hil.link.contract import Request, implied_crc_register
 from tests.faults.conftest import Tamper, after_exchange
 from tests.hil.conftest import bench_in_thread
 

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_simulate_signal_flushes_and_marks(tmp_path, signum, code):
     out = tmp_path / "s.h5"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(  # noqa: S603
+    proc = subprocess.Popen(
         # the 1 us reference FOM takes ~25 s for 45 s: the signal lands inside the run
         [sys.executable, "-m", "hil.cli", "simulate", "--brakes", "fom-reference", "--duration",
          "45",
