@@ -40,10 +40,15 @@ from typing import Any, NamedTuple
 
 import can
 import numpy as np
+from tqdm import tqdm
 
 from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredictor
 from hil.host.delays import DelayStats
+from hil.host.recording.frames import FrameLog, check_frame_log_suffix
+from hil.host.recording.metadata import run_metadata
+from hil.host.recording.outputs import open_recorder, output_path_problems, recorder_for
 from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
+from hil.link.auth import Authenticator, AuthKeyError, load_key
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import (
     NO_SESSION,
@@ -56,6 +61,7 @@ from hil.link.contract import (
 )
 from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
+from hil.link.faults import FaultInjector
 from hil.link.session import SessionLink, offer_stamp
 from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
@@ -273,7 +279,6 @@ class HostConfig:
             problems.append(("start_timeout", f"expected (0, 600] s, got {self.start_timeout}"))
         for name, spec in (("--inject", self.inject), ("--inject-vps", self.inject_bench)):
             if spec:
-                from hil.link.faults import FaultInjector
 
                 try:
                     FaultInjector.from_spec(spec, seed=self.seed)
@@ -284,7 +289,6 @@ class HostConfig:
                                              "vps-emulator instead)"))
         problems += _output_problems(self)
         if self.auth is not None:
-            from hil.link.auth import AuthKeyError, load_key
 
             try:
                 load_key(self.auth)
@@ -322,8 +326,6 @@ class HostConfig:
 
 def _output_problems(cfg: HostConfig) -> list[tuple[str, str]]:
     """Output paths and formats (hil.host.recording.outputs): checked, nothing created."""
-    from hil.host.recording.frames import check_frame_log_suffix
-    from hil.host.recording.outputs import output_path_problems, recorder_for
 
     problems = output_path_problems({"--out": cfg.out, "--rerun": cfg.rerun_file,
                                      "--log-frames": cfg.log_frames}, overwrite=cfg.overwrite)
@@ -424,7 +426,7 @@ class Host:
     def __init__(self, config: HostConfig, slots: tuple[tuple[str, Any], tuple[str, Any]],
                  *, bus: can.BusABC | None = None, injector: Any = None,
                  notify: Callable[[str], None] | None = None) -> None:
-        from models.hybrid import SIGNALS, HybridModel
+        from models.hybrid import SIGNALS, HybridModel  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
 
         config.validate()
         self.config = config
@@ -439,7 +441,6 @@ class Host:
         self._predictor = FeedbackPredictor(COMPENSATION_ORDERS[config.compensate])
         self._delay_line = DelayLine(config.feedback_delay_periods)
         if injector is None and config.inject:
-            from hil.link.faults import FaultInjector
 
             injector = FaultInjector.from_spec(config.inject, seed=config.seed)
         self.injector = injector
@@ -502,7 +503,7 @@ class Host:
     def _resolve_spec(self) -> str:
         """The concrete bus: ``auto`` is the shared group, or a port of the pair's own with
         ``spawn_vps`` (a spawned pair must meet nobody else); other specs as given."""
-        from hil.link.bus import auto_spec, parse_bus_spec, private_spec
+        from hil.link.bus import auto_spec, parse_bus_spec, private_spec  # noqa: PLC0415  python-can interface set-up: 1.1 s
 
         try:
             parsed = parse_bus_spec(self.config.bus)
@@ -514,7 +515,7 @@ class Host:
         return str(parsed)
 
     def _open_bus(self) -> can.BusABC:
-        from hil.link.bus import open_bus
+        from hil.link.bus import open_bus  # noqa: PLC0415  python-can interface set-up: 1.1 s
 
         try:
             # the bus client's reader threads inherit RT priority (hil.link.clock)
@@ -534,7 +535,6 @@ class Host:
         self._tx_offer = contract.session_offer.sender_state()
         auth = None
         if config.auth is not None:
-            from hil.link.auth import Authenticator, load_key
 
             auth = Authenticator(load_key(config.auth), contract)
         self.link = SessionLink(self.rx, (self._tx_cmd, self._tx_ctl, self._tx_status), auth)
@@ -566,7 +566,6 @@ class Host:
         logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
 
     def _open_outputs(self) -> None:
-        from hil.host.recording.metadata import run_metadata
 
         cfg = self.config
         self.metadata = run_metadata(
@@ -575,7 +574,6 @@ class Host:
             rom_artifacts=cfg.rom_artifacts, host_step_s=cfg.host_step, sync=cfg.sync_mode,
             pacing=cfg.pacing, rerun_decimate=cfg.rerun_decimate)
         if cfg.out is not None:
-            from hil.host.recording.outputs import open_recorder
 
             self.recorder = open_recorder(
                 cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals},
@@ -583,7 +581,7 @@ class Host:
                 descriptions=SIGNAL_DESCRIPTIONS)
             self.recorder.add_group("delays", {"t": "s", **DELAY_UNITS}, DELAY_DESCRIPTIONS)
         if cfg.rerun_file is not None or cfg.rerun_connect is not None:
-            from hil.host.recording.rerun import RerunStreamer, Source
+            from hil.host.recording.rerun import RerunStreamer, Source  # noqa: PLC0415  optional dependency rerun (0.5 s import)
 
             t = np.arange(self.n + 1) * cfg.period_s
             self.streamer = RerunStreamer(
@@ -592,7 +590,6 @@ class Host:
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
                 decimate=cfg.rerun_decimate, metadata=self.metadata)
         if cfg.log_frames is not None:
-            from hil.host.recording.frames import FrameLog
 
             self._frame_log = FrameLog(cfg.log_frames)
         if self.recorder is not None or self._frame_log is not None:
@@ -1091,7 +1088,7 @@ class Host:
 
     def _final_row(self) -> None:
         """Row n: the state at the end, like the offline run's last row."""
-        from models.hybrid import SIGNALS
+        from models.hybrid import SIGNALS  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
 
         model = self.model
         last = self.record[self.n]
@@ -1148,7 +1145,6 @@ def _fault_summary(injector: Any) -> dict[str, Any]:
 def _progress(total: int, enabled: bool):
     if not enabled:
         return None
-    from tqdm import tqdm
 
     return tqdm(total=total, desc="hil-host", unit="exch", unit_scale=True, file=sys.stderr,
                 leave=False)

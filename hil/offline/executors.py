@@ -137,7 +137,7 @@ def dask_executor(*, jobs: int, scheduler: str | None = None
     ended the study. With a remote scheduler, the output directory must be on a file system the
     workers share, and an interrupted study cancels its pending runs there.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # noqa: PLC0415  distributed 0.45 s, only the dask back-end needs it
 
     cluster = None
     client = None

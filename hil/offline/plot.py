@@ -40,10 +40,10 @@ def plot_run(run: Path, *, against: Path | None = None, out: Path | None = None)
 
     Returns the PNG path written (``out``, default :func:`default_png`).
     """
-    import matplotlib
+    import matplotlib  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     data, attrs = read_recording(run)
     delays = read_group(run, "delays")

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import platform
+import zipfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,6 +20,7 @@ import numpy as np
 
 from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
 from hil.offline.manoeuvres import manoeuvre_markdown, manoeuvre_table
+from hil.offline.roms import BRAKES, CONFIG_METHODS, METHODS, artifact_path, convergence_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -115,7 +117,7 @@ def machine_info() -> dict[str, Any]:
     info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(),
                             "node": platform.node(), "cpu": cpu, "cpu_count": os.cpu_count()}
     try:
-        import psutil
+        import psutil  # noqa: PLC0415  optional: host info degrades gracefully without it
 
         info["memory_gb"] = round(psutil.virtual_memory().total / 2**30, 1)
         info["cpu_count_physical"] = psutil.cpu_count(logical=False)
@@ -139,8 +141,8 @@ def _unit(signal: str) -> str:
 # -- figures ------------------------------------------------------------------------------------
 
 def _figure(width: float, height: float) -> Figure:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
+    from matplotlib.figure import Figure  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
@@ -170,7 +172,7 @@ def _thin(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 def _zoom(ax: Axes, zoom: Axes, t: FloatArray, curves: dict[str, FloatArray]) -> None:
     """Draw the braking detail of ``curves`` in ``zoom`` and mark its window on ``ax``."""
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import MaxNLocator  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     t0, t1 = _zoom_window(t)
     sel = (t >= t0) & (t <= t1)
@@ -280,11 +282,10 @@ def _load_artifacts(roms_dir: Path, used: set[tuple[str, str]] | None = None
                     ) -> tuple[dict[tuple[str, str], Any], list[str]]:
     """Load the (brake, method) ROM artifacts the study used (all when ``used`` is None) that
     exist; notes say what is missing. An artifact the run did not use is never drawn."""
-    from hil.offline.roms import BRAKES, METHODS, artifact_path
 
     notes: list[str] = []
     try:
-        from models.rom.store import load_rom
+        from models.rom.store import load_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     except ImportError as err:
         return {}, [f"ROM artifacts not loaded: models.rom.store unavailable ({err})"]
     found = {}
@@ -309,7 +310,6 @@ def _design_points(artifact: Any, roms_dir: Path) -> tuple[FloatArray, FloatArra
     The cache file is ``ROMS/designs/<design_hash>.npz`` (models.rom.design); a missing or
     unreadable cache gives None: the report never re-evaluates a design.
     """
-    import zipfile
 
     meta = getattr(artifact, "metadata", {}) or {}
     digest = meta.get("design_hash")
@@ -364,9 +364,8 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
 
 def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
     """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs)."""
-    import matplotlib.ticker
+    import matplotlib.ticker  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
-    from hil.offline.roms import BRAKES, METHODS, convergence_path
 
     found = {(b, m): json.loads(convergence_path(roms_dir, b, m).read_text(encoding="utf-8"))
              for b in BRAKES for m in METHODS if convergence_path(roms_dir, b, m).is_file()}
@@ -502,7 +501,6 @@ def _figures(result: StudyResult, out_dir: Path
     figures["torques_v"] = figure_responses(
         result, ("tau_en", "tau_vd", "v"), fig_dir / "fig7_torques_v.png",
         "Mean coupled responses: torques and speed of the four hybrid models (cf. source Fig. 7)")
-    from hil.offline.roms import BRAKES, CONFIG_METHODS
 
     used = {(b, CONFIG_METHODS[c][b]) for c in cfg.configs if c in CONFIG_METHODS for b in BRAKES}
     figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png",

@@ -10,6 +10,7 @@ change of the brake FOM, the bounds, the seed or the design size rebuilds them.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -20,6 +21,8 @@ from typing import Any
 import numpy as np
 
 from hil.link.errors import ConfigError
+from models.brake import FRONT_BRAKE, REAR_BRAKE
+from models.errors import ArtifactError
 from models.rom.configs import BRAKE_CONFIGS, CONFIG_METHODS, FOM_CONFIGS  # re-exported
 
 #: where ROM artifacts (and their experimental designs) are cached by default
@@ -60,10 +63,10 @@ def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
 def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
               roms_dir: Path = DEFAULT_ROMS_DIR, progress: bool = True) -> BuiltRom:
     """Build (or rebuild) one ROM on the cached experimental design and save its artifact."""
-    from models.rom.design import build_design, split_design
-    from models.rom.evaluator import time_evaluator_us
-    from models.rom.metrics import nrmse_pct
-    from models.rom.store import save_rom
+    from models.rom.design import build_design, split_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.evaluator import time_evaluator_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.store import save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     if brake not in BRAKES:
         raise ConfigError(f"expected one of {list(BRAKES)}, got {brake!r}", field="--brake")
@@ -103,11 +106,11 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
 
 def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
     """One dynamic ROM on its dynamic design, free-run tested on an unseen sequence."""
-    from models.rom.dynamic_design import brake_preset, build_dynamic_design
-    from models.rom.evaluator import time_narx_us
-    from models.rom.metrics import nrmse_pct
-    from models.rom.narx import NarxFFNN, NarxPCE
-    from models.rom.store import save_rom
+    from models.rom.dynamic_design import brake_preset, build_dynamic_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.evaluator import time_narx_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.narx import NarxFFNN, NarxPCE  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.store import save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     _, bounds = brake_preset(brake)
     design = build_dynamic_design(brake, DYNAMIC_DESIGN_S, seed, roms_dir / "designs")
@@ -132,15 +135,14 @@ def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
 
 
 def _expected_design_hash(brake: str, method: str, points: int, seed: int) -> str:
-    from models.rom.design import design_hash
-    from models.rom.dynamic_design import dynamic_design_hash
+    from models.rom.design import design_hash  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.dynamic_design import dynamic_design_hash  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     if method in NARX_METHODS:
         return dynamic_design_hash(brake, DYNAMIC_DESIGN_S, seed)
     return design_hash(brake, n=points, seed=seed)
 def _subset(design: Any, idx: Any) -> Any:
     """The design restricted to the points ``idx``."""
-    import dataclasses
 
     return dataclasses.replace(design, X=design.X[idx], y=design.y[idx])
 
@@ -159,8 +161,7 @@ def ensure_rom(brake: str, method: str, roms_dir: Path, *, points: int = 200, se
     ConfigError
         (field ``--rebuild``) for a bad artifact without ``rebuild``.
     """
-    from models.errors import ArtifactError
-    from models.rom.store import load_rom
+    from models.rom.store import load_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     expected = _expected_design_hash(brake, method, points, seed)
     path = artifact_path(roms_dir, brake, method)
@@ -214,7 +215,6 @@ CONVERGENCE_TEST_POINTS = 200
 
 def brake_cutoff_force(brake: str) -> float:
     """The static cut-off force [N] of one brake's FOM (the ROMs' exact dead zone)."""
-    from models.brake import FRONT_BRAKE, REAR_BRAKE
 
     return {"front": FRONT_BRAKE, "rear": REAR_BRAKE}[brake].cutoff_force
 
@@ -228,8 +228,8 @@ def _fit(method: str, design: Any, seed: int, test_fraction: float, *,
     to the recipe; the other values exist for the like-for-like comparison of
     ``bench/bench_dead_zone.py``.
     """
-    from models.rom.ffnn import BayesianFFNN
-    from models.rom.pce import PolynomialChaos
+    from models.rom.ffnn import BayesianFFNN  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.pce import PolynomialChaos  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     cutoff = brake_cutoff_force(design.brake) if dead_zone else None
     if method == "pce":
@@ -259,8 +259,8 @@ def convergence(brake: str, method: str, points: list[int], seeds: int, *,
     (PCE, relative leave-one-out error) or ``log_evidence`` (FFNN, MacKay's evidence of the
     selected network on its scaled training targets).
     """
-    from models.rom.design import build_design
-    from models.rom.metrics import nrmse_pct
+    from models.rom.design import build_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     if brake not in BRAKES:
         raise ConfigError(f"expected one of {list(BRAKES)}, got {brake!r}", field="--brake")

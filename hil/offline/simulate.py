@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from hil.host.recording.outputs import open_recorder
 from hil.host.signals import SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.link.errors import ConfigError
-from hil.offline.roms import DEFAULT_ROMS_DIR
+from hil.offline.roms import DEFAULT_ROMS_DIR, brake_slots
 from models._typing import FloatArray
 from models._validation import whole_steps
 from models.errors import NumericalFault
@@ -106,9 +107,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *,
     profile : measure ``substructure_us`` (replays each substructure: ~1 more brake run).
     scenario : driving inputs (:class:`models.scenario.Scenario`); None: the paper scenario.
     """
-    from hil.host.recording.outputs import open_recorder
-    from hil.offline.roms import brake_slots
-    from models.hybrid import SIGNALS, HybridModel
+    from models.hybrid import SIGNALS, HybridModel  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
 
     check_exchange_period(exchange_period)
     if slots is None:

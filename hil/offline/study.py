@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import json
 import math
 import platform
 from collections.abc import Callable, Sequence
@@ -29,10 +30,11 @@ import numpy as np
 
 from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from hil.link.errors import ConfigError
-from hil.offline.roms import CONFIG_METHODS, DEFAULT_ROMS_DIR
+from hil.offline.roms import CONFIG_METHODS, DEFAULT_ROMS_DIR, brake_slots
 from models._typing import FloatArray
+from models.parameters import PrototypeParameters, sample_prototypes
 from models.progress import progress_bar
-from models.scenario import SCENARIO_DURATION_S
+from models.scenario import SCENARIO_DURATION_S, brake_force
 
 #: every brake configuration a study can run; "fom" is the reference of every comparison
 STUDY_CONFIGS: tuple[str, ...] = ("fom", *CONFIG_METHODS)
@@ -108,8 +110,7 @@ def run_case(task: RunTask) -> dict[str, Any]:
     realtime_factor, counters``); exceptions propagate to the executor (the file stays marked
     incomplete).
     """
-    import hil.offline.simulate
-    from models.parameters import PrototypeParameters
+    import hil.offline.simulate  # noqa: PLC0415  worker entry point: keeps the study module importable without the simulator
 
     result = hil.offline.simulate.simulate(
         PrototypeParameters.from_dict(task.prototype), task.config, duration=task.duration,
@@ -241,7 +242,6 @@ def _expected_attrs(config: str, prototype_json: str, cfg: StudyConfig, digest: 
 
 def stored_run(path: Path, expected: dict[str, Any]) -> tuple[dict[str, Any] | None, str]:
     """The attributes of a stored run if it can be reused, else ``(None, why not)``."""
-    import json
 
     if not path.exists():
         return None, "not stored"
@@ -279,9 +279,7 @@ def run_study(cfg: StudyConfig, *,
     build_slots : ``config -> (front, rear)`` slots; default :func:`hil.offline.roms.brake_slots` on
         ``cfg.roms_dir`` (ROMs built or loaded once, here in the parent).
     """
-    from hil.offline.executors import open_executor
-    from hil.offline.roms import brake_slots
-    from models.parameters import sample_prototypes
+    from hil.offline.executors import open_executor  # noqa: PLC0415  executor back-ends only when a study runs
 
     if build_slots is None:
         def build_slots(config: str) -> Slots:
@@ -379,7 +377,7 @@ def _load(path: Path, names: Sequence[str]) -> dict[str, FloatArray]:
 def _compare(cfg: StudyConfig, prototypes: list[dict[str, float]], runs: list[RunRecord],
              executor_info: dict[str, Any]) -> StudyResult:
     """NRMSE vs the FOM per prototype (streamed: one prototype in memory at a time), timing."""
-    from models.rom.metrics import nrmse_pct
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     by_key = {(r.index, r.config): r for r in runs}
     roms = [c for c in cfg.configs if c != "fom"]
@@ -463,7 +461,6 @@ def _compare_run(rec: RunRecord, ref: dict[str, FloatArray], window: FloatArray 
 def braking_window(t: FloatArray, scenario: Any = None) -> FloatArray:
     """Boolean mask of the samples of ``t`` [s] where the scenario's brake force is > 0 (either
     brake; ``scenario`` None: the paper scenario)."""
-    from models.scenario import brake_force
 
     if scenario is None:
         return np.array([brake_force(float(x)) > 0.0 for x in t], dtype=bool)
@@ -479,7 +476,7 @@ def _nrmse_variants(roms: list[str], whole: dict[str, dict[str, list[float | Non
     ``mean_of_runs``: the mean over prototypes of each run's NRMSE against its FOM run;
     ``of_mean_histories``: the NRMSE of the ROM's mean history against the FOM's mean history.
     """
-    from models.rom.metrics import nrmse_pct
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     out: dict[str, dict[str, dict[str, dict[str, float | None]]]] = {}
     for c in roms:
@@ -535,10 +532,8 @@ def cross_check_via_bus(cfg: StudyConfig, result: StudyResult, *, bus: str = "au
         ``config``, ``prototypes``, ``nrmse_pct`` {signal: max over the subset},
         ``max_nrmse_pct``, ``limit_pct``, ``passed``, ``runs`` (per prototype: NRMSE, rtt p50).
     """
-    from hil.host.loop import Host, HostConfig
-    from hil.offline.roms import brake_slots
-    from models.parameters import PrototypeParameters
-    from models.rom.metrics import nrmse_pct
+    from hil.host.loop import Host, HostConfig  # noqa: PLC0415  host loop pulls python-can: 1.1 s, only --via-bus needs it
+    from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     roms = [c for c in cfg.configs if c != "fom"]
     config = "mixed" if "mixed" in roms else (roms[-1] if roms else "fom")
