@@ -128,10 +128,10 @@ def _check_roms_dir(roms: Path, brakes: str) -> None:
     if missing:
         try:
             check_writable(missing[0], "--roms")
-        except ConfigError:
+        except ConfigError as err:
             raise ConfigError(f"{missing[0].name} is missing and {roms} is not writable (a "
                               f"missing ROM is built there; build it with `hil rom build`)",
-                              field="--roms")
+                              field="--roms") from err
 
 
 def _config(args: argparse.Namespace) -> HostConfig:

@@ -2,9 +2,10 @@
 
 A thin front end over :class:`hil.link.transport.LoopbackTransport` (the project's own
 ``BusRelay``, which speaks python-can-remote's websocket protocol on 127.0.0.1 only, serves no
-files and refuses foreign Origins; docs/security.md): starts it, prints the ``--bus`` spec to give both sides, and stays up on its own
-(it does not read stdin) until SIGINT or SIGTERM, then stops the server. The default bus
-(``auto``) needs no broker; this is for users who prefer the relay.
+files and refuses foreign Origins; docs/security.md): starts it, prints the ``--bus`` spec to
+give both sides, and stays up on its own (it does not read stdin) until SIGINT or SIGTERM, then
+stops the server. The default bus (``auto``) needs no broker; this is for users who prefer the
+relay.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The study report: report.md, report.json and the figures, side by side with the source's values.
 
 Figures are PNG, drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas (no pyplot
-state, no display). The source's numbers (Tsokanas et al., Tables 3-4 and the timing; docs/study.md) are constants
-here so every report compares against the same values.
+state, no display). The source's numbers (Tsokanas et al., Tables 3-4 and the timing;
+docs/study.md) are constants here so every report compares against the same values.
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def _save(fig: Figure, path: Path) -> Path:
 def _zoom_window(t: FloatArray) -> tuple[float, float]:
     """A detail of the braking window (or, for short runs, of the last tenth of the run)."""
     t_end = float(t[-1]) if t.size else 0.0
-    lo, hi = BRAKING_WINDOW_S
+    lo, _hi = BRAKING_WINDOW_S
     if t_end >= lo + 8.0:  # the plateau is reached: zoom on 2 s of it
         return lo + 6.0, lo + 8.0
     return max(0.0, 0.9 * t_end), t_end
@@ -531,7 +531,8 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     conditions = result.conditions
     cpu = os.cpu_count() or 1
     timing_note = (
-        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over prototypes. "
+        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over "
+        "prototypes. "
         + "; ".join(f"runs measured with executor={c['executor']}, jobs={c['jobs']} "
                     f"(up to {c['jobs']} runs sharing {cpu} CPU cores)" for c in conditions)
         + ("." if len(conditions) <= 1 else
@@ -599,7 +600,8 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
                   f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
                   f" model re-run through `hil-host --sync lockstep` against the bench emulator "
                   f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
-                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
+                  f"subset), limit {vb['limit_pct']} %: "
+                  f"**{'passed' if vb['passed'] else 'FAILED'}**"
                   f" (max {vb['max_nrmse_pct']:.2g} %).", "",
                   "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
         lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]

@@ -1,11 +1,11 @@
 """The parametric study (`hil study`): seeded prototypes x hybrid models, resumable, with NRMSE.
 
-Every prototype of the seeded Table 2 Latin hypercube is run offline (:func:`hil.offline.simulate.simulate`)
-with every requested brake configuration; each run is one HDF5 file ``runs/pNN-CONFIG.h5`` under
-``--out``. A stored run is reused when it is complete and its attributes match what would be run
-now (prototype, configuration, duration, exchange period, brake-slot contents), so an interrupted
-study continues where it stopped. The ROM slots are built once here, in the parent, and shipped to
-the workers with each run.
+Every prototype of the seeded Table 2 Latin hypercube is run offline
+(:func:`hil.offline.simulate.simulate`) with every requested brake configuration; each run is one
+HDF5 file ``runs/pNN-CONFIG.h5`` under ``--out``. A stored run is reused when it is complete and
+its attributes match what would be run now (prototype, configuration, duration, exchange period,
+brake-slot contents), so an interrupted study continues where it stopped. The ROM slots are built
+once here, in the parent, and shipped to the workers with each run.
 
 NRMSE (:func:`models.rom.metrics.nrmse_pct`) of each ROM run against the FOM run of the same
 prototype, on the common exchange-rate time grid (checked sample for sample), then mean, std

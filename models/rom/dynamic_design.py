@@ -2,7 +2,8 @@
 
 The static design (:mod:`models.rom.design`) holds each point until the brake settles; a dynamic
 ROM needs transients instead. A dynamic design is one long, seeded, random brake-force sequence
-at the host step, made of segments drawn from the manoeuvres that matter (docs/rom.md, dynamic ROMs):
+at the host step, made of segments drawn from the manoeuvres that matter (docs/rom.md, dynamic
+ROMs):
 
 * ``hold``   - a level drawn uniformly from the Table 1 force box, reached by a ramp of random
   duration (log-uniform 1 ms - 2 s: from a step to the source's slow ramps);

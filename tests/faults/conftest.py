@@ -142,7 +142,8 @@ def contract():
 def loopback() -> Iterator[LoopbackTransport]:
     """A loopback transport (python-can-remote server child on 127.0.0.1) for one test.
 
-    The transport asks SCHED_FIFO for its relay threads itself (``hil.link.clock.request_realtime_io``):
+    The transport asks SCHED_FIFO for its relay threads itself
+    (``hil.link.clock.request_realtime_io``):
     at SCHED_OTHER the relay is starved by the two SCHED_FIFO loops on 2 cores (measured here:
     spurious 3-period losses within seconds at 1 kHz; none in 3 x 3 s with the relay at FIFO).
     """

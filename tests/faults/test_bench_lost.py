@@ -1,11 +1,11 @@
 """The bench killed (SIGKILL), frozen (SIGSTOP) or its bus gone, across two real processes.
 
-The emulator runs as a subprocess (free mode, its own real-time clock) on a bus of the pair's
-own (the loopback transport where its server dying is the fault); the host runs in this process (real-time pacing, free sync, ROM-cost brakes) with every
-output on. The host must stop once the oldest unanswered command has waited longer than the
-feedback timeout (default 50 ms = 10 periods at 200 Hz; the exchange at which that is seen is
-the 10th or 11th after the last answered one), integrate nothing after, and leave every output
-flushed, readable and marked incomplete.
+The emulator runs as a subprocess (free mode, its own real-time clock) on a bus of the pair's own
+(the loopback transport where its server dying is the fault); the host runs in this process
+(real-time pacing, free sync, ROM-cost brakes) with every output on. The host must stop once the
+oldest unanswered command has waited longer than the feedback timeout (default 50 ms = 10 periods
+at 200 Hz; the exchange at which that is seen is the 10th or 11th after the last answered one),
+integrate nothing after, and leave every output flushed, readable and marked incomplete.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
     """`hil-host --spawn-vps --inject-vps crash@1s`: exit 1, one-line reason, outputs marked."""
     out, rrd, blf = tmp_path / "run.h5", tmp_path / "run.rrd", tmp_path / "frames.blf"
     proc = subprocess.run(
-        [sys.executable, "-m", "hil.commands.host", "--bus", "auto", "--spawn-vps", "--brakes", "fom",
+        [sys.executable, "-m", "hil.commands.host", "--bus", "auto", "--spawn-vps",
+         "--brakes", "fom",
          "--rate", str(RATE_HZ), "--duration", "4", "--inject-vps", "crash@1s", "--out", str(out),
          "--rerun", str(rrd), "--log-frames", str(blf), "--json", "--quiet"],
         capture_output=True, text=True, timeout=80, check=False, cwd=PROJECT_ROOT)

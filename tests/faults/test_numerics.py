@@ -27,7 +27,7 @@ def _linear_rom(bounds, gain: float = 0.5) -> np.ndarray:
 def test_evaluator_clamps_to_the_design_box() -> None:
     packed = _linear_rom(FRONT_DESIGN_BOUNDS)
     (f_lo, f_hi), (w_lo, w_hi) = FRONT_DESIGN_BOUNDS
-    inside, c_in = evaluate_packed(packed, (f_lo + f_hi) / 2, (w_lo + w_hi) / 2)
+    _inside, c_in = evaluate_packed(packed, (f_lo + f_hi) / 2, (w_lo + w_hi) / 2)
     assert c_in == 0
     for force, omega, edge in (
             (f_hi * 10, (w_lo + w_hi) / 2, (f_hi, (w_lo + w_hi) / 2)),
@@ -72,7 +72,7 @@ def _rom_slots():
 def test_corrupt_rom_is_refused_at_construction() -> None:
     packed = _linear_rom(FRONT_DESIGN_BOUNDS).copy()
     packed[-1] = np.nan
-    with pytest.raises(ValueError, match='"brakes_front": invalid packed ROM: .*non-finite'):
+    with pytest.raises(ValueError, match=r'"brakes_front": invalid packed ROM: .*non-finite'):
         HybridModel(PrototypeParameters.nominal(), ("rom", packed), _rom_slots()[1])
 
 

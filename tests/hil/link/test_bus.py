@@ -1,4 +1,4 @@
-"""Tests of hil.link.bus (spec parsing, open_bus) and hil.link.transport (loopback server child process)."""
+"""Tests of hil.link.bus (spec parsing, open_bus) and hil.link.transport (loopback server child)."""
 
 from __future__ import annotations
 
@@ -129,7 +129,7 @@ def test_virtual_round_trip_with_contract():
             msg = bench.recv(2.0)
             check, frame, values = bench_rx.check(msg.arbitration_id, msg.data)
             assert check == Check.OK and frame is contract.command
-            seq, tau_en, w_vd, thr = values
+            seq, tau_en, w_vd, _thr = values
             reply = bench_tx.pack(seq, w_vd * 2, tau_en * 3)
             bench.send(can.Message(arbitration_id=contract.feedback.frame_id, data=reply,
                                    is_extended_id=False))
@@ -305,7 +305,7 @@ def test_auto_is_the_shared_interface_local_group(monkeypatch):
     monkeypatch.setenv("HIL_AUTO_PORT", "47123")
     assert auto_spec().options == {"port": 47123}
     monkeypatch.setenv("HIL_AUTO_PORT", "0")
-    with pytest.raises(BusConfigError, match="HIL_AUTO_PORT: expected a UDP port 1..65535"):
+    with pytest.raises(BusConfigError, match=r"HIL_AUTO_PORT: expected a UDP port 1\.\.65535"):
         auto_spec()
 
 

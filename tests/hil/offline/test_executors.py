@@ -115,10 +115,10 @@ def test_sigterm_ends_workers_and_the_study_resumes(tmp_path) -> None:
     time.sleep(0.5)
     assert [w for w in workers if _alive(w)] == []  # no orphaned worker
     resumed = subprocess.run([*args, "--out", str(tmp_path / "cut")], env=env,
-                             capture_output=True, timeout=300)
+                             capture_output=True, timeout=300, check=False)
     assert resumed.returncode == 0, resumed.stderr.decode()
     whole = subprocess.run([*args, "--out", str(tmp_path / "whole")], env=env,
-                           capture_output=True, timeout=300)
+                           capture_output=True, timeout=300, check=False)
     assert whole.returncode == 0, whole.stderr.decode()
     a, b = _stored(tmp_path / "cut"), _stored(tmp_path / "whole")
     assert sorted(a) == sorted(b) and len(a) == 4
@@ -152,8 +152,8 @@ def test_local_and_dask_store_identical_runs(tmp_path) -> None:
     assert sorted(a) == sorted(b)
     for name in a:
         assert sorted(a[name]) == sorted(b[name])
-        for signal in a[name]:
-            np.testing.assert_array_equal(a[name][signal], b[name][signal], err_msg=name)
+        for signal_name in a[name]:
+            np.testing.assert_array_equal(a[name][signal_name], b[name][signal_name], err_msg=name)
     assert local.nrmse_pct == dask.nrmse_pct
 
 
