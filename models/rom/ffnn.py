@@ -35,13 +35,12 @@ import numpy as np
 import numpy.typing as npt
 import torch
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.utils.validation import validate_data
 
 from models._typing import FloatArray, IntArray
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
 from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 from models.rom.metrics import nrmse_pct
-from models.rom.pce import check_fitted
+from models.rom.pce import check_fitted, validated_x, validated_xy
 
 _DT = torch.float64
 #: hidden sizes trained together in one padded batch (bounds the padding waste)
@@ -392,7 +391,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         ValueError
             Invalid parameters (all listed at once), bad data, or too few samples to split.
         """
-        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        X, y = validated_xy(self, X, y)
         n, m = X.shape
         candidates = self._check_params(m)
         idx_tr, idx_val, idx_te = self._split(n)
@@ -565,7 +564,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
             Before ``fit`` (a :class:`models.errors.NotFittedError`).
         """
         check_fitted(self)
-        X = validate_data(self, X, dtype=np.float64, reset=False)
+        X = validated_x(self, X)
         z = np.tanh(self._scale_x(X) @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_
         return apply_floor(self._unscale_y(z), self.output_floor, live_mask(X, self.input_cutoff))
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models._typing import FloatArray
+from models._typing import BoolArray, FloatArray
 
 
 def check_cutoff(cutoff: float | None, owner: str) -> None:
@@ -40,7 +40,7 @@ def live_mask(X: FloatArray, cutoff: float | None) -> np.ndarray | None:
 
 
 def active_mask(y: FloatArray, floor: float | None, owner: str,
-                live: np.ndarray | None = None) -> np.ndarray:
+                live: np.ndarray | None = None) -> BoolArray:
     """Boolean mask of the samples above ``floor`` (all when None), within ``live``."""
     if floor is None and live is None:
         return np.ones(y.shape[0], dtype=bool)

@@ -36,6 +36,23 @@ def check_fitted(estimator: BaseEstimator) -> None:
         raise RomNotFittedError(str(err)) from err
 
 
+def validated_xy(estimator: BaseEstimator, X: npt.ArrayLike,
+                 y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """sklearn's ``validate_data`` for ``fit`` (float64, numeric ``y``), typed as arrays.
+
+    ``validate_data`` is untyped (returns ``Any``); the arrays it returns are float64 already, so
+    :func:`numpy.asarray` only gives them a type and copies nothing.
+    """
+    X_valid, y_valid = validate_data(estimator, X, y, dtype=np.float64, y_numeric=True)
+    return np.asarray(X_valid, dtype=np.float64), np.asarray(y_valid, dtype=np.float64)
+
+
+def validated_x(estimator: BaseEstimator, X: npt.ArrayLike) -> FloatArray:
+    """sklearn's ``validate_data`` for ``predict`` (float64, fitted feature count), typed."""
+    return np.asarray(validate_data(estimator, X, dtype=np.float64, reset=False),
+                      dtype=np.float64)
+
+
 # ---------------------------------------------------------------------------------------------
 # basis
 # ---------------------------------------------------------------------------------------------
@@ -281,7 +298,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
             Invalid parameters (all listed at once), bad data, or a fixed ``degree`` with more
             terms than samples.
         """
-        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        X, y = validated_xy(self, X, y)
         n, m = X.shape
         problems = self._check_params(m)
         if problems:
@@ -353,7 +370,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
             Before ``fit`` (a :class:`models.errors.NotFittedError`).
         """
         check_fitted(self)
-        X = validate_data(self, X, dtype=np.float64, reset=False)
+        X = validated_x(self, X)
         raw = design_matrix(self._standardise(X), self.multi_indices_) @ self.coef_
         return apply_floor(raw, self.output_floor, live_mask(X, self.input_cutoff))
 
