@@ -30,6 +30,7 @@ the validation NRMSE selects the hidden size and initialisation, the test NRMSE 
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +44,19 @@ from models.rom.metrics import nrmse_pct
 from models.rom.pce import check_fitted, validated_x, validated_xy
 
 _DT = torch.float64
+
+
+class _Net(TypedDict):
+    """One trained network of a bucket: weights (scaled units) and its trainbr figures."""
+
+    w1: FloatArray  # (h, m)
+    b1: FloatArray  # (h,)
+    w2: FloatArray  # (h,)
+    b2: float
+    gamma: float  # effective number of parameters
+    alpha: float  # weight-decay hyper-parameter
+    beta: float  # noise-precision hyper-parameter
+    epochs: int
 #: hidden sizes trained together in one padded batch (bounds the padding waste)
 BUCKET = 4
 
@@ -424,7 +438,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         u_tr = torch.from_numpy(u_all[idx_tr])
         t_tr = torch.from_numpy(self._scale_y(y_tr))
         cens = torch.from_numpy(~active)
-        nets: list[dict[str, object]] = []
+        nets: list[_Net] = []
         for lo in range(0, len(candidates), BUCKET):
             sel = [i for i, h in enumerate(hs) if h in candidates[lo : lo + BUCKET]]
             nets.extend(self._train_bucket([hs[i] for i in sel], [inits[i] for i in sel], u_tr,
@@ -443,12 +457,12 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         self.hidden_candidates_ = np.asarray(candidates, dtype=np.int64)
         self.val_errors_ = val.reshape(len(candidates), n_init)
         self.W1_, self.b1_, self.W2_ = net["w1"], net["b1"], net["w2"]
-        self.b2_ = float(net["b2"])  # type: ignore[arg-type]
+        self.b2_ = float(net["b2"])
         self.n_weights_ = int(h * (m + 2) + 1)
-        self.gamma_ = float(net["gamma"])  # type: ignore[arg-type]
-        self.alpha_ = float(net["alpha"])  # type: ignore[arg-type]
-        self.beta_ = float(net["beta"])  # type: ignore[arg-type]
-        self.epochs_ = int(net["epochs"])  # type: ignore[call-overload]
+        self.gamma_ = float(net["gamma"])
+        self.alpha_ = float(net["alpha"])
+        self.beta_ = float(net["beta"])
+        self.epochs_ = int(net["epochs"])
         self.log_evidence_ = self._log_evidence(net, u_tr, t_tr, cens)
         pred = pred_all[best]
         self.train_error_ = nrmse_pct(y[idx_tr], pred[idx_tr])
@@ -457,25 +471,25 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         return self
 
     @staticmethod
-    def _log_evidence(net: dict[str, object], u: torch.Tensor, t: torch.Tensor,
+    def _log_evidence(net: _Net, u: torch.Tensor, t: torch.Tensor,
                       cens: torch.Tensor) -> float:
         """:func:`log_evidence` of one trained network on its (scaled) training targets."""
         w1 = np.asarray(net["w1"])
         batch = _Batch(w1.shape[0], w1.shape[1])
         flat = np.concatenate([w1.ravel(), np.asarray(net["b1"]), np.asarray(net["w2"]),
-                               [float(net["b2"])]])  # type: ignore[arg-type]
+                               [float(net["b2"])]])
         w = torch.from_numpy(flat)[None, :]
         out, a = batch.forward(w, u)
         r = _residuals(out, t, cens)
         jtj, _ = _normal_matrices(batch, w, u, a, r, cens)
         return log_evidence(jtj[0].numpy(), float((r * r).sum()), float((w * w).sum()),
-                            float(net["alpha"]), float(net["beta"]),  # type: ignore[arg-type]
+                            float(net["alpha"]), float(net["beta"]),
                             int(u.shape[0]))
 
     @staticmethod
-    def _forward(net: dict[str, object], u: FloatArray) -> FloatArray:
+    def _forward(net: _Net, u: FloatArray) -> FloatArray:
         w1, b1, w2, b2 = net["w1"], net["b1"], net["w2"], net["b2"]
-        z = np.tanh(u @ w1.T + b1) @ w2 + b2  # type: ignore[union-attr, operator]
+        z = np.tanh(u @ w1.T + b1) @ w2 + b2
         return np.asarray(z, dtype=np.float64)
 
     def _train_bucket(
@@ -485,7 +499,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         u_tr: torch.Tensor,
         t_tr: torch.Tensor,
         cens: torch.Tensor,
-    ) -> list[dict[str, object]]:
+    ) -> list[_Net]:
         """Train networks of (possibly different) hidden sizes ``hs`` as one padded batch."""
         m = u_tr.shape[1]
         h_max = max(hs)
@@ -520,7 +534,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
                 censored=cens,
             )
         w = res["w"].numpy()
-        nets = []
+        nets: list[_Net] = []
         for row, h in enumerate(hs):
             nets.append(
                 {
@@ -541,11 +555,13 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
 
     def _scale_y(self, y: FloatArray) -> FloatArray:
         lo, hi = self.y_range_
-        return (2.0 * y - (lo + hi)) / (hi - lo)
+        scaled: FloatArray = (2.0 * y - (lo + hi)) / (hi - lo)
+        return scaled
 
     def _unscale_y(self, z: FloatArray) -> FloatArray:
         lo, hi = self.y_range_
-        return lo + 0.5 * (z + 1.0) * (hi - lo)
+        unscaled: FloatArray = lo + 0.5 * (z + 1.0) * (hi - lo)
+        return unscaled
 
     def predict(self, X: npt.ArrayLike) -> FloatArray:
         """Network output in the units of ``y``.
@@ -583,18 +599,19 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         check_fitted(self)
         h, m = self.W1_.shape
         lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
-        net = torch.nn.Sequential(
-            torch.nn.Linear(m, m), torch.nn.Linear(m, h), torch.nn.Tanh(), torch.nn.Linear(h, 1)
-        ).to(_DT)
+        # named layers: Sequential's [] is typed as Module, whose .weight mypy cannot call
+        unit_box, hidden = torch.nn.Linear(m, m), torch.nn.Linear(m, h)
+        output = torch.nn.Linear(h, 1)
+        net = torch.nn.Sequential(unit_box, hidden, torch.nn.Tanh(), output).to(_DT)
         with torch.no_grad():
-            net[0].weight.copy_(torch.from_numpy(np.diag(2.0 / (hi - lo))))
-            net[0].bias.copy_(torch.from_numpy(-(lo + hi) / (hi - lo)))
-            net[1].weight.copy_(torch.from_numpy(self.W1_))
-            net[1].bias.copy_(torch.from_numpy(self.b1_))
+            unit_box.weight.copy_(torch.from_numpy(np.diag(2.0 / (hi - lo))))
+            unit_box.bias.copy_(torch.from_numpy(-(lo + hi) / (hi - lo)))
+            hidden.weight.copy_(torch.from_numpy(self.W1_))
+            hidden.bias.copy_(torch.from_numpy(self.b1_))
             y_lo, y_hi = self.y_range_
             half = 0.5 * (y_hi - y_lo)
-            net[3].weight.copy_(torch.from_numpy(half * self.W2_[None, :]))
-            net[3].bias.copy_(torch.tensor([y_lo + half * (self.b2_ + 1.0)], dtype=_DT))
+            output.weight.copy_(torch.from_numpy(half * self.W2_[None, :]))
+            output.bias.copy_(torch.tensor([y_lo + half * (self.b2_ + 1.0)], dtype=_DT))
         if self.output_floor is not None:
             net.append(torch.nn.Threshold(float(self.output_floor), float(self.output_floor)))
         if self.input_cutoff is not None:
