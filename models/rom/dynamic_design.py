@@ -141,7 +141,8 @@ def force_sequence(duration: float, f_max: float, seed: int,
             level = rng.uniform(0.2, 0.8) * f_max + rng.uniform(0.1, 0.4) * f_max * noise
             _ramp_to(out, float(np.clip(level[0], 0.0, f_max)), max(1, int(0.01 / dt)))
             out.extend(np.clip(level, 0.0, f_max))
-    return np.clip(np.asarray(out[:n_total]), 0.0, f_max)
+    forces: FloatArray = np.clip(np.asarray(out[:n_total]), 0.0, f_max)
+    return forces
 
 
 def omega_sequence(duration: float, w_max: float, seed: int,
@@ -190,9 +191,10 @@ def run_fom(params: BrakeParameters, forces: FloatArray, omegas: FloatArray,
     x = brake_initial_state(p)
     contact = np.array([2 * params.n_segments, params.running_clearance, params.pad_stiffness,
                         params.pad_damping])
-    return _run_fom(p, np.ascontiguousarray(forces, dtype=float),
-                    np.ascontiguousarray(omegas, dtype=float), float(dt), x, rk4_workspace(n),
-                    contact)
+    torque_clamp: tuple[FloatArray, FloatArray] = _run_fom(
+        p, np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(omegas, dtype=float),
+        float(dt), x, rk4_workspace(n), contact)
+    return torque_clamp
 
 
 def dynamic_design_hash(brake: str, duration: float, seed: int) -> str:

@@ -239,12 +239,12 @@ def _pce_kernel(packed: FloatArray, u0: float, u1: float) -> float:
 @njit(cache=True)
 def _ffnn_kernel(packed: FloatArray, u0: float, u1: float) -> float:
     hidden = int(packed[7])
-    y_lo = packed[HEADER]
-    y_hi = packed[HEADER + 1]
+    y_lo: float = packed[HEADER]
+    y_hi: float = packed[HEADER + 1]
     w1 = HEADER + 2
     b1 = w1 + 2 * hidden
     w2 = b1 + hidden
-    z = packed[w2 + hidden]
+    z: float = packed[w2 + hidden]
     for j in range(hidden):
         z += packed[w2 + j] * math.tanh(
             packed[b1 + j] + packed[w1 + 2 * j] * u0 + packed[w1 + 2 * j + 1] * u1

@@ -122,7 +122,8 @@ def fit_friction_curve(omega: FloatArray, clamp: FloatArray, torque: FloatArray,
     if not seen.any():
         raise ValueError("friction curve: no sample with a clamp force in the design")
     idx = np.flatnonzero(seen)
-    return np.interp(nodes, nodes[idx], values[idx])
+    curve: FloatArray = np.interp(nodes, nodes[idx], values[idx])
+    return curve
 
 
 def _check_sequence(X: npt.ArrayLike, owner: str) -> FloatArray:
@@ -135,7 +136,7 @@ def _check_sequence(X: npt.ArrayLike, owner: str) -> FloatArray:
     return x
 
 
-class _NarxBase(BaseEstimator, RegressorMixin):  # type: ignore[misc]
+class _NarxBase(BaseEstimator, RegressorMixin):
     """Shared fit/predict of the two NARX ROMs; subclasses fit and pack the map ``f``."""
 
     _kind = 0
@@ -157,7 +158,8 @@ class _NarxBase(BaseEstimator, RegressorMixin):  # type: ignore[misc]
         """Scaled regressors on [-1, 1], shape (n, m + 1)."""
         lo, hi = self.bounds_[0]
         r0 = np.clip(force, lo, hi) / hi
-        return 2.0 * _filter_bank(self.poles_, np.ascontiguousarray(r0)) - 1.0
+        scaled: FloatArray = 2.0 * _filter_bank(self.poles_, np.ascontiguousarray(r0)) - 1.0
+        return scaled
 
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike, *, clamp: npt.ArrayLike) -> _NarxBase:
         """Fit on one time-ordered design sequence.
@@ -374,17 +376,18 @@ class NarxFFNN(_NarxBase):
             opt.zero_grad()
             out = torch.tanh(r @ w1.T + b1) @ w2 + b2
             loss = torch.mean((torch.clamp(out, min=0.0) - t) ** 2)
-            loss.backward()  # type: ignore[no-untyped-call]
+            loss.backward()
             return loss
 
-        opt.step(closure)  # type: ignore[no-untyped-call]
+        opt.step(closure)
         self.W1_ = w1.detach().numpy().copy()
         self.b1_ = b1.detach().numpy().copy()
         self.W2_ = w2.detach().numpy().copy()
         self.b2_ = b2.detach().numpy().copy()
 
     def _map(self, R: FloatArray) -> FloatArray:
-        return np.tanh(R @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_[0]
+        mapped: FloatArray = np.tanh(R @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_[0]
+        return mapped
 
     def to_packed(self) -> FloatArray:
         """Packed array for :func:`narx_step` (module docstring)."""
