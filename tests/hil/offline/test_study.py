@@ -10,8 +10,8 @@ import h5py
 import numpy as np
 import pytest
 
-import hil.offline.roms
 import hil.offline.simulate
+import hil.offline.study
 from hil.cli import main
 from hil.host.recording.hdf5 import Hdf5Recorder
 from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
@@ -109,7 +109,8 @@ def test_cli_study_on_the_real_model_writes_report(tmp_path, monkeypatch, capsys
     def slots(config, roms_dir, *, progress=True, rebuild=False):
         return (("fom", None),) * 2 if config == "fom" else (("rom", packed),) * 2
 
-    monkeypatch.setattr(hil.offline.roms, "brake_slots", slots)
+    # patched where the study looks it up (imported at the top of hil.offline.study)
+    monkeypatch.setattr(hil.offline.study, "brake_slots", slots)
     out = tmp_path / "study"
     rc = main(["study", "--prototypes", "3", "--configs", "fom,pce", "--duration", "1",
                "--out", str(out), "--jobs", "1", "--roms", str(tmp_path / "roms"), "--json",
