@@ -28,8 +28,10 @@ from typing import Any
 import h5py
 import numpy as np
 
+import hil.offline.simulate  # module attribute lookup: tests replace simulate() on it
 from hil.host.signals import TABLE3_SIGNALS, TABLE4_SIGNALS
 from hil.link.errors import ConfigError
+from hil.offline.executors import open_executor
 from hil.offline.roms import CONFIG_METHODS, DEFAULT_ROMS_DIR, brake_slots
 from models._typing import FloatArray
 from models.parameters import PrototypeParameters, sample_prototypes
@@ -110,7 +112,6 @@ def run_case(task: RunTask) -> dict[str, Any]:
     realtime_factor, counters``); exceptions propagate to the executor (the file stays marked
     incomplete).
     """
-    import hil.offline.simulate  # noqa: PLC0415  worker entry point: keeps the study module importable without the simulator
 
     result = hil.offline.simulate.simulate(
         PrototypeParameters.from_dict(task.prototype), task.config, duration=task.duration,
@@ -279,7 +280,6 @@ def run_study(cfg: StudyConfig, *,
     build_slots : ``config -> (front, rear)`` slots; default :func:`hil.offline.roms.brake_slots` on
         ``cfg.roms_dir`` (ROMs built or loaded once, here in the parent).
     """
-    from hil.offline.executors import open_executor  # noqa: PLC0415  executor back-ends only when a study runs
 
     if build_slots is None:
         def build_slots(config: str) -> Slots:
