@@ -1,8 +1,8 @@
 """The study report: report.md, report.json and the figures, side by side with the source's values.
 
 Figures are PNG, drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas (no pyplot
-state, no display). The source's numbers (Tsokanas et al., Tables 3-4 and the timing; docs/study.md) are constants
-here so every report compares against the same values.
+state, no display). The source's numbers (Tsokanas et al., Tables 3-4 and the timing;
+docs/study.md) are constants here so every report compares against the same values.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import json
 import math
 import os
 import platform
+import zipfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,6 +20,7 @@ import numpy as np
 
 from hil.host.signals import SIGNAL_UNITS, TABLE3_SIGNALS, TABLE4_SIGNALS
 from hil.offline.manoeuvres import manoeuvre_markdown, manoeuvre_table
+from hil.offline.roms import BRAKES, CONFIG_METHODS, METHODS, artifact_path, convergence_path
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -115,7 +117,7 @@ def machine_info() -> dict[str, Any]:
     info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(),
                             "node": platform.node(), "cpu": cpu, "cpu_count": os.cpu_count()}
     try:
-        import psutil
+        import psutil  # noqa: PLC0415  optional: host info degrades gracefully without it
 
         info["memory_gb"] = round(psutil.virtual_memory().total / 2**30, 1)
         info["cpu_count_physical"] = psutil.cpu_count(logical=False)
@@ -139,8 +141,8 @@ def _unit(signal: str) -> str:
 # -- figures ------------------------------------------------------------------------------------
 
 def _figure(width: float, height: float) -> Figure:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
+    from matplotlib.figure import Figure  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
@@ -156,7 +158,7 @@ def _save(fig: Figure, path: Path) -> Path:
 def _zoom_window(t: FloatArray) -> tuple[float, float]:
     """A detail of the braking window (or, for short runs, of the last tenth of the run)."""
     t_end = float(t[-1]) if t.size else 0.0
-    lo, hi = BRAKING_WINDOW_S
+    lo, _hi = BRAKING_WINDOW_S
     if t_end >= lo + 8.0:  # the plateau is reached: zoom on 2 s of it
         return lo + 6.0, lo + 8.0
     return max(0.0, 0.9 * t_end), t_end
@@ -170,7 +172,7 @@ def _thin(t: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 def _zoom(ax: Axes, zoom: Axes, t: FloatArray, curves: dict[str, FloatArray]) -> None:
     """Draw the braking detail of ``curves`` in ``zoom`` and mark its window on ``ax``."""
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import MaxNLocator  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     t0, t1 = _zoom_window(t)
     sel = (t >= t0) & (t <= t1)
@@ -280,11 +282,10 @@ def _load_artifacts(roms_dir: Path, used: set[tuple[str, str]] | None = None
                     ) -> tuple[dict[tuple[str, str], Any], list[str]]:
     """Load the (brake, method) ROM artifacts the study used (all when ``used`` is None) that
     exist; notes say what is missing. An artifact the run did not use is never drawn."""
-    from hil.offline.roms import BRAKES, METHODS, artifact_path
 
     notes: list[str] = []
     try:
-        from models.rom.store import load_rom
+        from models.rom.store import load_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     except ImportError as err:
         return {}, [f"ROM artifacts not loaded: models.rom.store unavailable ({err})"]
     found = {}
@@ -309,7 +310,6 @@ def _design_points(artifact: Any, roms_dir: Path) -> tuple[FloatArray, FloatArra
     The cache file is ``ROMS/designs/<design_hash>.npz`` (models.rom.design); a missing or
     unreadable cache gives None: the report never re-evaluates a design.
     """
-    import zipfile
 
     meta = getattr(artifact, "metadata", {}) or {}
     digest = meta.get("design_hash")
@@ -364,9 +364,8 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
 
 def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
     """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs)."""
-    import matplotlib.ticker
+    import matplotlib.ticker  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
-    from hil.offline.roms import BRAKES, METHODS, convergence_path
 
     found = {(b, m): json.loads(convergence_path(roms_dir, b, m).read_text(encoding="utf-8"))
              for b in BRAKES for m in METHODS if convergence_path(roms_dir, b, m).is_file()}
@@ -502,7 +501,6 @@ def _figures(result: StudyResult, out_dir: Path
     figures["torques_v"] = figure_responses(
         result, ("tau_en", "tau_vd", "v"), fig_dir / "fig7_torques_v.png",
         "Mean coupled responses: torques and speed of the four hybrid models (cf. source Fig. 7)")
-    from hil.offline.roms import BRAKES, CONFIG_METHODS
 
     used = {(b, CONFIG_METHODS[c][b]) for c in cfg.configs if c in CONFIG_METHODS for b in BRAKES}
     figures["rom_surfaces"], n1 = figure_rom_surfaces(cfg.roms_dir, fig_dir / "rom_surfaces.png",
@@ -533,7 +531,8 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     conditions = result.conditions
     cpu = os.cpu_count() or 1
     timing_note = (
-        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over prototypes. "
+        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over "
+        "prototypes. "
         + "; ".join(f"runs measured with executor={c['executor']}, jobs={c['jobs']} "
                     f"(up to {c['jobs']} runs sharing {cpu} CPU cores)" for c in conditions)
         + ("." if len(conditions) <= 1 else
@@ -601,7 +600,8 @@ def _markdown(result: StudyResult, report: dict[str, Any], figures: dict[str, Pa
                   f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
                   f" model re-run through `hil-host --sync lockstep` against the bench emulator "
                   f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
-                  f"subset), limit {vb['limit_pct']} %: **{'passed' if vb['passed'] else 'FAILED'}**"
+                  f"subset), limit {vb['limit_pct']} %: "
+                  f"**{'passed' if vb['passed'] else 'FAILED'}**"
                   f" (max {vb['max_nrmse_pct']:.2g} %).", "",
                   "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
         lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]

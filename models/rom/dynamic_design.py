@@ -2,7 +2,8 @@
 
 The static design (:mod:`models.rom.design`) holds each point until the brake settles; a dynamic
 ROM needs transients instead. A dynamic design is one long, seeded, random brake-force sequence
-at the host step, made of segments drawn from the manoeuvres that matter (docs/rom.md, dynamic ROMs):
+at the host step, made of segments drawn from the manoeuvres that matter (docs/rom.md, dynamic
+ROMs):
 
 * ``hold``   - a level drawn uniformly from the Table 1 force box, reached by a ramp of random
   duration (log-uniform 1 ms - 2 s: from a step to the source's slow ramps);
@@ -140,7 +141,8 @@ def force_sequence(duration: float, f_max: float, seed: int,
             level = rng.uniform(0.2, 0.8) * f_max + rng.uniform(0.1, 0.4) * f_max * noise
             _ramp_to(out, float(np.clip(level[0], 0.0, f_max)), max(1, int(0.01 / dt)))
             out.extend(np.clip(level, 0.0, f_max))
-    return np.clip(np.asarray(out[:n_total]), 0.0, f_max)
+    forces: FloatArray = np.clip(np.asarray(out[:n_total]), 0.0, f_max)
+    return forces
 
 
 def omega_sequence(duration: float, w_max: float, seed: int,
@@ -163,7 +165,7 @@ def omega_sequence(duration: float, w_max: float, seed: int,
 
 
 @njit(cache=True)
-def _run_fom(p, forces, omegas, dt, x, work, contact):  # noqa: PLR0913
+def _run_fom(p, forces, omegas, dt, x, work, contact):
     """FOM over a piecewise-constant sequence: (torque [N m], clamp force [N]) at step ends.
 
     ``contact`` = (clamp index, clearance [m], pad stiffness [N/m], pad damping [N s/m]): the
@@ -189,9 +191,10 @@ def run_fom(params: BrakeParameters, forces: FloatArray, omegas: FloatArray,
     x = brake_initial_state(p)
     contact = np.array([2 * params.n_segments, params.running_clearance, params.pad_stiffness,
                         params.pad_damping])
-    return _run_fom(p, np.ascontiguousarray(forces, dtype=float),
-                    np.ascontiguousarray(omegas, dtype=float), float(dt), x, rk4_workspace(n),
-                    contact)
+    torque_clamp: tuple[FloatArray, FloatArray] = _run_fom(
+        p, np.ascontiguousarray(forces, dtype=float), np.ascontiguousarray(omegas, dtype=float),
+        float(dt), x, rk4_workspace(n), contact)
+    return torque_clamp
 
 
 def dynamic_design_hash(brake: str, duration: float, seed: int) -> str:

@@ -11,10 +11,10 @@ from sklearn.base import BaseEstimator, RegressorMixin
 from sklearn.exceptions import NotFittedError as _SkNotFittedError
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 from models._typing import FloatArray, IntArray
 from models.errors import NotFittedError
+from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
 
 #: hard ceiling on the automatic degree search when ``max_degree`` is None
 DEFAULT_MAX_DEGREE = 25
@@ -34,6 +34,23 @@ def check_fitted(estimator: BaseEstimator) -> None:
         check_is_fitted(estimator)
     except _SkNotFittedError as err:
         raise RomNotFittedError(str(err)) from err
+
+
+def validated_xy(estimator: BaseEstimator, X: npt.ArrayLike,
+                 y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """sklearn's ``validate_data`` for ``fit`` (float64, numeric ``y``), typed as arrays.
+
+    ``validate_data`` is untyped (returns ``Any``); the arrays it returns are float64 already, so
+    :func:`numpy.asarray` only gives them a type and copies nothing.
+    """
+    X_valid, y_valid = validate_data(estimator, X, y, dtype=np.float64, y_numeric=True)
+    return np.asarray(X_valid, dtype=np.float64), np.asarray(y_valid, dtype=np.float64)
+
+
+def validated_x(estimator: BaseEstimator, X: npt.ArrayLike) -> FloatArray:
+    """sklearn's ``validate_data`` for ``predict`` (float64, fitted feature count), typed."""
+    return np.asarray(validate_data(estimator, X, dtype=np.float64, reset=False),
+                      dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,7 +298,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
             Invalid parameters (all listed at once), bad data, or a fixed ``degree`` with more
             terms than samples.
         """
-        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        X, y = validated_xy(self, X, y)
         n, m = X.shape
         problems = self._check_params(m)
         if problems:
@@ -353,7 +370,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
             Before ``fit`` (a :class:`models.errors.NotFittedError`).
         """
         check_fitted(self)
-        X = validate_data(self, X, dtype=np.float64, reset=False)
+        X = validated_x(self, X)
         raw = design_matrix(self._standardise(X), self.multi_indices_) @ self.coef_
         return apply_floor(raw, self.output_floor, live_mask(X, self.input_cutoff))
 
