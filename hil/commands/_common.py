@@ -92,13 +92,14 @@ def check_exchanges(duration: float, period: float, field_name: str = "--duratio
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `hil simulate` and `hil-host`: what to run."""
     parser.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
-                        help="brake substructures: efficient full-order (fom), the 1 us "
-                             "reference FOM (fom-reference), PCE, FFNN, or mixed (FFNN front + "
-                             "PCE rear)")
+                        help="brake substructures: fom (efficient full-order), fom-reference "
+                             "(the 1 us all-RK4 FOM), pce, ffnn, mixed (FFNN front + PCE rear), "
+                             "narx-pce, narx-ffnn, narx-mixed (dynamic ROMs)")
     parser.add_argument("--prototype", default="nominal",
                         help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     parser.add_argument("--seed", type=seed_int(), default=0,
-                        help="seed of the prototype LHS, in [0, 2**63 - 1]")
+                        help="seed of the prototype LHS (and of hil-host's fault injection), in "
+                             "[0, 2**63 - 1]")
     add_scenario_arguments(parser)
     parser.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
                         help="directory of ROM artifacts (missing ones are built and cached)")

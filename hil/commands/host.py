@@ -16,10 +16,8 @@ from pathlib import Path
 
 from hil.commands import _signals
 from hil.commands._common import (
-    BRAKE_CONFIGS,
-    DEFAULT_ROMS_DIR,
     add_overwrite_argument,
-    add_scenario_arguments,
+    add_run_arguments,
     add_version_argument,
     check_exchanges,
     check_writable,
@@ -27,7 +25,6 @@ from hil.commands._common import (
     positive_float,
     rom_artifacts,
     scenario_and_duration,
-    seed_int,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
@@ -46,15 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
                         "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
                         "with --spawn-vps on a port of the pair's own)")
-    p.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
-                   help="brake substructures: fom (efficient full-order), fom-reference (the "
-                        "1 us all-RK4 FOM), pce, ffnn, mixed (FFNN front + PCE rear), narx-pce, "
-                        "narx-ffnn, narx-mixed (dynamic ROMs)")
-    p.add_argument("--prototype", default="nominal",
-                   help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
-    p.add_argument("--seed", type=seed_int(), default=0,
-                   help="seed of the prototype LHS and of fault injection, >= 0")
-    add_scenario_arguments(p)
+    add_run_arguments(p)  # --brakes, --prototype, --seed, --scenario, --duration, --roms, ...
     p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
                    help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
                         "substructures integrated at 0.1 ms inside); --rate is the old name")
@@ -65,8 +54,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
-    p.add_argument("--roms", type=Path, default=DEFAULT_ROMS_DIR,
-                   help="directory of ROM artifacts (missing ones are built there)")
     _add_output_arguments(p)
     p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
                    help="the run stops when the oldest unanswered command has waited longer "
@@ -89,9 +76,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--auth", type=Path, metavar="KEYFILE", help=_AUTH_HELP)
     p.add_argument("--inject-vps", default="",
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
-    p.add_argument("--json", action="store_true",
-                   help="print one JSON summary on stdout (full precision)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     p.add_argument("--verbose", "-v", action="count", default=0,
                    help="more log lines on stderr (-v info, -vv debug)")
     return p
