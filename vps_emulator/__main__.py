@@ -21,13 +21,12 @@ from hil.link.bus import auto_spec, open_bus, parse_bus_spec
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import State, load_contract
 from vps_emulator.node import EcvtNode
+from vps_emulator.phase import PhaseLock, arrival_ns
 
 if TYPE_CHECKING:
     from hil.link.faults import FaultInjector
 
 logger = logging.getLogger("vps_emulator")
-#: free mode: the bench's tick 0 comes this fraction of a period after the first command lands
-FREE_PHASE = 0.3
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,7 +67,7 @@ class _Stop:
 
 
 def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: bool,
-        idle_timeout: float, stop: _Stop) -> None:
+        idle_timeout: float, stop: _Stop, phase_out: list[PhaseLock] | None = None) -> None:
     """Serve session after session until stopped (signal, host STOP with ``exit_on_stop``, or
     idle timeout).
 
@@ -76,7 +75,8 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
     per period: the watchdog is looked at after the period's frames, the safe-stop ramp advances
     one step per period).
     Lockstep mode waits on the bus; in SAFE_STOP it ramps one step per period on a deadline.
-    Bus errors propagate (python-can / socket / websocket exceptions).
+    Bus errors propagate (python-can / socket / websocket exceptions). ``phase_out`` receives
+    the phase lock of the last free-mode session (its figures for ``--json``).
     """
     node.lockstep_timeout = lockstep_timeout
     serve = _Serving(node, pacing)
@@ -94,6 +94,8 @@ def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: b
                 return
     finally:
         serve.close_clock()
+        if phase_out is not None and serve.last_phase is not None:
+            phase_out.append(serve.last_phase)
 
 
 class _Serving:
@@ -103,26 +105,38 @@ class _Serving:
         self.node = node
         self.pacing = pacing
         self.clock: RealtimeClock | None = None
+        self.phase: PhaseLock | None = None
+        #: the phase lock of the last free-mode session (its figures for --json)
+        self.last_phase: PhaseLock | None = None
+        self.first_arrival_ns = 0
         self.next_tick = 0.0
         self.last_valid = time.monotonic()
 
-    def take(self, msg: can.Message | None) -> None:
-        """Hand a received frame to the node; note when a valid one arrived (idle timeout)."""
+    def take(self, msg: can.Message | None, due_ns: int | None = None) -> None:
+        """Hand a received frame to the node; note when a valid one arrived (idle timeout) and,
+        in free mode, when an applied command arrived (the phase lock; ``due_ns``: the tick
+        consuming it)."""
         if msg is None:
             return
-        before = self.node.counters.rejected
+        counters = self.node.counters
+        rejected, applied = counters.rejected, counters.applied
         self.node.on_message(msg)
-        if self.node.counters.rejected == before:
+        if counters.rejected == rejected:
             self.last_valid = time.monotonic()
+        if counters.applied != applied and self.node.mode == "free":
+            arrived = arrival_ns(msg.timestamp)
+            if self.phase is not None and due_ns is not None:
+                self.phase.observe(due_ns, arrived)
+            elif self.first_arrival_ns == 0:
+                self.first_arrival_ns = arrived
 
     def free_period(self) -> None:
-        """One bench period of free mode (phase-locked to the host's first command)."""
+        """One bench period of free mode, phase-locked to the host's commands
+        (:mod:`vps_emulator.phase`: each command in before the tick that uses it, the reply back
+        before the host's next tick)."""
         node = self.node
         if self.clock is None:
             if node.awaiting_first_command:
-                # Phase lock: tick 0 comes FREE_PHASE after the host's first command lands, so
-                # each later command is in before the tick that uses it and the reply is back
-                # before the host's next tick (feedback age 1, as in lockstep).
                 self.take(node.bus.recv(min(0.05, node.period_s)))
                 if node.awaiting_first_command:
                     node.check_watchdog()
@@ -130,12 +144,18 @@ class _Serving:
             period_ns = round(node.period_s * 1e9)
             self.clock = RealtimeClock(period_ns, pacing=self.pacing,
                                        realtime=self.pacing == "realtime")
-            self.clock.start(time.perf_counter_ns() + round(FREE_PHASE * period_ns))
+            self.phase = self.last_phase = PhaseLock(period_ns)
+            self.clock.start(self.phase.first_tick(self.first_arrival_ns
+                                                   or time.perf_counter_ns()))
+        due = self.clock.due_ns
         self.clock.wait()
         msg = node.bus.recv(0.0)
         while msg is not None:
-            self.take(msg)
+            self.take(msg, due)
             msg = node.bus.recv(0.0)
+        shift = self.phase.correction() if self.phase is not None else 0
+        if shift:
+            self.clock.shift(shift)
         node.free_tick()
 
     def bus_wait(self) -> None:
@@ -156,6 +176,8 @@ class _Serving:
         if self.clock is not None:
             self.clock.close()
             self.clock = None
+        self.phase = None
+        self.first_arrival_ns = 0
 
 
 def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, Any]:
@@ -246,17 +268,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         # as in the host loop: keep the collector off everything allocated at start-up
         gc.collect()
         gc.freeze()
-        code = _serve(node, args, spec, stop)
+        phase: list[PhaseLock] = []
+        code = _serve(node, args, spec, stop, phase)
         if args.json:
-            _emit({**summary(node, injector), "exit_code": code})
+            extra = {"phase_lock": phase[-1].summary()} if phase else {}
+            _emit({**summary(node, injector), **extra, "exit_code": code})
     return code
 
 
-def _serve(node: EcvtNode, args: argparse.Namespace, spec: str, stop: _Stop) -> int:
+def _serve(node: EcvtNode, args: argparse.Namespace, spec: str, stop: _Stop,
+           phase: list[PhaseLock]) -> int:
     try:
         node.send_status()
         run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
-            exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop)
+            exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop,
+            phase_out=phase)
     except Exception as err:  # the bus went away under us: report it in one line
         sys.stderr.write(f"vps-emulator: error: bus {spec} lost in state "
                          f"{node.state.name.lower()}: {type(err).__name__}: "

@@ -43,8 +43,9 @@ class DelayStats:
     Definitions: round trip = host monotonic time from sending command ``j`` to receiving the
     feedback that echoes ``j``. Feedback age at exchange ``k`` = ``k - j`` for the feedback
     (echoing ``j``) the host used; 1 is the ideal of the Jacobi scheme. A feedback is *late*
-    when it arrives after the exchange that should have used it (``j + 1 < k_now``); *lost*
-    when a sent command never got one (the last ``in_flight`` commands excluded). A deadline
+    when it arrives after the exchange that should have used it (``j + 1 < k_now``); a command is
+    *unanswered* when it never got one (the last ``in_flight`` commands excluded): its frame or
+    the reply was lost, or (free sync) a newer command overtook it before the bench's tick. A deadline
     miss is a tick later than one period.
 
     Parameters
@@ -153,7 +154,7 @@ class DelayStats:
         return self.series[:, _LATENESS]
 
     # -- results -----------------------------------------------------------------------------
-    def lost(self, in_flight: int = 1) -> int:
+    def unanswered(self, in_flight: int = 1) -> int:
         """Sent commands without feedback, excluding the last ``in_flight`` sent."""
         top = min(self.last_sent + 1 - in_flight, self.capacity)
         if top <= 0:
@@ -169,7 +170,7 @@ class DelayStats:
         dict
             ``rtt_us`` {p50, p99, max}, ``feedback_age_periods`` {p50, max}, ``compute_us``
             {p50, p99, max}, ``lateness_us`` {p50, p99, max}, and the counters ``exchanges``,
-            ``answered``, ``deadline_misses``, ``lost``, ``late``, ``rejected``,
+            ``answered``, ``deadline_misses``, ``unanswered``, ``late``, ``rejected``,
             ``skipped_counter``, ``duplicates``, ``unmatched``, ``checks`` {verdict: count}.
         """
         n = min(self.n, self.capacity)
@@ -185,7 +186,7 @@ class DelayStats:
             "compute_us": _pcts(rows[:, _COMPUTE], p3),
             "lateness_us": _pcts(rows[:, _LATENESS], p3),
             "deadline_misses": int(self.deadline_misses),
-            "lost": self.lost(in_flight),
+            "unanswered": self.unanswered(in_flight),
             "late": int(self.late),
             "rejected": rejected,
             "skipped_counter": int(self.checks[Check.SKIPPED_COUNTER]),

@@ -359,6 +359,8 @@ class HostResult:
     frames_sent: int
     frames_received: int
     frames_rejected: int
+    #: frames that never arrived: E2E counter gaps seen by either node (the bench reports its
+    #: count in BenchStatus every 10 periods, so losses after its last status are not in it)
     frames_lost: int
     sched: str
     sync: str
@@ -366,6 +368,11 @@ class HostResult:
     brakes: str
     counters: dict[str, int]
     signals: dict[str, np.ndarray]
+    #: ``frames_lost`` by direction: ``host_to_bench`` (the bench's count), ``bench_to_host``
+    frames_lost_by_direction: dict[str, int] = field(default_factory=dict)
+    #: commands the bench never echoed: lost, or (free sync) overtaken by a newer command before
+    #: the bench's tick, as after a stall; the last command of the run excluded
+    commands_unanswered: int = 0
     detection_periods: int = 0
     bench_state: str = ""
     #: last exchange whose command got a valid feedback (-1: none)
@@ -397,6 +404,8 @@ class HostResult:
             "frames_sent": self.frames_sent,
             "frames_received": self.frames_received,
             "frames_lost": self.frames_lost,
+            "frames_lost_by_direction": self.frames_lost_by_direction,
+            "commands_unanswered": self.commands_unanswered,
             "frames_rejected": self.frames_rejected,
             "frames_late": d["late"],
             "rtt_us": d["rtt_us"],
@@ -504,6 +513,9 @@ class Host:
         self.fb_refaulted = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
+        #: host frames the bench found missing (counter gaps; unwrapped from its BenchStatus)
+        self.bench_reported_lost = 0
+        self._bench_lost_raw = 0
 
     def _resolve_spec(self) -> str:
         """The concrete bus: ``auto`` is the shared group, or a port of the pair's own with
@@ -749,6 +761,9 @@ class Host:
         if codec is self.contract.bench_status:
             self.bench_state = State(int(values[0]))
             self.bench_reason = Reason(int(values[1]))
+            raw = int(values[5])  # the bench's lost count, modulo 256, every 10 periods
+            self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
+            self._bench_lost_raw = raw
         return OTHER
 
     def _announces_power_on(self, msg: can.Message) -> bool:
@@ -1075,7 +1090,11 @@ class Host:
         return HostResult(
             steps=self._rows_done, complete=complete, reason=reason, delays=delays,
             frames_sent=self.frames_sent, frames_received=self.frames_received,
-            frames_rejected=int(delays["rejected"]), frames_lost=int(delays["lost"]),
+            frames_rejected=int(delays["rejected"]),
+            frames_lost=self.rx.lost + self.bench_reported_lost,
+            frames_lost_by_direction={"host_to_bench": self.bench_reported_lost,
+                                      "bench_to_host": self.rx.lost},
+            commands_unanswered=int(delays["unanswered"]),
             sched=clock.sched, sync=cfg.sync_mode, pacing=cfg.pacing, brakes=cfg.brakes,
             counters=self.model.counter_dict(),
             signals={s: self.record[:rows, j].copy() for j, s in enumerate(self.signals)},

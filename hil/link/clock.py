@@ -234,6 +234,12 @@ class RealtimeClock:
         """Deadline of the next tick (``perf_counter_ns`` scale) [ns]."""
         return self._due_ns
 
+    def shift(self, delta_ns: int) -> None:
+        """Move the schedule (tick 0 and every later deadline) by ``delta_ns`` (positive:
+        later). A phase lock's correction (vps_emulator.phase); tick indices are unchanged."""
+        self.t0_ns += int(delta_ns)
+        self._due_ns += int(delta_ns)
+
     def time_of(self, k: int) -> float:
         """Sim time of tick ``k`` [s]."""
         return k * self.period_ns / 1e9

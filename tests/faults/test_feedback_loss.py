@@ -40,7 +40,10 @@ def test_lost_feedback_is_held_and_aged(virtual_channel, contract, linear_rom_sl
     assert set(range(300, 304)) <= set(held.tolist())
     for k in held:  # the held value is exactly the previous exchange's one
         assert w_en[k] == w_en[k - 1] and tau_vd[k] == tau_vd[k - 1]
-    assert result.frames_lost >= 4
+    # four feedback frames never arrived: counter gaps on the bench-to-host stream, and four
+    # commands without a reply
+    assert result.frames_lost_by_direction["bench_to_host"] >= 4
+    assert result.frames_lost >= 4 and result.commands_unanswered >= 4
 
 
 @pytest.mark.realtime

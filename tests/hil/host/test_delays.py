@@ -36,7 +36,7 @@ def test_lockstep_summary_exact():
     assert s["compute_us"] == {"p50": 200.0, "p99": 200.0, "max": 200.0}
     assert s["lateness_us"]["max"] == pytest.approx(1.006)
     assert s["exchanges"] == 3000 and s["answered"] == 2999
-    assert s["lost"] == 0 and s["late"] == 0 and s["deadline_misses"] == 0
+    assert s["unanswered"] == 0 and s["late"] == 0 and s["deadline_misses"] == 0
     assert s["checks"] == {"ok": 2999}
     json.dumps(s)  # JSON-ready
 
@@ -45,7 +45,7 @@ def test_lost_and_age():
     stats = DelayStats(100, T)
     _lockstep(stats, 100, 100_000, skip={10, 11, 50})
     s = stats.summary()
-    assert s["lost"] == 3
+    assert s["unanswered"] == 3
     assert s["feedback_age_periods"]["max"] == 3.0  # at k=12 the newest feedback echoes 9
     assert stats.age[12] == 3 and stats.age[13] == 1
 

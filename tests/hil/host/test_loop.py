@@ -104,8 +104,10 @@ def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) 
     assert result.complete, result.reason
     assert s["steps"] == 1001
     assert s["frames_sent"] >= 1000
-    # every command is either answered, still in flight, or counted as lost
-    assert s["frames_lost"] + result.delays["answered"] + 1 >= 1000
+    # every command is either answered, still in flight, or counted as unanswered
+    assert s["commands_unanswered"] + result.delays["answered"] + 1 >= 1000
+    # nothing is lost on an in-process bus: unanswered commands were overtaken, not lost
+    assert s["frames_lost"] == 0
     assert (tmp_path / "run.rrd").stat().st_size > 0
     import can
 
@@ -129,7 +131,7 @@ def test_lockstep_run_accounts_for_every_frame(virtual_channel, tmp_path,
         result = host.run()
     s = result.summary()
     assert result.complete, result.reason
-    assert s["steps"] == 1001 and s["frames_lost"] == 0
+    assert s["steps"] == 1001 and s["frames_lost"] == 0 and s["commands_unanswered"] == 0
     assert result.delays["answered"] == 1000
     frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
     assert len(frames) >= s["frames_sent"]

@@ -142,7 +142,7 @@ def test_virtual_round_trip_with_contract():
             assert values[1] == pytest.approx(100.0, abs=1e-3)
             stats.on_exchange(k, lateness_ns=0, compute_ns=0, age=1)
     summary = stats.summary(in_flight=0)
-    assert summary["answered"] == n and summary["lost"] == 0 and summary["rejected"] == 0
+    assert summary["answered"] == n and summary["unanswered"] == 0 and summary["rejected"] == 0
     print("virtual RTT", json.dumps(summary["rtt_us"]))
 
 
@@ -292,7 +292,7 @@ def test_two_processes_exchange_over_loopback_transport():
     with LoopbackTransport() as transport:
         summary = _exchange_with_subprocess_bench(transport.spec, n)
         pid = transport.pid
-    assert summary["answered"] == n and summary["lost"] == 0 and summary["rejected"] == 0
+    assert summary["answered"] == n and summary["unanswered"] == 0 and summary["rejected"] == 0
     assert transport.returncode == 0 and not psutil.pid_exists(pid)
     print("loopback transport RTT", json.dumps(summary["rtt_us"]))  # measured, not asserted
 
