@@ -45,8 +45,8 @@ class DelayStats:
     (echoing ``j``) the host used; 1 is the ideal of the Jacobi scheme. A feedback is *late*
     when it arrives after the exchange that should have used it (``j + 1 < k_now``); a command is
     *unanswered* when it never got one (the last ``in_flight`` commands excluded): its frame or
-    the reply was lost, or (free sync) a newer command overtook it before the bench's tick. A deadline
-    miss is a tick later than one period.
+    the reply was lost, or (free sync) a newer command overtook it before the bench's tick. A
+    deadline miss is a tick later than one period.
 
     Parameters
     ----------

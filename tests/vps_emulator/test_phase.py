@@ -50,7 +50,6 @@ def test_a_bad_start_phase_is_pulled_to_the_target_lead(late_us: int) -> None:
 
 
 def test_stalls_and_bursts_do_not_move_a_locked_phase() -> None:
-    _, clean = _run_lock(0)
     lock, noisy = _run_lock(0, outliers=0.1, seed=1)
     target = COMMAND_LEAD * PERIOD
     assert abs(np.median(noisy[-1000:]) - target) <= DEAD_BAND * PERIOD + 5_000
