@@ -12,7 +12,8 @@ reproduces `hil simulate` up to the contract's quantisation.
 
 Nothing in the tick allocates, logs or touches a file: recorders read the preallocated arrays
 behind a watermark (Rerun from its own thread; HDF5 blocks and the frame log from the
-``host-outputs`` thread).
+``host-outputs`` thread), and make each GIL-holding library call in the loop's quiet window
+(:mod:`hil.host.quiet`: from the end of an exchange to the next tick, in real-time pacing).
 
 Fault handling (docs/faults.md): invalid frames are rejected and counted, never applied; in free
 sync a missing feedback is held and aged (or extrapolated, ``compensate``), and the run ends
@@ -44,6 +45,7 @@ from tqdm import tqdm
 
 from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredictor
 from hil.host.delays import DelayStats
+from hil.host.quiet import QuietWindow
 from hil.host.recording.frames import FrameLog, check_frame_log_suffix
 from hil.host.recording.metadata import run_metadata
 from hil.host.recording.outputs import open_recorder, output_path_problems, recorder_for
@@ -85,6 +87,8 @@ BUSY_LISTEN_S = 0.1
 GIL_SWITCH_INTERVAL_S = 1e-4
 #: HDF5 rows are written in blocks of this many exchanges, by the output thread
 HDF5_BLOCK = 1000
+#: frames the output thread logs between two looks at the loop's quiet window
+FRAMES_PER_GATE = 64
 #: the output thread wakes this often [s]
 OUTPUT_INTERVAL_S = 0.1
 
@@ -482,6 +486,8 @@ class Host:
         self._flushed = 0
         self.recorder = None
         self.streamer = None
+        #: when the loop will not need the GIL: the recorders' threads write then (realtime only)
+        self.quiet = QuietWindow() if config.pacing == "realtime" else None
         self.metadata: dict[str, Any] = {}
         try:
             self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
@@ -582,6 +588,11 @@ class Host:
         self._child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
         logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
 
+    @property
+    def _gate(self) -> Any:
+        """What the recorders call before each GIL-holding write (None: write at once)."""
+        return self.quiet.wait if self.quiet is not None else None
+
     def _open_outputs(self) -> None:
 
         cfg = self.config
@@ -595,7 +606,7 @@ class Host:
             self.recorder = open_recorder(
                 cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals},
                 {**self.metadata, "prototype": cfg.prototype.to_json()},
-                descriptions=SIGNAL_DESCRIPTIONS)
+                descriptions=SIGNAL_DESCRIPTIONS, gate=self._gate)
             self.recorder.add_group("delays", {"t": "s", **DELAY_UNITS}, DELAY_DESCRIPTIONS)
         if cfg.rerun_file is not None or cfg.rerun_connect is not None:
             from hil.host.recording.rerun import RerunStreamer, Source  # noqa: PLC0415  optional dependency rerun (0.5 s import)
@@ -605,7 +616,7 @@ class Host:
                 t, [Source(self.record, self.signals), Source(self.stats.series,
                                                               list(DELAY_UNITS))],
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
-                decimate=cfg.rerun_decimate, metadata=self.metadata)
+                decimate=cfg.rerun_decimate, metadata=self.metadata, gate=self._gate)
         if cfg.log_frames is not None:
 
             self._frame_log = FrameLog(cfg.log_frames)
@@ -904,6 +915,8 @@ class Host:
             loop.reason = f"{err} at exchange {loop.k}: bus lost"
             loop.detection = loop.k - 1 - loop.fb_j
         finally:
+            if self.quiet is not None:
+                self.quiet.release()
             sys.setswitchinterval(switch_interval)
             gc.unfreeze()
             if bar is not None:
@@ -913,11 +926,16 @@ class Host:
     def _exchanges(self, loop: _LoopState, clock: RealtimeClock, bar: Any) -> None:
         """Exchange after exchange until the end or a stop reason (``loop.reason``)."""
         free = self.config.sync_mode == "free"
+        quiet = self.quiet
         for k in range(self.n):
             loop.k = k
+            if quiet is not None:  # the recorders' threads may hold the GIL until the tick
+                quiet.quiet_until(clock.due_ns - clock.spin_ns)
             if free:
                 self._intake_until_tick(loop, clock, k)
             clock.wait()
+            if quiet is not None:
+                quiet.busy()
             t_start = time.perf_counter_ns()
             self._excuse_own_stall(loop, k, t_start)
             self._drain(loop, k)
@@ -1140,10 +1158,15 @@ class Host:
     def _drain_frames(self) -> None:
         queue = self._frame_queue
         log = self._frame_log
+        gate = self._gate
+        written = 0
         while queue:
+            if gate is not None and written % FRAMES_PER_GATE == 0:
+                gate()
             msg = queue.popleft()
             if log is not None:
                 log(msg)
+            written += 1
 
     def _flush_hdf5(self, rows: int) -> None:
         if self.recorder is None or rows <= self._flushed or self.recorder.error is not None:
@@ -1161,7 +1184,7 @@ def _output_writer(host: Host) -> BackgroundLoop:
 
     One HDF5 append costs ~4 ms here (a resize and a write per dataset), four periods at 1 kHz:
     done in the tick it made the bench's watchdog fire. h5py holds the GIL inside each call
-    (~0.2 ms), the loop gets it back between calls.
+    (~0.2 ms): each starts only in the loop's quiet window (the recorder's ``gate``).
     """
 
     def step() -> None:

@@ -29,7 +29,7 @@ import json
 import os
 import re
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -58,11 +58,15 @@ class Hdf5Recorder:
     attrs : root attributes (native types; nested values stored as JSON under ``NAME_json``).
     descriptions : ``{signal name: one line}`` stored as each dataset's ``description``.
     flush_every : flush the file after this many appended rows.
+    gate : called before each library call that writes (one per dataset extension, per flush):
+        the real-time loop's quiet window (:class:`hil.host.quiet.QuietWindow`), since h5py
+        holds the GIL through every call; None: write at once.
     """
 
     def __init__(self, path: str | Path, units: Mapping[str, str], attrs: Mapping[str, Any],
                  *, descriptions: Mapping[str, str] | None = None,
-                 flush_every: int = 5000) -> None:
+                 flush_every: int = 5000, gate: Callable[[], None] | None = None) -> None:
+        self._gate = gate or _open_gate
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._units = dict(units)
@@ -128,9 +132,11 @@ class Hdf5Recorder:
         self.rows += n
         try:
             for j, name in enumerate(self._names):
+                self._gate()
                 _extend(self._datasets[name], block[:, j])
             self._since_flush += n
             if self._since_flush >= self._flush_every:
+                self._gate()
                 self._file.flush()  # type: ignore[union-attr]
                 self._since_flush = 0
         except Exception as err:
@@ -145,6 +151,7 @@ class Hdf5Recorder:
             kept[name].append(column)
         try:
             for name, column in values.items():
+                self._gate()
                 _extend(self._group_ds[group][name], column)
         except Exception as err:
             raise self._fail(err) from err
@@ -153,6 +160,7 @@ class Hdf5Recorder:
         """Push everything appended so far to disk."""
         if self._file is not None and self.error is None:
             try:
+                self._gate()
                 self._file.flush()
                 self._since_flush = 0
             except Exception as err:
@@ -334,6 +342,10 @@ def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Ma
                 ds.dims[0].attach_scale(scale)
                 ds.dims[0].label = "t"
     return table
+
+
+def _open_gate() -> None:
+    """No real-time loop to give way to."""
 
 
 def _extend(ds: h5py.Dataset, values: FloatArray) -> None:

@@ -14,7 +14,7 @@ the stand-in or nothing, and :meth:`close` raises :class:`RecorderError`.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,10 @@ class Mf4Recorder:
     """
 
     def __init__(self, path: str | Path, units: Mapping[str, str], attrs: Mapping[str, Any],
-                 *, descriptions: Mapping[str, str] | None = None, flush_every: int = 0) -> None:
+                 *, descriptions: Mapping[str, str] | None = None, flush_every: int = 0,
+                 gate: Callable[[], None] | None = None) -> None:
+        # gate: accepted for the common recorder interface; MF4 is written whole at close(),
+        # after the loop, so nothing here has to give way to it
         if "t" not in units:
             raise ValueError(f"recorder {path}: an MF4 recording needs a 't' column")
         self.path = Path(path)

@@ -10,7 +10,7 @@ removed at once); a parent still to be created is created only when the run star
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +30,11 @@ def recorder_for(path: Path) -> type:
 
 
 def open_recorder(path: Path, units: Mapping[str, str], attrs: Mapping[str, Any], *,
-                  descriptions: Mapping[str, str] | None = None) -> Any:
-    """Open the recorder its suffix names (HDF5 or MF4), same interface either way."""
-    return recorder_for(path)(path, units, attrs, descriptions=descriptions)
+                  descriptions: Mapping[str, str] | None = None,
+                  gate: Callable[[], None] | None = None) -> Any:
+    """Open the recorder its suffix names (HDF5 or MF4), same interface either way
+    (``gate``: the loop's quiet window, :class:`hil.host.quiet.QuietWindow`)."""
+    return recorder_for(path)(path, units, attrs, descriptions=descriptions, gate=gate)
 
 
 def output_path_problems(outputs: Mapping[str, Path | None], *, overwrite: bool = False

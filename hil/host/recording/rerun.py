@@ -17,7 +17,7 @@ every ``interval_s`` (one call per entity per batch). Errors in that thread are 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -96,6 +96,8 @@ class RerunStreamer:
     interval_s : how often the thread sends what was published.
     metadata : the run metadata (hil.host.recording.metadata), logged as a text document.
     spawn : open a Rerun viewer and stream to it.
+    gate : called before each ``send_columns`` (the real-time loop's quiet window,
+        :class:`hil.host.quiet.QuietWindow`: each call holds the GIL 0.1-0.7 ms); None: at once.
     """
 
     def __init__(self, time: FloatArray, sources: Sequence[Source], *,
@@ -103,7 +105,8 @@ class RerunStreamer:
                  application_id: str = "rths-motorcycle",
                  recording_id: str | None = None, decimate: int = 1, interval_s: float = 0.1,
                  entity_of: Mapping[str, str] | None = None,
-                 metadata: Mapping[str, object] | None = None, spawn: bool = False) -> None:
+                 metadata: Mapping[str, object] | None = None, spawn: bool = False,
+                 gate: Callable[[], None] | None = None) -> None:
         import rerun as rr  # noqa: PLC0415  (costs ~0.5 s to import: only when streaming)
 
         if path is None and connect_url is None and not spawn:
@@ -111,6 +114,7 @@ class RerunStreamer:
         if decimate < 1:
             raise ValueError(f"RerunStreamer: decimate must be >= 1, got {decimate}")
         self._rr = rr
+        self._gate = gate
         self._time = time
         self._sources = list(sources)
         self._entity_of = dict(ENTITY_OF if entity_of is None else entity_of)
@@ -156,6 +160,8 @@ class RerunStreamer:
             rows = index[index < source.array.shape[0]]  # sources may be shorter (n vs n + 1)
             if rows.size == 0:
                 continue
+            if self._gate is not None:
+                self._gate()
             indexes = [self._rr.TimeColumn("sim_time", duration=self._time[rows])]
             if self.wall_start_s is not None:
                 indexes.append(self._rr.TimeColumn(
@@ -164,6 +170,8 @@ class RerunStreamer:
                 entity = self._entity_of.get(name)
                 if entity is None:
                     continue
+                if self._gate is not None:
+                    self._gate()
                 self._rr.send_columns(entity, indexes=indexes,
                                       columns=self._rr.Scalars.columns(
                                           scalars=source.array[rows, j]),

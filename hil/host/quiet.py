@@ -1,0 +1,66 @@
+"""The loop's quiet window: writer threads make their GIL-holding calls while the loop waits.
+
+The recorders run in threads of the host process (HDF5 blocks, the frame log, Rerun batches).
+Each of their library calls holds the GIL: one ``rr.send_columns`` 90 us at the median and up to
+0.7 ms, one h5py dataset extension ~0.2 ms. A call that is under way when the tick comes delays
+the loop by the rest of it, however short the GIL switch interval (measured: compute p99 1.05 ms
+with the Rerun stream on, against 0.26-0.34 ms without). The loop therefore says when it will
+not need the interpreter (from the end of its exchange to its next tick, less the spin and a
+guard), and the writers wait for enough of that window before each call: the same cooperative
+split of one core between a cyclic task and background work as a fixed-priority executive
+(AUTOSAR OS background tasks below the cyclic ones), done here because Python threads cannot be
+given priorities.
+"""
+
+from __future__ import annotations
+
+import time
+
+__all__ = ["QuietWindow"]
+
+#: a writer starts a call only when at least this much quiet is left [ns] (covers a p99 call)
+DEFAULT_BUDGET_NS = 300_000
+#: how often a waiting writer looks again [s]
+POLL_S = 0.0002
+#: a writer never waits longer than this for a window [s] (a loop that never waits, e.g. while
+#: catching up after a stall, must not starve its recorders into losing data)
+MAX_WAIT_S = 0.1
+
+
+class QuietWindow:
+    """When the loop does not need the GIL, on the ``perf_counter_ns`` scale.
+
+    ``until_ns`` is ``None`` while no loop runs (the gate is open), ``0`` while the loop works,
+    and the end of the current wait while it waits. Writes and reads of one attribute are atomic
+    under the GIL: no lock.
+    """
+
+    def __init__(self, budget_ns: int = DEFAULT_BUDGET_NS) -> None:
+        self.budget_ns = int(budget_ns)
+        self.until_ns: int | None = None
+        #: calls that went ahead after MAX_WAIT_S without a window
+        self.forced = 0
+
+    def quiet_until(self, t_ns: int) -> None:
+        """The loop waits until ``t_ns`` (the next tick less its spin)."""
+        self.until_ns = t_ns
+
+    def busy(self) -> None:
+        """The loop works now (from its tick to the end of the exchange)."""
+        self.until_ns = 0
+
+    def release(self) -> None:
+        """No loop runs any more: writers go ahead at once."""
+        self.until_ns = None
+
+    def wait(self) -> None:
+        """Block the calling writer until at least ``budget_ns`` of quiet remain."""
+        deadline = time.monotonic() + MAX_WAIT_S
+        while True:
+            until = self.until_ns
+            if until is None or until - time.perf_counter_ns() >= self.budget_ns:
+                return
+            if time.monotonic() >= deadline:
+                self.forced += 1
+                return
+            time.sleep(POLL_S)
