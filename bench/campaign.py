@@ -6,7 +6,8 @@ Each run is what a user types::
 
 (1 kHz, free sync, the default 50 ms supervision). A healthy bench never stops a run: every run
 must be complete. Per run: exit code, reason, deadline misses, frames lost, feedback age p50/max,
-round trip p50/p99, compute p99; totals and the load average (``uptime``) before and after.
+round trip p50/p99, compute p99; totals, the load average (``uptime``) and the platform's own
+wake-up lateness (``hil latency --duration 5``) before and after.
 Writes ``bench/results/campaign[.quick].json`` and ``.md``.
 
     python bench/campaign.py [--runs 20] [--duration 45] [--brakes mixed] [--quick]
@@ -45,7 +46,8 @@ def one_run(brakes: str, duration: float) -> dict[str, Any]:
         return {"exit_code": None, "complete": False, "wall_s": round(time.monotonic() - started),
                 "reason": f"no result within {duration + 300:g} s; stderr: "
                           f"{tail.decode(errors='replace') if isinstance(tail, bytes) else tail}",
-                "steps": None, "deadline_misses": None, "frames_lost": None}
+                "steps": None, "deadline_misses": None, "frames_lost": None,
+                "commands_unanswered": None}
     try:
         s = json.loads(proc.stdout.strip().splitlines()[-1])
     except (json.JSONDecodeError, IndexError):
@@ -53,7 +55,8 @@ def one_run(brakes: str, duration: float) -> dict[str, Any]:
     return {"exit_code": proc.returncode, "complete": bool(s.get("complete")),
             "reason": s.get("reason", ""), "wall_s": round(time.monotonic() - started, 1),
             "steps": s.get("steps"), "deadline_misses": s.get("deadline_misses"),
-            "frames_lost": s.get("frames_lost"), "feedback_age_periods":
+            "frames_lost": s.get("frames_lost"),
+            "commands_unanswered": s.get("commands_unanswered"), "feedback_age_periods":
             s.get("feedback_age_periods"), "rtt_us": s.get("rtt_us"),
             "compute_us": s.get("compute_us")}
 
@@ -65,20 +68,36 @@ def markdown(meta: dict[str, Any], runs: list[dict[str, Any]]) -> str:
              f"`{meta['command']}`", "", f"load before: {meta['uptime_before']}  ",
              f"load after: {meta['uptime_after']}", "",
              f"complete: {meta['complete']}/{len(runs)}; false stops: {meta['false_stops']}", "",
-             "| run | exit | misses | lost | age p50/max | rtt p50/p99 [us] | compute p99 [us] "
-             "| reason |", "|" + "---|" * 8]
+             f"platform before (`hil latency --duration 5`): {meta.get('platform_before')}  ",
+             f"platform after: {meta.get('platform_after')}", "",
+             "| run | exit | misses | frames lost | unanswered | age p50/max | rtt p50/p99 [us] "
+             "| compute p99 [us] | reason |", "|" + "---|" * 9]
     for i, r in enumerate(runs):
         age, rtt, comp = (r.get(k) or {} for k in ("feedback_age_periods", "rtt_us",
                                                    "compute_us"))
         lines.append(f"| {i} | {r['exit_code']} | {r['deadline_misses']} | {r['frames_lost']} | "
-                     f"{age.get('p50')}/{age.get('max')} | {rtt.get('p50')}/{rtt.get('p99')} | "
+                     f"{r.get('commands_unanswered')} | {age.get('p50')}/{age.get('max')} | "
+                     f"{rtt.get('p50')}/{rtt.get('p99')} | "
                      f"{comp.get('p99')} | {r['reason']} |")
     return "\n".join(lines) + "\n"
 
 
-def _write(args: argparse.Namespace, before: str, runs: list[dict[str, Any]]) -> int:
+def platform() -> dict[str, Any] | None:
+    """`hil latency --duration 5 --json`: the machine's own wake-up lateness, for the record."""
+    cmd = [sys.executable, "-m", "hil.cli", "latency", "--duration", "5", "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT, timeout=60)
+    try:
+        s = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (json.JSONDecodeError, IndexError):
+        return None
+    return {"lateness_us": s.get("lateness_us"), "over_ms": s.get("over_ms")}
+
+
+def _write(args: argparse.Namespace, before: str, runs: list[dict[str, Any]],
+           platform_before: Any, platform_after: Any = None) -> int:
     complete = sum(r["complete"] for r in runs)
-    meta = {"runs": len(runs), "planned": args.runs, "duration_s": args.duration,
+    meta = {"platform_before": platform_before, "platform_after": platform_after,
+            "runs": len(runs), "planned": args.runs, "duration_s": args.duration,
             "brakes": args.brakes, "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
             "uptime_before": before, "uptime_after": _uptime(), "complete": complete,
             "false_stops": len(runs) - complete}
@@ -98,12 +117,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="results as campaign.quick.*")
     args = p.parse_args(argv)
     before = _uptime()
+    probe = platform()
     runs: list[dict[str, Any]] = []
     for i in range(args.runs):
         runs.append(one_run(args.brakes, args.duration))
         print(f"run {i}: complete={runs[-1]['complete']} misses={runs[-1]['deadline_misses']} "
               f"lost={runs[-1]['frames_lost']} {runs[-1]['reason']}", flush=True)
-        complete = _write(args, before, runs)  # after every run: an interrupted campaign counts
+        complete = _write(args, before, runs, probe)  # after every run: an interrupted one counts
+    complete = _write(args, before, runs, probe, platform())
     return 0 if runs and complete == args.runs else 1
 
 
