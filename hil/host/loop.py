@@ -1025,16 +1025,16 @@ class Host:
 
     def _bench_left_running(self, k: int) -> str:
         """The bench reports a state other than RUNNING: say which and why, not 'bench lost'."""
+        if self.bench_state == State.RUNNING:  # every exchange: nothing to format
+            return ""
         state, reason = self.bench_state.name.lower(), self.bench_reason.name.lower()
         if self.bench_state in (State.SAFE_STOP, State.FAULT):
             if self.bench_reason == Reason.SECOND_NODE:
                 return (f"bench entered {state} (second_node: a second bench is on bus "
                         f"{self.bus_spec}) at exchange {k}")
             return f"bench entered {state} ({reason}) at exchange {k}"
-        if self.bench_state != State.RUNNING:
-            return (f"bench left running at exchange {k}: it reports {state} ({reason}); this "
-                    f"host sent no stop (a STOP/CONFIGURE/RESET from another node?)")
-        return ""
+        return (f"bench left running at exchange {k}: it reports {state} ({reason}); this "
+                f"host sent no stop (a STOP/CONFIGURE/RESET from another node?)")
 
     def _check_outputs(self) -> str:
         """The one place the loop looks at its writers' health (an ``error`` attribute)."""

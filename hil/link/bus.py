@@ -43,6 +43,7 @@ from typing import Any
 import can
 from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
 from hil.link.errors import BusConfigError
 from hil.link.transport import RemoteBus
@@ -294,10 +295,11 @@ class OwnFrameFilterBus(UdpMulticastBus):
     """python-can ``udp_multicast`` bound to its group (:class:`_GroupBoundMulticast`) that does
     not hand a node the frames it sent itself.
 
-    The kernel loops every datagram back to the sending socket, in send order. Each sent frame's
-    (id, payload) is remembered until its copy comes back; a received frame equal to a
-    remembered one is that copy and is dropped (payloads carry an alive counter and a CRC, so a
-    peer's frame never equals a pending own one in practice). Peers' frames pass unchanged.
+    The kernel loops every datagram back to the sending socket, in send order. Each sent
+    datagram (the packed frame, its send timestamp included) is remembered until its copy comes
+    back; a received datagram equal to a remembered one is that copy and is dropped unread (a
+    peer's datagram never equals a pending own one: it carries the peer's timestamp, an alive
+    counter and a CRC). Peers' frames pass unchanged.
     """
 
     def __init__(self, channel: str, port: int = AUTO_PORT, hop_limit: int = 1,
@@ -309,32 +311,45 @@ class OwnFrameFilterBus(UdpMulticastBus):
         can.BusABC.__init__(self, channel, **kwargs)
         self._multicast = _GroupBoundMulticast(channel, port, hop_limit)
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
-        self._own: collections.deque[tuple[int, bytes]] = collections.deque(
-            maxlen=OWN_FRAME_MEMORY)
+        self._own: collections.deque[bytes] = collections.deque(maxlen=OWN_FRAME_MEMORY)
         #: looped-back copies of own frames dropped on receive
         self.own_dropped = 0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._own.append((msg.arbitration_id, bytes(msg.data)))
-        super().send(msg, timeout)
+        if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        data = pack_message(msg)
+        self._own.append(data)
+        self._multicast.send(data, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # python-can's own receive, with the looped-back copies of own frames recognised as the
+        # datagrams they are (byte for byte) before anything is unpacked: unpacking costs ~20 us
+        # a frame here, and half of what the socket delivers is our own
         while True:
-            msg, filtered = super()._recv_internal(timeout)
-            if msg is None or not self._is_own_copy(msg):
-                return msg, filtered
-            # look once more without waiting (a peer's frame may be queued behind the copy);
-            # BusABC.recv waits out the rest of the caller's timeout
-            timeout = 0.0
+            result = self._multicast.recv(timeout)
+            if not result:
+                return None, False
+            data, _, timestamp = result
+            if self._is_own_copy(data):
+                # look once more without waiting (a peer's frame may be queued behind the
+                # copy); BusABC.recv waits out the rest of the caller's timeout
+                timeout = 0.0
+                continue
+            try:
+                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
+            except Exception as err:
+                raise can.CanOperationError("could not unpack received message") from err
+            if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+                return None, False
+            return msg, False
 
-    def _is_own_copy(self, msg: can.Message) -> bool:
-        if not self._own:
-            return False
-        key = (msg.arbitration_id, bytes(msg.data))
-        if key not in self._own:
+    def _is_own_copy(self, data: bytes) -> bool:
+        own = self._own
+        if not own or data not in own:
             return False
         # copies come back in send order: older pending ones were lost on the way
-        while self._own.popleft() != key:
+        while own.popleft() != data:
             pass
         self.own_dropped += 1
         return True
