@@ -14,14 +14,13 @@ given priorities.
 
 from __future__ import annotations
 
+import threading
 import time
 
 __all__ = ["QuietWindow"]
 
 #: a writer starts a call only when at least this much quiet is left [ns] (covers a p99 call)
 DEFAULT_BUDGET_NS = 300_000
-#: how often a waiting writer looks again [s]
-POLL_S = 0.0002
 #: a writer never waits longer than this for a window [s] (a loop that never waits, e.g. while
 #: catching up after a stall, must not starve its recorders into losing data)
 MAX_WAIT_S = 0.1
@@ -31,8 +30,11 @@ class QuietWindow:
     """When the loop does not need the GIL, on the ``perf_counter_ns`` scale.
 
     ``until_ns`` is ``None`` while no loop runs (the gate is open), ``0`` while the loop works,
-    and the end of the current wait while it waits. Writes and reads of one attribute are atomic
-    under the GIL: no lock.
+    and the end of the current wait while it waits (one attribute: atomic under the GIL). A
+    waiting writer sleeps on a condition the loop notifies when its next window opens, not on a
+    poll: a writer that woke while the loop works would take the GIL the moment the loop
+    released it in a system call (send, select), and handing it back costs the loop a
+    thread wake-up (measured: the drain's p99 140 us with a polling writer, 31 us without one).
     """
 
     def __init__(self, budget_ns: int = DEFAULT_BUDGET_NS) -> None:
@@ -40,10 +42,15 @@ class QuietWindow:
         self.until_ns: int | None = None
         #: calls that went ahead after MAX_WAIT_S without a window
         self.forced = 0
+        self._window = threading.Condition()
+        self._generation = 0
+        self._waiting = 0
 
     def quiet_until(self, t_ns: int) -> None:
         """The loop waits until ``t_ns`` (the next tick less its spin)."""
         self.until_ns = t_ns
+        if self._waiting:  # a notify only when somebody waits: no lock, no syscall otherwise
+            self._notify()
 
     def busy(self) -> None:
         """The loop works now (from its tick to the end of the exchange)."""
@@ -52,6 +59,12 @@ class QuietWindow:
     def release(self) -> None:
         """No loop runs any more: writers go ahead at once."""
         self.until_ns = None
+        self._notify()
+
+    def _notify(self) -> None:
+        with self._window:
+            self._generation += 1
+            self._window.notify_all()
 
     def wait(self) -> None:
         """Block the calling writer until at least ``budget_ns`` of quiet remain."""
@@ -60,7 +73,15 @@ class QuietWindow:
             until = self.until_ns
             if until is None or until - time.perf_counter_ns() >= self.budget_ns:
                 return
-            if time.monotonic() >= deadline:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
                 self.forced += 1
                 return
-            time.sleep(POLL_S)
+            with self._window:  # until the loop's next window (a missed one: the one after)
+                self._waiting += 1
+                try:
+                    generation = self._generation
+                    self._window.wait_for(lambda g=generation: self._generation != g,
+                                          timeout=remaining)
+                finally:
+                    self._waiting -= 1
