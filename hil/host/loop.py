@@ -788,6 +788,11 @@ class Host:
     def _in_our_session(self, msg: can.Message) -> bool:
         """True if a host frame from another node passes this run's session checks (CRC under
         our session, and the MAC in authenticated mode): someone commands *our* bench."""
+        if not self._offered:
+            # before our offer (the busy-bus check) any host frame counts, authenticated or not:
+            # another host's run under another session's MACs is still another host, and a bench
+            # in authenticated mode cannot answer our offer with a refusal we could verify
+            return True
         codec = self.contract.by_id[msg.arbitration_id]
         data = bytes(msg.data)
         if self.link.auth is not None:
@@ -795,8 +800,6 @@ class Host:
             if verdict != Check.OK or pdu is None:
                 return False
             data = pdu
-        if not self._offered:  # before our offer (the busy-bus check): any host frame counts
-            return True
         return codec.decode(data, codec.crc_start(self.link.session))[0] < Check.BAD_CRC
 
     def _accept_feedback(self, values: tuple[Any, ...], now: int, k_now: int) -> Intake:

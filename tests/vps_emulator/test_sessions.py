@@ -16,11 +16,11 @@ from hil.link.contract import load_contract
 from tests.faults.conftest import PROJECT_ROOT
 
 
-def _host(spec: str) -> subprocess.CompletedProcess[str]:
+def _host(spec: str, *extra: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "hil.commands.host", "--bus", spec, "--sync", "lockstep",
-         "--pacing", "fast", "--brakes", "fom", "--duration", "0.2", "--json", "--quiet"],
-        capture_output=True, text=True, timeout=120, check=False, cwd=PROJECT_ROOT)
+         "--pacing", "fast", "--brakes", "fom", "--duration", "0.2", "--json", "--quiet",
+         *extra], capture_output=True, text=True, timeout=120, check=False, cwd=PROJECT_ROOT)
 
 
 @pytest.mark.timeout(240)
@@ -70,3 +70,44 @@ def test_a_second_host_on_an_occupied_bus_is_refused() -> None:
     assert proc.returncode == 2, proc.stderr
     assert "is in use by another host" in proc.stderr and "--bus" in proc.stderr
     assert json.loads(proc.stdout)["exit_code"] == 2
+
+
+@pytest.mark.timeout(120)
+def test_a_second_authenticated_host_is_refused_at_once(tmp_path) -> None:
+    """Authenticated mode: another host's run (its own session's MACs, the same key) is on the
+    bus. The bench could not answer our offer with a refusal we can verify, so the host must see
+    the other host itself before it offers: refused in well under its 30 s start timeout."""
+    from hil.link.auth import Authenticator
+
+    key = tmp_path / "bench.key"
+    key.write_bytes(bytes(range(32)))
+    key.chmod(0o600)
+    spec = str(private_spec())
+    contract = load_contract()
+    auth = Authenticator(key.read_bytes(), contract)
+    auth.set_session(0x5EED1234)  # the other run's session
+    tx = contract.command.sender_state(0x5EED1234)
+    stop = threading.Event()
+
+    def other_host() -> None:
+        with open_bus(spec) as bus:
+            k = 0
+            while not stop.is_set():
+                pdu = tx.pack(k % 256, 0.0, 0.0, 0.0)
+                bus.send(can.Message(arbitration_id=contract.command.frame_id, is_fd=True,
+                                     is_extended_id=False,
+                                     data=auth.protect(contract.command.frame_id, pdu)))
+                k += 1
+                time.sleep(1e-3)
+
+    thread = threading.Thread(target=other_host, name="other-authenticated-host")
+    thread.start()
+    started = time.monotonic()
+    try:
+        proc = _host(spec, "--auth", str(key))
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+    assert proc.returncode == 2, proc.stderr
+    assert "is in use by another host" in proc.stderr
+    assert time.monotonic() - started < 25.0  # refused, not timed out after 30 s
