@@ -4,14 +4,14 @@ Each configuration runs as a subprocess, exactly as a user would start it::
 
     hil-host --spawn-vps --brakes X --pacing realtime --json --duration D --quiet
 
-on the default bus ``auto`` (vcan0 if present, else the loopback python-can-remote transport;
-the bench is a separate ``vps-emulator`` process). Recorded per run: exit code, completeness and
+on the default bus ``auto`` (vcan0 if present, else python-can ``udp_multicast`` on the
+interface-local group, a private port per pair; the bench is a separate ``vps-emulator``
+process). Recorded per run: exit code, completeness and
 the reason of an early end, deadline misses, host compute per exchange (p50/p99/max) against the
 1 ms budget, clock lateness, round trip, feedback age, frames lost / rejected / late, scheduler
 policy, and the host's whole ``--json`` summary. Targets with ROM brakes: zero deadline misses and
 compute p99 < 20 % of the period. The FOM run is reported as it happens under the same clock (the
-host's bench-loss detection may end it early: exit code and reason are the result). A fourth,
-diagnostic run repeats the mixed ROM run with the loss limits raised (see ``RUNS``).
+host's bench-loss detection may end it early: exit code and reason are the result).
 ``--quick``: 10 s runs instead of the 45 s scenario.
 
     python bench/bench_realtime.py [--quick]
@@ -29,15 +29,12 @@ from typing import Any
 
 import _timing as T  # noqa: N812
 
-#: label -> (brakes, extra hil-host arguments); the first three are the defaults the targets are
-#: about; ``mixed_relaxed`` is a diagnostic (not the default configuration): the same ROM run with
-#: the host's feedback-loss limit and the bench watchdog raised from 3 to 20 periods, to separate
-#: "the exchange cannot keep up" from "the loss detection trips on transport jitter"
+#: label -> (brakes, extra hil-host arguments), all on the default supervision (50 ms timeouts;
+#: the earlier ``mixed_relaxed`` diagnostic raised period-count limits that no longer exist)
 RUNS: dict[str, tuple[str, list[str]]] = {
     "mixed": ("mixed", []),
     "pce": ("pce", []),
     "fom": ("fom", []),
-    "mixed_relaxed": ("mixed", ["--max-feedback-loss", "20", "--watchdog-periods", "20"]),
 }
 DURATION_S = {"full": 45.0, "quick": 10.0}
 PERIOD_US = 1000.0
