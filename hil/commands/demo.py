@@ -2,8 +2,8 @@
 
 1. builds the brake ROMs if missing (cached under results/roms);
 2. starts the eCVT bench emulator as a child process and the host in real time on the default bus
-   (vcan0 if present, else the loopback transport on 127.0.0.1), with ROM brakes
-   (mixed: FFNN front, PCE rear), for the 45 s scenario;
+   (vcan0 if present, else udp_multicast on the interface-local group, on a port of their own),
+   with ROM brakes (mixed: FFNN front, PCE rear), for the 45 s scenario;
 3. writes results/demo/run.h5, run.rrd and frames.blf;
 4. prints the delay summary and the NRMSE against the offline FOM reference (computed once and
    cached as results/demo/reference-fom.h5).
