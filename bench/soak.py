@@ -192,7 +192,10 @@ def _report(args, result, host: Host, bench: dict[str, Any], samples, spec: str
     drift = _drift(_misses_per(DRIFT_INTERVAL_S, host, steps, args.rate))
     drift_ok = drift["ok"]
     # after warm-up: the bench is sampled from its start (imports, numba load)
-    warm = [s for s in samples if s["t_s"] >= 20.0 and s["exchange"] > 0] or samples[-2:]
+    # while the loop runs: after it, the result's copy of the signals (n x 13 float64, 62 MB for
+    # 10 min) is the run's output, not growth
+    warm = [s for s in samples if s["t_s"] >= 20.0 and 0 < s["exchange"] < steps] \
+        or samples[-2:]
     growth = {}
     for who in ("host", "bench"):
         vals = [s[f"{who}_rss_mb"] for s in warm if s[f"{who}_rss_mb"] is not None]

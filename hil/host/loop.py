@@ -630,11 +630,7 @@ class Host:
             return
         self._closed = True
         bus = getattr(self, "bus", None)
-        if bus is not None:
-            try:
-                self._send_control(Request.STOP)
-            except Exception as err:  # the bus may be what failed
-                logger.debug("STOP not sent: %s", err)
+        self._stop_bench()
         rows = getattr(self, "_rows_done", 0)
         errors: list[BaseException] = []
         if self._writer is not None:
@@ -680,6 +676,17 @@ class Host:
             bus.shutdown()
         if errors:
             raise errors[0]
+
+    def _stop_bench(self) -> None:
+        """STOP to the bench, once: as soon as the loop ends, before any summary is computed
+        (over a long run those take tens of ms, periods the bench would run on unheard)."""
+        if getattr(self, "_stop_sent", False) or getattr(self, "bus", None) is None:
+            return
+        self._stop_sent = True
+        try:
+            self._send_control(Request.STOP)
+        except Exception as err:  # the bus may be what failed
+            logger.debug("STOP not sent: %s", err)
 
     def __enter__(self) -> Host:
         return self
@@ -918,6 +925,7 @@ class Host:
             loop.reason = f"{err} at exchange {loop.k}: bus lost"
             loop.detection = loop.k - 1 - loop.fb_j
         finally:
+            self._stop_bench()
             if self.quiet is not None:
                 self.quiet.release()
             sys.setswitchinterval(switch_interval)
