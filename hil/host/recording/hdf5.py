@@ -25,6 +25,7 @@ and :meth:`close` raises :class:`RecorderError`.
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import re
@@ -253,6 +254,12 @@ class Hdf5Recorder:
             handle, self._file = self._file, None
             if handle is not None:
                 self._held_fd = _detach(handle, self._fd)
+                # this recorder too, with its datasets, groups and the error's traceback (whose
+                # frames hold the failed call's h5py objects): freeing any of them later (the
+                # collector, inside another run's write) closes it in the broken file, and the
+                # library segfaults there (seen in a study worker on a full disk)
+                _PARKED_RECORDERS.append(self)
+                _immortal(self)
         return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
                              f"{describe(self.error)}")
 
@@ -312,11 +319,21 @@ def _detach(handle: h5py.File, fd: int) -> int | None:
     finally:
         os.close(devnull)
     _PARKED.append((handle, held))
+    _immortal(handle)
     return held
+
+
+def _immortal(obj: object) -> None:
+    """One reference never given back: not even the interpreter's finalisation frees ``obj``
+    (clearing ``_PARKED`` at exit would close the broken file in the library: a segfault at exit,
+    exit code -11 instead of 1)."""
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
 
 #: failed files and a descriptor on each, kept open until the interpreter exits (see _detach)
 _PARKED: list[tuple[h5py.File, int | None]] = []
+#: the recorders of those files (datasets, groups, the error), never freed for the same reason
+_PARKED_RECORDERS: list[Hdf5Recorder] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
