@@ -102,12 +102,12 @@ def test_a_second_authenticated_host_is_refused_at_once(tmp_path) -> None:
 
     thread = threading.Thread(target=other_host, name="other-authenticated-host")
     thread.start()
-    started = time.monotonic()
     try:
         proc = _host(spec, "--auth", str(key))
     finally:
         stop.set()
         thread.join(timeout=10)
     assert proc.returncode == 2, proc.stderr
+    # the busy-bus refusal (before any offer), not "bench did not reach ready" after 30 s
     assert "is in use by another host" in proc.stderr
-    assert time.monotonic() - started < 25.0  # refused, not timed out after 30 s
+    assert "did not reach" not in proc.stderr

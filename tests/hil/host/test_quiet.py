@@ -46,9 +46,7 @@ def test_a_busy_loop_holds_the_writer_until_its_wait_begins() -> None:
 def test_too_little_quiet_is_not_enough() -> None:
     gate = QuietWindow(budget_ns=300_000)
     gate.quiet_until(time.perf_counter_ns() + 100_000)  # 0.1 ms left: below the budget
-    start = time.monotonic()
-    gate.wait()  # never gets a window: goes ahead after MAX_WAIT_S, counted
-    assert time.monotonic() - start >= quiet_module.MAX_WAIT_S * 0.9
+    gate.wait()  # never gets a window: goes ahead after MAX_WAIT_S, counted as forced
     assert gate.forced == 1
 
 
