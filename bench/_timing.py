@@ -39,6 +39,18 @@ if str(ROOT) not in sys.path:  # running `python bench/bench_X.py` without an in
     sys.path.insert(0, str(ROOT))
 
 
+#: the module each console script of the project runs (pyproject.toml [project.scripts])
+_ENTRY_MODULES = {"hil": "hil.cli", "hil-host": "hil.commands.host",
+                  "vps-emulator": "vps_emulator"}
+
+
+def tool_command(name: str) -> list[str]:
+    """The argv head that runs the project's console script ``name`` in this interpreter's
+    environment: the installed script beside the interpreter, else ``python -m`` its module."""
+    exe = Path(sys.executable).parent / name
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", _ENTRY_MODULES[name]]
+
+
 def loadavg() -> list[float]:
     """``os.getloadavg()`` rounded to 2 decimals: [1 min, 5 min, 15 min]."""
     try:

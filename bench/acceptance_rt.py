@@ -27,21 +27,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-RESULTS = Path(__file__).resolve().parent / "results"
-ROOT = RESULTS.parent.parent
-sys.path.insert(0, str(ROOT))
-
 from hil.host.recording.hdf5 import read_recording
 from models.rom.metrics import nrmse_pct
 
-BIN = Path(sys.executable).parent
+import _timing as T  # noqa: N812  (puts the repository root on sys.path)
 
-
-def _tool(name: str) -> list[str]:
-    exe = BIN / name
-    return [str(exe)] if exe.exists() else [sys.executable, "-m",
-                                            {"hil": "hil.cli", "hil-host": "hil.commands.host",
-                                             "vps-emulator": "vps_emulator"}[name]]
+RESULTS = T.RESULTS_DIR
+ROOT = T.ROOT
 
 
 def _json_of(cmd: list[str], timeout: float) -> dict[str, Any]:
@@ -56,11 +48,11 @@ def _json_of(cmd: list[str], timeout: float) -> dict[str, Any]:
 
 
 def _host(*args: str, timeout: float = 300.0) -> dict[str, Any]:
-    return _json_of([*_tool("hil-host"), *args, "--json", "--quiet"], timeout)
+    return _json_of([*T.tool_command("hil-host"), *args, "--json", "--quiet"], timeout)
 
 
 def platform() -> dict[str, Any]:
-    s = _json_of([*_tool("hil"), "latency", "--duration", "5", "--json"], 60.0)
+    s = _json_of([*T.tool_command("hil"), "latency", "--duration", "5", "--json"], 60.0)
     return {"lateness_us": s.get("lateness_us"), "over_ms": s.get("over_ms"),
             "sched": s.get("sched")}
 
@@ -74,7 +66,7 @@ def loaded_run(work: Path) -> dict[str, Any]:
     finally:
         busy.send_signal(signal.SIGTERM)
         busy.wait(timeout=10)
-    offline = _json_of([*_tool("hil"), "simulate", "--brakes", "mixed", "--out",
+    offline = _json_of([*T.tool_command("hil"), "simulate", "--brakes", "mixed", "--out",
                         str(work / "offline.h5"), "--overwrite", "--json", "--quiet"], 600.0)
     nrmse: dict[str, float | None] = {"v": None, "tau_vd": None}
     if (work / "loaded.h5").exists() and (work / "offline.h5").exists():
@@ -127,7 +119,7 @@ def lockstep_transport() -> dict[str, Any]:
 
 def hand_started_bench() -> dict[str, Any]:
     """`vps-emulator --bus auto` in its own process, two host sessions against it."""
-    emu = subprocess.Popen([*_tool("vps-emulator"), "--bus", "auto", "--mode", "free"],
+    emu = subprocess.Popen([*T.tool_command("vps-emulator"), "--bus", "auto", "--mode", "free"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     try:
         time.sleep(3.0)  # imports and warm-up before it reports anything

@@ -20,11 +20,8 @@ host's bench-loss detection may end it early: exit code and reason are the resul
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import _timing as T  # noqa: N812
@@ -45,11 +42,7 @@ SLACK_S = 240.0
 
 def host_command() -> list[str]:
     """The hil-host entry point of this interpreter's environment."""
-    exe = Path(sys.executable).parent / "hil-host"
-    if exe.exists():
-        return [str(exe)]
-    found = shutil.which("hil-host")
-    return [found] if found else [sys.executable, "-m", "hil.commands.host"]
+    return T.tool_command("hil-host")
 
 
 def run_one(config: str, duration: float, extra: list[str] | None = None) -> dict[str, Any]:

@@ -127,6 +127,10 @@ class _LoopState:
     age: int = 1
     reason: str = ""
     detection: int = 0
+    #: at a feedback-timeout stop: how long the oldest unanswered command had waited, the host's
+    #: own stalls excused [ns], and the stall time excused from that wait [ns]
+    overdue_ns: int = 0
+    excused_ns: int = 0
     #: the host's previous wake-up [perf_counter_ns] (0: none yet)
     woke_ns: int = 0
 
@@ -378,6 +382,10 @@ class HostResult:
     #: the bench's tick, as after a stall; the last command of the run excluded
     commands_unanswered: int = 0
     detection_periods: int = 0
+    #: at a feedback-timeout stop: the oldest unanswered command's wait the rule measured (the
+    #: host's own stalls excused) [ms], and the stall time it excused [ms]; 0 otherwise
+    detection_ms: float = 0.0
+    stall_excused_ms: float = 0.0
     bench_state: str = ""
     #: last exchange whose command got a valid feedback (-1: none)
     last_answered: int = -1
@@ -420,6 +428,8 @@ class HostResult:
             "substructure_us": self.substructure_us,
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,
+            "detection_ms": self.detection_ms,
+            "stall_excused_ms": self.stall_excused_ms,
             "last_answered_exchange": self.last_answered,
             "stop_exchange": self.stop_exchange,
             "feedback": self.feedback,
@@ -473,7 +483,8 @@ class Host:
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
         #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
         #: any stall of the host itself since (see Host._excuse_own_stall)
-        self._wait_from_ns = np.zeros(self.n, dtype=np.int64)
+        # np.full, not np.zeros: every page touched now, none faulted in by the loop
+        self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)
         self._init_counters()
         self._closed = False
         self._child: subprocess.Popen[bytes] | None = None
@@ -1015,11 +1026,16 @@ class Host:
             problem = self._check_outputs()
             if problem:
                 return problem
-        overdue = feedback_overdue_ns(self._wait_from_ns, loop.answered, k,
-                                      time.perf_counter_ns())
+        # measured at this exchange's wake-up, which _excuse_own_stall saw: a stall after it
+        # (in the drain) is excused at the next exchange instead of counting here unexcused, so
+        # the wait measured grows by at most two periods per exchange
+        overdue = feedback_overdue_ns(self._wait_from_ns, loop.answered, k, loop.woke_ns)
         if overdue <= self.config.feedback_timeout_ns:
             return ""
         loop.detection = k - 1 - loop.answered
+        loop.overdue_ns = overdue
+        oldest = loop.answered + 1
+        loop.excused_ns = int(self._wait_from_ns[oldest] - self.stats.send_ns[oldest])
         return (f"no valid feedback for {overdue / 1e6:.1f} ms ({loop.detection} periods) at "
                 f"exchange {k} (t = {k * self.config.period_s:.3f} s): bench lost")
 
@@ -1127,7 +1143,8 @@ class Host:
             sched=clock.sched, sync=cfg.sync_mode, pacing=cfg.pacing, brakes=cfg.brakes,
             counters=self.model.counter_dict(),
             signals={s: self.record[:rows, j].copy() for j, s in enumerate(self.signals)},
-            detection_periods=int(loop.detection), bench_state=self.bench_state.name.lower(),
+            detection_periods=int(loop.detection), detection_ms=loop.overdue_ns / 1e6,
+            stall_excused_ms=loop.excused_ns / 1e6, bench_state=self.bench_state.name.lower(),
             last_answered=int(loop.answered), stop_exchange=int(loop.k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},

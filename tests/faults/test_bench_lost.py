@@ -4,8 +4,11 @@ The emulator runs as a subprocess (free mode, its own real-time clock) on a bus 
 (the loopback transport where its server dying is the fault); the host runs in this process
 (real-time pacing, free sync, ROM-cost brakes) with every output on. The host must stop once the
 oldest unanswered command has waited longer than the feedback timeout (default 50 ms = 10 periods
-at 200 Hz; the exchange at which that is seen is the 10th or 11th after the last answered one),
-integrate nothing after, and leave every output flushed, readable and marked incomplete.
+at 200 Hz), integrate nothing after, and leave every output flushed, readable and marked
+incomplete. The promise is in time: the wait the rule measured at the stop lies between the
+timeout and the timeout plus two periods (checked at every wake-up, the host's own stalls longer
+than two periods excused), whatever the VM's stalls do to the count of exchanges (a stall of the
+host adds exchanges to that count, not wait: 12 periods for 53 ms in one CI run).
 """
 
 from __future__ import annotations
@@ -27,6 +30,14 @@ RATE_HZ = 200.0
 TIMEOUT_PERIODS = round(FEEDBACK_TIMEOUT_MS * 1e-3 * RATE_HZ)
 #: exchange after which the fault is applied (1 s at 200 Hz)
 FAULT_AT = 200
+PERIOD_MS = 1e3 / RATE_HZ
+
+
+def assert_detected_in_time(detection_ms: float, periods: int) -> None:
+    """The feedback timeout's promise: caught after the timeout, within two periods of it."""
+    assert FEEDBACK_TIMEOUT_MS < detection_ms <= FEEDBACK_TIMEOUT_MS + 2 * PERIOD_MS
+    # the exchanges counted cannot be fewer than the timeout's: the loop catches up after lateness
+    assert periods >= TIMEOUT_PERIODS
 
 
 def _config(spec: str, tmp_path) -> HostConfig:
@@ -61,6 +72,7 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
     # detection, counted in exchange periods from the last answered exchange
     periods = result.stop_exchange - result.last_answered - 1
     print(f"fault-figures {fault} detection_periods={result.detection_periods} "
+          f"detection_ms={result.detection_ms:.1f} stall_excused_ms={result.stall_excused_ms:.1f} "
           f"last_answered={result.last_answered} stop={result.stop_exchange} "
           f"fault_at={fault_k[0]}")
     if fault == "bus_gone":
@@ -69,7 +81,8 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
         assert 0 <= result.detection_periods <= TIMEOUT_PERIODS
     else:
         assert "bench lost" in result.reason and "no valid feedback for" in result.reason
-        assert TIMEOUT_PERIODS <= result.detection_periods <= TIMEOUT_PERIODS + 1
+        assert f"no valid feedback for {result.detection_ms:.1f} ms" in result.reason
+        assert_detected_in_time(result.detection_ms, result.detection_periods)
     assert periods == result.detection_periods
     assert result.steps == result.stop_exchange  # nothing integrated after the detection
     assert_outputs_incomplete(result, tmp_path / "run.h5", tmp_path / "run.rrd",
@@ -100,7 +113,8 @@ def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
                for line in lines[1:-1]), lines
     summary = json.loads(proc.stdout)
     detection = summary["detection_periods"]
-    assert summary["complete"] is False and TIMEOUT_PERIODS <= detection <= TIMEOUT_PERIODS + 1
+    assert summary["complete"] is False
+    assert_detected_in_time(summary["detection_ms"], detection)
     assert summary["stop_exchange"] - summary["last_answered_exchange"] - 1 == detection
     # the bench crashed at its simulated 1 s, i.e. around exchange 200
     assert 190 <= summary["stop_exchange"] <= 215

@@ -45,8 +45,20 @@ class _Recorder(can.Listener):
         self.frames.append(msg)
 
 
-def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_rom_slots):
+#: the two runs' session identifiers, pinned: with random ones, 1 pair in 256 shares a frame's
+#: 8-bit CRC start register, and then the old frames pass the CRC (the residual risk of the plain
+#: mode, docs/security.md; --auth closes it), which made this test fail about once in a hundred
+PINNED_SESSIONS = (0x0BAD_C0DE, 0x5EED_1234)
+
+
+def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_rom_slots,
+                                                                         monkeypatch):
     contract = load_contract()
+    for frame in (contract.control, contract.command):  # the pinned pair is a distinguishable one
+        first_start, second_start = (frame.crc_start(s) for s in PINNED_SESSIONS)
+        assert first_start != second_start
+    sessions = iter(PINNED_SESSIONS)
+    monkeypatch.setattr("hil.host.loop.new_session_id", lambda: next(sessions))
     channel = "e2e-replay"
     tap = open_bus(f"virtual:{channel}")
     log = _Recorder()
@@ -79,6 +91,7 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
         notifier.stop()
         tap.shutdown()
     assert result.complete, result.reason
+    assert (first.link.session, second.link.session) == PINNED_SESSIONS
     checks = node.counters.checks
     assert checks.get("bad_crc", 0) + checks.get("wrong_session", 0) >= len(old) - 1
     assert checks.get("wrong_session", 0) > 0

@@ -103,13 +103,20 @@ def test_a_bench_stall_and_its_catch_up_ticks_do_not_trip_it(wired, clock) -> No
         node.free_tick()
         clock.advance_ms(0.001)
     assert node.state == State.RUNNING
-    for ms in (1.0, 1.0, 0.9):  # the bench ticks on time again; the host sends nothing
+    # the bench ticks on time again; the host sends nothing
+    _assert_safe_stop_after(node, clock, running_ms=(1.0, 1.0, 0.9), stop_ms=0.2)
+
+
+def _assert_safe_stop_after(node, clock, running_ms, stop_ms, periods=3) -> None:
+    """The host silent: the bench still RUNNING after each of ``running_ms``, in safe stop
+    (``periods`` periods of silence) after ``stop_ms`` more."""
+    for ms in running_ms:
         clock.advance_ms(ms)
         node.free_tick()
         assert node.state == State.RUNNING
-    clock.advance_ms(0.2)
+    clock.advance_ms(stop_ms)
     node.free_tick()
-    assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == 3
+    assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == periods
 
 
 def test_a_machine_wide_stall_does_not_trip_it(wired, clock) -> None:
@@ -128,13 +135,7 @@ def test_a_machine_wide_stall_does_not_trip_it(wired, clock) -> None:
     command(1)  # the host resumes
     clock.advance_ms(1.0)
     node.free_tick()
-    for _ in range(2):
-        clock.advance_ms(1.0)
-        node.free_tick()
-        assert node.state == State.RUNNING
-    clock.advance_ms(1.0)
-    node.free_tick()
-    assert node.state == State.SAFE_STOP and node.counters.safe_stop_periods == 3
+    _assert_safe_stop_after(node, clock, running_ms=(1.0, 1.0), stop_ms=1.0)
 
 
 def test_start_grace_is_generous_and_time_based(wired, clock) -> None:

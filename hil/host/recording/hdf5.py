@@ -258,7 +258,6 @@ class Hdf5Recorder:
                 # frames hold the failed call's h5py objects): freeing any of them later (the
                 # collector, inside another run's write) closes it in the broken file, and the
                 # library segfaults there (seen in a study worker on a full disk)
-                _PARKED_RECORDERS.append(self)
                 _immortal(self)
         return RecorderError(f"recorder {self.path}: write failed after {self.rows} rows: "
                              f"{describe(self.error)}")
@@ -332,8 +331,6 @@ def _immortal(obj: object) -> None:
 
 #: failed files and a descriptor on each, kept open until the interpreter exits (see _detach)
 _PARKED: list[tuple[h5py.File, int | None]] = []
-#: the recorders of those files (datasets, groups, the error), never freed for the same reason
-_PARKED_RECORDERS: list[Hdf5Recorder] = []
 
 
 def _create_table(parent: h5py.Group, units: Mapping[str, str], descriptions: Mapping[str, str],
