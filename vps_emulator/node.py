@@ -46,6 +46,8 @@ FRAME_LOGGING_LEVEL = 9
 
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
+#: BenchStatus frames sent back to back on every state change
+STATE_CHANGE_REPEATS = 3
 
 
 @dataclass
@@ -147,7 +149,11 @@ class EcvtNode:
         if state != self.state or reason != self.reason:
             logger.info("bench: %s -> %s (%s)", self.state.name, state.name, reason.name)
             self.state, self.reason = state, reason
-            self.send_status()
+            # a change is told in STATE_CHANGE_REPEATS frames in a row (the event-repetition of
+            # CAN signal specs): one lost frame, or one the host's E2E check refuses because a
+            # second sender moved its counter reference (then the next is OK), loses nothing
+            for _ in range(STATE_CHANGE_REPEATS):
+                self.send_status()
 
     def on_message(self, msg: can.Message) -> None:
         """Check one received frame and act on it (rejected frames are only counted)."""

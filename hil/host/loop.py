@@ -81,6 +81,10 @@ WATCHDOG_MS = 50.0
 STATUS_EVERY = 10
 #: output health (recorder writer errors) is checked every this many exchanges
 OUTPUT_CHECK_EVERY = 50
+#: a bench reporting READY/INIT mid-run is believed after this long [ns]: a second bench's late
+#: READY (answering our CONFIGURE) reads the same for a moment, until the benches, who see each
+#: other's status frames at once, report second_node (a CI run stopped "left running" at exchange 1)
+LEFT_RUNNING_CONFIRM_NS = 20_000_000
 #: how long the host listens for another host's frames before it configures the bench [s]
 BUSY_LISTEN_S = 0.1
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
@@ -483,8 +487,7 @@ class Host:
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
         #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
         #: any stall of the host itself since (see Host._excuse_own_stall)
-        # np.full, not np.zeros: every page touched now, none faulted in by the loop
-        self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)
+        self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)  # np.full: pages touched now
         self._init_counters()
         self._closed = False
         self._child: subprocess.Popen[bytes] | None = None
@@ -530,6 +533,8 @@ class Host:
         self.fb_refaulted = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
+        #: when the bench was last seen leaving RUNNING [perf_counter_ns]
+        self._left_running_ns = 0
         #: host frames the bench found missing (counter gaps; unwrapped from its BenchStatus)
         self.bench_reported_lost = 0
         self._bench_lost_raw = 0
@@ -788,7 +793,10 @@ class Host:
         if codec is self.contract.feedback:
             return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
-            self.bench_state = State(int(values[0]))
+            state = State(int(values[0]))
+            if state != State.RUNNING and self.bench_state == State.RUNNING:
+                self._left_running_ns = now
+            self.bench_state = state
             self.bench_reason = Reason(int(values[1]))
             raw = int(values[5])  # the bench's lost count, modulo 256, every 10 periods
             self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
@@ -1033,6 +1041,9 @@ class Host:
         if overdue <= self.config.feedback_timeout_ns:
             return ""
         loop.detection = k - 1 - loop.answered
+        left = self._bench_left_running(k, final=True)  # what the bench said it did, if it did
+        if left:
+            return left
         loop.overdue_ns = overdue
         oldest = loop.answered + 1
         loop.excused_ns = int(self._wait_from_ns[oldest] - self.stats.send_ns[oldest])
@@ -1050,9 +1061,20 @@ class Host:
                     f"{self.bus_spec}: {self.foreign_host_frames} frames at exchange {k}")
         return ""
 
-    def _bench_left_running(self, k: int) -> str:
-        """The bench reports a state other than RUNNING: say which and why, not 'bench lost'."""
+    def _bench_out_of_running(self) -> bool:
+        """The bench reports a state other than RUNNING, and it is believed: a safe stop or a
+        fault at once, READY/INIT after LEFT_RUNNING_CONFIRM_NS."""
+        state = self.bench_state
+        return state != State.RUNNING and (
+            state in (State.SAFE_STOP, State.FAULT)
+            or time.perf_counter_ns() - self._left_running_ns >= LEFT_RUNNING_CONFIRM_NS)
+
+    def _bench_left_running(self, k: int, *, final: bool = False) -> str:
+        """The bench reports a state other than RUNNING: say which and why, not 'bench lost'.
+        ``final``: the run ends anyway (no reply, no feedback): report it unconfirmed too."""
         if self.bench_state == State.RUNNING:  # every exchange: nothing to format
+            return ""
+        if not (final or self._bench_out_of_running()):
             return ""
         state, reason = self.bench_state.name.lower(), self.bench_reason.name.lower()
         if self.bench_state in (State.SAFE_STOP, State.FAULT):
@@ -1098,7 +1120,7 @@ class Host:
             wait_ns = time.perf_counter_ns() - t_send
             if not reply.arrived:
                 # what the bench or another node did, if anything; else it is gone
-                loop.reason = self._other_nodes(k) or self._bench_left_running(k) or (
+                loop.reason = self._other_nodes(k) or self._bench_left_running(k, final=True) or (
                     f"bench did not answer command {k} within {self._lockstep_timeout:g} s: "
                     f"bench lost")
                 loop.detection = 1
@@ -1161,10 +1183,12 @@ class Host:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
                 return NOTHING
+            if self.bench_state != State.RUNNING:  # until it is believed (_bench_out_of_running)
+                remaining = min(remaining, LEFT_RUNNING_CONFIRM_NS * 1e-9)
             got = self._receive(remaining, k + 1)
             if got.j == k:
                 return got
-            if self.bench_state != State.RUNNING or self.second_bench_frames \
+            if self._bench_out_of_running() or self.second_bench_frames \
                     or self.foreign_host_frames:
                 return NOTHING
 

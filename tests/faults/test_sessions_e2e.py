@@ -17,7 +17,7 @@ import pytest
 from hil.host.loop import BenchLostError, Host, HostConfig
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
-from hil.link.contract import Request, State, load_contract
+from hil.link.contract import Reason, Request, State, load_contract
 from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
 
@@ -108,6 +108,33 @@ def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
         except BenchLostError as err:
             reason = str(err)
     assert "a second bench is on bus" in reason or "second_node" in reason, reason
+
+
+def test_a_second_bench_s_ready_is_not_taken_for_ours(linear_rom_slots):
+    """A second bench's READY in our session (its answer to our CONFIGURE, late) mid-run: our
+    bench sees it too and reports second_node; the host waits for that instead of stopping at
+    once with "left running" (a CI run of the two-bench test did, at exchange 1)."""
+    contract = load_contract()
+    channel = "e2e-late-ready"
+    tap = open_bus(f"virtual:{channel}")
+    ref: list[Host] = []
+
+    def late_ready() -> None:
+        sender = contract.bench_status.sender_state(ref[0].link.session)
+        tap.send(can.Message(arbitration_id=contract.bench_status.frame_id,
+                             data=sender.pack(int(State.READY), int(Reason.HOST_REQUEST), 1, 0, 0,
+                                              0), is_extended_id=False))
+
+    try:
+        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
+            ref.append(host)
+            with after_exchange(host, 100, late_ready):
+                result = host.run()
+    finally:
+        tap.shutdown()
+    assert not result.complete
+    assert "second_node" in result.reason and "left running" not in result.reason, result.reason
+    assert node.state == State.FAULT
 
 
 def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
