@@ -942,7 +942,7 @@ class Host:
             loop.reason = f"NumericalFault: {err}"
         except BusLostError as err:
             loop.reason = f"{err} at exchange {loop.k}: bus lost"
-            loop.detection = loop.k - 1 - loop.fb_j
+            loop.detection = loop.k - 1 - loop.answered  # as last_answered reports it
         finally:
             self._stop_bench()
             if self.quiet is not None:
