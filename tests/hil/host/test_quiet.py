@@ -62,3 +62,49 @@ def test_release_frees_a_waiting_writer(monkeypatch: pytest.MonkeyPatch) -> None
     assert done.wait(1.0)
     thread.join()
     assert gate.forced == 0
+
+
+def test_sleep_without_a_loop_is_a_timed_wait_that_stop_ends() -> None:
+    gate, stop = QuietWindow(), threading.Event()
+    assert gate.sleep(0.0, stop) is False  # interval over, no loop: back at once
+    stop.set()
+    assert gate.sleep(30.0, stop) is True  # stop set: never sleeps the 30 s
+
+
+def test_sleep_ends_in_a_window_after_the_interval_not_on_its_timer(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(quiet_module, "MAX_WAIT_S", 30.0)
+    gate, stop = QuietWindow(budget_ns=300_000), threading.Event()
+    gate.busy()
+    woke = threading.Event()
+    thread = threading.Thread(target=lambda: (gate.sleep(0.01, stop), woke.set()))
+    thread.start()
+    # the loop works through the interval and beyond: the sleeper stays asleep
+    assert not woke.wait(0.1)
+    gate.quiet_until(time.perf_counter_ns() + 100_000)  # a window too short for the budget
+    assert not woke.wait(0.05)
+    gate.quiet_until(time.perf_counter_ns() + 50_000_000)  # a window that fits
+    assert woke.wait(1.0)
+    thread.join()
+    assert gate.forced == 0
+
+
+def test_windows_before_the_wake_time_do_not_notify(monkeypatch: pytest.MonkeyPatch) -> None:
+    gate, stop = QuietWindow(), threading.Event()
+    gate.busy()
+    notified: list[int] = []
+    original = gate._notify
+    monkeypatch.setattr(gate, "_notify", lambda: (notified.append(1), original()))
+    thread = threading.Thread(target=gate.sleep, args=(30.0, stop))
+    thread.start()
+    for _ in range(200):  # the sleeper has registered its wake time
+        if gate._waiting:
+            break
+        time.sleep(0.005)
+    assert gate._waiting == 1
+    gate.quiet_until(time.perf_counter_ns() + 50_000_000)  # 30 s before its wake time
+    assert notified == []  # no lock, no futex for a sleeper that is not due
+    stop.set()
+    gate.release()  # the loop ends: the sleeper wakes, sees stop
+    thread.join(2.0)
+    assert not thread.is_alive() and notified == [1]
