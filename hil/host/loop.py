@@ -609,11 +609,6 @@ class Host:
         """What the recorders call before each GIL-holding write (None: write at once)."""
         return self.quiet.wait if self.quiet is not None else None
 
-    @property
-    def _sleep(self) -> Any:
-        """How the writer threads wait between their steps (None: a plain timed wait)."""
-        return self.quiet.sleep if self.quiet is not None else None
-
     def _open_outputs(self) -> None:
 
         cfg = self.config
@@ -637,8 +632,7 @@ class Host:
                 t, [Source(self.record, self.signals), Source(self.stats.series,
                                                               list(DELAY_UNITS))],
                 path=cfg.rerun_file, connect_url=cfg.rerun_connect,
-                decimate=cfg.rerun_decimate, metadata=self.metadata, gate=self._gate,
-                sleep=self._sleep)
+                decimate=cfg.rerun_decimate, metadata=self.metadata, gate=self._gate)
         if cfg.log_frames is not None:
 
             self._frame_log = FrameLog(cfg.log_frames)
@@ -1250,7 +1244,7 @@ def _output_writer(host: Host) -> BackgroundLoop:
         if host.recorder is not None and host._published - host._flushed >= HDF5_BLOCK:
             host._flush_hdf5(host._published)
 
-    return BackgroundLoop("host-outputs", step, OUTPUT_INTERVAL_S, sleep=host._sleep)
+    return BackgroundLoop("host-outputs", step, OUTPUT_INTERVAL_S)
 
 
 def _fault_summary(injector: Any) -> dict[str, Any]:

@@ -10,12 +10,6 @@ guard), and the writers wait for enough of that window before each call: the sam
 split of one core between a cyclic task and background work as a fixed-priority executive
 (AUTOSAR OS background tasks below the cyclic ones), done here because Python threads cannot be
 given priorities.
-
-The writers' periodic wake-ups go through the window too (:meth:`QuietWindow.sleep`): a thread
-that wakes on a timer while the loop works needs the GIL to return from its sleep, and the loop,
-asked to drop it, waits until that thread (an ordinary one, queued behind whatever else runs on
-the other core) has taken it. Two writers on 10 Hz timers put about two wake-ups a second into
-the loop's busy part at 1 kHz (it works ~10 % of each period); through the window, none.
 """
 
 from __future__ import annotations
@@ -51,15 +45,11 @@ class QuietWindow:
         self._window = threading.Condition()
         self._generation = 0
         self._waiting = 0
-        #: earliest time a waiting thread wants to run [perf_counter_ns] (0: at the next window)
-        self._wake_ns = 0
-        self._wakes: dict[int, int] = {}
 
     def quiet_until(self, t_ns: int) -> None:
         """The loop waits until ``t_ns`` (the next tick less its spin)."""
         self.until_ns = t_ns
-        # a notify only when somebody waits for this window: no lock, no syscall otherwise
-        if self._waiting and time.perf_counter_ns() >= self._wake_ns:
+        if self._waiting:  # a notify only when somebody waits: no lock, no syscall otherwise
             self._notify()
 
     def busy(self) -> None:
@@ -87,41 +77,11 @@ class QuietWindow:
             if remaining <= 0:
                 self.forced += 1
                 return
-            self._wait_window(0, remaining)
-
-    def sleep(self, interval_s: float, stop: threading.Event) -> bool:
-        """Sleep ``interval_s``, then on to the loop's next quiet window (a plain timed wait
-        while no loop runs); the periodic wait of a writer thread. True once ``stop`` is set."""
-        wake_ns = time.perf_counter_ns() + int(interval_s * 1e9)
-        deadline = time.monotonic() + interval_s + MAX_WAIT_S
-        while not stop.is_set():
-            until, now = self.until_ns, time.perf_counter_ns()
-            if until is None:  # no loop (before it starts, after it ends)
-                if now >= wake_ns:
-                    return False
-                stop.wait((wake_ns - now) * 1e-9)
-                continue
-            if now >= wake_ns and until - now >= self.budget_ns:
-                return False
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:  # a loop that never waits (catching up): go ahead anyway
-                self.forced += 1
-                return False
-            self._wait_window(wake_ns, remaining)
-        return True
-
-    def _wait_window(self, wake_ns: int, timeout_s: float) -> None:
-        """Until the loop opens a window at or after ``wake_ns`` (a missed one: the next)."""
-        me = threading.get_ident()
-        with self._window:
-            self._waiting += 1
-            self._wakes[me] = wake_ns
-            self._wake_ns = min(self._wakes.values())
-            try:
-                generation = self._generation
-                self._window.wait_for(lambda g=generation: self._generation != g,
-                                      timeout=timeout_s)
-            finally:
-                self._waiting -= 1
-                del self._wakes[me]
-                self._wake_ns = min(self._wakes.values(), default=0)
+            with self._window:  # until the loop's next window (a missed one: the one after)
+                self._waiting += 1
+                try:
+                    generation = self._generation
+                    self._window.wait_for(lambda g=generation: self._generation != g,
+                                          timeout=remaining)
+                finally:
+                    self._waiting -= 1

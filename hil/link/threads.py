@@ -10,17 +10,13 @@ class BackgroundLoop:
     """Call ``step()`` every ``interval_s`` from a named daemon thread until :meth:`close`.
 
     ``final()`` (if given) runs once after the last step, in the thread. An exception in either
-    stops the loop, is kept in ``.exception`` and is re-raised by :meth:`close`. ``sleep(interval_s,
-    stop)`` (if given) does the wait between steps and returns True once ``stop`` is set (the host's
-    quiet window: :meth:`hil.host.quiet.QuietWindow.sleep`); default ``stop.wait(interval_s)``.
+    stops the loop, is kept in ``.exception`` and is re-raised by :meth:`close`.
     """
 
     def __init__(self, name: str, step: Callable[[], bool | None], interval_s: float, *,
-                 final: Callable[[], None] | None = None,
-                 sleep: Callable[[float, threading.Event], bool] | None = None) -> None:
+                 final: Callable[[], None] | None = None) -> None:
         self._step = step
         self._final = final
-        self._sleep = sleep or _timed_wait
         self._interval = float(interval_s)
         self._stop = threading.Event()
         #: the exception that ended the loop, if any
@@ -31,7 +27,7 @@ class BackgroundLoop:
 
     def _run(self) -> None:
         try:
-            while not self._sleep(self._interval, self._stop):
+            while not self._stop.wait(self._interval):
                 if self._step():
                     break
             if self._final is not None:
@@ -48,7 +44,3 @@ class BackgroundLoop:
         self._thread.join()
         if self.exception is not None:
             raise self.exception
-
-
-def _timed_wait(interval_s: float, stop: threading.Event) -> bool:
-    return stop.wait(interval_s)

@@ -16,7 +16,6 @@ every ``interval_s`` (one call per entity per batch). Errors in that thread are 
 
 from __future__ import annotations
 
-import threading
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -99,7 +98,6 @@ class RerunStreamer:
     spawn : open a Rerun viewer and stream to it.
     gate : called before each ``send_columns`` (the real-time loop's quiet window,
         :class:`hil.host.quiet.QuietWindow`: each call holds the GIL 0.1-0.7 ms); None: at once.
-    sleep : how the thread waits between batches (``QuietWindow.sleep``); None: a timed wait.
     """
 
     def __init__(self, time: FloatArray, sources: Sequence[Source], *,
@@ -108,8 +106,7 @@ class RerunStreamer:
                  recording_id: str | None = None, decimate: int = 1, interval_s: float = 0.1,
                  entity_of: Mapping[str, str] | None = None,
                  metadata: Mapping[str, object] | None = None, spawn: bool = False,
-                 gate: Callable[[], None] | None = None,
-                 sleep: Callable[[float, threading.Event], bool] | None = None) -> None:
+                 gate: Callable[[], None] | None = None) -> None:
         import rerun as rr  # noqa: PLC0415  (costs ~0.5 s to import: only when streaming)
 
         if path is None and connect_url is None and not spawn:
@@ -146,7 +143,7 @@ class RerunStreamer:
         self._sent = 0
         self._closed = False
         self._loop = BackgroundLoop("rerun-streamer", self._send_published, interval_s,
-                                    final=self._send_published, sleep=sleep)
+                                    final=self._send_published)
 
     def publish(self, rows: int) -> None:
         """Rows ``[0, rows)`` are final and may be sent (cheap: one integer store)."""
