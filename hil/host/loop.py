@@ -577,7 +577,7 @@ class Host:
 
             auth = Authenticator(load_key(config.auth), contract)
         self.link = SessionLink(self.rx, (self._tx_cmd, self._tx_ctl, self._tx_status), auth)
-        self.link.set_session(new_session_id())
+        self.link.set_session(new_session_id(contract.frames.values()))
         self._fb_crc = contract.feedback.crc_start(self.link.session)
         self._plausible = Plausibility(contract.feedback, config.period_s)
         #: feedback/status frames found sent by a second bench, and implausible feedback

@@ -58,7 +58,7 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
         first_start, second_start = (frame.crc_start(s) for s in PINNED_SESSIONS)
         assert first_start != second_start
     sessions = iter(PINNED_SESSIONS)
-    monkeypatch.setattr("hil.host.loop.new_session_id", lambda: next(sessions))
+    monkeypatch.setattr("hil.host.loop.new_session_id", lambda *_: next(sessions))
     channel = "e2e-replay"
     tap = open_bus(f"virtual:{channel}")
     log = _Recorder()

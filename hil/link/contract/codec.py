@@ -68,9 +68,17 @@ _CRC8_TABLE = _crc8_table()
 _CRC8_INVERSE = tuple(sorted(range(256), key=_CRC8_TABLE.__getitem__))
 
 
-def new_session_id() -> int:
-    """A fresh random session identifier, 1..2**32-1 (0 is :data:`NO_SESSION`)."""
-    return secrets.randbelow((1 << SESSION_BITS) - 1) + 1
+def new_session_id(frames: Iterable[FrameCodec] = ()) -> int:
+    """A fresh random session identifier, 1..2**32-1 (0 is :data:`NO_SESSION`).
+
+    Redrawn while any of ``frames`` would get the CRC start register it has outside a session
+    (1 draw in ~256 per frame): a frame of the session then never passes as one of no session
+    (a bench's power-on status, a node that has not adopted the session) nor the other way round.
+    """
+    while True:
+        session = secrets.randbelow((1 << SESSION_BITS) - 1) + 1
+        if all(f.crc_start(session) != f.crc_start(NO_SESSION) for f in frames):
+            return session
 
 
 def _crc_register(data_id: int, session: int) -> int:
