@@ -685,6 +685,11 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
     except TimeoutError:
         logger.warning("transport: clients did not close within %.1f s", CLOSE_TIMEOUT_S * 2)
         return 0
+    finally:
+        # closing the event loop put SIGTERM back to its default: the parent's SIGTERM (sent
+        # right after it closed our stdin) would kill a clean exit half-way (exit -15, seen in CI
+        # when the parent was late by a VM stall)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 _USAGE = "usage: python -m hil.link.transport [--host 127.0.0.1] [--port 0]"
