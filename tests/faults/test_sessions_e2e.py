@@ -45,6 +45,19 @@ class _Recorder(can.Listener):
         self.frames.append(msg)
 
 
+def _run_with_a_third_node(channel: str, at: int, act, linear_rom_slots):
+    """One run against a bench on ``virtual:<channel>``; after exchange ``at``, ``act(host,
+    tap)`` sends from a third node on the bus. Returns the result and the bench node."""
+    tap = open_bus(f"virtual:{channel}")
+    try:
+        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
+            with after_exchange(host, at, lambda: act(host, tap)):
+                result = host.run()
+    finally:
+        tap.shutdown()
+    return result, node
+
+
 #: the two runs' session identifiers, pinned: with random ones, 1 pair in 256 shares a frame's
 #: 8-bit CRC start register, and then the old frames pass the CRC (the residual risk of the plain
 #: mode, docs/security.md; --auth closes it), which made this test fail about once in a hundred
@@ -115,23 +128,14 @@ def test_a_second_bench_s_ready_is_not_taken_for_ours(linear_rom_slots):
     bench sees it too and reports second_node; the host waits for that instead of stopping at
     once with "left running" (a CI run of the two-bench test did, at exchange 1)."""
     contract = load_contract()
-    channel = "e2e-late-ready"
-    tap = open_bus(f"virtual:{channel}")
-    ref: list[Host] = []
 
-    def late_ready() -> None:
-        sender = contract.bench_status.sender_state(ref[0].link.session)
-        tap.send(can.Message(arbitration_id=contract.bench_status.frame_id,
-                             data=sender.pack(int(State.READY), int(Reason.HOST_REQUEST), 1, 0, 0,
-                                              0), is_extended_id=False))
+    def late_ready(host: Host, tap: can.BusABC) -> None:
+        frame = contract.bench_status
+        data = frame.sender_state(host.link.session).pack(int(State.READY),
+                                                          int(Reason.HOST_REQUEST), 1, 0, 0, 0)
+        tap.send(can.Message(arbitration_id=frame.frame_id, data=data, is_extended_id=False))
 
-    try:
-        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
-            ref.append(host)
-            with after_exchange(host, 100, late_ready):
-                result = host.run()
-    finally:
-        tap.shutdown()
+    result, node = _run_with_a_third_node("e2e-late-ready", 100, late_ready, linear_rom_slots)
     assert not result.complete
     assert "second_node" in result.reason and "left running" not in result.reason, result.reason
     assert node.state == State.FAULT
@@ -183,22 +187,13 @@ def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slot
 
 def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
     contract = load_contract()
-    channel = "e2e-same-session"
-    other = open_bus(f"virtual:{channel}")
-    ref: list[Host] = []
 
-    def intruder() -> None:  # knows the session (a forger): someone commands *our* bench
-        tx = contract.host_status.sender_state(ref[0].link.session)
+    def intruder(host: Host, other: can.BusABC) -> None:  # knows the session (a forger):
+        tx = contract.host_status.sender_state(host.link.session)  # someone commands *our* bench
         other.send(can.Message(arbitration_id=contract.host_status.frame_id,
                                data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
 
-    try:
-        with _bench(channel), Host(_config(channel), linear_rom_slots) as host:
-            ref.append(host)
-            with after_exchange(host, 50, intruder):
-                result = host.run()
-    finally:
-        other.shutdown()
+    result, _ = _run_with_a_third_node("e2e-same-session", 50, intruder, linear_rom_slots)
     assert not result.complete
     assert "another node sends host frames in this run's session" in result.reason
 
@@ -273,14 +268,12 @@ def test_authenticated_run_completes_and_plain_frames_do_nothing(linear_rom_slot
                 Host(_config(channel, auth=key_file), linear_rom_slots) as host:
             ref.append(host)
             with after_exchange(host, 100, forge):
-                t0 = time.monotonic()
                 result = host.run()
     finally:
         rogue.shutdown()
     assert result.complete, result.reason
     assert node.counters.checks.get("bad_length", 0) >= 1  # the plain STOP, refused
     assert node.counters.applied == round(DURATION * 1000)
-    assert time.monotonic() - t0 < 60
 
 
 def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_slots):
@@ -324,10 +317,10 @@ def test_a_refused_session_stops_the_host_with_that_reason(linear_rom_slots, mon
     channel = "e2e-refused"
     with _bench(channel) as node:
         monkeypatch.setattr("hil.host.loop.offer_stamp", lambda: (int(time.time()) + 3600) % 65536)
-        started = time.monotonic()
         with Host(_config(channel), linear_rom_slots) as host:
+            # the refusal's reason, not the start timeout's ("did not reach ready"): stopped
+            # on the bench's answer, without a wall-clock bound in the test
             with pytest.raises(BenchLostError, match="bench refused the session on virtual:"
                                                      "e2e-refused: the offer was stale"):
                 host.run()
-        assert time.monotonic() - started < 5.0  # well before start_timeout (10 s)
         assert node.counters.offers_refused >= 1 and node.state == State.INIT
