@@ -11,7 +11,7 @@ frame, a confused peer) passes E2E. Before a value is applied, the receiver chec
   stalled 26 ms, caught up in a burst, and the bench answered the newest command) is checked
   against 16 periods of change instead of being refused (refusing it locked the reference: every
   later frame was refused too, and the run stopped "bench lost");
-* rate: ``|x_k - x_prev| <= rate_max * dt + 2 * resolution``, with ``dt`` the time between the
+* rate: ``|x_k - x_prev| <= rate_max * dt + 2 * scale``, with ``dt`` the time between the
   two frames from their ``seq`` (``seq`` difference modulo 256 times the exchange period), so
   lost frames widen the allowance instead of tripping it.
 
@@ -42,7 +42,8 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from hil.link.contract.codec import Check, FrameCodec
+from hil.link.contract.codec import FrameCodec
+from hil.link.contract.e2e import Check
 
 __all__ = ["MAX_SEQ_GAP", "Plausibility", "RateLimits", "check_range", "check_rate"]
 
@@ -91,7 +92,7 @@ def check_rate(frame: FrameCodec, previous: Sequence[float], values: Sequence[fl
                dt: float, limits: RateLimits) -> str | None:
     """Name of the first signal that changed faster than its limit over ``dt`` [s], else None.
 
-    The allowance is ``rate * dt + 2 * resolution`` (quantisation of both values).
+    The allowance is ``rate * dt + 2 * scale`` (one raw step of quantisation in each value).
 
     Examples
     --------
@@ -106,7 +107,7 @@ def check_rate(frame: FrameCodec, previous: Sequence[float], values: Sequence[fl
         rate = limits.rates.get(name)
         if rate is None:
             continue
-        allowance = rate * dt + 2.0 * frame.layouts[name].resolution
+        allowance = rate * dt + 2.0 * frame.layouts[name].scale
         if not abs(values[index] - previous[index]) <= allowance:
             return name
     return None

@@ -353,15 +353,15 @@ def test_a_new_session_never_shares_a_frame_s_crc_start_with_no_session(monkeypa
     """1 random session in ~256 per frame would give that frame its no-session CRC start: then
     the host's CONFIGURE passed a bench that had refused the session (a CI run). Such draws are
     redrawn."""
-    from hil.link.contract import codec
+    from hil.link.contract import e2e
 
     contract = load_contract()
     control = contract.control
     colliding = next(s for s in range(1, 100_000)
-                     if control.crc_start(s) == control.crc_start(codec.NO_SESSION))
+                     if control.crc_start(s) == control.crc_start(e2e.NO_SESSION))
     draws = iter([colliding - 1, 0x1234ABCD - 1])  # randbelow(...) + 1 is the session
-    monkeypatch.setattr(codec.secrets, "randbelow", lambda _n: next(draws))
-    session = codec.new_session_id(contract.frames.values())
+    monkeypatch.setattr(e2e.secrets, "randbelow", lambda _n: next(draws))
+    session = e2e.new_session_id(contract.frames.values())
     assert session == 0x1234ABCD  # the colliding draw was refused
-    assert all(f.crc_start(session) != f.crc_start(codec.NO_SESSION)
+    assert all(f.crc_start(session) != f.crc_start(e2e.NO_SESSION)
                for f in contract.frames.values())
