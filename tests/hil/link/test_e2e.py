@@ -1,0 +1,119 @@
+"""Tests of hil.link.contract.e2e: counters, and noise told from a second sender on evidence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hil.link.contract import (
+    Check,
+    EvidenceRule,
+    SenderEvidence,
+    SenderState,
+    load_contract,
+    new_session_id,
+)
+
+SESSION = 0x1234ABCD
+
+
+@pytest.fixture(scope="module")
+def contract():
+    return load_contract()
+
+
+def _noise(rng: np.random.Generator, n: int) -> list[bytes]:
+    return [rng.integers(0, 256, size=8, dtype=np.uint8).tobytes() for _ in range(n)]
+
+
+@pytest.mark.parametrize(("node", "frame"), [("host", "HostCommand"), ("host", "HostControl"),
+                                             ("bench", "BenchFeedback"),
+                                             ("bench", "BenchStatus")])
+def test_random_payloads_on_own_ids_are_counted_never_a_second_sender(contract, node,
+                                                                      frame) -> None:
+    """Random bytes pass the 8-bit CRC once in 256: such a frame is noise, not a second node."""
+    rx = contract.host_receiver() if node == "host" else contract.bench_receiver()
+    rx.set_session(SESSION)
+    fid = contract[frame].frame_id
+    verdicts = [rx.check(fid, data)[0] for data in _noise(np.random.default_rng(3), 3000)]
+    assert Check.SECOND_SENDER not in verdicts
+    assert not rx.second_sender
+    passed = verdicts.count(Check.FOREIGN_FRAME)
+    assert 3 <= passed <= 30  # ~3000 / 256 = 12 passed the CRC by chance: counted
+    assert rx.counts[Check.FOREIGN_FRAME] == passed
+    assert rx.evidence.state(fid) == SenderState.NOISE
+
+
+def test_a_second_sender_in_the_session_is_confirmed_at_the_threshold(contract) -> None:
+    rx = contract.host_receiver(session=SESSION)
+    other_host = contract.command.sender_state(SESSION)
+    threshold = rx.evidence.rule.threshold
+    verdicts = [rx.check(contract.command.frame_id, other_host.pack(k, 1.0, 2.0, 0.5))[0]
+                for k in range(threshold + 2)]
+    assert verdicts[:threshold - 1] == [Check.FOREIGN_FRAME] * (threshold - 1)
+    assert verdicts[threshold - 1:] == [Check.SECOND_SENDER] * 3
+    assert rx.second_sender == {contract.command.frame_id}
+
+
+def test_a_second_sender_among_noise_is_still_confirmed(contract) -> None:
+    rx = contract.host_receiver(session=SESSION)
+    other_host = contract.command.sender_state(SESSION)
+    noise = iter(_noise(np.random.default_rng(4), 1000))
+    fid = contract.command.frame_id
+    for k in range(40):
+        for _ in range(3):  # three noise frames per genuine one
+            rx.check(fid, next(noise))
+        rx.check(fid, other_host.pack(k, 1.0, 2.0, 0.5))
+    assert rx.second_sender == {fid}
+
+
+def test_another_session_s_sender_is_wrong_session_not_ours(contract) -> None:
+    rx = contract.host_receiver(session=SESSION)
+    other_run = contract.command.sender_state(SESSION + 1)
+    verdicts = {rx.check(contract.command.frame_id, other_run.pack(k, 1.0, 2.0, 0.5))[0]
+                for k in range(20)}
+    assert verdicts == {Check.BAD_CRC, Check.WRONG_SESSION}
+    assert not rx.second_sender
+
+
+def test_an_own_id_of_another_length_is_refused_before_any_crc(contract) -> None:
+    rx = contract.bench_receiver(session=SESSION)
+    assert rx.check(contract.feedback.frame_id, b"\x00" * 3)[0] == Check.BAD_LENGTH
+    assert not rx.evidence.seen
+
+
+def test_the_false_alarm_rate_matches_a_simulation_at_a_narrow_crc() -> None:
+    """The binomial tail of :meth:`EvidenceRule.false_alarm` against a direct count, on a 3-bit
+    'CRC' where false alarms are frequent enough to count."""
+    rule = EvidenceRule(window=8, threshold=3, crc_bits=3)
+    evidence = SenderEvidence(rule)
+    rng = np.random.default_rng(11)
+    registers = rng.integers(0, 8, size=200_000)
+    hits = sum(evidence.observe(0x100, int(r)) >= rule.threshold for r in registers)
+    assert hits / len(registers) == pytest.approx(rule.false_alarm(), rel=0.05)
+    known = sum(evidence.observe(0x101, int(r)) >= rule.threshold and r == 5
+                for r in registers)
+    assert known / len(registers) == pytest.approx(rule.false_alarm(known_register=True),
+                                                   rel=0.1)
+
+
+def test_the_default_rule_s_false_alarm_rates() -> None:
+    rule = EvidenceRule()
+    assert (rule.window, rule.threshold) == (32, 8)
+    assert rule.false_alarm(known_register=True) < 1e-12  # this run's session
+    assert rule.false_alarm() < 1e-10  # any session (before the offer)
+
+
+def test_a_rule_below_two_frames_is_refused() -> None:
+    with pytest.raises(ValueError, match="threshold"):
+        EvidenceRule(window=8, threshold=1)
+
+
+def test_a_power_on_status_in_a_session_is_noted_outside_the_session(contract) -> None:
+    """A bench that never joined the session (started after the offer): its power-on status is
+    right for no session, and the receiver keeps it as evidence."""
+    rx = contract.host_receiver(session=new_session_id(contract.frames.values()))
+    late_bench = contract.bench_status.sender_state()  # no session
+    data = late_bench.pack(0, 1, 1, 0, 0, 0)  # INIT, POWER_ON
+    assert rx.check(contract.bench_status.frame_id, data)[0] == Check.BAD_CRC
+    assert rx.outside_session == {contract.bench_status.frame_id: data}
