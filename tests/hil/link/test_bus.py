@@ -27,11 +27,11 @@ from hil.link.bus import (
     open_bus,
     parse_bus_spec,
     private_spec,
-    resolve_bus,
     vcan_available,
 )
 from hil.link.contract import Check, load_contract
 from hil.link.errors import BusConfigError, HilError, TransportError
+from hil.link import multicast
 from hil.link.transport import LoopbackTransport
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
@@ -366,30 +366,24 @@ def test_multicast_ifindex_takes_the_most_specific_multicast_route(tmp_path, mon
         f"00000001       lo\n"
         f"00000000000000000000000000000001 80 {zero} 00 {zero} 00000000 00000005 00000000 "
         f"80200001       lo\n")
-    monkeypatch.setattr(hil_bus, "_IPV6_ROUTES", routes)
-    assert hil_bus.multicast_ifindex(AUTO_GROUP) == socket.if_nametoindex("lo")
+    monkeypatch.setattr(multicast, "_IPV6_ROUTES", routes)
+    assert multicast.multicast_ifindex(AUTO_GROUP) == socket.if_nametoindex("lo")
     routes.write_text("")
     with pytest.raises(BusConfigError, match="no IPv6 multicast route"):
-        hil_bus.multicast_ifindex(AUTO_GROUP)
+        multicast.multicast_ifindex(AUTO_GROUP)
 
 
-def test_resolve_bus_auto(monkeypatch):
+def test_private_spec_is_vcan_when_present(monkeypatch):
     monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": True)
-    with resolve_bus("auto") as spec:
-        assert spec == BusSpec("socketcan", "vcan0")
-    with resolve_bus("virtual:x") as spec:
-        assert spec == BusSpec("virtual", "x")
+    assert private_spec() == BusSpec("socketcan", "vcan0")
 
 
-def test_resolve_bus_auto_gives_a_pair_a_port_of_its_own(monkeypatch):
+def test_private_spec_gives_a_pair_a_port_of_its_own(monkeypatch):
     monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": False)
-    with resolve_bus("auto") as first, resolve_bus("auto") as second:
-        assert first.interface == second.interface == "udp_multicast"
-        assert first.channel == second.channel == AUTO_GROUP
-        assert AUTO_PORT != first.options["port"] != second.options["port"]
-    explicit = f"udp_multicast:{AUTO_GROUP},port=47999"
-    with resolve_bus(explicit) as spec:  # an explicit bus is used as given
-        assert str(spec) == explicit
+    first, second = private_spec(), private_spec()
+    assert first.interface == second.interface == "udp_multicast"
+    assert first.channel == second.channel == AUTO_GROUP
+    assert AUTO_PORT != first.options["port"] != second.options["port"]
 
 
 # ---------------------------------------------------------------------------- netns (optional)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -104,7 +105,7 @@ def test_fd_frames_relayed(transport):
 
 def test_bus_request_cannot_open_another_interface(transport):
     # upstream merged the client's config into can.Bus(...): any interface, any channel
-    with open_bus(transport.spec, bustype="socketcan", interface_name="x") as a, \
+    with RemoteBus(transport.url, bustype="socketcan", interface_name="x") as a, \
             open_bus(transport.spec) as b:
         a.send(can.Message(arbitration_id=7, data=b"\x01", is_extended_id=False))
         assert b.recv(5.0) is not None
@@ -112,8 +113,9 @@ def test_bus_request_cannot_open_another_interface(transport):
 
 def test_periodic_tasks_refused(transport):
     with open_bus(transport.spec) as a:
-        a.remote_protocol.send_periodic_start(
-            can.Message(arbitration_id=1, data=b"", is_extended_id=False), 0.01, None)
+        # python-can-remote's periodic-task request, as its client sends it
+        a._ws.send(json.dumps({"type": "periodic_start", "payload": {
+            "period": 0.01, "duration": None, "msg": {"arbitration_id": 1, "data": []}}}))
         with pytest.raises(can.CanError, match="frames only"):
             for _ in range(50):
                 a.recv(0.1)
@@ -165,7 +167,7 @@ def test_frozen_transport_shutdown_bounded():
 
 
 def test_client_that_sends_no_bus_request_is_dropped(transport):
-    import hil.link.transport as mod
+    import hil.link.relay as mod
 
     # a raw upgraded connection that never sends its bus request is closed by the relay
     wait = mod.HANDSHAKE_TIMEOUT_S + 5

@@ -1,0 +1,203 @@
+"""The ``hil-udp-multicast`` python-can interface: python-can's ``udp_multicast`` bound to its
+group, without the looped-back copies of a node's own frames, filtering before it unpacks.
+
+udp_multicast loops every frame back to its own sender as well (python-can 4.6 cannot turn that
+off: ``receive_own_messages=True`` is not implemented and ``False`` does not stop the kernel's
+loopback copy), so :class:`OwnFrameFilterBus` drops the copies of the frames it sent itself: a
+node never takes its own frames for the other node's. Frame filters (``can_filters``) are
+applied to the frame ID read straight from the datagram, before anything is unpacked: a frame
+nobody asked for costs a comparison, not a ``can.Message`` (python-can's ``udp_multicast`` has
+no kernel filter: every datagram to the group reaches every member).
+
+Registered under the ``can.interface`` entry point; ``udp_multicast:`` bus specs open it
+(:func:`hil.link.bus.open_bus`).
+"""
+
+from __future__ import annotations
+
+import collections
+import ipaddress
+import socket
+import struct
+from pathlib import Path
+from typing import Any
+
+import can
+from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+from hil.link.errors import BusConfigError
+
+__all__ = ["OwnFrameFilterBus", "multicast_ifindex", "peek_arbitration_id"]
+
+#: UDP port python-can's udp_multicast uses by default (the project's ``auto`` port)
+DEFAULT_PORT = 47100
+#: own frames sent but not yet seen looped back; beyond it the oldest are forgotten
+OWN_FRAME_MEMORY = 256
+#: the kernel's IPv6 routes, multicast ones included (Linux)
+_IPV6_ROUTES = Path("/proc/net/ipv6_route")
+#: python-can's packed frame: a msgpack map whose first entries are the timestamp (a float64)
+#: and the arbitration ID; the ID's encoding starts at byte 35
+_PACKED_PREFIX = b"\x8b\xa9timestamp\xcb"
+_ID_KEY = b"\xaearbitration_id"
+_ID_AT = 35
+
+
+def peek_arbitration_id(data: bytes) -> int | None:
+    """The frame ID of a datagram packed by python-can's ``udp_multicast``, read without
+    unpacking it (None: another layout; then the datagram is unpacked as usual).
+
+    Examples
+    --------
+    >>> peek_arbitration_id(pack_message(can.Message(arbitration_id=0x710)))
+    1808
+    """
+    if not data.startswith(_PACKED_PREFIX) or data[_ID_AT - len(_ID_KEY):_ID_AT] != _ID_KEY:
+        return None
+    tag = data[_ID_AT]
+    if tag < 0x80:  # positive fixint
+        return tag
+    width = {0xCC: 1, 0xCD: 2, 0xCE: 4}.get(tag)
+    if width is None or len(data) < _ID_AT + 1 + width:
+        return None
+    return int.from_bytes(data[_ID_AT + 1:_ID_AT + 1 + width], "big")
+
+
+def multicast_ifindex(group: str) -> int:
+    """The interface the kernel sends ``group`` out of: its most specific multicast route in
+    ``/proc/net/ipv6_route`` (``ff00::/8 dev eth0`` on a plain host). A receiver bound to a
+    scoped group must name that interface, and a sender pinned to it meets every receiver."""
+    address = ipaddress.IPv6Address(group)
+    best: tuple[int, int, str] | None = None  # (-prefix length, metric, device)
+    for line in _IPV6_ROUTES.read_text().splitlines():
+        dest, plen, *_, metric, _refs, _use, _flags, device = line.split()
+        net = ipaddress.IPv6Network((int(dest, 16), int(plen, 16)))
+        if net.is_multicast and address in net:
+            best = min(best or (1, 0, ""), (-net.prefixlen, int(metric, 16), device))
+    if best is None:
+        raise BusConfigError(f"udp_multicast:{group}: no IPv6 multicast route on this host "
+                             f"(ip -6 route show table local)", spec=group)
+    return socket.if_nametoindex(best[2])
+
+
+class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
+    """python-can's multicast socket, bound to the group address instead of ``("", port)``.
+
+    Bound to the group, the socket is not a UDP listener on any host address: Linux delivers it
+    only datagrams addressed to the group, so a unicast datagram from the network to the port
+    is never read as a frame (python-can binds every interface). IPv6 groups are pinned to the
+    interface of :func:`multicast_ifindex` (bind scope, sending and membership alike).
+    """
+
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        sock = socket.socket(address_family, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.timestamp_nanosecond = True
+            group = socket.inet_pton(address_family, self.group)
+            if address_family == socket.AF_INET:
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, self.hop_limit)
+                sock.bind((self.group, self.port))
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                                group + struct.pack("@I", socket.INADDR_ANY))
+                return sock
+            index = multicast_ifindex(self.group)
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, self.hop_limit)
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_IF, index)
+            sock.bind((self.group, self.port, 0, index))
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_JOIN_GROUP,
+                            group + struct.pack("@I", index))
+            return sock
+        except OSError:
+            sock.close()
+            raise
+
+
+class OwnFrameFilterBus(UdpMulticastBus):
+    """python-can ``udp_multicast`` bound to its group (:class:`_GroupBoundMulticast`) that does
+    not hand a node the frames it sent itself.
+
+    The kernel loops every datagram back to the sending socket, in send order. Each sent
+    datagram (the packed frame, its send timestamp included) is remembered until its copy comes
+    back; a received datagram equal to a remembered one is that copy and is dropped unread (a
+    peer's datagram never equals a pending own one: it carries the peer's timestamp, an alive
+    counter and a CRC). Peers' frames pass unchanged.
+    """
+
+    def __init__(self, channel: str, port: int = DEFAULT_PORT, hop_limit: int = 1,
+                 fd: bool = True, **kwargs: Any) -> None:
+        if kwargs.pop("receive_own_messages", False):
+            raise can.CanInterfaceNotImplementedError(
+                "udp_multicast: receive_own_messages is not implemented")
+        self._pass: tuple[tuple[int, int], ...] = ()
+        #: datagrams dropped by the frame filters before unpacking
+        self.filtered = 0
+        # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
+        can.BusABC.__init__(self, channel, **kwargs)
+        self._multicast = _GroupBoundMulticast(channel, port, hop_limit)
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        self._own: collections.deque[bytes] = collections.deque(maxlen=OWN_FRAME_MEMORY)
+        #: looped-back copies of own frames dropped on receive
+        self.own_dropped = 0
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        # python-can's hook: kept as (id, mask) pairs for the check before unpacking
+        self._pass = tuple((f["can_id"], f["can_mask"]) for f in filters or ())
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        data = pack_message(msg)
+        self._own.append(data)
+        self._multicast.send(data, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # python-can's own receive, with the looped-back copies of own frames recognised as the
+        # datagrams they are (byte for byte) and filtered frame IDs read from the datagram,
+        # before anything is unpacked: unpacking costs ~20 us a frame here
+        while True:
+            result = self._multicast.recv(timeout)
+            if not result:
+                return None, False
+            data, _, timestamp = result
+            if self._is_own_copy(data) or self._refused(data):
+                # look once more without waiting (a peer's frame may be queued behind it);
+                # BusABC.recv waits out the rest of the caller's timeout
+                timeout = 0.0
+                continue
+            try:
+                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
+            except Exception as err:
+                raise can.CanOperationError("could not unpack received message") from err
+            if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+                return None, False
+            return msg, self._filtered_here(msg.arbitration_id)
+
+    def _refused(self, data: bytes) -> bool:
+        """True if the filters refuse the datagram's frame ID (counted in :attr:`filtered`)."""
+        if not self._pass:
+            return False
+        arb_id = peek_arbitration_id(data)
+        if arb_id is None or any((arb_id ^ can_id) & mask == 0 for can_id, mask in self._pass):
+            return False
+        self.filtered += 1
+        return True
+
+    def _filtered_here(self, arb_id: int) -> bool:
+        """True if the filters were applied to this frame already (BusABC need not again)."""
+        return not self._pass or any((arb_id ^ can_id) & mask == 0
+                                     for can_id, mask in self._pass)
+
+    def _is_own_copy(self, data: bytes) -> bool:
+        own = self._own
+        if not own or data not in own:
+            return False
+        # copies come back in send order: older pending ones were lost on the way
+        while own.popleft() != data:
+            pass
+        self.own_dropped += 1
+        return True
+
