@@ -62,3 +62,37 @@ def test_default_run_listens_on_loopback_only() -> None:
     assert "udp" in {kind for _, kind, _, _ in seen}, seen
     # the default bus needs no server; no socket takes datagrams addressed to this host
     assert not [s for s in seen if _reachable(s[2])], seen
+
+
+# -- buses whose frames leave the host: a warning naming the network (no such bus is opened) --
+@pytest.mark.parametrize(("spec", "words"), [
+    ("udp_multicast:239.74.163.2", "IPv4 multicast"),
+    ("udp_multicast:ff02::1:2,port=47100", "every host on the network link"),
+    ("udp_multicast:ff05::7079", "site-local"),
+    ("udp_multicast:ff0e::7079", "global"),
+    ("remote:ws://192.0.2.7:54701/", "host 192.0.2.7"),
+    ("remote:ws://bench.example:54701/", "host bench.example"),
+])
+def test_a_bus_that_leaves_the_host_is_opened_with_a_warning(spec, words, monkeypatch,
+                                                              caplog) -> None:
+    from hil.link import bus as hil_bus
+
+    opened = []
+    monkeypatch.setattr(hil_bus.can, "Bus", lambda **kw: opened.append(kw) or "bus")
+    with caplog.at_level("WARNING", logger="hil.link.bus"):
+        assert hil_bus.open_bus(spec) == "bus"
+    assert words in caplog.text and spec.split(":", 1)[1].split(",")[0] in caplog.text
+    assert opened  # the mock only: nothing was sent anywhere
+
+
+@pytest.mark.parametrize("spec", ["udp_multicast:ff01::7079:7468:6f6e", "auto", "virtual:x",
+                                  "remote:ws://127.0.0.1:54701/", "remote:ws://[::1]:5/",
+                                  "remote:ws://localhost:5/"])
+def test_a_bus_that_stays_on_the_host_says_nothing(spec, monkeypatch, caplog) -> None:
+    from hil.link import bus as hil_bus
+
+    monkeypatch.setattr(hil_bus.can, "Bus", lambda **kw: "bus")
+    monkeypatch.setattr(hil_bus, "vcan_available", lambda name="vcan0": False)
+    with caplog.at_level("WARNING", logger="hil.link.bus"):
+        hil_bus.open_bus(spec)
+    assert not caplog.records

@@ -179,3 +179,22 @@ def test_client_that_sends_no_bus_request_is_dropped(transport):
             data += chunk
         assert data.startswith(b"HTTP/1.1 101")
         assert time.monotonic() - t0 < mod.HANDSHAKE_TIMEOUT_S + 3
+
+
+def test_hil_remote_is_a_python_can_interface(transport):
+    with can.Bus(interface="hil-remote", channel=transport.url) as a, \
+            can.Bus(interface="hil-remote", channel=transport.url) as b:
+        assert isinstance(a, RemoteBus)
+        a.send(can.Message(arbitration_id=0x55, data=b"\x01", is_extended_id=False))
+        assert b.recv(5.0).arbitration_id == 0x55
+
+
+def test_the_relay_sends_a_client_only_what_its_filters_pass(transport):
+    keep = [{"can_id": 0x101, "can_mask": 0x7FF}]
+    with open_bus(transport.spec, can_filters=keep) as rx, open_bus(transport.spec) as tx:
+        for arb_id in (0x300, 0x101, 0x301):
+            tx.send(can.Message(arbitration_id=arb_id, data=b"\x00", is_extended_id=False))
+        assert rx.recv(5.0).arbitration_id == 0x101
+        # nothing else was even sent to it: its websocket holds no further message
+        with pytest.raises(TimeoutError):
+            rx._ws.recv(0.3)
