@@ -59,6 +59,8 @@ AUTH_FRAME_LENGTH = PDU_LENGTH + FV_BYTES + MAC_BYTES
 #: a session offer is fresh within this distance of the receiver's clock [ms]
 OFFER_WINDOW_MS = 30_000
 KEY_MIN_BYTES, KEY_MAX_BYTES = 16, 64
+#: the largest key file read: a 64-byte key as hex text with a line break or two
+KEY_FILE_MAX_BYTES = 2 * KEY_MAX_BYTES + 8
 _LOW_MASK = (1 << (8 * FV_BYTES)) - 1
 
 
@@ -69,6 +71,11 @@ class AuthKeyError(ConfigError):
 def load_key(path: str | Path) -> bytes:
     """Read a key file: 16..64 bytes raw, or the same as hex text; mode must be 0600 or tighter.
 
+    Nothing is read before the file is known to be a small regular file: it is opened without
+    blocking (a FIFO never waits for a writer), checked with ``fstat`` on that very descriptor
+    (regular file, mode, size at most :data:`KEY_FILE_MAX_BYTES`), and read at most that far
+    (``/dev/zero`` is no regular file; a file that grows meanwhile is refused too).
+
     Raises
     ------
     AuthKeyError
@@ -76,17 +83,14 @@ def load_key(path: str | Path) -> bytes:
     """
     where = f"key file {path}"
     try:
-        info = os.stat(path)
-        raw = Path(path).read_bytes()
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
     except OSError as err:
         raise AuthKeyError(f"{where}: cannot read the key file ({err.strerror})",
                            field="--auth") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise AuthKeyError(f"{where}: expected a regular file", field="--auth")
-    if info.st_mode & 0o077:
-        raise AuthKeyError(f"{where}: readable by group or others (mode "
-                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400",
-                           field="--auth")
+    try:
+        raw = _read_small_regular(fd, where)
+    finally:
+        os.close(fd)
     text = raw.strip()
     try:
         key = bytes.fromhex(text.decode("ascii"))
@@ -96,6 +100,30 @@ def load_key(path: str | Path) -> bytes:
         raise AuthKeyError(f"{where}: expected a key of {KEY_MIN_BYTES}..{KEY_MAX_BYTES} bytes "
                            f"(raw or hex), got {len(key)}", field="--auth")
     return key
+
+
+def _read_small_regular(fd: int, where: str) -> bytes:
+    """The bytes of an open key file, after every check that needs no read."""
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        raise AuthKeyError(f"{where}: expected a regular file", field="--auth")
+    if info.st_mode & 0o077:
+        raise AuthKeyError(f"{where}: readable by group or others (mode "
+                           f"{stat.S_IMODE(info.st_mode):04o}); expected 0600 or 0400",
+                           field="--auth")
+    if info.st_size > KEY_FILE_MAX_BYTES:
+        raise AuthKeyError(f"{where}: expected at most {KEY_FILE_MAX_BYTES} bytes (a key of "
+                           f"{KEY_MIN_BYTES}..{KEY_MAX_BYTES} bytes, raw or hex), got "
+                           f"{info.st_size}", field="--auth")
+    try:
+        raw = os.read(fd, KEY_FILE_MAX_BYTES + 1)
+    except OSError as err:
+        raise AuthKeyError(f"{where}: cannot read the key file ({err.strerror})",
+                           field="--auth") from None
+    if len(raw) > KEY_FILE_MAX_BYTES:
+        raise AuthKeyError(f"{where}: grew beyond {KEY_FILE_MAX_BYTES} bytes while read",
+                           field="--auth")
+    return raw
 
 
 def wall_clock_ms() -> int:

@@ -342,3 +342,31 @@ def test_key_file_rules(tmp_path):
         load_key(path)
     with pytest.raises(AuthKeyError, match="cannot read"):
         load_key(tmp_path / "missing")
+
+
+@pytest.mark.timeout(10)
+def test_a_device_key_file_is_refused_before_anything_is_read() -> None:
+    """/dev/zero would be read until memory runs out: refused as no regular file at once."""
+    with pytest.raises(AuthKeyError, match="expected a regular file"):
+        load_key("/dev/zero")
+
+
+@pytest.mark.timeout(10)
+def test_a_fifo_key_file_is_refused_without_waiting_for_a_writer(tmp_path) -> None:
+    fifo = tmp_path / "key.fifo"
+    os.mkfifo(fifo, 0o600)
+    with pytest.raises(AuthKeyError, match="expected a regular file"):
+        load_key(fifo)
+
+
+def test_a_large_key_file_is_refused_by_its_size_without_reading_it(tmp_path, monkeypatch) -> None:
+    from hil.link import auth
+
+    path = tmp_path / "key"
+    path.write_bytes(b"0" * 10_000)
+    path.chmod(0o600)
+    reads = []
+    monkeypatch.setattr(auth.os, "read", lambda fd, n: reads.append(n) or b"")
+    with pytest.raises(AuthKeyError, match="at most 136 bytes .* got 10000"):
+        load_key(path)
+    assert not reads
