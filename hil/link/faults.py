@@ -16,6 +16,10 @@ SPEC is a comma-separated list of:
 
 Probabilities in [0, 1]; times in seconds of simulated time (the node's own step counter).
 
+:class:`FaultInjectingBus` applies them to a node's bus as a wrapping bus (python-can's
+``ThreadSafeBus`` pattern): the node sends and receives through it as through any bus, and the
+faults happen on the way, in one place for host and bench.
+
 Reproducibility: outgoing and incoming frames draw from two independent streams spawned from
 ``seed`` (:class:`numpy.random.SeedSequence`), one fixed number of draws per frame. The n-th
 frame a node sends always gets the same fault for the same SPEC and seed, whatever it received
@@ -28,13 +32,14 @@ from __future__ import annotations
 import os
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import can
 import numpy as np
 
-__all__ = ["KEYS", "FaultCounters", "FaultInjector"]
+__all__ = ["KEYS", "FaultCounters", "FaultInjectingBus", "FaultInjector"]
 
 _PROBABILITIES = ("drop", "corrupt", "duplicate", "reorder")
 _EVENTS = ("delay_ms", "stall_ms")
@@ -242,6 +247,88 @@ class FaultInjector:
             data[bit // 8] ^= 1 << (bit % 8)
         return can.Message(arbitration_id=msg.arbitration_id, data=bytes(data),
                            is_extended_id=msg.is_extended_id, timestamp=msg.timestamp)
+
+
+class FaultInjectingBus(can.BusABC):
+    """A bus that puts a :class:`FaultInjector`'s faults on the frames of the bus it wraps.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The bus the node would use; closed with this one.
+    injector : FaultInjector
+        The faults (seeded).
+    sim_time : callable
+        The node's simulated time [s] (the injector's events are timed by it).
+    incoming : bool
+        Also fault received frames (drop, corrupt); False: only what this node sends.
+    on_incoming_fault : callable, optional
+        ``(original, result)`` for every received frame the injector changed or dropped
+        (``result`` None): accounting of the node's own.
+
+    Attributes
+    ----------
+    bus : can.BusABC
+        The wrapped bus (its own attributes are reachable through this one too).
+    """
+
+    def __init__(self, bus: can.BusABC, injector: FaultInjector, sim_time: Callable[[], float],
+                 *, incoming: bool = True,
+                 on_incoming_fault: Callable[[can.Message, can.Message | None], None]
+                 | None = None) -> None:
+        self.bus = bus
+        self.injector = injector
+        self._sim_time = sim_time
+        self._incoming = incoming
+        self._on_fault = on_incoming_fault
+        super().__init__(channel=str(getattr(bus, "channel", "") or bus.channel_info))
+        self.channel_info = f"faults on {bus.channel_info}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        for frame in self.injector.outgoing(msg, self._sim_time()):
+            self.bus.send(frame, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        while True:
+            msg = self.bus.recv(timeout)
+            if msg is None or not self._incoming:
+                return msg, True
+            seen = self.injector.incoming(msg, self._sim_time())
+            if seen is not msg and self._on_fault is not None:
+                self._on_fault(msg, seen)
+            if seen is not None:
+                return seen, True
+            timeout = 0.0  # dropped: look once more without waiting (BusABC waits the rest)
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        # filters belong to the wrapped bus (applied there, before unpacking where it can)
+        if filters is not None:
+            self.bus.set_filters(filters)
+
+    def fileno(self) -> int:
+        return self.bus.fileno()
+
+    @property
+    def state(self) -> can.BusState:
+        return self.bus.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        self.bus.state = new_state
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        try:
+            self.bus.shutdown()
+        finally:
+            super().shutdown()
+
+    def __getattr__(self, name: str) -> Any:
+        # the wrapped bus's own attributes (counters of the project's interfaces, ...)
+        if name == "bus":
+            raise AttributeError(name)
+        return getattr(self.bus, name)
 
 
 def _seconds(text: str, raw: str, problems: list[str]) -> float | None:

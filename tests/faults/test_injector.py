@@ -105,3 +105,61 @@ def test_crash_is_a_sigkill() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=50, check=False)
     assert proc.returncode == -9 and proc.stdout.strip() == "alive"
+
+
+# -- the wrapping bus both nodes use ------------------------------------------------------------
+def test_the_wrapping_bus_applies_the_same_faults_as_the_injector(contract) -> None:
+    from hil.link.bus import open_bus
+    from hil.link.faults import FaultInjectingBus
+
+    frames = _frames(contract, 400)
+    spec = "drop=0.1,corrupt=0.1,duplicate=0.1"
+    direct = FaultInjector.from_spec(spec, seed=9)
+    expected = [bytes(m.data) for f in frames for m in direct.outgoing(f, 0.0)]
+    with open_bus("virtual:faults-out") as raw_rx, \
+            FaultInjectingBus(open_bus("virtual:faults-out"),
+                              FaultInjector.from_spec(spec, seed=9), lambda: 0.0) as tx:
+        for f in frames:
+            tx.send(f)
+        got = []
+        while (msg := raw_rx.recv(0.2)) is not None:
+            got.append(bytes(msg.data))
+    assert got == expected and tx.injector.counters.as_dict() == direct.counters.as_dict()
+
+
+def test_the_wrapping_bus_faults_what_it_receives_and_reports_it(contract) -> None:
+    from hil.link.bus import open_bus
+    from hil.link.faults import FaultInjectingBus
+
+    frames = _frames(contract, 300)
+    faults = []
+    with open_bus("virtual:faults-in") as raw_tx, \
+            FaultInjectingBus(open_bus("virtual:faults-in"), FaultInjector(drop=0.5, seed=2),
+                              lambda: 0.0,
+                              on_incoming_fault=lambda a, b: faults.append((a, b))) as rx:
+        for f in frames:
+            raw_tx.send(f)
+        got = 0
+        while rx.recv(0.2) is not None:
+            got += 1
+    dropped = rx.injector.incoming_counters.dropped
+    assert got + dropped == len(frames) and 100 < dropped < 200
+    assert len(faults) == dropped and all(b is None for _, b in faults)
+    assert rx.bus._is_shutdown  # closing the wrapper closed the wrapped bus
+
+
+def test_the_wrapping_bus_times_events_by_the_node_s_clock(contract) -> None:
+    from hil.link.bus import open_bus
+    from hil.link.faults import FaultInjectingBus
+
+    now = [0.5]
+    frames = _frames(contract, 3)
+    with FaultInjectingBus(open_bus("virtual:faults-t"), FaultInjector.from_spec("delay_ms=50@1s"),
+                           lambda: now[0], incoming=False) as tx, \
+            open_bus("virtual:faults-t") as rx:
+        tx.send(frames[0])
+        assert rx.recv(0.5) is not None
+        now[0] = 1.0
+        tx.send(frames[1])  # held back
+        assert rx.recv(0.1) is None
+        assert tx.injector.counters.delayed == 1
