@@ -319,10 +319,8 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
         return 0
     finally:
         # closing the event loop put SIGTERM back to its default: the parent's SIGTERM (sent
-        # right after it closed our stdin) would kill a clean exit half-way (exit -15, seen in CI
-        # when the parent was late by a VM stall)
+        # right after it closed our stdin) would kill a clean exit half-way (exit -15)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""A named background loop that never swallows its errors (style B11)."""
+"""A named background loop that never swallows its errors: they are kept and re-raised."""
 
 from __future__ import annotations
 

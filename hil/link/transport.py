@@ -49,7 +49,7 @@ class LoopbackTransport:
     stop_timeout : float
         Seconds to wait after SIGTERM before SIGKILL [s].
     ignore_sigterm : bool
-        Test hook: the child ignores SIGTERM (as the stock server was seen to), so that the
+        Test hook: the child ignores SIGTERM (as a hung server would), so that the
         SIGKILL escalation can be tested. Never needed in production.
 
     Attributes

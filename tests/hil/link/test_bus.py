@@ -339,7 +339,7 @@ def _host_addresses() -> list[str]:
 
 @pytest.mark.timeout(30)
 def test_bus_socket_reads_only_datagrams_sent_to_its_group():
-    """Issue 14 item 2: a unicast datagram to the bus port, addressed to any address of this host
+    """A unicast datagram to the bus port, addressed to any address of this host
     (what a node on the network could send), is never read as a frame; the group's are."""
     from can.interfaces.udp_multicast.utils import pack_message
 

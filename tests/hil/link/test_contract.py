@@ -351,7 +351,7 @@ def test_check_severity_order():
 
 def test_a_new_session_never_shares_a_frame_s_crc_start_with_no_session(monkeypatch) -> None:
     """1 random session in ~256 per frame would give that frame its no-session CRC start: then
-    the host's CONFIGURE passed a bench that had refused the session (a CI run). Such draws are
+    the host's CONFIGURE would pass a bench that had refused the session. Such draws are
     redrawn."""
     from hil.link.contract import e2e
 

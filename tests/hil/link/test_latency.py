@@ -1,4 +1,4 @@
-"""`hil latency`: the platform probe measures every tick and reports the figures the issue names."""
+"""`hil latency`: the platform probe measures every tick and reports its lateness figures."""
 
 from __future__ import annotations
 

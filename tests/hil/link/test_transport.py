@@ -1,4 +1,4 @@
-"""The loopback transport serves nothing but the bus, and every wait on it is bounded (issue 14)."""
+"""The loopback transport serves nothing but the bus, and every wait on it is bounded."""
 
 from __future__ import annotations
 
@@ -122,7 +122,7 @@ def test_periodic_tasks_refused(transport):
 
 
 def _silent_server() -> tuple[socket.socket, int, threading.Event]:
-    """Accepts TCP connections and never answers (the peer of issue 14 item 5)."""
+    """Accepts TCP connections and never answers (a peer that hangs a client without timeouts)."""
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen()
