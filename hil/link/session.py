@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 
-from hil.link.auth import Authenticator
+from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
 from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
@@ -65,6 +65,10 @@ class SessionLink:
     ----------
     session : int
         The current session (:data:`NO_SESSION` before the first).
+    modes : dict of str to int
+        Frames of the contract's IDs refused because the other node runs another mode:
+        ``"authenticated"`` (20-byte frames to a plain node), ``"plain"`` (8-byte frames to an
+        authenticated node), ``"other_key"`` (authenticated frames whose MAC fails).
     """
 
     def __init__(self, receiver: E2EReceiver, senders: Iterable[E2ESender],
@@ -73,6 +77,7 @@ class SessionLink:
         self.senders = tuple(senders)
         self.auth = auth
         self.session = NO_SESSION
+        self.modes = {"authenticated": 0, "plain": 0, "other_key": 0}
 
     def set_session(self, session: int) -> None:
         """Switch everything to ``session`` (counters and freshness restart)."""
@@ -98,6 +103,36 @@ class SessionLink:
             verdict, pdu = self.auth.verify(frame_id, data)
             if verdict not in (Check.OK, Check.UNKNOWN_ID):
                 self.receiver.counts[verdict] += 1
+                if verdict == Check.BAD_MAC:
+                    self.modes["other_key"] += 1
+                elif verdict == Check.BAD_LENGTH and len(data) == PDU_LENGTH:
+                    self.modes["plain"] += 1
                 return verdict, None, None
             data = pdu if pdu is not None else data
+        elif len(data) == AUTH_FRAME_LENGTH:
+            self.modes["authenticated"] += 1
         return self.receiver.check(frame_id, data)
+
+    def mismatch(self) -> str:
+        """Why the other node's frames are all refused, if it is their mode ("" if not).
+
+        Examples
+        --------
+        >>> from hil.link.contract import load_contract
+        >>> c = load_contract()
+        >>> link = SessionLink(c.host_receiver(), ())
+        >>> _ = link.check(c.bench_status.frame_id, bytes(AUTH_FRAME_LENGTH))
+        >>> link.mismatch()
+        '1 frame(s) from the other node were authenticated (--auth there, not here)'
+        """
+        modes = self.modes
+        if modes["authenticated"]:
+            return (f"{modes['authenticated']} frame(s) from the other node were authenticated "
+                    f"(--auth there, not here)")
+        if modes["plain"]:
+            return (f"{modes['plain']} frame(s) from the other node were plain, not "
+                    f"authenticated (--auth here, not there)")
+        if modes["other_key"]:
+            return (f"{modes['other_key']} frame(s) from the other node failed their MAC (the "
+                    f"nodes' --auth keys differ)")
+        return ""
