@@ -19,7 +19,7 @@ from typing import Any
 import can
 
 from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
-from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec
+from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec, Reason, State
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
 
@@ -136,3 +136,36 @@ class SessionLink:
             return (f"{modes['other_key']} frame(s) from the other node failed their MAC (the "
                     f"nodes' --auth keys differ)")
         return ""
+
+    def strangers(self) -> list[str]:
+        """Other nodes on the bus, in words, as this node's checks found them (may be empty).
+
+        A confirmed second sender of this node's own frames (:class:`~hil.link.contract.
+        SenderEvidence`), and a bench that never joined the session: a BenchStatus right for no
+        session that reads as a power-on status (INIT, ``power_on``; a bench started after the
+        offer sends only that). Random bytes read so with p = 2**-20 per frame (CRC 8 bits,
+        state 4, reason 8).
+        """
+        rx = self.receiver
+        found = [f"a second sender of frame 0x{fid:03X} in this session"
+                 for fid in sorted(rx.second_sender)]
+        for fid, data in sorted(rx.outside_session.items()):
+            codec = rx.codec(fid)
+            if codec is None or codec.name != "BenchStatus":
+                continue
+            check, _, values = codec.decode(data, codec.crc_start(NO_SESSION))
+            if check < Check.BAD_CRC and values is not None and \
+                    (int(values[0]), int(values[1])) == (State.INIT, Reason.POWER_ON):
+                found.append("a second bench that never joined this session (its power-on "
+                             "BenchStatus)")
+        return found
+
+    def bus_report(self) -> dict[str, Any]:
+        """JSON-ready: verdict counts, foreign frames of own IDs, mismatch, other nodes."""
+        rx = self.receiver
+        return {
+            "checks": {Check(i).name.lower(): n for i, n in enumerate(rx.counts) if n},
+            "foreign_frames": {f"0x{fid:03X}": n for fid, n in sorted(rx.evidence.seen.items())},
+            "mode_mismatch": self.mismatch(),
+            "other_nodes": self.strangers(),
+        }

@@ -508,6 +508,10 @@ class E2EReceiver:
             return _WRONG_SESSION
         return _FOREIGN if ours else _BAD_CRC
 
+    def codec(self, frame_id: int) -> FrameCodec | None:
+        """The codec of a frame ID this receiver knows (accepted or own), else None."""
+        return self._decoders.get(frame_id) or self._own.get(frame_id)
+
     def revert(self, frame_id: int) -> None:
         """Undo the counter step of the last frame of ``frame_id``: the application refused it.
 

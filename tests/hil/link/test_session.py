@@ -1,0 +1,59 @@
+"""Tests of hil.link.session: what a node's checks say about the other nodes on the bus."""
+
+from __future__ import annotations
+
+from hil.link.auth import Authenticator
+from hil.link.contract import load_contract, new_session_id
+from hil.link.session import SessionLink
+
+KEY = bytes(range(32))
+
+
+def _host_link(auth=None) -> SessionLink:
+    contract = load_contract()
+    link = SessionLink(contract.host_receiver(), (), auth)
+    link.set_session(new_session_id(contract.frames.values()))
+    return link
+
+
+def test_a_bench_that_never_joined_is_named() -> None:
+    contract = load_contract()
+    link = _host_link()
+    late = contract.bench_status.sender_state()  # no session: a bench started after the offer
+    link.check(contract.bench_status.frame_id, late.pack(0, 1, 1, 0, 0, 0))  # INIT, POWER_ON
+    report = link.bus_report()
+    assert report["other_nodes"] == [
+        "a second bench that never joined this session (its power-on BenchStatus)"]
+    assert report["checks"] == {"bad_crc": 1}
+
+
+def test_a_second_host_in_the_session_is_named() -> None:
+    contract = load_contract()
+    link = _host_link()
+    other = contract.command.sender_state(link.session)
+    for k in range(8):
+        link.check(contract.command.frame_id, other.pack(k, 0.0, 0.0, 0.0))
+    report = link.bus_report()
+    assert report["other_nodes"] == ["a second sender of frame 0x100 in this session"]
+    assert report["foreign_frames"] == {"0x100": 8}
+
+
+def test_modes_that_differ_are_named_on_either_side() -> None:
+    contract = load_contract()
+    plain_bench = contract.bench_status.sender_state()
+    frame = plain_bench.pack(0, 1, 1, 0, 0, 0)
+    host = _host_link(Authenticator(KEY, contract))
+    host.check(contract.bench_status.frame_id, frame)
+    assert "--auth here, not there" in host.mismatch()
+    other_key = Authenticator(bytes(32), contract)
+    host.check(contract.bench_status.frame_id,
+               other_key.protect(contract.bench_status.frame_id, frame))
+    plain_host = _host_link()
+    plain_host.check(contract.bench_status.frame_id,
+                     other_key.protect(contract.bench_status.frame_id, frame))
+    assert "--auth there, not here" in plain_host.mismatch()
+    keyed = _host_link(Authenticator(KEY, contract))
+    keyed.check(contract.bench_status.frame_id,
+                other_key.protect(contract.bench_status.frame_id, frame))
+    assert "keys differ" in keyed.mismatch()
+    assert not _host_link().mismatch()
