@@ -199,7 +199,8 @@ def test_peer_restart_is_not_a_second_sender(contract):
 
 # ---------------------------------------------------------------------------- plausibility
 def test_feedback_jump_refused(contract):
-    """Without plausibility checks, forged feedback made w_en jump 167 -> 900 rad/s in one exchange."""
+    """Without plausibility checks, forged feedback made w_en jump 167 -> 900 rad/s in one
+    exchange."""
     plaus = Plausibility(contract.feedback, 1e-3)
     assert plaus.check((10, 167.0, 12.0)) == (Check.OK, None)
     assert plaus.check((11, 900.0, 12.0)) == (Check.IMPLAUSIBLE, "w_en")
@@ -242,8 +243,8 @@ def test_genuine_fast_trajectory_passes(contract):
 
 
 def test_random_frames_rarely_pass_e2e_and_never_plausibility(contract):
-    """Without plausibility checks, 2 of 2000 random 0x100 frames were applied. E2E alone still lets about
-    1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
+    """Without plausibility checks, 2 of 2000 random 0x100 frames were applied. E2E alone still
+    lets about 1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
     rng = np.random.default_rng(5)
     rx = _bench_rx_in(contract, SESSION_A, n_commands=5)
     plaus = Plausibility(contract.command, 1e-3)
@@ -367,6 +368,6 @@ def test_a_large_key_file_is_refused_by_its_size_without_reading_it(tmp_path, mo
     path.chmod(0o600)
     reads = []
     monkeypatch.setattr(auth.os, "read", lambda fd, n: reads.append(n) or b"")
-    with pytest.raises(AuthKeyError, match="at most 136 bytes .* got 10000"):
+    with pytest.raises(AuthKeyError, match=r"at most 136 bytes .* got 10000"):
         load_key(path)
     assert not reads

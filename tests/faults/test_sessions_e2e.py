@@ -1,7 +1,7 @@
 """Sessions end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
-Each case failed on a contract without sessions: a STOP replayed from an old frame log took the bench RUNNING ->
-READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
+Each case failed on a contract without sessions: a STOP replayed from an old frame log took
+the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
 complete; forged feedback jumps were applied; there was no authenticated mode.
 """
 
@@ -111,7 +111,8 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
 
 
 def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
-    """Without second-sender checks: complete=true with 3892 of 9978 feedback frames from the other bench."""
+    """Without second-sender checks: complete=true with 3892 of 9978 feedback frames from the
+    other bench."""
     channel = "e2e-two-benches"
     with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host:
         try:  # found during the handshake (raised) or at the first exchanges (the result)

@@ -19,6 +19,7 @@ import pytest
 
 from hil.host.delays import DelayStats
 from hil.link import bus as hil_bus
+from hil.link import multicast
 from hil.link.bus import (
     AUTO_GROUP,
     AUTO_PORT,
@@ -31,7 +32,6 @@ from hil.link.bus import (
 )
 from hil.link.contract import Check, load_contract
 from hil.link.errors import BusConfigError, HilError, TransportError
-from hil.link import multicast
 from hil.link.transport import LoopbackTransport
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
