@@ -244,7 +244,8 @@ def test_genuine_fast_trajectory_passes(contract):
 
 def test_random_frames_rarely_pass_e2e_and_never_plausibility(contract):
     """Without plausibility checks, 2 of 2000 random 0x100 frames were applied. E2E alone still
-    lets about 1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
+    lets about 1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check
+    stops them."""
     rng = np.random.default_rng(5)
     rx = _bench_rx_in(contract, SESSION_A, n_commands=5)
     plaus = Plausibility(contract.command, 1e-3)

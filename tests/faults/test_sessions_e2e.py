@@ -1,8 +1,9 @@
 """Sessions end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
 Each case failed on a contract without sessions: a STOP replayed from an old frame log took
-the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
-complete; forged feedback jumps were applied; there was no authenticated mode.
+the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback was half
+accepted and the run called complete; forged feedback jumps were applied; there was no
+authenticated mode.
 """
 
 from __future__ import annotations

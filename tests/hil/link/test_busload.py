@@ -13,7 +13,7 @@ def test_classic_frame_lengths_match_the_published_worst_case() -> None:
     assert classic_bits(8) == 135
     assert [classic_bits(n) for n in range(9)] == [47 + 8 * n + (34 + 8 * n - 1) // 4
                                                     for n in range(9)]
-    with pytest.raises(ValueError, match="0..8 bytes"):
+    with pytest.raises(ValueError, match=r"0\.\.8 bytes"):
         classic_bits(9)
 
 
@@ -23,7 +23,7 @@ def test_fd_lengths_pad_to_the_next_fd_length_and_switch_crc_above_16() -> None:
     nominal20, data20 = fd_bits(20)
     assert nominal16 == nominal20  # arbitration and trailer do not depend on the data
     assert data20 - data16 == 32 + 8 + 4 + 1  # 4 bytes, their stuff bits, CRC21, one fixed bit
-    with pytest.raises(ValueError, match="0..64 bytes"):
+    with pytest.raises(ValueError, match=r"0\.\.64 bytes"):
         fd_bits(65)
 
 

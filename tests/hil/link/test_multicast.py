@@ -1,4 +1,4 @@
-"""Tests of hil.link.multicast: the frame ID read from a datagram, and filtering before unpacking."""
+"""Tests of hil.link.multicast: the frame ID read from a datagram, filtering before unpacking."""
 
 from __future__ import annotations
 
