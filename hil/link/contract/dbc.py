@@ -172,6 +172,18 @@ class Contract:
         lay = self.control.layouts["period_us"]
         return lay.minimum / 1e6, lay.maximum / 1e6
 
+    def can_filters(self) -> list[dict[str, int]]:
+        """python-can ``can_filters`` passing exactly the contract's frame IDs: a node that opens
+        its bus with them never handles another ID (kernel filters on socketcan; before
+        unpacking on udp_multicast; in the relay on ``remote:``).
+
+        Examples
+        --------
+        >>> [hex(f["can_id"]) for f in load_contract().can_filters()][:2]
+        ['0x80', '0x81']
+        """
+        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in sorted(self.by_id)]
+
     def frames_of(self, node: str) -> tuple[str, ...]:
         """Names of the frames ``node`` (``Host`` or ``Bench``) sends, in DBC order."""
         return tuple(name for name, codec in self.frames.items() if codec.sender == node)
