@@ -2,7 +2,7 @@
 
 Every client connected to it shares one bus, across processes (as python-can's ``virtual``
 interface does between its instances, without echo). The child process ``python -m
-hil.link.relay`` runs it (:class:`hil.link.transport.LoopbackTransport` starts and stops it);
+hil.commands.relay`` runs it (:class:`hil.link.transport.LoopbackTransport` starts and stops it);
 clients open it with ``can.Bus(interface="hil-remote", channel="ws://127.0.0.1:PORT/")``.
 
 Why not python-can-remote's own ``RemoteServer``: it serves files from its package directory
@@ -14,7 +14,6 @@ no handshake timeout. See docs/security.md.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import ipaddress
 import json
@@ -42,7 +41,7 @@ from hil.link.remote import (
     MAX_FRAME_DATA,
 )
 
-__all__ = ["BusRelay", "check_loopback", "loopback_origin", "main"]
+__all__ = ["READY_PREFIX", "BusRelay", "check_loopback", "loopback_origin", "serve"]
 
 logger = logging.getLogger(__name__)
 
@@ -305,8 +304,9 @@ async def _serve_async(host: str, port: int, ignore_sigterm: bool) -> int:
     return 0
 
 
-def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
-    """Child main: relay the bus on host:port until stdin EOF or SIGTERM/SIGINT."""
+def serve(host: str, port: int, ignore_sigterm: bool = False) -> int:
+    """The child's main: relay the bus on host:port until stdin EOF or SIGTERM/SIGINT; prints
+    ``HIL-TRANSPORT LISTENING <host> <port>`` once it listens. Returns the exit status."""
     logging.basicConfig(format="%(asctime)s transport %(levelname)s %(message)s")
     logging.getLogger().setLevel(logging.WARNING)
     # the relay's event loop runs in this thread: frames are relayed at RT priority
@@ -321,35 +321,3 @@ def _serve(host: str, port: int, ignore_sigterm: bool) -> int:
         # closing the event loop put SIGTERM back to its default: the parent's SIGTERM (sent
         # right after it closed our stdin) would kill a clean exit half-way (exit -15)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The child's command line (started by :class:`hil.link.transport.LoopbackTransport`)."""
-    parser = argparse.ArgumentParser(prog="python -m hil.link.relay",
-                                     description="Relay a CAN bus between websocket clients.")
-    parser.add_argument("--host", default="127.0.0.1", help="loopback address to bind")
-    parser.add_argument("--port", type=_port, default=0, help="TCP port (0: any free port)")
-    parser.add_argument("--ignore-sigterm", action="store_true",
-                        help="test hook: ignore SIGTERM, so that SIGKILL escalation is tested")
-    return parser
-
-
-def _port(text: str) -> int:
-    if not text.isdigit() or not 0 <= int(text) <= 65535:
-        raise argparse.ArgumentTypeError(f"expected 0..65535 (0: any free port), got {text!r}")
-    return int(text)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m hil.link.relay [--host 127.0.0.1] [--port 0]``: run the bus relay."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        check_loopback(args.host)
-    except BusConfigError as err:
-        parser.error(str(err))
-    return _serve(args.host, args.port, args.ignore_sigterm)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

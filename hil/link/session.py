@@ -19,7 +19,8 @@ from typing import Any
 import can
 
 from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
-from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec, Reason, State
+from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, Reason, State
+from hil.link.contract.e2e import FrameCodec
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
 

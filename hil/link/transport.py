@@ -7,7 +7,7 @@ its parent), sends SIGTERM, and SIGKILL after ``stop_timeout``. Clients open the
 ``open_bus("remote:ws://127.0.0.1:PORT/")`` (:class:`~hil.link.remote.RemoteBus`).
 
 The relay and the client live in :mod:`hil.link.relay` and :mod:`hil.link.remote`; their names
-are re-exported here, and ``python -m hil.link.transport`` runs the relay as before.
+are re-exported here. The child's command line is :mod:`hil.commands.relay`.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ from types import TracebackType
 from typing import IO
 
 from hil.link.errors import HilTimeoutError, TransportError
-from hil.link.relay import READY_PREFIX, BusRelay, check_loopback, loopback_origin, main
+from hil.link.relay import READY_PREFIX, BusRelay, check_loopback, loopback_origin
 from hil.link.remote import RemoteBus
 
-__all__ = ["BusRelay", "LoopbackTransport", "RemoteBus", "loopback_origin", "main"]
+__all__ = ["BusRelay", "LoopbackTransport", "RemoteBus", "loopback_origin"]
 
 logger = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ class LoopbackTransport:
         """
         if self._proc is not None:
             raise TransportError("loopback transport: already started")
-        cmd = [sys.executable, "-m", "hil.link.relay", "--host", self.host,
+        cmd = [sys.executable, "-m", "hil.commands.relay", "--host", self.host,
                "--port", str(self.port)]
         if self.ignore_sigterm:
             cmd.append("--ignore-sigterm")
@@ -272,7 +272,3 @@ class LoopbackTransport:
 
     def __repr__(self) -> str:
         return f"LoopbackTransport({self.url!r}, pid={self.pid})"
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -16,16 +16,12 @@ from __future__ import annotations
 import collections
 import math
 import secrets
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from hil.link.contract.crc import NO_SESSION, SESSION_BITS, implied_crc_register
-
-if TYPE_CHECKING:
-    from hil.link.contract.codec import FrameCodec
-    from hil.link.contract.dbc import Contract
 
 __all__ = [
     "Check",
@@ -90,6 +86,28 @@ _UNKNOWN_ID = Check.UNKNOWN_ID
 _SECOND = Check.SECOND_SENDER
 _WRONG_SESSION = Check.WRONG_SESSION
 _FOREIGN = Check.FOREIGN_FRAME
+
+
+class FrameCodec(Protocol):
+    """What E2E needs of a frame's codec (:class:`hil.link.contract.codec.FrameCodec` is one):
+    this module depends on no other of the contract's."""
+
+    name: str
+    frame_id: int
+    encode: Callable[..., bytes]
+    decode: Callable[..., tuple[Check, int, tuple[Any, ...] | None]]
+
+    def crc_start(self, session: int = NO_SESSION) -> int:
+        """CRC register start of this frame in ``session``."""
+        ...
+
+
+class Contract(Protocol):
+    """What E2E needs of the contract (:class:`hil.link.contract.dbc.Contract` is one)."""
+
+    def __getitem__(self, name: str) -> FrameCodec:
+        """The codec of a frame by name."""
+        ...
 
 
 def new_session_id(frames: Iterable[FrameCodec] = ()) -> int:
