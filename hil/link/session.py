@@ -19,7 +19,15 @@ from typing import Any
 import can
 
 from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
-from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, Reason, State
+from hil.link.contract import (
+    NO_SESSION,
+    Check,
+    E2EReceiver,
+    E2ESender,
+    Reason,
+    State,
+    implied_crc_register,
+)
 from hil.link.contract.e2e import FrameCodec
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
@@ -104,15 +112,30 @@ class SessionLink:
             verdict, pdu = self.auth.verify(frame_id, data)
             if verdict not in (Check.OK, Check.UNKNOWN_ID):
                 self.receiver.counts[verdict] += 1
-                if verdict == Check.BAD_MAC:
-                    self.modes["other_key"] += 1
-                elif verdict == Check.BAD_LENGTH and len(data) == PDU_LENGTH:
-                    self.modes["plain"] += 1
+                self._note_mode(frame_id, data, verdict)
                 return verdict, None, None
             data = pdu if pdu is not None else data
         elif len(data) == AUTH_FRAME_LENGTH:
-            self.modes["authenticated"] += 1
+            self._note_mode(frame_id, data, Check.BAD_LENGTH)
         return self.receiver.check(frame_id, data)
+
+    def _note_mode(self, frame_id: int, data: bytes, verdict: Check) -> None:
+        """Count a refused frame as the other node's mode when its 8-byte PDU is a genuine one
+        (its CRC right for no session or this one; random bytes: 2 in 256)."""
+        if verdict not in (Check.BAD_MAC, Check.BAD_LENGTH) or \
+                len(data) not in (PDU_LENGTH, AUTH_FRAME_LENGTH):
+            return
+        codec = self.receiver.codec(frame_id)
+        register = implied_crc_register(data[:PDU_LENGTH])
+        if codec is None or register not in (codec.crc_start(NO_SESSION),
+                                             codec.crc_start(self.session)):
+            return
+        if verdict == Check.BAD_MAC:
+            self.modes["other_key"] += 1
+        elif len(data) == PDU_LENGTH:
+            self.modes["plain"] += 1
+        elif self.auth is None:
+            self.modes["authenticated"] += 1
 
     def mismatch(self) -> str:
         """Why the other node's frames are all refused, if it is their mode ("" if not).
@@ -122,7 +145,8 @@ class SessionLink:
         >>> from hil.link.contract import load_contract
         >>> c = load_contract()
         >>> link = SessionLink(c.host_receiver(), ())
-        >>> _ = link.check(c.bench_status.frame_id, bytes(AUTH_FRAME_LENGTH))
+        >>> status = c.bench_status.sender_state().pack(0, 1, 1, 0, 0, 0)  # a bench's power-on
+        >>> _ = link.check(c.bench_status.frame_id, status + bytes(12))  # authenticated there
         >>> link.mismatch()
         '1 frame(s) from the other node were authenticated (--auth there, not here)'
         """

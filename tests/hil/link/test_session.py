@@ -57,3 +57,16 @@ def test_modes_that_differ_are_named_on_either_side() -> None:
                 other_key.protect(contract.bench_status.frame_id, frame))
     assert "keys differ" in keyed.mismatch()
     assert not _host_link().mismatch()
+
+
+def test_noise_is_never_taken_for_another_mode() -> None:
+    import numpy as np
+
+    contract = load_contract()
+    rng = np.random.default_rng(6)
+    keyed, plain = _host_link(Authenticator(KEY, contract)), _host_link()
+    for _ in range(2000):
+        keyed.check(contract.feedback.frame_id, rng.integers(0, 256, 8, np.uint8).tobytes())
+        plain.check(contract.feedback.frame_id, rng.integers(0, 256, 20, np.uint8).tobytes())
+    # 2 registers in 256 pass as genuine: ~16 each; a mismatch is named on a handful
+    assert keyed.modes["plain"] < 40 and plain.modes["authenticated"] < 40
