@@ -324,6 +324,16 @@ class FaultInjectingBus(can.BusABC):
         finally:
             super().shutdown()
 
+    @property
+    def _is_shutdown(self) -> bool:
+        # closing the wrapped bus (its owner's ``with``) closes this one too
+        return bool(self.__dict__.get("_closed", False) or
+                    getattr(self.bus, "_is_shutdown", False))
+
+    @_is_shutdown.setter
+    def _is_shutdown(self, value: bool) -> None:
+        self.__dict__["_closed"] = value
+
     def __getattr__(self, name: str) -> Any:
         # the wrapped bus's own attributes (counters of the project's interfaces, ...)
         if name == "bus":

@@ -163,3 +163,14 @@ def test_the_wrapping_bus_times_events_by_the_node_s_clock(contract) -> None:
         tx.send(frames[1])  # held back
         assert rx.recv(0.1) is None
         assert tx.injector.counters.delayed == 1
+
+
+def test_closing_the_wrapped_bus_closes_the_wrapper() -> None:
+    from hil.link.bus import open_bus
+    from hil.link.faults import FaultInjectingBus
+
+    raw = open_bus("virtual:faults-close")
+    wrapper = FaultInjectingBus(raw, FaultInjector(), lambda: 0.0)
+    raw.shutdown()  # its owner's `with`
+    assert wrapper._is_shutdown
+    wrapper.shutdown()  # idempotent
