@@ -1,4 +1,4 @@
-"""Exceptions of the host package: one root, each subclass also inherits the builtin it refines."""
+"""Exceptions of hil: one root, each subclass also inherits the builtin it refines."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ __all__ = [
     "BusConfigError",
     "ConfigError",
     "ContractError",
-    "DeadlineMissError",
     "HilError",
     "HilTimeoutError",
     "TransportError",
@@ -49,25 +48,6 @@ class TransportError(HilError, RuntimeError):
         super().__init__(message)
         #: exit status of the transport child (None while it runs or if unknown)
         self.returncode = returncode
-
-
-class DeadlineMissError(HilError, RuntimeError):
-    """A real-time deadline was missed and the caller asked to treat that as fatal.
-
-    Attributes
-    ----------
-    k : int
-        Tick index that was late.
-    lateness_ns : int
-        How late it was [ns].
-    """
-
-    def __init__(self, message: str, *, k: int, lateness_ns: int) -> None:
-        super().__init__(message)
-        #: tick index that missed its deadline
-        self.k = k
-        #: lateness of that tick [ns]
-        self.lateness_ns = lateness_ns
 
 
 class ContractError(HilError, ValueError):
