@@ -119,6 +119,17 @@ class SessionLink:
             self._note_mode(frame_id, data, Check.BAD_LENGTH)
         return self.receiver.check(frame_id, data)
 
+    def weigh_own_id(self, frame_id: int, data: bytes, ours: bool) -> Check:
+        """Count and weigh a frame with one of this node's own IDs that another node sent
+        (``ours``: it passes this session's checks, as the node decides; before a session any
+        frame is). See :meth:`~hil.link.contract.E2EReceiver.weigh_foreign`."""
+        rx = self.receiver
+        pdu = data[:PDU_LENGTH] if self.auth is not None else data
+        verdict = Check.BAD_LENGTH if len(pdu) != PDU_LENGTH else \
+            rx.weigh_foreign(frame_id, implied_crc_register(pdu), ours)
+        rx.counts[verdict] += 1
+        return verdict
+
     def _note_mode(self, frame_id: int, data: bytes, verdict: Check) -> None:
         """Count a refused frame as the other node's mode when its 8-byte PDU is a genuine one
         (its CRC right for no session or this one; random bytes: 2 in 256)."""

@@ -13,6 +13,7 @@ import os
 import time
 
 import can
+import numpy as np
 import pytest
 
 from hil.host.loop import BenchLostError, Host, HostConfig
@@ -162,6 +163,10 @@ def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
         for stack in ref:
             stack.close()
     assert result.complete, result.reason
+    # it is named all the same (before: nothing said a second bench was there)
+    assert result.bus["other_nodes"] == [
+        "a second bench that never joined this session (its power-on BenchStatus)"]
+    assert "never joined" in str(result.summary()["bus"])
 
 
 def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slots):
@@ -187,17 +192,62 @@ def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slot
     assert host.other_session_frames == 5 and node.counters.applied == round(DURATION * 1000)
 
 
-def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
+def _intruder(frames: int):
+    """A node that knows the session (a forger) and sends ``frames`` HostStatus frames in it:
+    someone commands *our* bench."""
     contract = load_contract()
 
-    def intruder(host: Host, other: can.BusABC) -> None:  # knows the session (a forger):
-        tx = contract.host_status.sender_state(host.link.session)  # someone commands *our* bench
-        other.send(can.Message(arbitration_id=contract.host_status.frame_id,
-                               data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
+    def act(host: Host, other: can.BusABC) -> None:
+        tx = contract.host_status.sender_state(host.link.session)
+        for _ in range(frames):
+            other.send(can.Message(arbitration_id=contract.host_status.frame_id,
+                                   data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
+    return act
 
-    result, _ = _run_with_a_third_node("e2e-same-session", 50, intruder, linear_rom_slots)
+
+def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
+    rule = load_contract().host_receiver().evidence.rule
+    result, _ = _run_with_a_third_node("e2e-same-session", 50, _intruder(rule.threshold),
+                                       linear_rom_slots)
     assert not result.complete
     assert "another node sends host frames in this run's session" in result.reason
+
+
+def test_one_host_frame_in_our_session_is_counted_not_a_stop(linear_rom_slots):
+    """One CRC-passing frame is what random bytes give once in 256: counted, not a second host
+    (before the evidence rule it stopped the run)."""
+    result, _ = _run_with_a_third_node("e2e-one-frame", 50, _intruder(1), linear_rom_slots)
+    assert result.complete, result.reason
+    assert result.bus["foreign_frames"] == {"0x710": 1}
+    assert result.bus["checks"].get("foreign_frame") == 1
+
+
+def _noise(frame_ids, per_id: int, seed: int):
+    rng = np.random.default_rng(seed)
+
+    def act(host: Host, other: can.BusABC) -> None:
+        for _ in range(per_id):
+            for fid in frame_ids:
+                other.send(can.Message(arbitration_id=fid, is_extended_id=False,
+                                       data=rng.integers(0, 256, 8, np.uint8).tobytes()))
+    return act
+
+
+def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots):
+    """Random payloads on every host and bench frame ID (about 1 in 256 passes the CRC): before
+    the evidence rule the host stopped ("another node sends host frames") or the bench faulted
+    (second_node) at the first that passed."""
+    contract = load_contract()
+    ids = sorted(contract.by_id)
+    result, node = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
+                                          linear_rom_slots)
+    assert result.complete, result.reason
+    host_own = {f"0x{c.frame_id:03X}" for c in contract.frames.values() if c.sender == "Host"}
+    assert set(result.bus["foreign_frames"]) == host_own
+    assert sum(result.bus["foreign_frames"].values()) == 400 * len(host_own)
+    assert result.bus["other_nodes"] == []
+    assert node.state == State.READY and node.reason == Reason.HOST_REQUEST
+    assert node.counters.checks.get("bad_crc", 0) > 300
 
 
 def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):

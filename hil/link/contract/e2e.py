@@ -515,10 +515,19 @@ class E2EReceiver:
         """One of this node's own IDs from another node, weighed by :attr:`evidence`."""
         if len(data) != FRAME_LENGTH:
             return _BAD_LENGTH
+        register = implied_crc_register(data)
+        return self.weigh_foreign(frame_id, register, register == self._own_crc[frame_id])
+
+    def weigh_foreign(self, frame_id: int, register: int, ours: bool) -> Check:
+        """The verdict on a frame of an own ID from another node that implies ``register``;
+        ``ours``: it passes this session's checks (CRC, and MAC in authenticated mode).
+
+        ``SECOND_SENDER`` once the evidence confirms a sender in this session (sticky until
+        :meth:`reset`), ``WRONG_SESSION`` once it confirms one of another session,
+        ``FOREIGN_FRAME`` for a frame of ours below the evidence, else ``BAD_CRC``.
+        """
         if frame_id in self.second_sender:
             return _SECOND
-        register = implied_crc_register(data)
-        ours = register == self._own_crc[frame_id]
         if self.evidence.observe(frame_id, register) >= self.evidence.rule.threshold:
             if ours:
                 self.second_sender.add(frame_id)
