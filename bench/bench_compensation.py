@@ -43,8 +43,8 @@ from hil.offline.roms import DEFAULT_ROMS_DIR, brake_slots
 from hil.offline.simulate import simulate
 from models.parameters import PrototypeParameters
 from models.rom.metrics import nrmse_pct
-from vps_emulator.__main__ import _Stop, run
 from vps_emulator.node import EcvtNode
+from vps_emulator.serve import StopFlag, serve
 
 DELAYS_MS = (0, 1, 2, 5)
 COMPENSATIONS = ("none", "linear", "quadratic")
@@ -61,10 +61,10 @@ def _bench(mode: str, channel: str) -> Iterator[None]:
     if mode != "lockstep":
         yield
         return
-    stop = _Stop()
+    stop = StopFlag()
     bus = open_bus(f"virtual:{channel}")
     node = EcvtNode(bus, mode="lockstep")
-    thread = threading.Thread(target=run, name=f"bench-{channel}", kwargs={
+    thread = threading.Thread(target=serve, name=f"bench-{channel}", kwargs={
         "node": node, "pacing": "fast", "lockstep_timeout": 60.0, "exit_on_stop": False,
         "idle_timeout": 0.0, "stop": stop})
     thread.start()

@@ -8,22 +8,22 @@ import json
 import logging
 import signal
 import sys
-import time
 from collections.abc import Sequence
 from contextlib import nullcontext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import can
-
 from hil.link.auth import Authenticator, AuthKeyError, load_key
 from hil.link.bus import auto_spec, open_bus, parse_bus_spec
-from hil.link.clock import RealtimeClock, realtime_io
-from hil.link.contract import State, load_contract
+from hil.link.clock import realtime_io
+from hil.link.contract import load_contract
 from vps_emulator.node import EcvtNode
-from vps_emulator.phase import PhaseLock, arrival_ns
+from vps_emulator.phase import PhaseLock
+from vps_emulator.serve import StopFlag, serve
 
 if TYPE_CHECKING:
+    import can
+
     from hil.link.faults import FaultInjector
 
 logger = logging.getLogger("vps_emulator")
@@ -56,128 +56,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", action="store_true", help="print a JSON summary on exit")
     parser.add_argument("--verbose", "-v", action="count", default=0)
     return parser
-
-
-class _Stop:
-    def __init__(self) -> None:
-        self.requested = False
-
-    def __call__(self, signum: int, frame: object) -> None:
-        self.requested = True
-
-
-def run(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: bool,
-        idle_timeout: float, stop: _Stop, phase_out: list[PhaseLock] | None = None) -> None:
-    """Serve session after session until stopped (signal, host STOP with ``exit_on_stop``, or
-    idle timeout).
-
-    Free mode keeps its own clock while RUNNING and in SAFE_STOP (one :meth:`EcvtNode.free_tick`
-    per period: the watchdog is looked at after the period's frames, the safe-stop ramp advances
-    one step per period).
-    Lockstep mode waits on the bus; in SAFE_STOP it ramps one step per period on a deadline.
-    Bus errors propagate (python-can / socket / websocket exceptions). ``phase_out`` receives
-    the phase lock of the last free-mode session (its figures for ``--json``).
-    """
-    node.lockstep_timeout = lockstep_timeout
-    serve = _Serving(node, pacing)
-    try:
-        while not stop.requested:
-            if node.stop_requested and exit_on_stop:
-                return
-            if node.mode == "free" and node.state in (State.RUNNING, State.SAFE_STOP):
-                serve.free_period()
-                continue
-            serve.close_clock()
-            serve.bus_wait()
-            if idle_timeout > 0 and time.monotonic() - serve.last_valid > idle_timeout:
-                logger.info("bench: idle for %.1f s, exiting", idle_timeout)
-                return
-    finally:
-        serve.close_clock()
-        if phase_out is not None and serve.last_phase is not None:
-            phase_out.append(serve.last_phase)
-
-
-class _Serving:
-    """The emulator's loop pieces: its own clock in free mode, bus waits otherwise."""
-
-    def __init__(self, node: EcvtNode, pacing: str) -> None:
-        self.node = node
-        self.pacing = pacing
-        self.clock: RealtimeClock | None = None
-        self.phase: PhaseLock | None = None
-        #: the phase lock of the last free-mode session (its figures for --json)
-        self.last_phase: PhaseLock | None = None
-        self.first_arrival_ns = 0
-        self.next_tick = 0.0
-        self.last_valid = time.monotonic()
-
-    def take(self, msg: can.Message | None, due_ns: int | None = None) -> None:
-        """Hand a received frame to the node; note when a valid one arrived (idle timeout) and,
-        in free mode, when an applied command arrived (the phase lock; ``due_ns``: the tick
-        consuming it)."""
-        if msg is None:
-            return
-        counters = self.node.counters
-        rejected, applied = counters.rejected, counters.applied
-        self.node.on_message(msg)
-        if counters.rejected == rejected:
-            self.last_valid = time.monotonic()
-        if counters.applied != applied and self.node.mode == "free":
-            arrived = arrival_ns(msg.timestamp)
-            if self.phase is not None and due_ns is not None:
-                self.phase.observe(due_ns, arrived)
-            elif self.first_arrival_ns == 0:
-                self.first_arrival_ns = arrived
-
-    def free_period(self) -> None:
-        """One bench period of free mode, phase-locked to the host's commands
-        (:mod:`vps_emulator.phase`: each command in before the tick that uses it, the reply back
-        before the host's next tick)."""
-        node = self.node
-        if self.clock is None:
-            if node.awaiting_first_command:
-                self.take(node.bus.recv(min(0.05, node.period_s)))
-                if node.awaiting_first_command:
-                    node.check_watchdog()
-                    return
-            period_ns = round(node.period_s * 1e9)
-            self.clock = RealtimeClock(period_ns, pacing=self.pacing,
-                                       realtime=self.pacing == "realtime")
-            self.phase = self.last_phase = PhaseLock(period_ns)
-            self.clock.start(self.phase.first_tick(self.first_arrival_ns
-                                                   or time.perf_counter_ns()))
-        due = self.clock.due_ns
-        self.clock.wait()
-        msg = node.bus.recv(0.0)
-        while msg is not None:
-            self.take(msg, due)
-            msg = node.bus.recv(0.0)
-        shift = self.phase.correction() if self.phase is not None else 0
-        if shift:
-            self.clock.shift(shift)
-        node.free_tick()
-
-    def bus_wait(self) -> None:
-        """Idle states and lockstep: wait on the bus; in SAFE_STOP ramp once per period."""
-        node = self.node
-        timeout = 0.05
-        if node.state == State.SAFE_STOP:
-            now = time.monotonic()
-            if now >= self.next_tick:
-                node.safe_stop_tick()
-                self.next_tick = now + node.period_s
-            timeout = max(0.0, self.next_tick - now)
-        self.take(node.bus.recv(timeout))
-        if node.check_watchdog():
-            self.next_tick = 0.0
-
-    def close_clock(self) -> None:
-        if self.clock is not None:
-            self.clock.close()
-            self.clock = None
-        self.phase = None
-        self.first_arrival_ns = 0
 
 
 def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, Any]:
@@ -231,34 +109,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(asctime)s vps-emulator %(levelname)s %(message)s")
     problems = _validate(args)
     auth = _authenticator(args, problems)
-    injector = None
-    if args.inject and not problems:
-        from hil.link.faults import FaultInjector
-
-        try:
-            injector = FaultInjector.from_spec(args.inject, seed=args.seed)
-        except ValueError as err:
-            problems.append(f"--inject: {err}")
+    injector = _injector(args, problems)
     if problems:
-        sys.stderr.write(f"vps-emulator: error: {'; '.join(problems)}\n")
-        if args.json:
-            _emit({"state": "init", "error": "; ".join(problems), "exit_code": 2})
-        return 2
-    stop = _Stop()
+        return _refuse(args, "; ".join(problems), "; ".join(problems))
+    stop = StopFlag()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
-        parsed = parse_bus_spec(args.bus)
-        spec = str(auto_spec() if parsed.interface == "auto" else parsed)
-        # the bus client's reader threads inherit RT priority (hil.link.clock.realtime_io)
-        with realtime_io() if args.pacing == "realtime" else nullcontext():
-            bus = open_bus(spec)
+        spec, bus = _open_bus(args)
     except Exception as err:  # python-can's own errors name the interface; keep them
-        sys.stderr.write(f"vps-emulator: error: --bus {args.bus}: "
-                         f"{' '.join(str(err).split())}\n")
-        if args.json:
-            _emit({"state": "init", "error": f"--bus: {err}", "exit_code": 2})
-        return 2
+        return _refuse(args, f"--bus {args.bus}: {' '.join(str(err).split())}", f"--bus: {err}")
     sys.stderr.write(f"vps-emulator: bus {spec} (mode {args.mode})\n")
     sys.stderr.flush()
     with bus:
@@ -276,11 +136,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
-def _serve(node: EcvtNode, args: argparse.Namespace, spec: str, stop: _Stop,
+def _injector(args: argparse.Namespace, problems: list[str]) -> FaultInjector | None:
+    """The bench side's fault injection from ``--inject`` (None: none, or a problem noted)."""
+    if not args.inject or problems:
+        return None
+    from hil.link.faults import FaultInjector  # only with --inject
+
+    try:
+        return FaultInjector.from_spec(args.inject, seed=args.seed)
+    except ValueError as err:
+        problems.append(f"--inject: {err}")
+        return None
+
+
+def _open_bus(args: argparse.Namespace) -> tuple[str, can.BusABC]:
+    parsed = parse_bus_spec(args.bus)
+    spec = str(auto_spec() if parsed.interface == "auto" else parsed)
+    # the bus client's reader threads inherit RT priority (hil.link.clock.realtime_io)
+    with realtime_io() if args.pacing == "realtime" else nullcontext():
+        return spec, open_bus(spec)
+
+
+def _refuse(args: argparse.Namespace, message: str, json_error: str) -> int:
+    """A configuration error before anything ran: one line on stderr (and --json), exit 2."""
+    sys.stderr.write(f"vps-emulator: error: {message}\n")
+    if args.json:
+        _emit({"state": "init", "error": json_error, "exit_code": 2})
+    return 2
+
+
+def _serve(node: EcvtNode, args: argparse.Namespace, spec: str, stop: StopFlag,
            phase: list[PhaseLock]) -> int:
     try:
         node.send_status()
-        run(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
+        serve(node, pacing=args.pacing, lockstep_timeout=args.lockstep_timeout,
             exit_on_stop=args.exit_on_stop, idle_timeout=args.idle_timeout, stop=stop,
             phase_out=phase)
     except Exception as err:  # the bus went away under us: report it in one line

@@ -222,22 +222,7 @@ class EcvtNode:
         request, inertia, period_us, watchdog_periods, version = values
         request = Request(int(request))
         if request == Request.CONFIGURE:
-            if self.state == State.RUNNING:  # another host's session is under way: refuse
-                self.send_status()
-                return
-            if int(version) != self.contract.version:
-                self._set_state(State.FAULT, Reason.CONTRACT_MISMATCH)
-                return
-            if not (math.isfinite(inertia) and inertia > 0 and period_us > 0):
-                self._set_state(State.FAULT, Reason.CONFIG_INVALID)
-                return
-            self.period_s = period_us * 1e-6
-            self._plausible = Plausibility(self.contract.command, self.period_s)
-            self.watchdog_periods = max(1, int(watchdog_periods))
-            self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
-            self._reset_run()
-            self._set_state(State.READY, Reason.HOST_REQUEST)
-            self.send_status()  # answered even when already READY (a new session)
+            self._configure(inertia, period_us, watchdog_periods, version)
         elif request == Request.START:
             if self.state == State.READY and self.ecvt is not None:
                 self.watchdog = Watchdog(self.mode, limit_periods=self.watchdog_periods,
@@ -259,6 +244,25 @@ class EcvtNode:
                 self._set_state(State.READY, Reason.HOST_REQUEST)
             else:
                 self._set_state(State.INIT, Reason.HOST_REQUEST)
+
+    def _configure(self, inertia: float, period_us: float, watchdog_periods: float,
+                   version: float) -> None:
+        if self.state == State.RUNNING:  # another host's session is under way: refuse
+            self.send_status()
+            return
+        if int(version) != self.contract.version:
+            self._set_state(State.FAULT, Reason.CONTRACT_MISMATCH)
+            return
+        if not (math.isfinite(inertia) and inertia > 0 and period_us > 0):
+            self._set_state(State.FAULT, Reason.CONFIG_INVALID)
+            return
+        self.period_s = period_us * 1e-6
+        self._plausible = Plausibility(self.contract.command, self.period_s)
+        self.watchdog_periods = max(1, int(watchdog_periods))
+        self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
+        self._reset_run()
+        self._set_state(State.READY, Reason.HOST_REQUEST)
+        self.send_status()  # answered even when already READY (a new session)
 
     def _reset_run(self) -> None:
         assert self.ecvt is not None

@@ -27,9 +27,21 @@ from hil.commands._common import (
     scenario_and_duration,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
-from hil.host.loop import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, Host, HostConfig
+from hil.host.config import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, HostConfig, HostConfigError
+from hil.host.loop import Host
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
+
+#: the flag of each HostConfig field (problems are reported in the flags' words)
+FLAGS: dict[str, str] = {
+    "bus": "--bus", "brakes": "--brakes", "duration": "--duration", "rate_hz": "--rate",
+    "pacing": "--pacing", "sync": "--sync", "spawn_vps": "--spawn-vps", "out": "--out",
+    "rerun_file": "--rerun", "rerun_connect": "--rerun-connect", "log_frames": "--log-frames",
+    "feedback_timeout_ms": "--feedback-timeout-ms", "max_feedback_loss": "--max-feedback-loss",
+    "watchdog_ms": "--watchdog-ms", "watchdog_periods": "--watchdog-periods",
+    "compensate": "--compensate", "lockstep_timeout": "--lockstep-timeout",
+    "inject": "--inject", "inject_bench": "--inject-vps", "seed": "--seed", "auth": "--auth",
+}
 
 _AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
               " key file of 16..64 bytes, mode 0600, the same as vps-emulator --auth")
@@ -140,7 +152,7 @@ def _config(args: argparse.Namespace) -> HostConfig:
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
         inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
         progress=not args.quiet and sys.stderr.isatty())
-    config.validate()
+    config.validate(names=FLAGS)
     check_exchanges(config.duration, config.period_s)
     return config
 
@@ -181,6 +193,15 @@ def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
     return max(1, round(rate_hz / rerun_rate_hz))
 
 
+def in_flag_words(err: ConfigError) -> str:
+    """The error's message, its field named by its flag (one line)."""
+    if err.field in FLAGS and not isinstance(err, HostConfigError):  # those speak our names
+        text = f"{FLAGS[err.field]}: {str(err).removeprefix(f'{err.field}: ')}"
+    else:
+        text = str(err)
+    return " ".join(text.split())
+
+
 def _bus_hint(err: ConfigError) -> str:
     """A socketcan bus on a kernel without AF_CAN: say so and what to use instead."""
     text = str(err)
@@ -199,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         host = _build_host(args)
     except ConfigError as err:
-        return _fail(args, 2, f"error: {' '.join(str(err).split())}{_bus_hint(err)}")
+        return _fail(args, 2, f"error: {in_flag_words(err)}{_bus_hint(err)}")
     _say(f"bus {host.bus_spec}")
     try:
         with host:
@@ -209,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(args, _signals.exit_code(err),
                      f"{what}; outputs flushed and marked incomplete")
     except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
-        return _fail(args, 2, f"error: {' '.join(str(err).split())}")
+        return _fail(args, 2, f"error: {in_flag_words(err)}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake
         return _fail(args, 1, f"error: {' '.join(str(err).split())}")
     s = result.summary()

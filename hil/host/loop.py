@@ -25,32 +25,35 @@ at once (:class:`BusLostError`); a NaN in the host state ends it
 
 from __future__ import annotations
 
-import collections
 import gc
 import logging
 import math
-import subprocess
 import sys
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, NamedTuple
 
 import can
 import numpy as np
-from tqdm import tqdm
 
+from hil.host.bench_process import BenchProcess
 from hil.host.compensation import COMPENSATION_ORDERS, DelayLine, FeedbackPredictor
+from hil.host.config import (
+    FEEDBACK_TIMEOUT_MS,
+    WATCHDOG_MS,
+    HostConfig,
+    HostConfigError,
+    rate_range_hz,
+)
 from hil.host.delays import DelayStats
 from hil.host.quiet import QuietWindow
-from hil.host.recording.frames import FrameLog, check_frame_log_suffix
 from hil.host.recording.metadata import run_metadata
-from hil.host.recording.outputs import open_recorder, output_path_problems, recorder_for
-from hil.host.signals import DELAY_DESCRIPTIONS, DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
-from hil.link.auth import Authenticator, AuthKeyError, load_key
+from hil.host.recording.outputs import OutputPaths, OutputSet
+from hil.host.result import HostResult
+from hil.link.auth import Authenticator, load_key
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import (
     NO_SESSION,
@@ -65,36 +68,36 @@ from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjector
 from hil.link.session import SessionLink, offer_stamp
-from hil.link.threads import BackgroundLoop
 from models.errors import NumericalFault
-from models.parameters import PrototypeParameters
-from models.rom.configs import BRAKE_CONFIGS
+from models.progress import progress_bar
+
+__all__ = [
+    "FEEDBACK_TIMEOUT_MS",
+    "WATCHDOG_MS",
+    "BenchLostError",
+    "BusLostError",
+    "Host",
+    "HostConfig",
+    "HostConfigError",
+    "HostResult",
+    "feedback_overdue_ns",
+    "rate_range_hz",
+]
 
 logger = logging.getLogger(__name__)
 
-#: default host feedback timeout [ms]: above the 6-8 ms stalls `hil latency` measures on the
-#: 2-core VMs this ships for (docs/faults.md, "Supervision in time")
-FEEDBACK_TIMEOUT_MS = 50.0
-#: default bench watchdog [ms] (sent as a period count in HostControl, at most 255 periods)
-WATCHDOG_MS = 50.0
 #: the host sends HostStatus every this many exchanges (DBC GenMsgCycleTime, docs/can.md)
 STATUS_EVERY = 10
 #: output health (recorder writer errors) is checked every this many exchanges
 OUTPUT_CHECK_EVERY = 50
 #: a bench reporting READY/INIT mid-run is believed after this long [ns]: a second bench's late
 #: READY (answering our CONFIGURE) reads the same for a moment, until the benches, who see each
-#: other's status frames at once, report second_node (a CI run stopped "left running" at exchange 1)
+#: other's status frames at once, report second_node
 LEFT_RUNNING_CONFIRM_NS = 20_000_000
 #: how long the host listens for another host's frames before it configures the bench [s]
 BUSY_LISTEN_S = 0.1
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
-#: HDF5 rows are written in blocks of this many exchanges, by the output thread
-HDF5_BLOCK = 1000
-#: frames the output thread logs between two looks at the loop's quiet window
-FRAMES_PER_GATE = 64
-#: the output thread wakes this often [s]
-OUTPUT_INTERVAL_S = 0.1
 
 
 class Intake(NamedTuple):
@@ -174,344 +177,53 @@ class BenchLostError(HilError, RuntimeError):
         self.periods = periods
 
 
-@dataclass
-class HostConfig:
-    """Everything a host run needs (validated by :meth:`validate`)."""
-
-    bus: str = "auto"
-    brakes: str = "fom"
-    prototype: PrototypeParameters = field(default_factory=PrototypeParameters.nominal)
-    duration: float = 45.0
-    rate_hz: float = 1000.0
-    pacing: str = "realtime"
-    sync: str | None = None  # default: free with realtime pacing, lockstep with fast
-    spawn_vps: bool = False
-    out: Path | None = None
-    rerun_file: Path | None = None
-    rerun_connect: str | None = None
-    log_frames: Path | None = None
-    #: replace existing output files (else they are refused)
-    overwrite: bool = False
-    #: {brake: ROM artifact} used, and how the prototype was given: for the run metadata
-    rom_artifacts: dict[str, Path] = field(default_factory=dict)
-    prototype_label: str = "nominal"
-    #: stream every n-th exchange to Rerun (the HDF5 keeps all): 4 -> 250 Hz at 1 kHz, light
-    #: enough that the logger thread never costs the loop its deadline
-    rerun_decimate: int = 4
-    #: the run ends at the exchange where the oldest unanswered command has waited longer than
-    #: this [ms]; shorter gaps are bridged on the held (or extrapolated) value and counted
-    feedback_timeout_ms: float = FEEDBACK_TIMEOUT_MS
-    #: alias in exchanges (``--max-feedback-loss N``): the run ends at the N-th exchange without
-    #: fresh feedback, i.e. a timeout of N - 1/2 periods; overrides ``feedback_timeout_ms``
-    max_feedback_loss: int | None = None
-    #: the bench's watchdog [ms]: that long without a fresh valid command -> safe stop
-    watchdog_ms: float = WATCHDOG_MS
-    #: alias in bench periods (``--watchdog-periods N``); overrides ``watchdog_ms``
-    watchdog_periods: int | None = None
-    #: none | linear | quadratic: extrapolation of aged feedback (hil.host.compensation)
-    compensate: str = "none"
-    #: emulated transport delay of the feedback [exchanges] (the compensation table)
-    feedback_delay_periods: int = 0
-    lockstep_timeout: float = 1.0
-    start_timeout: float = 30.0
-    host_step: float = 1e-4
-    inject: str = ""
-    inject_bench: str = ""
-    seed: int = 0
-    #: authenticated mode: the key file (hil.link.auth), the bench must use the same
-    auth: Path | None = None
-    progress: bool = False
-    #: upper bound of ``duration`` [s]: the 45 s scenario; only the soak (bench/soak.py) raises
-    #: it (after 45 s the scenario idles: no throttle, no brake); the CLI keeps --duration <= 45
-    duration_limit: float = 45.0
-    #: driving inputs (models.scenario.Scenario); None: the paper scenario
-    scenario: Any = None
-
-    @property
-    def period_s(self) -> float:
-        return 1.0 / self.rate_hz
-
-    @property
-    def feedback_timeout_ns(self) -> int:
-        """The host's feedback timeout [ns] (from the period alias when given)."""
-        if self.max_feedback_loss is not None:
-            return round((self.max_feedback_loss - 0.5) * self.period_s * 1e9)
-        return round(self.feedback_timeout_ms * 1e6)
-
-    @property
-    def bench_watchdog_periods(self) -> int:
-        """The bench watchdog as HostControl carries it: bench periods, 1..255.
-
-        The default (``watchdog_ms``) is capped at 255 periods (25.5 ms at 10 kHz); an explicit
-        value that does not fit is a configuration error (:meth:`validate`).
-        """
-        if self.watchdog_periods is not None:
-            return self.watchdog_periods
-        return max(1, min(255, math.ceil(self.watchdog_ms * 1e-3 * self.rate_hz - 1e-9)))
-
-    @property
-    def sync_mode(self) -> str:
-        if self.sync is not None:
-            return self.sync
-        return "free" if self.pacing == "realtime" else "lockstep"
-
-    def validate(self) -> None:
-        """Check every field; raise one :class:`ConfigError` listing all problems."""
-        problems: list[tuple[str, str]] = []
-        if self.brakes not in BRAKE_CONFIGS:
-            problems.append(("--brakes", f"expected {'|'.join(BRAKE_CONFIGS)}, got "
-                                         f"{self.brakes!r}"))
-        if not 0.0 < self.duration <= self.duration_limit:
-            problems.append(("--duration", f"expected (0, {self.duration_limit:g}] s, got "
-                                           f"{self.duration}"))
-        low, high = rate_range_hz(self.host_step)
-        if not low <= self.rate_hz <= high:
-            problems.append(("--rate", f"expected [{low:g}, {high:g}] Hz (HostControl period_us "
-                                       f"and the {self.host_step * 1e3:g} ms host step), got "
-                                       f"{self.rate_hz}"))
-        else:
-            ratio = self.period_s / self.host_step
-            if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-                problems.append(("--rate", f"the period 1/rate must be a whole multiple of the "
-                                           f"{self.host_step * 1e3:g} ms host step, got "
-                                           f"{self.rate_hz} Hz"))
-        if self.pacing not in ("realtime", "fast"):
-            problems.append(("--pacing", f"expected realtime|fast, got {self.pacing!r}"))
-        if self.sync not in (None, "lockstep", "free"):
-            problems.append(("--sync", f"expected lockstep|free, got {self.sync!r}"))
-        if self.sync == "free" and self.pacing == "fast":
-            problems.append(("--sync", "free sync needs --pacing realtime (a free-running bench "
-                                       "keeps wall-clock time)"))
-        if self.spawn_vps and self.bus.startswith("virtual"):
-            problems.append(("--spawn-vps", "a virtual bus links one process only; use auto, "
-                                            "remote:... or socketcan:..."))
-        problems += self._supervision_problems()
-        if not 0.0 < self.lockstep_timeout <= 60.0:
-            problems.append(("--lockstep-timeout", f"expected (0, 60] s, got "
-                                                   f"{self.lockstep_timeout}"))
-        if not 0.0 < self.start_timeout <= 600.0:
-            problems.append(("start_timeout", f"expected (0, 600] s, got {self.start_timeout}"))
-        for name, spec in (("--inject", self.inject), ("--inject-vps", self.inject_bench)):
-            if spec:
-
-                try:
-                    FaultInjector.from_spec(spec, seed=self.seed)
-                except ValueError as err:
-                    problems.append((name, str(err)))
-        if self.inject_bench and not self.spawn_vps:
-            problems.append(("--inject-vps", "needs --spawn-vps (pass --inject to your own "
-                                             "vps-emulator instead)"))
-        problems += _output_problems(self)
-        if self.auth is not None:
-
-            try:
-                load_key(self.auth)
-            except AuthKeyError as err:
-                problems.append(("--auth", str(err).removeprefix("--auth: ")))
-        if problems:
-            message = "; ".join(f"{f}: {m}" for f, m in problems)
-            err = ConfigError(message)
-            err.field = problems[0][0]
-            raise err
-
-    def _supervision_problems(self) -> list[tuple[str, str]]:
-        problems = []
-        if self.max_feedback_loss is not None and not 1 <= self.max_feedback_loss <= 1000:
-            problems.append(("--max-feedback-loss", f"expected [1, 1000] periods, got "
-                                                    f"{self.max_feedback_loss}"))
-        if not 1.0 <= self.feedback_timeout_ms <= 10_000.0:
-            problems.append(("--feedback-timeout-ms", f"expected [1, 10000] ms, got "
-                                                      f"{self.feedback_timeout_ms}"))
-        if self.watchdog_periods is not None and not 1 <= self.watchdog_periods <= 255:
-            problems.append(("--watchdog-periods", f"expected [1, 255] periods, got "
-                                                   f"{self.watchdog_periods}"))
-        top_ms = 255e3 / self.rate_hz
-        if not 0.0 < self.watchdog_ms <= max(top_ms, WATCHDOG_MS):
-            problems.append(("--watchdog-ms", f"expected (0, {top_ms:g}] ms (255 periods at "
-                                              f"{self.rate_hz:g} Hz), got {self.watchdog_ms}"))
-        if self.compensate not in COMPENSATION_ORDERS:
-            problems.append(("--compensate", f"expected none|linear|quadratic, got "
-                                             f"{self.compensate!r}"))
-        if not 0 <= self.feedback_delay_periods <= 100:
-            problems.append(("feedback_delay_periods", f"expected [0, 100] exchanges, got "
-                                                       f"{self.feedback_delay_periods}"))
-        return problems
-
-
-def _output_problems(cfg: HostConfig) -> list[tuple[str, str]]:
-    """Output paths and formats (hil.host.recording.outputs): checked, nothing created."""
-
-    problems = output_path_problems({"--out": cfg.out, "--rerun": cfg.rerun_file,
-                                     "--log-frames": cfg.log_frames}, overwrite=cfg.overwrite)
-    if cfg.out is not None:
-        try:
-            recorder_for(cfg.out)
-        except ValueError as err:
-            problems.append(("--out", str(err)))
-    if cfg.log_frames is not None and check_frame_log_suffix(cfg.log_frames):
-        problems.append(("--log-frames", check_frame_log_suffix(cfg.log_frames)))
-    return problems
-
-
-def rate_range_hz(host_step: float) -> tuple[float, float]:
-    """Exchange rates [Hz] the contract can carry (HostControl ``period_us``, 16 bit, its DBC
-    range) and the host step can divide (a period of at least one step)."""
-    period_us = load_contract().control.layouts["period_us"]
-    return 1e6 / period_us.maximum, min(1e6 / period_us.minimum, 1.0 / host_step)
-
-
-@dataclass
-class HostResult:
-    """What a host run produced (the `hil-host --json` object is :meth:`summary`)."""
-
-    steps: int
-    complete: bool
-    reason: str
-    delays: dict[str, Any]
-    frames_sent: int
-    frames_received: int
-    frames_rejected: int
-    #: frames that never arrived: E2E counter gaps seen by either node (the bench reports its
-    #: count in BenchStatus every 10 periods, so losses after its last status are not in it)
-    frames_lost: int
-    sched: str
-    sync: str
-    pacing: str
-    brakes: str
-    counters: dict[str, int]
-    signals: dict[str, np.ndarray]
-    #: ``frames_lost`` by direction: ``host_to_bench`` (the bench's count), ``bench_to_host``
-    frames_lost_by_direction: dict[str, int] = field(default_factory=dict)
-    #: commands the bench never echoed: lost, or (free sync) overtaken by a newer command before
-    #: the bench's tick, as after a stall; the last command of the run excluded
-    commands_unanswered: int = 0
-    detection_periods: int = 0
-    #: at a feedback-timeout stop: the oldest unanswered command's wait the rule measured (the
-    #: host's own stalls excused) [ms], and the stall time it excused [ms]; 0 otherwise
-    detection_ms: float = 0.0
-    stall_excused_ms: float = 0.0
-    bench_state: str = ""
-    #: last exchange whose command got a valid feedback (-1: none)
-    last_answered: int = -1
-    #: exchange at which the loop stopped (n when complete)
-    stop_exchange: int = 0
-    #: the feedback stream as the host saw it: received (after host-side injection), accepted,
-    #: rejected (by E2E verdict), plus injected faults
-    feedback: dict[str, int] = field(default_factory=dict)
-    faults: dict[str, Any] = field(default_factory=dict)
-    #: the supervision limits in force (feedback timeout, bench watchdog, compensation)
-    supervision: dict[str, Any] = field(default_factory=dict)
-    #: mean cost per exchange of each host substructure [us] (HybridModel.substructure_us)
-    substructure_us: dict[str, float] = field(default_factory=dict)
-    #: what made the run (hil.host.recording.metadata), the same as in every recording
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-    def summary(self) -> dict[str, Any]:
-        d = self.delays
-        return {
-            "steps": self.steps,
-            "complete": self.complete,
-            **({"reason": self.reason} if self.reason else {}),
-            "brakes": self.brakes,
-            "sync": self.sync,
-            "pacing": self.pacing,
-            "sched": self.sched,
-            "deadline_misses": d["deadline_misses"],
-            "frames_sent": self.frames_sent,
-            "frames_received": self.frames_received,
-            "frames_lost": self.frames_lost,
-            "frames_lost_by_direction": self.frames_lost_by_direction,
-            "commands_unanswered": self.commands_unanswered,
-            "frames_rejected": self.frames_rejected,
-            "frames_late": d["late"],
-            "rtt_us": d["rtt_us"],
-            "feedback_age_periods": d["feedback_age_periods"],
-            "compute_us": d["compute_us"],
-            "lateness_us": d["lateness_us"],
-            "counters": self.counters,
-            "substructure_us": self.substructure_us,
-            "bench_state": self.bench_state,
-            "detection_periods": self.detection_periods,
-            "detection_ms": self.detection_ms,
-            "stall_excused_ms": self.stall_excused_ms,
-            "last_answered_exchange": self.last_answered,
-            "stop_exchange": self.stop_exchange,
-            "feedback": self.feedback,
-            "checks": d["checks"],
-            "supervision": self.supervision,
-            **({"faults": self.faults} if self.faults else {}),
-            "metadata": self.metadata,
-        }
-
-
 class Host:
     """The numerical side of the hybrid model behind a CAN bus (a context manager).
 
-    ``Host(config, slots)`` opens the bus (and the loopback transport, and the emulator child
-    with ``spawn_vps``), ``run()`` does the handshake and the exchange loop, ``close()`` stops the
-    bench and releases everything, whatever happened.
+    ``Host(config, slots)`` opens the bus (and, with ``spawn_vps``, the emulator child, a
+    :class:`~hil.host.bench_process.BenchProcess`) and the outputs (an
+    :class:`~hil.host.recording.outputs.OutputSet`); ``run()`` does the handshake and the
+    exchange loop; ``close()`` stops the bench and releases everything, whatever happened.
     """
 
     def __init__(self, config: HostConfig, slots: tuple[tuple[str, Any], tuple[str, Any]],
                  *, bus: can.BusABC | None = None, injector: Any = None,
                  notify: Callable[[str], None] | None = None) -> None:
-        from models.hybrid import SIGNALS, HybridModel  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
-
         config.validate()
         self.config = config
-        self._init_contract()
-        self._init_session(config)
         #: where start-up messages go ("waiting for the bench on ..."); the CLI prints them
         self.notify: Callable[[str], None] = notify or logger.info
-        self._heartbeat = 0
-        self.foreign_host_frames = 0
-        self._lockstep_timeout = max(config.lockstep_timeout, 3 * config.period_s)
-        self._compensating = config.compensate != "none"
-        self._predictor = FeedbackPredictor(COMPENSATION_ORDERS[config.compensate])
-        self._delay_line = DelayLine(config.feedback_delay_periods)
-        if injector is None and config.inject:
-
-            injector = FaultInjector.from_spec(config.inject, seed=config.seed)
-        self.injector = injector
         self.n = round(config.duration * config.rate_hz)
         self.period_ns = round(1e9 / config.rate_hz)
-        self.model = HybridModel(config.prototype, brakes_front=slots[0], brakes_rear=slots[1],
-                                 exchange_period=config.period_s, host_step=config.host_step,
-                                 scenario=config.scenario)
-        # Compile the per-exchange path now, not in the first tick (then back to t = 0).
-        self.model.host_command(0.0)
-        self.model.advance_host(0.0, 0.0, 0)
-        self.model.reset()
-        self.signals = SIGNALS
-        self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
-        self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
-        #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
-        #: any stall of the host itself since (see Host._excuse_own_stall)
-        self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)  # np.full: pages touched now
+        self._init_contract()
+        self._init_session(config)
         self._init_counters()
+        self._init_feedback(config)
+        self.injector = injector if injector is not None or not config.inject else \
+            FaultInjector.from_spec(config.inject, seed=config.seed)
+        self._init_model(config, slots)
+        #: rows of ``record`` written by the loop (n + 1 once complete: the final row)
+        self.rows_done = 0
+        self._stop_sent = False
         self._closed = False
-        self._child: subprocess.Popen[bytes] | None = None
-        self._own_bus = bus is None
-        self._frame_log: can.Listener | None = None
-        #: frames to log, appended by the loop and written by the output thread
-        self._frame_queue: collections.deque[can.Message] = collections.deque()
-        self._writer: BackgroundLoop | None = None
-        self._published = 0
-        self._flushed = 0
-        self.recorder = None
-        self.streamer = None
         #: when the loop will not need the GIL: the recorders' threads write then (realtime only)
         self.quiet = QuietWindow() if config.pacing == "realtime" else None
-        self.metadata: dict[str, Any] = {}
+        self._own_bus = bus is None
+        self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
+        self.metadata = self._run_metadata()
+        self.bus: can.BusABC = bus if bus is not None else self._open_bus()
+        self.bench: BenchProcess | None = None
         try:
-            self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
-            self.bus = bus if bus is not None else self._open_bus()
             if config.spawn_vps:
-                self._spawn_emulator()
-            self._open_outputs()
+                self.bench = self._spawn_bench()
+            self.outputs = self._open_outputs()
         except BaseException:
-            self.close()
+            self._release_bench_and_bus()
             raise
+        # the loop's handles on the outputs, bound once: the one place frames reach the frame
+        # log (queued for the output thread), and the Rerun watermark
+        self._log_frame: Callable[[can.Message], None] = self.outputs.log_frame
+        self._streamer = self.outputs.streamer
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
@@ -538,6 +250,35 @@ class Host:
         #: host frames the bench found missing (counter gaps; unwrapped from its BenchStatus)
         self.bench_reported_lost = 0
         self._bench_lost_raw = 0
+        #: host frames seen from another node in this run's session
+        self.foreign_host_frames = 0
+        self._heartbeat = 0
+
+    def _init_feedback(self, config: HostConfig) -> None:
+        """How feedback is waited for and used: lockstep timeout, emulated delay, compensation."""
+        self._lockstep_timeout = max(config.lockstep_timeout, 3 * config.period_s)
+        self._compensating = config.compensate != "none"
+        self._predictor = FeedbackPredictor(COMPENSATION_ORDERS[config.compensate])
+        self._delay_line = DelayLine(config.feedback_delay_periods)
+
+    def _init_model(self, config: HostConfig,
+                    slots: tuple[tuple[str, Any], tuple[str, Any]]) -> None:
+        """The host substructures, compiled, and the arrays the loop fills."""
+        from models.hybrid import SIGNALS, HybridModel  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
+
+        self.model = HybridModel(config.prototype, brakes_front=slots[0], brakes_rear=slots[1],
+                                 exchange_period=config.period_s, host_step=config.host_step,
+                                 scenario=config.scenario)
+        # Compile the per-exchange path now, not in the first tick (then back to t = 0).
+        self.model.host_command(0.0)
+        self.model.advance_host(0.0, 0.0, 0)
+        self.model.reset()
+        self.signals = SIGNALS
+        self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
+        self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
+        #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
+        #: any stall of the host itself since (see Host._excuse_own_stall)
+        self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)  # np.full: pages touched now
 
     def _resolve_spec(self) -> str:
         """The concrete bus: ``auto`` is the shared group, or a port of the pair's own with
@@ -550,7 +291,7 @@ class Host:
                 parsed = private_spec() if self.config.spawn_vps else auto_spec()
         except Exception as err:
             raise ConfigError(f"cannot open bus {self.config.bus!r}: {err}",
-                              field="--bus") from err
+                              field="bus") from err
         return str(parsed)
 
     def _open_bus(self) -> can.BusABC:
@@ -562,7 +303,7 @@ class Host:
                 return open_bus(self.bus_spec)
         except Exception as err:  # python-can's message names the cause; keep it
             raise ConfigError(f"cannot open bus {self.config.bus!r}: {err}",
-                              field="--bus") from err
+                              field="bus") from err
 
     def _init_session(self, config: HostConfig) -> None:
         """This run's session (random identifier), its senders, receiver, MAC and plausibility."""
@@ -574,7 +315,6 @@ class Host:
         self._tx_offer = contract.session_offer.sender_state()
         auth = None
         if config.auth is not None:
-
             auth = Authenticator(load_key(config.auth), contract)
         self.link = SessionLink(self.rx, (self._tx_cmd, self._tx_ctl, self._tx_status), auth)
         self.link.set_session(new_session_id(contract.frames.values()))
@@ -590,113 +330,64 @@ class Host:
         self._bench_announced = False
 
     # -- lifecycle --------------------------------------------------------------------------
-    def _spawn_emulator(self) -> None:
-        mode = "lockstep" if self.config.sync_mode == "lockstep" else "free"
-        cmd = [sys.executable, "-m", "vps_emulator", "--bus", self.bus_spec, "--mode", mode,
-               "--exit-on-stop", "--idle-timeout", "30",
-               "--lockstep-timeout", str(self.config.lockstep_timeout)]
-        if self.config.pacing == "fast":
-            cmd += ["--pacing", "fast"]
-        if self.config.inject_bench:
-            cmd += ["--inject", self.config.inject_bench, "--seed", str(self.config.seed)]
-        if self.config.auth is not None:
-            cmd += ["--auth", str(self.config.auth)]
-        self._child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
-        logger.info("spawned vps-emulator pid %d on %s", self._child.pid, self.bus_spec)
-
-    @property
-    def _gate(self) -> Any:
-        """What the recorders call before each GIL-holding write (None: write at once)."""
-        return self.quiet.wait if self.quiet is not None else None
-
-    def _open_outputs(self) -> None:
-
+    def _run_metadata(self) -> dict[str, Any]:
         cfg = self.config
-        self.metadata = run_metadata(
+        return run_metadata(
             source="hil-host", brakes=cfg.brakes, seed=cfg.seed, prototype=cfg.prototype_label,
             duration_s=cfg.duration, exchange_period_s=cfg.period_s, bus=self.bus_spec,
             rom_artifacts=cfg.rom_artifacts, host_step_s=cfg.host_step, sync=cfg.sync_mode,
             pacing=cfg.pacing, rerun_decimate=cfg.rerun_decimate)
-        if cfg.out is not None:
 
-            self.recorder = open_recorder(
-                cfg.out, {s: SIGNAL_UNITS[s] for s in self.signals},
-                {**self.metadata, "prototype": cfg.prototype.to_json()},
-                descriptions=SIGNAL_DESCRIPTIONS, gate=self._gate)
-            self.recorder.add_group("delays", {"t": "s", **DELAY_UNITS}, DELAY_DESCRIPTIONS)
-        if cfg.rerun_file is not None or cfg.rerun_connect is not None:
-            from hil.host.recording.rerun import RerunStreamer, Source  # noqa: PLC0415  optional dependency rerun (0.5 s import)
+    def _spawn_bench(self) -> BenchProcess:
+        cfg = self.config
+        return BenchProcess(self.bus_spec, sync=cfg.sync_mode, pacing=cfg.pacing,
+                            lockstep_timeout=cfg.lockstep_timeout, inject=cfg.inject_bench,
+                            seed=cfg.seed, auth=cfg.auth)
 
-            t = np.arange(self.n + 1) * cfg.period_s
-            self.streamer = RerunStreamer(
-                t, [Source(self.record, self.signals), Source(self.stats.series,
-                                                              list(DELAY_UNITS))],
-                path=cfg.rerun_file, connect_url=cfg.rerun_connect,
-                decimate=cfg.rerun_decimate, metadata=self.metadata, gate=self._gate)
-        if cfg.log_frames is not None:
-
-            self._frame_log = FrameLog(cfg.log_frames)
-        if self.recorder is not None or self._frame_log is not None:
-            self._writer = _output_writer(self)
+    def _open_outputs(self) -> OutputSet:
+        cfg = self.config
+        paths = OutputPaths(out=cfg.out, rerun_file=cfg.rerun_file,
+                            rerun_connect=cfg.rerun_connect, log_frames=cfg.log_frames,
+                            rerun_decimate=cfg.rerun_decimate)
+        # rows < rows_done - 1 are final (row k - 1's round trip arrives during exchange k)
+        return OutputSet(paths, signals=self.record, signal_names=self.signals,
+                         delays=self.stats.series, period_s=cfg.period_s,
+                         metadata=self.metadata,
+                         recording_attrs={"prototype": cfg.prototype.to_json()},
+                         final_rows=lambda: max(0, self.rows_done - 1),
+                         gate=self.quiet.wait if self.quiet is not None else None)
 
     def close(self, *, complete: bool = False, reason: str = "",
               delays: dict[str, Any] | None = None) -> None:
-        """Stop the bench, flush and mark every output, release bus, child and transport."""
+        """Stop the bench, flush and mark every output, release bus and bench process."""
         if self._closed:
             return
         self._closed = True
-        bus = getattr(self, "bus", None)
         self._stop_bench()
-        rows = getattr(self, "_rows_done", 0)
-        errors: list[BaseException] = []
-        if self._writer is not None:
-            try:
-                self._writer.close()
-            except Exception as err:
-                errors.append(err)
-        if self.recorder is not None:
-            try:
-                self._flush_hdf5(rows)
-                self.recorder.set_attrs(delays=delays or self.stats.summary(),
-                                        frames_sent=self.frames_sent,
-                                        frames_received=self.frames_received)
-            except Exception as err:
-                errors.append(err)
-            try:  # after a write error: rewrites the rows kept, marked incomplete
-                self.recorder.close(complete=complete and not errors, reason=reason)
-            except Exception as err:
-                errors.append(err)
-        if self.streamer is not None:
-            self.streamer.publish(rows)
-            try:
-                self.streamer.close(complete=complete, reason=reason)
-            except Exception as err:
-                errors.append(err)
-        if self._frame_log is not None:
-            for finish in (self._drain_frames, self._frame_log.stop):  # stop() even after an error
-                try:
-                    finish()
-                except Exception as err:
-                    errors.append(err)
-        if self._child is not None:
-            try:
-                self._child.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._child.terminate()
-                try:
-                    self._child.wait(timeout=2.0)
-                except subprocess.TimeoutExpired:
-                    self._child.kill()
-                    self._child.wait()
-        if bus is not None and self._own_bus:
-            bus.shutdown()
-        if errors:
-            raise errors[0]
+        try:
+            attrs = None
+            if self.outputs.recorder is not None:
+                attrs = {"delays": delays or self.stats.summary(),
+                         "frames_sent": self.frames_sent,
+                         "frames_received": self.frames_received}
+            self.outputs.close(rows=self.rows_done, complete=complete, reason=reason,
+                               attrs=attrs)
+        finally:
+            self._release_bench_and_bus()
+
+    def _release_bench_and_bus(self) -> None:
+        """The bench process (it exits on STOP), then the bus if this host opened it."""
+        try:
+            if self.bench is not None:
+                self.bench.close()
+        finally:
+            if self._own_bus:
+                self.bus.shutdown()
 
     def _stop_bench(self) -> None:
         """STOP to the bench, once: as soon as the loop ends, before any summary is computed
         (over a long run those take tens of ms, periods the bench would run on unheard)."""
-        if getattr(self, "_stop_sent", False) or getattr(self, "bus", None) is None:
+        if self._stop_sent:
             return
         self._stop_sent = True
         try:
@@ -772,6 +463,10 @@ class Host:
             else:
                 self.other_session_frames += 1  # an old log replayed, or another host's run
             return OTHER
+        return self._checked(msg, now, k_now)
+
+    def _checked(self, msg: can.Message, now: int, k_now: int) -> Intake:
+        """A bench frame's E2E and plausibility verdict, counted; then what it says."""
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
         if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self.bench_state == State.INIT \
                 and self._announces_power_on(msg):
@@ -793,15 +488,18 @@ class Host:
         if codec is self.contract.feedback:
             return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
-            state = State(int(values[0]))
-            if state != State.RUNNING and self.bench_state == State.RUNNING:
-                self._left_running_ns = now
-            self.bench_state = state
-            self.bench_reason = Reason(int(values[1]))
-            raw = int(values[5])  # the bench's lost count, modulo 256, every 10 periods
-            self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
-            self._bench_lost_raw = raw
+            self._on_bench_status(values, now)
         return OTHER
+
+    def _on_bench_status(self, values: tuple[Any, ...], now: int) -> None:
+        state = State(int(values[0]))
+        if state != State.RUNNING and self.bench_state == State.RUNNING:
+            self._left_running_ns = now
+        self.bench_state = state
+        self.bench_reason = Reason(int(values[1]))
+        raw = int(values[5])  # the bench's lost count, modulo 256, every 10 periods
+        self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
+        self._bench_lost_raw = raw
 
     def _announces_power_on(self, msg: can.Message) -> bool:
         """A BenchStatus of no session (plain mode) before the bench answered: a bench that
@@ -847,11 +545,6 @@ class Host:
             self.fb_refaulted += 1
         return msg
 
-    def _log_frame(self, msg: can.Message) -> None:
-        """The one place frames reach the frame log (written by the output thread)."""
-        if self._frame_log is not None:
-            self._frame_queue.append(msg)
-
     # -- handshake ----------------------------------------------------------------------------
     def _refuse_busy_bus(self) -> None:
         """Listen briefly; another host's commands on this bus refuse the run (nothing sent)."""
@@ -862,7 +555,7 @@ class Host:
             raise ConfigError(f"bus {self.bus_spec} is in use by another host "
                               f"({self.foreign_host_frames} HostCommand/HostControl frames "
                               f"from another node in {BUSY_LISTEN_S:g} s); stop it or choose "
-                              f"another --bus", field="--bus")
+                              f"another bus", field="bus")
 
     def _await_state(self, request: Request, wanted: State, timeout: float) -> Intake:
         start = time.monotonic()
@@ -890,8 +583,8 @@ class Host:
                                      f"{request.name.lower()}", k=0)
             if self.bench_state == wanted and (wanted != State.RUNNING or initial.arrived):
                 return initial
-            if self._child is not None and self._child.poll() is not None:
-                raise BenchLostError(f"vps-emulator exited with code {self._child.returncode} "
+            if self.bench is not None and self.bench.exit_code is not None:
+                raise BenchLostError(f"vps-emulator exited with code {self.bench.exit_code} "
                                      f"before {wanted.name.lower()}", k=0)
             if not waiting_said and time.monotonic() - start > 1.0:
                 self.notify(f"waiting for the bench on {self.bus_spec} ...")
@@ -902,7 +595,7 @@ class Host:
     def _refusal(self) -> str:
         """Why the bench refused this run's session offer (its answer names its state)."""
         if self.bench_state == State.RUNNING:
-            why = "it is running another host's session (stop that host, or use another --bus)"
+            why = "it is running another host's session (stop that host, or use another bus)"
         else:
             why = (f"the offer was stale to it (bench in {self.bench_state.name.lower()}; host "
                    f"and bench clocks more than 30 s apart?)")
@@ -918,13 +611,13 @@ class Host:
     # -- the loop -----------------------------------------------------------------------------
     def run(self) -> HostResult:
         """Handshake, then the exchange loop; never leaves the bench running on return."""
-        self._rows_done = 0
         initial = self._handshake()
         loop = _LoopState(w_en=initial.w_en, tau_vd=initial.tau_vd)
         self._predictor.push(-1, initial.w_en, initial.tau_vd)
         clock = RealtimeClock(self.period_ns, pacing=self.config.pacing,
                               realtime=self.config.pacing == "realtime")
-        bar = _progress(self.n, self.config.progress)
+        bar = progress_bar(self.n, self.config.progress, "hil-host", unit="exch",
+                           unit_scale=True, leave=False)
         # Other threads (Rerun logger, an in-process bench) may hold the GIL; the default 5 ms
         # switch interval would let them delay a tick by that much.
         switch_interval = sys.getswitchinterval()
@@ -933,8 +626,7 @@ class Host:
         # reach: a full collection over it would stall a tick by tens of milliseconds.
         gc.collect()
         gc.freeze()
-        if self.streamer is not None:  # the wall_time timeline of the Rerun recording
-            self.streamer.wall_start_s = time.time()
+        self.outputs.start_clock(time.time())  # the wall_time timeline of the Rerun recording
         try:
             with clock:
                 self._exchanges(loop, clock, bar)
@@ -1031,7 +723,7 @@ class Host:
             loop.detection = k - 1 - loop.answered
             return problem
         if k % OUTPUT_CHECK_EVERY == 0:
-            problem = self._check_outputs()
+            problem = self.outputs.problem()
             if problem:
                 return problem
         # measured at this exchange's wake-up, which _excuse_own_stall saw: a stall after it
@@ -1051,7 +743,7 @@ class Host:
                 f"exchange {k} (t = {k * self.config.period_s:.3f} s): bench lost")
 
     def _other_nodes(self, k: int) -> str:
-        """A second bench answering, or another host sending, on this bus (issue 14)."""
+        """A second bench answering, or another host sending, on this bus."""
         if self.second_bench_frames:
             ids = ", ".join(f"0x{i:03X}" for i in sorted(self.rx.second_sender))
             return (f"a second bench is on bus {self.bus_spec}: {self.second_bench_frames} "
@@ -1084,19 +776,6 @@ class Host:
             return f"bench entered {state} ({reason}) at exchange {k}"
         return (f"bench left running at exchange {k}: it reports {state} ({reason}); this "
                 f"host sent no stop (a STOP/CONFIGURE/RESET from another node?)")
-
-    def _check_outputs(self) -> str:
-        """The one place the loop looks at its writers' health (an ``error`` attribute)."""
-        for option, writer in (("--out", self.recorder), ("--rerun", self.streamer),
-                               ("--log-frames", self._frame_log)):
-            error = getattr(writer, "error", None)
-            if error is not None:
-                return f"{option} writer failed: {error}"
-        for name, thread in (("output writer", self._writer), ("rerun logger", self.streamer)):
-            error = getattr(thread, "exception", None)  # a BackgroundLoop that died
-            if error is not None:
-                return f"{name} failed: {type(error).__name__}: {error}"
-        return ""
 
     def _step(self, loop: _LoopState, k: int) -> int:
         """Command k out, the host substructures over [t_k, t_k+1]; returns the lockstep wait."""
@@ -1133,16 +812,13 @@ class Host:
 
     def _bookkeeping(self, loop: _LoopState, k: int, lateness_ns: int, compute_ns: int) -> None:
         self.stats.on_exchange(k, lateness_ns=lateness_ns, compute_ns=compute_ns, age=loop.age)
-        self._rows_done = k + 1
-        # rows < k are final (row k - 1's round trip arrives during exchange k)
-        self._published = k
-        if self.streamer is not None:
-            self.streamer.publish(k)
+        self.rows_done = k + 1
+        if self._streamer is not None:
+            self._streamer.publish(k)
 
     def _result(self, loop: _LoopState, clock: RealtimeClock) -> HostResult:
-        cfg = self.config
         reason = " ".join(loop.reason.split())  # one line
-        complete = not reason and self._rows_done == self.n
+        complete = not reason and self.rows_done == self.n
         if complete:
             self._final_row()
         delays = self.stats.summary()  # once: the HDF5 attributes and the result share it
@@ -1153,9 +829,14 @@ class Host:
             failure = " ".join(f"output failed: {type(err).__name__}: {err}".split())
             if str(err) not in reason:  # not already the reason the loop stopped
                 reason = "; ".join(filter(None, (reason, failure)))
-        rows = self._rows_done + (1 if complete else 0)
+        return self._host_result(loop, clock, complete=complete, reason=reason, delays=delays)
+
+    def _host_result(self, loop: _LoopState, clock: RealtimeClock, *, complete: bool,
+                     reason: str, delays: dict[str, Any]) -> HostResult:
+        cfg = self.config
+        rows = self.rows_done  # n + 1 (the final row) when complete
         return HostResult(
-            steps=self._rows_done, complete=complete, reason=reason, delays=delays,
+            steps=rows, complete=complete, reason=reason, delays=delays,
             frames_sent=self.frames_sent, frames_received=self.frames_received,
             frames_rejected=int(delays["rejected"]),
             frames_lost=self.rx.lost + self.bench_reported_lost,
@@ -1174,7 +855,7 @@ class Host:
             supervision={"feedback_timeout_ms": cfg.feedback_timeout_ns / 1e6,
                          "bench_watchdog_periods": cfg.bench_watchdog_periods,
                          "compensate": cfg.compensate},
-            substructure_us=self.model.substructure_us(self.record[:self._rows_done]),
+            substructure_us=self.model.substructure_us(self.record[:rows]),
             metadata=self.metadata)
 
     def _await_reply(self, k: int, timeout: float) -> Intake:
@@ -1205,57 +886,10 @@ class Host:
         last[idx["t"]] = model.time
         for name in ("v", "x", "w_vd", "w_rw", "w_fw"):
             last[idx[name]] = out[name]
-        self._rows_done = self.n + 1
-
-    def _drain_frames(self) -> None:
-        queue = self._frame_queue
-        log = self._frame_log
-        gate = self._gate
-        written = 0
-        while queue:
-            if gate is not None and written % FRAMES_PER_GATE == 0:
-                gate()
-            msg = queue.popleft()
-            if log is not None:
-                log(msg)
-            written += 1
-
-    def _flush_hdf5(self, rows: int) -> None:
-        if self.recorder is None or rows <= self._flushed or self.recorder.error is not None:
-            return
-        self.recorder.append(self.record[self._flushed:rows])
-        delay_rows = slice(self._flushed, min(rows, self.n))
-        self.recorder.append_group("delays", {"t": self.record[delay_rows, 0], **{
-            name: self.stats.series[delay_rows, j] for j, name in enumerate(DELAY_UNITS)}})
-        self.recorder.flush()
-        self._flushed = rows
-
-
-def _output_writer(host: Host) -> BackgroundLoop:
-    """HDF5 blocks and logged frames, written from a named thread, off the loop's ticks.
-
-    One HDF5 append costs ~4 ms here (a resize and a write per dataset), four periods at 1 kHz:
-    done in the tick it made the bench's watchdog fire. h5py holds the GIL inside each call
-    (~0.2 ms): each starts only in the loop's quiet window (the recorder's ``gate``).
-    """
-
-    def step() -> None:
-        host._drain_frames()
-        if host.recorder is not None and host._published - host._flushed >= HDF5_BLOCK:
-            host._flush_hdf5(host._published)
-
-    return BackgroundLoop("host-outputs", step, OUTPUT_INTERVAL_S)
+        self.rows_done = self.n + 1
 
 
 def _fault_summary(injector: Any) -> dict[str, Any]:
     """The injector's counts (any object with ``outgoing``/``incoming`` may be an injector)."""
     summary = getattr(injector, "summary", None)
     return summary() if callable(summary) else {}
-
-
-def _progress(total: int, enabled: bool):
-    if not enabled:
-        return None
-
-    return tqdm(total=total, desc="hil-host", unit="exch", unit_scale=True, file=sys.stderr,
-                leave=False)

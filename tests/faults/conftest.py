@@ -221,7 +221,7 @@ def after_exchange(host, k: int, action: Callable[[], None]) -> Iterator[threadi
 
     def target() -> None:
         while not done.is_set():
-            if getattr(host, "_rows_done", 0) >= k:
+            if host.rows_done >= k:
                 action()
                 return
             time.sleep(0.0005)

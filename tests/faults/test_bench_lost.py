@@ -55,7 +55,7 @@ def test_host_detects_lost_bench(fault, loopback, emulator, linear_rom_slots, tm
     fault_k: list[int] = []
 
     def apply_fault() -> None:
-        fault_k.append(host._rows_done)
+        fault_k.append(host.rows_done)
         if fault == "sigkill":
             emu.signal(signal.SIGKILL)
         elif fault == "sigstop":

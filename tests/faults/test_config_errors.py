@@ -52,7 +52,7 @@ def _unwritable() -> str:
     (["--out", _unwritable()], "--out", "not writable"),
     (["--log-frames", "frames.txt"], "--log-frames", "expected a .blf"),
     (["--inject", "drop=2,crash@x"], "--inject", "expected a probability in [0, 1]"),
-    (["--inject-vps", "drop=0.1"], "--inject-vps", "needs --spawn-vps"),
+    (["--inject-vps", "drop=0.1"], "--inject-vps", "only for a spawned bench"),
     (["--max-feedback-loss", "0"], "--max-feedback-loss", "expected [1, 1000]"),
     (["--watchdog-periods", "300"], "--watchdog-periods", "expected [1, 255]"),
     (["--brakes", "pce", "--roms", "/proc/hil-roms"], "--roms", "not writable"),

@@ -105,9 +105,9 @@ def test_writer_error_stops_the_host(output, virtual_channel, tmp_path, monkeypa
         if output == "hdf5":
             _failing(monkeypatch, hdf5, "_extend", after=18)  # the second block (13 + 5 per block)
         elif output == "frames":
-            _failing(monkeypatch, host._frame_log._writer, "on_message_received", after=2500)
+            _failing(monkeypatch, host.outputs.frame_log._writer, "on_message_received", after=2500)
         else:
-            _failing(monkeypatch, host.streamer._rr, "send_columns", after=40)
+            _failing(monkeypatch, host.outputs.streamer._rr, "send_columns", after=40)
         result = host.run()
     assert result.complete is False
     assert "Input/output error" in result.reason

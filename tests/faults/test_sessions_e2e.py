@@ -282,7 +282,7 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
     loose = tmp_path / "loose.key"
     loose.write_text("00" * 32)
     loose.chmod(0o644)
-    with pytest.raises(ConfigError, match=r"--auth.*readable by group or others"):
+    with pytest.raises(ConfigError, match=r"auth.*readable by group or others"):
         _config("e2e-auth-bad", auth=loose).validate()
 
 

@@ -10,8 +10,8 @@ from collections.abc import Iterator
 import pytest
 
 from hil.link.bus import open_bus
-from vps_emulator.__main__ import _Stop, run
 from vps_emulator.node import EcvtNode
+from vps_emulator.serve import StopFlag, serve
 
 _names = itertools.count()
 
@@ -21,14 +21,14 @@ def bench_in_thread(channel: str, *, mode: str = "lockstep", pacing: str = "fast
                     injector=None, lockstep_timeout: float = 5.0,
                     auth=None) -> Iterator[EcvtNode]:
     """Run an EcvtNode on ``virtual:<channel>`` in a named thread until the block ends."""
-    stop = _Stop()
+    stop = StopFlag()
     bus = open_bus(f"virtual:{channel}")
     node = EcvtNode(bus, mode=mode, injector=injector, auth=auth)
     errors: list[BaseException] = []
 
     def target() -> None:
         try:
-            run(node, pacing=pacing, lockstep_timeout=lockstep_timeout, exit_on_stop=False,
+            serve(node, pacing=pacing, lockstep_timeout=lockstep_timeout, exit_on_stop=False,
                 idle_timeout=0.0, stop=stop)
         except BaseException as err:  # re-raised in the test thread below
             errors.append(err)

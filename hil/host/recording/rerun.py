@@ -120,6 +120,19 @@ class RerunStreamer:
         self._entity_of = dict(ENTITY_OF if entity_of is None else entity_of)
         self._decimate = int(decimate)
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        self._open_sinks(path, connect_url, spawn)
+        #: wall clock [s since the epoch] at sim_time 0 (set by the loop when it starts)
+        self.wall_start_s: float | None = None
+        self._log_header({**(metadata or {}), "rerun_decimate": self._decimate})
+        self._published = 0
+        self._batches = 0
+        self._sent = 0
+        self._closed = False
+        self._loop = BackgroundLoop("rerun-streamer", self._send_published, interval_s,
+                                    final=self._send_published)
+
+    def _open_sinks(self, path: str | Path | None, connect_url: str | None,
+                    spawn: bool) -> None:
         blueprint = default_blueprint()
         if path is not None:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -128,9 +141,10 @@ class RerunStreamer:
             self.rec.connect_grpc(connect_url, default_blueprint=blueprint)
         if spawn:
             self.rec.spawn(default_blueprint=blueprint)
-        #: wall clock [s since the epoch] at sim_time 0 (set by the loop when it starts)
-        self.wall_start_s: float | None = None
-        meta = {**(metadata or {}), "rerun_decimate": self._decimate}
+
+    def _log_header(self, meta: Mapping[str, object]) -> None:
+        """The metadata document and the stream rate, before the logger thread starts."""
+        rr, time = self._rr, self._time
         rr.log(METADATA_ENTITY, rr.TextDocument(as_text(meta), media_type="text/markdown"),
                recording=self.rec, static=True)
         # First use of the column path (lazy imports, arrow conversion) here, not in the
@@ -138,12 +152,6 @@ class RerunStreamer:
         rate = 1.0 / (float(time[1] - time[0]) * self._decimate) if len(time) > 1 else 0.0
         rr.send_columns("run/stream_rate_hz", indexes=[rr.TimeColumn("sim_time", duration=[0.0])],
                         columns=rr.Scalars.columns(scalars=[rate]), recording=self.rec)
-        self._published = 0
-        self._batches = 0
-        self._sent = 0
-        self._closed = False
-        self._loop = BackgroundLoop("rerun-streamer", self._send_published, interval_s,
-                                    final=self._send_published)
 
     def publish(self, rows: int) -> None:
         """Rows ``[0, rows)`` are final and may be sent (cheap: one integer store)."""

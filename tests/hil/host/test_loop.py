@@ -14,7 +14,6 @@ from hil.host.signals import TABLE4_SIGNALS
 from hil.link.bus import AUTO_GROUP, AUTO_PORT
 from hil.offline.simulate import simulate
 from models.parameters import PrototypeParameters
-from models.rom.configs import BRAKE_CONFIGS
 from models.rom.metrics import nrmse_pct
 from tests.hil.conftest import bench_in_thread
 
@@ -136,28 +135,6 @@ def test_lockstep_run_accounts_for_every_frame(virtual_channel, tmp_path,
     frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
     assert len(frames) >= s["frames_sent"]
     assert len([f for f in frames if f.arbitration_id == 0x710]) == 100
-
-
-@pytest.mark.parametrize("brakes", BRAKE_CONFIGS)
-def test_every_brake_configuration_is_accepted(brakes) -> None:
-    """The host takes its brake names from models.rom.configs (fom-reference included)."""
-    HostConfig(brakes=brakes).validate()
-    with pytest.raises(ValueError, match=r"--brakes: expected fom\|fom-reference\|"):
-        HostConfig(brakes="nope").validate()
-
-
-def test_bad_configuration_names_the_field() -> None:
-    with pytest.raises(ValueError, match=r"--rate: the period 1/rate must be a whole multiple"):
-        HostConfig(rate_hz=3333.0).validate()
-    with pytest.raises(ValueError, match=r"--spawn-vps: a virtual bus links one process only"):
-        HostConfig(bus="virtual:x", spawn_vps=True).validate()
-    # the contract's 16-bit period_us [50, 50000] us and the 0.1 ms host step: [20, 10000] Hz
-    with pytest.raises(ValueError, match=r"--rate: expected \[20, 10000\] Hz"):
-        HostConfig(rate_hz=10.0).validate()
-    with pytest.raises(ValueError, match=r"--watchdog-ms: expected \(0, 255\] ms"):
-        HostConfig(watchdog_ms=300.0).validate()
-    with pytest.raises(ValueError, match=r"--compensate: expected none\|linear\|quadratic"):
-        HostConfig(compensate="cubic").validate()
 
 
 def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:

@@ -1,0 +1,85 @@
+"""The bench as a child process of the host: the emulator spawned on the host's bus, stopped
+with it."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+from pathlib import Path
+from types import TracebackType
+
+logger = logging.getLogger(__name__)
+
+#: the spawned bench exits after this long without a valid frame [s] (an orphan never lingers)
+IDLE_TIMEOUT_S = 30.0
+#: how long the bench gets to exit on its own after the host's STOP [s], then after SIGTERM
+EXIT_WAIT_S = 5.0
+TERMINATE_WAIT_S = 2.0
+
+
+class BenchProcess:
+    """``vps-emulator`` running as a child on ``bus_spec`` (a context manager).
+
+    It exits by itself on the host's STOP (``--exit-on-stop``); :meth:`close` waits for that,
+    then terminates, then kills it.
+
+    Parameters
+    ----------
+    bus_spec : the concrete bus the host opened.
+    sync : lockstep | free (the bench's mode).
+    pacing : realtime | fast.
+    lockstep_timeout : the bench's lockstep watchdog [s].
+    inject : the bench side's fault injection spec ("" none), seeded by ``seed``.
+    auth : the key file of the authenticated mode (None: plain).
+    """
+
+    def __init__(self, bus_spec: str, *, sync: str, pacing: str, lockstep_timeout: float,
+                 inject: str = "", seed: int = 0, auth: Path | None = None) -> None:
+        #: the command line the bench was started with
+        self.command = [sys.executable, "-m", "vps_emulator", "--bus", bus_spec,
+                        "--mode", "lockstep" if sync == "lockstep" else "free",
+                        "--exit-on-stop", "--idle-timeout", f"{IDLE_TIMEOUT_S:g}",
+                        "--lockstep-timeout", str(lockstep_timeout)]
+        if pacing == "fast":
+            self.command += ["--pacing", "fast"]
+        if inject:
+            self.command += ["--inject", inject, "--seed", str(seed)]
+        if auth is not None:
+            self.command += ["--auth", str(auth)]
+        self._process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL)
+        self._closed = False
+        logger.info("spawned vps-emulator pid %d on %s", self._process.pid, bus_spec)
+
+    @property
+    def pid(self) -> int:
+        return self._process.pid
+
+    @property
+    def exit_code(self) -> int | None:
+        """The bench's exit status, None while it runs."""
+        return self._process.poll()
+
+    def close(self) -> None:
+        """Wait for the bench to exit (it does on STOP), else terminate, else kill it."""
+        if self._closed:
+            return
+        self._closed = True
+        process = self._process
+        try:
+            process.wait(timeout=EXIT_WAIT_S)
+            return
+        except subprocess.TimeoutExpired:
+            process.terminate()
+        try:
+            process.wait(timeout=TERMINATE_WAIT_S)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+    def __enter__(self) -> BenchProcess:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

@@ -1,0 +1,93 @@
+"""What a host run produced: :class:`HostResult`, whose :meth:`~HostResult.summary` is the
+`hil-host --json` object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class HostResult:
+    """What a host run produced (the `hil-host --json` object is :meth:`summary`)."""
+
+    steps: int
+    complete: bool
+    reason: str
+    delays: dict[str, Any]
+    frames_sent: int
+    frames_received: int
+    frames_rejected: int
+    #: frames that never arrived: E2E counter gaps seen by either node (the bench reports its
+    #: count in BenchStatus every 10 periods, so losses after its last status are not in it)
+    frames_lost: int
+    sched: str
+    sync: str
+    pacing: str
+    brakes: str
+    counters: dict[str, int]
+    signals: dict[str, np.ndarray]
+    #: ``frames_lost`` by direction: ``host_to_bench`` (the bench's count), ``bench_to_host``
+    frames_lost_by_direction: dict[str, int] = field(default_factory=dict)
+    #: commands the bench never echoed: lost, or (free sync) overtaken by a newer command before
+    #: the bench's tick, as after a stall; the last command of the run excluded
+    commands_unanswered: int = 0
+    detection_periods: int = 0
+    #: at a feedback-timeout stop: the oldest unanswered command's wait the rule measured (the
+    #: host's own stalls excused) [ms], and the stall time it excused [ms]; 0 otherwise
+    detection_ms: float = 0.0
+    stall_excused_ms: float = 0.0
+    bench_state: str = ""
+    #: last exchange whose command got a valid feedback (-1: none)
+    last_answered: int = -1
+    #: exchange at which the loop stopped (n when complete)
+    stop_exchange: int = 0
+    #: the feedback stream as the host saw it: received (after host-side injection), accepted,
+    #: rejected (by E2E verdict), plus injected faults
+    feedback: dict[str, int] = field(default_factory=dict)
+    faults: dict[str, Any] = field(default_factory=dict)
+    #: the supervision limits in force (feedback timeout, bench watchdog, compensation)
+    supervision: dict[str, Any] = field(default_factory=dict)
+    #: mean cost per exchange of each host substructure [us] (HybridModel.substructure_us)
+    substructure_us: dict[str, float] = field(default_factory=dict)
+    #: what made the run (hil.host.recording.metadata), the same as in every recording
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        d = self.delays
+        return {
+            "steps": self.steps,
+            "complete": self.complete,
+            **({"reason": self.reason} if self.reason else {}),
+            "brakes": self.brakes,
+            "sync": self.sync,
+            "pacing": self.pacing,
+            "sched": self.sched,
+            "deadline_misses": d["deadline_misses"],
+            "frames_sent": self.frames_sent,
+            "frames_received": self.frames_received,
+            "frames_lost": self.frames_lost,
+            "frames_lost_by_direction": self.frames_lost_by_direction,
+            "commands_unanswered": self.commands_unanswered,
+            "frames_rejected": self.frames_rejected,
+            "frames_late": d["late"],
+            "rtt_us": d["rtt_us"],
+            "feedback_age_periods": d["feedback_age_periods"],
+            "compute_us": d["compute_us"],
+            "lateness_us": d["lateness_us"],
+            "counters": self.counters,
+            "substructure_us": self.substructure_us,
+            "bench_state": self.bench_state,
+            "detection_periods": self.detection_periods,
+            "detection_ms": self.detection_ms,
+            "stall_excused_ms": self.stall_excused_ms,
+            "last_answered_exchange": self.last_answered,
+            "stop_exchange": self.stop_exchange,
+            "feedback": self.feedback,
+            "checks": d["checks"],
+            "supervision": self.supervision,
+            **({"faults": self.faults} if self.faults else {}),
+            "metadata": self.metadata,
+        }
