@@ -413,8 +413,7 @@ class Host:
             else:
                 self.bus.send(msg)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
-            raise BusLostError(f"bus {self.bus_spec}: send failed: "
-                               f"{type(err).__name__}: {err}") from err
+            raise self._bus_lost("send", err) from err
         self.frames_sent += 1
         self._log_frame(msg)
 
@@ -438,40 +437,26 @@ class Host:
         self._send(self.contract.host_status.frame_id, data, k * self.config.period_s)
 
     def _receive(self, timeout: float, k_now: int) -> Intake:
-        """Receive and check one frame within ``timeout`` (the feedback intake, in one place).
-
-        Returns :data:`NOTHING` when no frame arrived, an :class:`Intake` with ``j >= -1`` for an
-        accepted feedback answering command ``j``, and :data:`OTHER` for any other frame.
-        """
+        """Receive and check one frame within ``timeout`` (the feedback intake, in one place):
+        :data:`NOTHING` when none came, an :class:`Intake` with ``j >= -1`` for an accepted
+        feedback answering command ``j``, :data:`OTHER` for any other frame."""
         try:
             msg = self.bus.recv(timeout)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
-            raise BusLostError(f"bus {self.bus_spec}: receive failed: "
-                               f"{type(err).__name__}: {err}") from err
+            raise self._bus_lost("receive", err) from err
         if msg is None:
             return NOTHING
-        if self.injector is not None:
-            msg = self._inject_incoming(msg, k_now)
-            if msg is None:
-                return OTHER
+        if self.injector is not None and (msg := self._inject_incoming(msg, k_now)) is None:
+            return OTHER
         now = time.perf_counter_ns()
         self.frames_received += 1
         self._log_frame(msg)
         if msg.arbitration_id in self._host_ids:  # our own never come back (hil.link.bus)
-            if self._in_our_session(msg):
-                self.foreign_host_frames += 1  # a node that sends host frames in this session
-            else:
-                self.other_session_frames += 1  # an old log replayed, or another host's run
+            self._count_host_frame(msg)
             return OTHER
-        return self._checked(msg, now, k_now)
-
-    def _checked(self, msg: can.Message, now: int, k_now: int) -> Intake:
-        """A bench frame's E2E and plausibility verdict, counted; then what it says."""
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
-        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self.bench_state == State.INIT \
-                and self._announces_power_on(msg):
-            self._bench_announced = True  # not an invalid frame: a bench that just started
-            return OTHER
+        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self._power_on_announced(msg):
+            return OTHER  # not an invalid frame: a bench that just started
         if check == Check.SECOND_SENDER:
             self.second_bench_frames += 1
         elif codec is self.contract.feedback and check <= Check.SKIPPED_COUNTER and \
@@ -491,6 +476,12 @@ class Host:
             self._on_bench_status(values, now)
         return OTHER
 
+    def _count_host_frame(self, msg: can.Message) -> None:
+        if self._in_our_session(msg):
+            self.foreign_host_frames += 1  # a node that sends host frames in this session
+        else:
+            self.other_session_frames += 1  # an old log replayed, or another host's run
+
     def _on_bench_status(self, values: tuple[Any, ...], now: int) -> None:
         state = State(int(values[0]))
         if state != State.RUNNING and self.bench_state == State.RUNNING:
@@ -501,13 +492,22 @@ class Host:
         self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
         self._bench_lost_raw = raw
 
-    def _announces_power_on(self, msg: can.Message) -> bool:
+    def _bus_lost(self, operation: str, err: Exception) -> BusLostError:
+        return BusLostError(f"bus {self.bus_spec}: {operation} failed: "
+                            f"{type(err).__name__}: {err}")
+
+    def _power_on_announced(self, msg: can.Message) -> bool:
         """A BenchStatus of no session (plain mode) before the bench answered: a bench that
-        started after our offer. Later, such a frame is a forgery and counted as rejected."""
+        started after our offer (noted: the offer is repeated at once). Later, such a frame is
+        a forgery and counted as rejected."""
         codec = self.contract.bench_status
-        if msg.arbitration_id != codec.frame_id or self.link.auth is not None:
+        if self.bench_state != State.INIT or msg.arbitration_id != codec.frame_id \
+                or self.link.auth is not None:
             return False
-        return codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] < Check.BAD_CRC
+        if codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] >= Check.BAD_CRC:
+            return False
+        self._bench_announced = True
+        return True
 
     def _in_our_session(self, msg: can.Message) -> bool:
         """True if a host frame from another node passes this run's session checks (CRC under
