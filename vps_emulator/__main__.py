@@ -154,7 +154,7 @@ def _open_bus(args: argparse.Namespace) -> tuple[str, can.BusABC]:
     spec = str(auto_spec() if parsed.interface == "auto" else parsed)
     # the bus client's reader threads inherit RT priority (hil.link.clock.realtime_io)
     with realtime_io() if args.pacing == "realtime" else nullcontext():
-        return spec, open_bus(spec)
+        return spec, open_bus(spec, can_filters=load_contract().can_filters())
 
 
 def _refuse(args: argparse.Namespace, message: str, json_error: str) -> int:

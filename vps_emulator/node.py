@@ -36,6 +36,7 @@ import can
 from hil.link.auth import Authenticator
 from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.link.contract.plausibility import Plausibility
+from hil.link.faults import FaultInjectingBus
 from hil.link.session import SessionLink, offer_is_fresh
 from models.ecvt import Ecvt, EcvtParameters
 from vps_emulator.watchdog import START_GRACE_S, Watchdog
@@ -92,7 +93,11 @@ class EcvtNode:
                  start_grace_s: float = START_GRACE_S, auth: Authenticator | None = None) -> None:
         if mode not in ("lockstep", "free"):
             raise ValueError(f"mode: expected 'lockstep' or 'free', got {mode!r}")
-        self.bus = bus
+        #: the bus the node uses: with ``injector``, the fault-injecting wrapper around ``bus``
+        #: (faults on what the bench sends; what it receives is the host's, faulted there)
+        self.bus: can.BusABC = bus if injector is None else \
+            FaultInjectingBus(bus, injector, self.sim_time, incoming=False)
+        self._raw_bus = bus
         self.mode = mode
         self.contract = load_contract()
         self.rx = self.contract.bench_receiver()
@@ -123,15 +128,14 @@ class EcvtNode:
         self._ramp_ticks = 0
         self.stop_requested = False
         self.safe_stop_ns = 0
+        #: verdicts already told in the log (the first refusal of each kind is)
+        self._told: set[Check] = set()
+        self._mode_told = ""
+        self._mode_answered = 0.0
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes) -> None:
-        msg = self.link.message(frame_id, data)
-        if self.injector is not None:
-            for m in self.injector.outgoing(msg, self.sim_time()):
-                self.bus.send(m)
-        else:
-            self.bus.send(msg)
+        self.bus.send(self.link.message(frame_id, data))
         self.counters.sent += 1
 
     def sim_time(self) -> float:
@@ -170,15 +174,7 @@ class EcvtNode:
         if is_command:
             self.counters.commands_received += 1
         if check > Check.SKIPPED_COUNTER:
-            self.counters.rejected += 1
-            if is_command:
-                self.counters.commands_rejected += 1
-            logger.log(FRAME_LOGGING_LEVEL, "bench: rejected 0x%03X: %s",
-                       msg.arbitration_id, check.name)
-            if check == Check.SECOND_SENDER and self.state != State.FAULT:
-                logger.warning("bench: frame 0x%03X from another bench on this bus",
-                               msg.arbitration_id)
-                self._set_state(State.FAULT, Reason.SECOND_NODE)
+            self._on_rejected(msg.arbitration_id, check, is_command)
             return
         if codec is self._offer:
             self._on_session_offer(*values)
@@ -187,6 +183,36 @@ class EcvtNode:
         elif codec is self.contract.control:
             self._on_control(values)
         # HostStatus: informative (the host's own view); nothing to apply.
+
+    def _on_rejected(self, frame_id: int, check: Check, is_command: bool) -> None:
+        """Count a refused frame; the first of each kind is logged, a mode mismatch is logged
+        and answered, a confirmed second bench faults the node."""
+        self.counters.rejected += 1
+        if is_command:
+            self.counters.commands_rejected += 1
+        level = logging.INFO if check not in self._told else FRAME_LOGGING_LEVEL
+        self._told.add(check)
+        logger.log(level, "bench: refused frame 0x%03X (%s); later refusals are counted",
+                   frame_id, check.name.lower())
+        self._answer_other_mode()
+        if check == Check.SECOND_SENDER and self.state != State.FAULT:
+            logger.warning("bench: frame 0x%03X from another bench on this bus", frame_id)
+            self._set_state(State.FAULT, Reason.SECOND_NODE)
+
+    def _answer_other_mode(self) -> None:
+        """The host's frames are refused for their mode (--auth on one side only, other keys):
+        say so in the log, and answer with a status (in this bench's mode, at most every
+        0.2 s) so the host can say so too."""
+        why = self.link.mismatch()
+        if not why:
+            return
+        if why != self._mode_told:
+            logger.warning("bench: refusing the host's frames: %s", why)
+            self._mode_told = why
+        now = time.monotonic()
+        if self.state != State.RUNNING and now - self._mode_answered >= 0.2:
+            self._mode_answered = now
+            self.send_status()
 
     def _on_session_offer(self, session: int, issued_s: int) -> None:
         """Adopt the host's session unless running (another host's) or the offer is stale; a
@@ -214,8 +240,8 @@ class EcvtNode:
             return
         data = self.contract.bench_status.sender_state(session).pack(
             int(self.state), int(Reason.SESSION_INVALID), self._heartbeat, 0, 0, 0)
-        self.bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id, data=data,
-                                  is_extended_id=False))
+        self._raw_bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id,
+                                       data=data, is_extended_id=False))
         self.counters.sent += 1
 
     def _on_control(self, values) -> None:

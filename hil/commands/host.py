@@ -240,6 +240,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{s['steps']} exchanges, complete={s['complete']}, misses={s['deadline_misses']}, "
               f"rtt p50/p99 {s['rtt_us']['p50']}/{s['rtt_us']['p99']} us, "
               f"compute p99 {s['compute_us']['p99']} us")
+    for other in s["bus"].get("other_nodes", ()):  # the run went on; say who else was there
+        _say(f"warning: {other} on bus {host.bus_spec}")
     if not result.complete:
         _say(f"run incomplete: {result.reason}")
         return 1

@@ -66,7 +66,7 @@ from hil.link.contract import (
 )
 from hil.link.contract.plausibility import Plausibility
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
-from hil.link.faults import FaultInjector
+from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.session import SessionLink, offer_stamp
 from models.errors import NumericalFault
 from models.progress import progress_bar
@@ -96,6 +96,9 @@ OUTPUT_CHECK_EVERY = 50
 LEFT_RUNNING_CONFIRM_NS = 20_000_000
 #: how long the host listens for another host's frames before it configures the bench [s]
 BUSY_LISTEN_S = 0.1
+#: genuine bench frames refused for their mode (authenticated or not, another key) that name a
+#: mode mismatch during the handshake (the bench answers every refused offer with its status)
+MODE_EVIDENCE = 3
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
 
@@ -211,7 +214,9 @@ class Host:
         self._own_bus = bus is None
         self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
         self.metadata = self._run_metadata()
-        self.bus: can.BusABC = bus if bus is not None else self._open_bus()
+        #: the simulated time the injector's timed faults see [s] (set at each send/receive)
+        self._t_sim = 0.0
+        self.bus: can.BusABC = self._with_faults(bus if bus is not None else self._open_bus())
         self.bench: BenchProcess | None = None
         try:
             if config.spawn_vps:
@@ -300,10 +305,17 @@ class Host:
         try:
             # the bus client's reader threads inherit RT priority (hil.link.clock)
             with realtime_io() if self.config.pacing == "realtime" else nullcontext():
-                return open_bus(self.bus_spec)
+                return open_bus(self.bus_spec, can_filters=self.contract.can_filters())
         except Exception as err:  # python-can's message names the cause; keep it
             raise ConfigError(f"cannot open bus {self.config.bus!r}: {err}",
                               field="bus") from err
+
+    def _with_faults(self, bus: can.BusABC) -> can.BusABC:
+        """The bus through the fault-injecting wrapper when faults are asked for."""
+        if self.injector is None:
+            return bus
+        return FaultInjectingBus(bus, self.injector, lambda: self._t_sim,
+                                 on_incoming_fault=self._refaulted)
 
     def _init_session(self, config: HostConfig) -> None:
         """This run's session (random identifier), its senders, receiver, MAC and plausibility."""
@@ -406,12 +418,9 @@ class Host:
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
         msg = self.link.message(frame_id, data, timestamp=time.time(),
                                 is_rx=False)  # logged as Tx
+        self._t_sim = t_sim
         try:
-            if self.injector is not None:
-                for m in self.injector.outgoing(msg, t_sim):
-                    self.bus.send(m)
-            else:
-                self.bus.send(msg)
+            self.bus.send(msg)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
             raise self._bus_lost("send", err) from err
         self.frames_sent += 1
@@ -440,14 +449,13 @@ class Host:
         """Receive and check one frame within ``timeout`` (the feedback intake, in one place):
         :data:`NOTHING` when none came, an :class:`Intake` with ``j >= -1`` for an accepted
         feedback answering command ``j``, :data:`OTHER` for any other frame."""
+        self._t_sim = k_now * self.config.period_s
         try:
             msg = self.bus.recv(timeout)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
             raise self._bus_lost("receive", err) from err
         if msg is None:
             return NOTHING
-        if self.injector is not None and (msg := self._inject_incoming(msg, k_now)) is None:
-            return OTHER
         now = time.perf_counter_ns()
         self.frames_received += 1
         self._log_frame(msg)
@@ -477,9 +485,13 @@ class Host:
         return OTHER
 
     def _count_host_frame(self, msg: can.Message) -> None:
-        if self._in_our_session(msg):
+        """A host frame from another node, weighed as evidence (hil.link.contract.e2e): one that
+        passes our session's checks is noise until enough of one sender's say otherwise."""
+        verdict = self.link.weigh_own_id(msg.arbitration_id, bytes(msg.data),
+                                         self._in_our_session(msg))
+        if verdict == Check.SECOND_SENDER:
             self.foreign_host_frames += 1  # a node that sends host frames in this session
-        else:
+        elif verdict != Check.FOREIGN_FRAME:
             self.other_session_frames += 1  # an old log replayed, or another host's run
 
     def _on_bench_status(self, values: tuple[Any, ...], now: int) -> None:
@@ -534,16 +546,13 @@ class Host:
             return Intake(True, -1, w_en, tau_vd)  # the bench's outputs at t_0
         return Intake(True, j, w_en, tau_vd) if j >= 0 else OTHER
 
-    def _inject_incoming(self, msg: can.Message, k_now: int) -> can.Message | None:
-        orig = msg
-        msg = self.injector.incoming(msg, k_now * self.config.period_s)
-        if msg is not orig and orig.arbitration_id == self._fb_id and \
-                self.contract.feedback.decode(bytes(orig.data)[:8], self._fb_crc)[0] \
+    def _refaulted(self, original: can.Message, seen: can.Message | None) -> None:
+        """Our injector dropped or corrupted a received frame: one the bench's injector had
+        corrupted already keeps the soak's stream accounting exact (decoded on a fault only)."""
+        if original.arbitration_id == self._fb_id and \
+                self.contract.feedback.decode(bytes(original.data)[:8], self._fb_crc)[0] \
                 == Check.BAD_CRC:
-            # dropped or corrupted again here after the bench's injector corrupted it:
-            # keeps the soak's stream accounting exact (only decoded on a fault event)
             self.fb_refaulted += 1
-        return msg
 
     # -- handshake ----------------------------------------------------------------------------
     def _refuse_busy_bus(self) -> None:
@@ -567,6 +576,7 @@ class Host:
                 self._send_control(request)
                 next_send = time.monotonic() + 0.2
             got = self._receive(0.05, 0)
+            self._refuse_other_mode()
             if self._bench_announced:  # it missed our offer: repeat it now, not in 0.2 s
                 self._bench_announced = False
                 next_send = 0.0
@@ -589,8 +599,19 @@ class Host:
             if not waiting_said and time.monotonic() - start > 1.0:
                 self.notify(f"waiting for the bench on {self.bus_spec} ...")
                 waiting_said = True
+        mode = self.link.mismatch()
+        hint = f"; {mode}" if mode else " (is vps-emulator running on that bus?)"
         raise HilTimeoutError(f"bench did not reach {wanted.name.lower()} within {timeout:g} s "
-                              f"on {self.bus_spec} (is vps-emulator running on that bus?)")
+                              f"on {self.bus_spec}{hint}")
+
+    def _refuse_other_mode(self) -> None:
+        """The bench answers in another mode (--auth on one side only, or other keys): said as
+        soon as :data:`MODE_EVIDENCE` of its genuine frames were refused for it, while it has
+        accepted nothing of ours (a bench in our mode answers at once)."""
+        if self.bench_state == State.INIT and \
+                sum(self.link.modes.values()) >= MODE_EVIDENCE and self.link.mismatch():
+            raise ConfigError(f"the bench on {self.bus_spec} runs another mode: "
+                              f"{self.link.mismatch()}", field="auth")
 
     def _refusal(self) -> str:
         """Why the bench refused this run's session offer (its answer names its state)."""
@@ -856,7 +877,7 @@ class Host:
                          "bench_watchdog_periods": cfg.bench_watchdog_periods,
                          "compensate": cfg.compensate},
             substructure_us=self.model.substructure_us(self.record[:rows]),
-            metadata=self.metadata)
+            metadata=self.metadata, bus=self.link.bus_report())
 
     def _await_reply(self, k: int, timeout: float) -> Intake:
         deadline = time.perf_counter() + timeout

@@ -54,6 +54,9 @@ class HostResult:
     substructure_us: dict[str, float] = field(default_factory=dict)
     #: what made the run (hil.host.recording.metadata), the same as in every recording
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: the bus as the host's checks saw it (hil.link.session.SessionLink.bus_report): verdict
+    #: counts, foreign frames of host IDs, a mode mismatch, other nodes named on evidence
+    bus: dict[str, Any] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         d = self.delays
@@ -89,5 +92,6 @@ class HostResult:
             "checks": d["checks"],
             "supervision": self.supervision,
             **({"faults": self.faults} if self.faults else {}),
+            "bus": self.bus,
             "metadata": self.metadata,
         }

@@ -132,13 +132,20 @@ def test_duplicated_corruption_is_not_another_session(contract):
 
 # ---------------------------------------------------------------------------- second senders
 def test_own_frame_id_from_the_bus_is_a_second_sender(contract):
-    """A bench that receives BenchFeedback knows another bench is on the bus."""
+    """A bench that receives BenchFeedback of one sender, enough of it (the evidence rule),
+    knows another bench is on the bus; of another session, that it is a replay or another
+    run."""
+    threshold = contract.bench_receiver().evidence.rule.threshold
     rx = contract.bench_receiver(session=SESSION_A)
-    old = contract.feedback.sender_state(SESSION_B).pack(0, 101.0, 1.0)
-    assert rx.check(contract.feedback.frame_id, old)[0] == Check.WRONG_SESSION  # a replay
+    old = contract.feedback.sender_state(SESSION_B)
+    verdicts = [rx.check(contract.feedback.frame_id, old.pack(k, 101.0, 1.0))[0]
+                for k in range(threshold)]
+    assert verdicts == [Check.BAD_CRC] * (threshold - 1) + [Check.WRONG_SESSION]  # a replay
     assert not rx.second_sender
-    other = contract.feedback.sender_state(SESSION_A).pack(0, 101.0, 1.0)
-    assert rx.check(contract.feedback.frame_id, other)[0] == Check.SECOND_SENDER
+    other = contract.feedback.sender_state(SESSION_A)
+    verdicts = [rx.check(contract.feedback.frame_id, other.pack(k, 101.0, 1.0))[0]
+                for k in range(threshold)]
+    assert verdicts == [Check.FOREIGN_FRAME] * (threshold - 1) + [Check.SECOND_SENDER]
     assert rx.second_sender == {contract.feedback.frame_id}
 
 

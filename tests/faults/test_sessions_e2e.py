@@ -126,19 +126,36 @@ def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
     assert "a second bench is on bus" in reason or "second_node" in reason, reason
 
 
-def test_a_second_bench_s_ready_is_not_taken_for_ours(linear_rom_slots):
-    """A second bench's READY in our session (its answer to our CONFIGURE, late) mid-run: our
-    bench sees it too and reports second_node; the host waits for that instead of stopping at
-    once with "left running" at exchange 1."""
+def _late_ready(frames: int):
+    """A second bench's READY in our session (its answer to our CONFIGURE, late), ``frames``
+    times with its counter going on, from a third node mid-run."""
     contract = load_contract()
 
-    def late_ready(host: Host, tap: can.BusABC) -> None:
+    def act(host: Host, tap: can.BusABC) -> None:
         frame = contract.bench_status
-        data = frame.sender_state(host.link.session).pack(int(State.READY),
-                                                          int(Reason.HOST_REQUEST), 1, 0, 0, 0)
-        tap.send(can.Message(arbitration_id=frame.frame_id, data=data, is_extended_id=False))
+        tx = frame.sender_state(host.link.session)
+        for heartbeat in range(frames):
+            data = tx.pack(int(State.READY), int(Reason.HOST_REQUEST), heartbeat, 0, 0, 0)
+            tap.send(can.Message(arbitration_id=frame.frame_id, data=data, is_extended_id=False))
+    return act
 
-    result, node = _run_with_a_third_node("e2e-late-ready", 100, late_ready, linear_rom_slots)
+
+def test_a_lone_ready_from_a_third_node_is_counted_and_not_taken_for_ours(linear_rom_slots):
+    """One READY in our session from another node: our bench counts a foreign frame of its
+    own ID (one frame is no evidence of a second bench); the host does not stop with "left
+    running" (the genuine bench's next status says RUNNING)."""
+    result, node = _run_with_a_third_node("e2e-late-ready", 100, _late_ready(1),
+                                          linear_rom_slots)
+    assert result.complete, result.reason
+    assert node.counters.checks.get("foreign_frame") == 1 and node.state == State.READY
+
+
+def test_a_second_bench_s_ready_stream_is_a_second_bench(linear_rom_slots):
+    """Enough frames of one sender in our session: our bench reports second_node; the host
+    waits for that instead of stopping at once with "left running"."""
+    threshold = load_contract().bench_receiver().evidence.rule.threshold
+    result, node = _run_with_a_third_node("e2e-late-readies", 100, _late_ready(threshold),
+                                          linear_rom_slots)
     assert not result.complete
     assert "second_node" in result.reason and "left running" not in result.reason, result.reason
     assert node.state == State.FAULT

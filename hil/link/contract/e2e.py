@@ -289,12 +289,15 @@ class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
     __slots__ = ("counts", "flagged", "frames", "heads", "hits", "implied_run", "last",
-                 "last_failed", "last_implied", "next_id", "previous")
+                 "last_failed", "last_implied", "next_id", "pending", "previous")
 
     def __init__(self) -> None:
         self.last: int | None = None
         #: the counter reference before the last frame (restored by E2EReceiver.revert)
         self.previous: int | None = None
+        #: the counter of the last frame out of sequence: the reference moves there only when
+        #: the next frame continues it (a sender that restarted), not on one stray frame
+        self.pending: int | None = None
         #: CRC failures: implied start register of the last, its bytes, and the run of equal ones
         self.last_implied = -1
         self.last_failed = b""
@@ -399,8 +402,10 @@ class E2EReceiver:
     * ``2 <= delta <= max_delta``: ``SKIPPED_COUNTER`` (``delta - 1`` frames lost in between);
       accepted when ``accept_skipped`` (default), otherwise rejected; the reference advances;
     * ``delta == 0``: ``STALE_COUNTER`` (repeated frame), rejected, the reference stays;
-    * ``delta > max_delta``: ``STALE_COUNTER`` (old / out of sequence), rejected, and the
-      reference re-synchronises to this counter so the next in-order frame is ``OK`` again.
+    * ``delta > max_delta``: ``STALE_COUNTER`` (old / out of sequence), rejected; the reference
+      moves to it only when the next frame continues it (a sender that restarted: one frame
+      lost, as before), so a stray frame (one of random bytes that passed the CRC) costs no
+      genuine frame.
 
     A frame rejected for length or CRC does not touch the counter history. Value checks
     (``NAN_CODED``, ``OUT_OF_RANGE``) come after the counter check: the E2E layer accepted it,
@@ -575,6 +580,19 @@ class E2EReceiver:
         stream.last_implied, stream.last_failed = implied, bytes(data)
         return _WRONG_SESSION if stream.implied_run >= WRONG_SESSION_RUN else _BAD_CRC
 
+    def _out_of_sequence(self, stream: _Stream, alive: int, status: Check, codec: FrameCodec,
+                         values: tuple[Any, ...] | None
+                         ) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
+        """A counter jump beyond ``max_delta``: ``STALE_COUNTER``, unless it continues the
+        previous out-of-sequence frame (the sender restarted: the reference moves there)."""
+        pending, stream.pending = stream.pending, alive
+        if pending is None or (alive - pending) & 15 != 1:
+            self.counts[_STALE] += 1
+            return _STALE, codec, values
+        stream.last, stream.pending = alive, None
+        self.counts[status] += 1
+        return status, codec, values
+
     def check(
         self, frame_id: int, data: bytes | bytearray
     ) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
@@ -614,15 +632,14 @@ class E2EReceiver:
                 if delta == 0:
                     counts[_STALE] += 1
                     return _STALE, codec, values
-                stream.last = alive
                 if delta > self.max_delta:
-                    counts[_STALE] += 1
-                    return _STALE, codec, values
+                    return self._out_of_sequence(stream, alive, status, codec, values)
+                stream.last, stream.pending = alive, None
                 self.lost += delta - 1
                 if status == _OK:
                     status = _SKIPPED if self.accept_skipped else _STALE
             else:
-                stream.last = alive
+                stream.last, stream.pending = alive, None
         else:
             stream.last = alive
         counts[status] += 1

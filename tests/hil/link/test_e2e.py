@@ -117,3 +117,27 @@ def test_a_power_on_status_in_a_session_is_noted_outside_the_session(contract) -
     data = late_bench.pack(0, 1, 1, 0, 0, 0)  # INIT, POWER_ON
     assert rx.check(contract.bench_status.frame_id, data)[0] == Check.BAD_CRC
     assert rx.outside_session == {contract.bench_status.frame_id: data}
+
+
+def test_a_stray_frame_out_of_sequence_costs_no_genuine_frame(contract) -> None:
+    """A frame of random bytes that passed the CRC with a wild counter: refused, and the
+    genuine stream goes on (the reference moves only when a second frame continues it)."""
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    fid = contract.command.frame_id
+    assert [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3)] == [Check.OK] * 3
+    stray = contract.command.sender_state(SESSION)
+    stray.alive = (host.alive + 9) & 15  # beyond max_delta
+    assert rx.check(fid, stray.pack(3, 1.0, 2.0, 0.5))[0] == Check.STALE_COUNTER
+    assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
+
+
+def test_a_sender_that_restarts_costs_one_frame(contract) -> None:
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    fid = contract.command.frame_id
+    for k in range(3):
+        rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))
+    host.alive = (host.alive + 9) & 15  # a restart: the counter jumps and goes on from there
+    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 6)]
+    assert verdicts == [Check.STALE_COUNTER, Check.OK, Check.OK]
