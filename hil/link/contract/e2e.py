@@ -86,6 +86,8 @@ _UNKNOWN_ID = Check.UNKNOWN_ID
 _SECOND = Check.SECOND_SENDER
 _WRONG_SESSION = Check.WRONG_SESSION
 _FOREIGN = Check.FOREIGN_FRAME
+_OOR = Check.OUT_OF_RANGE
+_NANC = Check.NAN_CODED
 
 
 class FrameCodec(Protocol):
@@ -288,8 +290,8 @@ _NO_HEAD, _TWIN, _REPEAT = -1, -2, -3
 class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
-    __slots__ = ("counts", "flagged", "frames", "heads", "hits", "implied_run", "last",
-                 "last_failed", "last_implied", "next_id", "pending", "previous")
+    __slots__ = ("counts", "fallback", "flagged", "frames", "heads", "hits", "implied_run",
+                 "last", "last_failed", "last_implied", "next_id", "pending", "previous")
 
     def __init__(self) -> None:
         self.last: int | None = None
@@ -298,6 +300,8 @@ class _Stream:
         #: the counter of the last frame out of sequence: the reference moves there only when
         #: the next frame continues it (a sender that restarted), not on one stray frame
         self.pending: int | None = None
+        #: the reference before a frame whose values were refused (see E2EReceiver._sequence)
+        self.fallback: int | None = None
         #: CRC failures: implied start register of the last, its bytes, and the run of equal ones
         self.last_implied = -1
         self.last_failed = b""
@@ -580,6 +584,36 @@ class E2EReceiver:
         stream.last_implied, stream.last_failed = implied, bytes(data)
         return _WRONG_SESSION if stream.implied_run >= WRONG_SESSION_RUN else _BAD_CRC
 
+    def _sequence(self, stream: _Stream, alive: int, status: Check) -> Check | None:
+        """The counter policy: ``status`` as decoded, ``SKIPPED_COUNTER`` after a gap,
+        ``STALE_COUNTER`` for a repeat, None out of sequence (the reference stays).
+
+        A frame whose values were refused (``OUT_OF_RANGE``, ``NAN_CODED``) moves the reference
+        but leaves the one before as a fallback: the next frame may continue either (a stray
+        frame that passed the CRC then costs no genuine frame)."""
+        last = stream.previous = stream.last
+        fallback, stream.fallback = stream.fallback, None
+        if last is None:
+            stream.last = alive
+            return status
+        delta = (alive - last) & 15
+        if (delta == 0 or delta > self.max_delta) and fallback is not None and \
+                1 <= (alive - fallback) & 15 <= self.max_delta:
+            last, delta = fallback, (alive - fallback) & 15
+        if delta == 0:
+            return _STALE
+        if delta > self.max_delta:
+            return None
+        stream.last, stream.pending = alive, None
+        if status in (_OOR, _NANC):
+            stream.fallback = last
+        if delta == 1:
+            return status
+        self.lost += delta - 1
+        if status == _OK:
+            return _SKIPPED if self.accept_skipped else _STALE
+        return status
+
     def _out_of_sequence(self, stream: _Stream, alive: int, status: Check, codec: FrameCodec,
                          values: tuple[Any, ...] | None
                          ) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
@@ -625,22 +659,8 @@ class E2EReceiver:
             self.second_sender.add(frame_id)
             counts[_SECOND] += 1
             return _SECOND, codec, None
-        last = stream.previous = stream.last
-        if last is not None:
-            delta = (alive - last) & 15
-            if delta != 1:
-                if delta == 0:
-                    counts[_STALE] += 1
-                    return _STALE, codec, values
-                if delta > self.max_delta:
-                    return self._out_of_sequence(stream, alive, status, codec, values)
-                stream.last, stream.pending = alive, None
-                self.lost += delta - 1
-                if status == _OK:
-                    status = _SKIPPED if self.accept_skipped else _STALE
-            else:
-                stream.last, stream.pending = alive, None
-        else:
-            stream.last = alive
-        counts[status] += 1
-        return status, codec, values
+        verdict = self._sequence(stream, alive, status)
+        if verdict is None:
+            return self._out_of_sequence(stream, alive, status, codec, values)
+        counts[verdict] += 1
+        return verdict, codec, values

@@ -141,3 +141,23 @@ def test_a_sender_that_restarts_costs_one_frame(contract) -> None:
     host.alive = (host.alive + 9) & 15  # a restart: the counter jumps and goes on from there
     verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 6)]
     assert verdicts == [Check.STALE_COUNTER, Check.OK, Check.OK]
+
+
+def test_a_stray_frame_with_refused_values_costs_no_genuine_frame(contract) -> None:
+    """A stray frame whose counter fits but whose values are out of range moves the reference;
+    the genuine next frame still continues the one before it."""
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    fid = contract.command.frame_id
+    name = next(n for n in contract.command.signals
+                if contract.command.layouts[n].is_physical
+                and contract.command.layouts[n].coding_max > contract.command.layouts[n].maximum)
+    wild = [1.0, 2.0, 0.5]
+    wild[contract.command.signals.index(name) - 1] = contract.command.layouts[name].coding_max
+    for k in range(3):
+        rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))
+    stray = contract.command.sender_state(SESSION)
+    stray.alive = (host.alive + 4) & 15  # within max_delta: it takes the counter slot
+    assert rx.check(fid, stray.pack(3, *wild))[0] == Check.OUT_OF_RANGE
+    assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
+    assert rx.check(fid, host.pack(4, 1.0, 2.0, 0.5))[0] == Check.OK
