@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import subprocess
 import time
 from collections.abc import Mapping
@@ -17,6 +16,8 @@ from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
+
+import psutil
 
 #: the distribution whose version is recorded
 DISTRIBUTION = "rths-motorcycle"
@@ -122,14 +123,10 @@ def git_revision() -> str:
 
 @functools.cache
 def process_start_s() -> float:
-    """Wall-clock start of this process [s since the epoch] (Linux /proc; else import time)."""
+    """Wall-clock start of this process [s since the epoch] (psutil; else import time)."""
     try:
-        with open("/proc/self/stat") as fh:
-            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
-        with open("/proc/stat") as fh:
-            boot = next(int(line.split()[1]) for line in fh if line.startswith("btime"))
-        return boot + ticks / os.sysconf("SC_CLK_TCK") - 1.0  # btime is whole seconds
-    except (OSError, ValueError, StopIteration, IndexError):
+        return float(psutil.Process().create_time())
+    except psutil.Error:
         return _IMPORTED_AT
 
 
