@@ -519,6 +519,7 @@ class Host:
         if codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] >= Check.BAD_CRC:
             return False
         self._bench_announced = True
+        self.rx.outside_session.pop(codec.frame_id, None)  # ours, not a stranger
         return True
 
     def _in_our_session(self, msg: can.Message) -> bool:

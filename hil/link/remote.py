@@ -159,6 +159,9 @@ class RemoteBus(can.BusABC):
         try:
             data = self._ws.recv(timeout)
         except TimeoutError:
+            if self._peer_gone():
+                raise can.CanOperationError(
+                    f"remote bus {self.channel}: the server closed the connection") from None
             return None, False
         except websockets.ConnectionClosed as err:
             raise can.CanOperationError(f"remote bus {self.channel}: connection closed") from err
@@ -170,6 +173,17 @@ class RemoteBus(can.BusABC):
         if isinstance(event, dict) and event.get("type") == "error":
             raise can.CanOperationError(f"remote bus {self.channel}: {event.get('payload')}")
         return None, False
+
+    def _peer_gone(self) -> bool:
+        """True once the server's end of the socket is closed (EOF is pending), read at once in
+        the caller's thread: the client's reader thread may be scheduled late on a loaded
+        machine, and a dead server must show within the feedback timeout."""
+        try:
+            return self._ws.socket.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except BlockingIOError:
+            return False
+        except OSError:
+            return True
 
     def shutdown(self) -> None:
         """Close within ``shutdown_timeout`` even if the server is frozen or already gone."""

@@ -66,16 +66,19 @@ def test_host_rejects_bad_feedback(contract, linear_rom_slots, reference) -> Non
     result, _ = _run("rej-host", linear_rom_slots, bench_injector=tamper)
     assert result.complete, result.reason
     checks = result.summary()["checks"]
-    assert checks["unknown_id"] == 1
+    # the unknown ID never reaches the host's checks: its bus passes the contract's IDs only
+    # (can_filters: the cheapest rejection, before any Python of the host's runs)
+    assert "unknown_id" not in checks
     assert checks["bad_length"] == 1
     assert checks["bad_crc"] == 1
     assert checks["stale_counter"] == 2  # a repeated counter and one 4 behind
     assert checks["out_of_range"] == 1
     assert checks["nan_coded"] == 2
-    # accepted after a gap (contract policy, AUTOSAR "OK, some lost"): after "old" and "skip"
-    assert checks["skipped_counter"] == 2
+    # accepted after a gap (contract policy, AUTOSAR "OK, some lost"): after "skip"; the "old"
+    # frame moved no counter reference, so the genuine frame after it is simply OK
+    assert checks["skipped_counter"] == 1
     assert result.feedback["rejected"] == 7  # every rejected frame with the feedback ID
-    assert result.frames_rejected == 8  # + the unknown ID
+    assert result.frames_rejected == 7
     # never applied: the host's trajectory is the clean one, bit for bit
     for name, values in ref.signals.items():
         assert np.array_equal(values, result.signals[name], equal_nan=True), name

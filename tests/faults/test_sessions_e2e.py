@@ -393,3 +393,38 @@ def test_a_refused_session_stops_the_host_with_that_reason(linear_rom_slots, mon
                                                      "e2e-refused: the offer was stale"):
                 host.run()
         assert node.counters.offers_refused >= 1 and node.state == State.INIT
+
+
+def _other_key(tmp_path):
+    path = tmp_path / "other.key"
+    path.write_text(os.urandom(32).hex())
+    path.chmod(0o600)
+    return path
+
+
+@pytest.mark.parametrize(("host_key", "bench_key", "words"), [
+    ("other", "bench", "the nodes' --auth keys differ"),
+    (None, "bench", "--auth there, not here"),
+    ("bench", None, "--auth here, not there"),
+])
+def test_a_mode_mismatch_is_named_on_both_sides_within_the_handshake(
+        linear_rom_slots, key_file, tmp_path, caplog, host_key, bench_key, words):
+    """Before: a 30 s wait, then "bench did not reach ready ... (is vps-emulator running on
+    that bus?)", and the bench said nothing about the frames it refused."""
+    from hil.link.errors import ConfigError
+
+    keys = {"bench": key_file, "other": _other_key(tmp_path), None: None}
+    channel = f"e2e-mode-{host_key}-{bench_key}"
+    bench_auth = Authenticator(load_key(keys[bench_key]), load_contract()) if bench_key else None
+    started = time.monotonic()
+    with caplog.at_level("WARNING", logger="vps_emulator.node"), \
+            _bench(channel, auth=bench_auth), \
+            Host(_config(channel, auth=keys[host_key]), linear_rom_slots) as host, \
+            pytest.raises(ConfigError, match="runs another mode") as info:
+        host.run()
+    assert time.monotonic() - started < 10.0  # the start timeout: named well before it
+    mirrored = {"the nodes' --auth keys differ": "keys differ",
+                "--auth there, not here": "--auth here, not there",
+                "--auth here, not there": "--auth there, not here"}
+    assert words in str(info.value) and info.value.field == "auth"
+    assert mirrored[words] in caplog.text  # the bench's side, in its log

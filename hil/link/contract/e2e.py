@@ -391,7 +391,10 @@ class _Stream:
         counts[hit] = counts.get(hit, 0) + 1
         if len(counts) < 2:
             return False
-        ranked = sorted(n for h, n in counts.items() if h >= 0)
+        # only heads still followed: one sender that moved to a new head (a restart, or a stray
+        # frame that took the old one's counter) leaves a dead head, not a second sender
+        following = {head[1] for head in self.heads}
+        ranked = sorted(n for h, n in counts.items() if h in following)
         second = ranked[-2] if len(ranked) > 1 else 0
         self.flagged = max(second, counts.get(_TWIN, 0)) >= SECOND_SENDER_EVIDENCE
         return self.flagged
