@@ -662,8 +662,8 @@ class E2EReceiver:
             self.second_sender.add(frame_id)
             counts[_SECOND] += 1
             return _SECOND, codec, None
-        verdict = self._sequence(stream, alive, status)
-        if verdict is None:
+        sequenced = self._sequence(stream, alive, status)
+        if sequenced is None:
             return self._out_of_sequence(stream, alive, status, codec, values)
-        counts[verdict] += 1
-        return verdict, codec, values
+        counts[sequenced] += 1
+        return sequenced, codec, values
