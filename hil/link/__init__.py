@@ -1,4 +1,7 @@
 """The link both nodes share.
 
-The CAN contract, buses and transports, clock, faults, threads, errors.
+``contract`` (DBC, codec, CRC, E2E), ``bus`` (bus specs, ``open_bus``), the project's python-can
+interfaces (``multicast``, ``remote``), the loopback transport (``relay``, ``transport``),
+``faults`` (the fault-injecting bus), ``session``, ``auth``, ``busload``, ``clock``, ``latency``,
+``threads``, ``errors``.
 """

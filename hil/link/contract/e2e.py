@@ -421,7 +421,7 @@ class E2EReceiver:
     Who sent it (contract 2):
 
     * one of ``own`` IDs (this node sends them; no bus hands a node its own frames back,
-      :class:`hil.link.bus.OwnFrameFilterBus` sees to that on ``udp_multicast``) is weighed by
+      :class:`hil.link.multicast.OwnFrameFilterBus` sees to that on ``udp_multicast``) is weighed by
       :class:`SenderEvidence` (``evidence``): ``SECOND_SENDER`` once confirmed in this session,
       ``WRONG_SESSION`` once confirmed in another (a replay, a node of another run); below the
       evidence ``FOREIGN_FRAME`` when its CRC is right for this session (noise that passed by
