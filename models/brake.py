@@ -65,6 +65,7 @@ import numpy as np
 from numba import njit
 
 from models._typing import FloatArray
+from models._validation import whole_steps
 from models.errors import ModelError, NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 
@@ -502,16 +503,8 @@ def _rk4_steps(x, force, omega, p, h, n_steps, work, n=-1):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(cache=True)
-def _n_fom_steps(dt, h):
-    """Number of FOM steps in ``dt``, or -1 if ``dt`` is not a positive integer multiple of h."""
-    if not dt > 0.0:
-        return -1
-    ratio = dt / h
-    n = int(math.floor(ratio + 0.5))  # noqa: RUF046  (numba kernel: the integer type stated)
-    if n < 1 or abs(ratio - n) > 1.0e-9 * ratio:
-        return -1
-    return n
+#: the whole-multiple-of-the-step check of models._validation, compiled for the kernels
+_n_fom_steps = njit(cache=True)(whole_steps)
 
 
 @njit(cache=True)
@@ -524,7 +517,7 @@ def brake_advance(x, p, force, omega, dt, work):
     """
     h = p[_STEP]
     n_steps = _n_fom_steps(dt, h)
-    if n_steps < 0:
+    if n_steps < 1:
         raise ValueError("brake_advance: dt must be a positive integer multiple of the FOM step")
     _rk4_steps(x, force, omega, p, h, n_steps, work)
     return brake_torque(x, p, omega)
@@ -570,7 +563,7 @@ def brake_advance_efficient(x, p, force, omega, dt, work):
     """
     h = p[_STEP]
     n_steps = _n_fom_steps(dt, h)
-    if n_steps < 0:
+    if n_steps < 1:
         raise ValueError("brake_advance_efficient: dt must be a positive integer multiple of "
                          "the hydraulic step")
     _bristle_exact(x, p, omega, dt)
@@ -781,7 +774,7 @@ def settled_torque(
     if not (math.isfinite(rtol) and 0.0 < rtol < 1.0):
         raise ParameterError(f'settled_torque: "rtol" must be in (0, 1), got {rtol!r}',
                              field="rtol")
-    window_steps = _n_fom_steps(float(window), params.step) if math.isfinite(window) else -1
+    window_steps = _n_fom_steps(float(window), params.step) if math.isfinite(window) else 0
     if window_steps < 1:
         raise ParameterError(
             f'settled_torque: "window" must be a positive multiple of step={params.step:g} s, '

@@ -28,7 +28,11 @@ from numba import njit
 from models._typing import FloatArray, IntArray
 from models._validation import whole_steps
 from models.body import N_STATES as BODY_STATES
+from models.body import WF as _BODY_WF
+from models.body import WR as _BODY_WR
 from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
+from models.body import V as _BODY_V
+from models.body import X as _BODY_X
 from models.brake import (
     FRONT_BRAKE,
     REAR_BRAKE,
@@ -81,11 +85,6 @@ C_CLAMP_REAR = 1
 C_FAULT = 2
 C_FAULT_K = 3
 N_COUNTERS = 4
-
-_BODY_V = 7
-_BODY_X = 0
-_BODY_WF = 12
-_BODY_WR = 13
 
 
 @njit(cache=True)
@@ -153,7 +152,8 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,
     xe, pe : engine state (1,) and parameters.
     xb, pb : body state (14,) and parameters.
     modes : int64 array (2,)
-        Brake modes [front, rear]: 0 FOM, 1 static ROM, 2 NARX ROM (state in xbf / xbr).
+        Brake modes [front, rear]: 0 reference FOM, 1 static ROM, 2 efficient FOM, 3 NARX ROM
+        (FOM and NARX state in xbf / xbr).
     pbf, xbf, wbf / pbr, xbr, wbr :
         Front / rear brake: parameter or packed-ROM array, FOM state, FOM RK4 work (unused for
         ROM; pass any small arrays).
@@ -531,19 +531,32 @@ class HybridModel:
                                      f"{self.counters[C_FAULT_K] * self.exchange_period:.4f} s)")
             if on_chunk is not None and on_chunk(done, record):
                 return record[:done]
-        # final row: the state at the end (no advance)
-        last = record[n]
-        last[:] = 0.0
-        last[S_T] = self.time
-        tau_en, w_vd, thr = self.host_command(self._fb[0])
-        out = self.host_outputs()
-        last[S_V], last[S_X] = out["v"], out["x"]
-        last[S_W_EN], last[S_W_VD] = self._fb[0], w_vd
-        last[S_W_RW], last[S_W_FW] = out["w_rw"], out["w_fw"]
-        last[S_TAU_EN], last[S_TAU_VD] = tau_en, self._fb[1]
-        last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
-        last[S_THR], last[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
+        self.final_row(record[n], float(self._fb[0]), float(self._fb[1]), record[n - 1])
         return record
+
+    def final_row(self, row: FloatArray, w_en: float, tau_vd: float,
+                  previous: FloatArray) -> None:
+        """Fill ``row`` with the signals at the end of a run, t_k, without advancing: the last
+        row of every recording (offline and over the bus).
+
+        Parameters
+        ----------
+        row : ndarray, shape (13,), :data:`SIGNALS`
+            Receives the row.
+        w_en, tau_vd : float
+            The eCVT's outputs at t_k [rad/s], [N m] (the feedback the host holds at the end).
+        previous : ndarray, shape (13,)
+            Row k - 1: the brake torques are held from it (they belong to an interval).
+        """
+        tau_en, w_vd, thr = self.host_command(w_en)
+        out = self.host_outputs()
+        row[S_T] = self.time
+        row[S_V], row[S_X] = out["v"], out["x"]
+        row[S_W_EN], row[S_W_VD] = w_en, w_vd
+        row[S_W_RW], row[S_W_FW] = out["w_rw"], out["w_fw"]
+        row[S_TAU_EN], row[S_TAU_VD] = tau_en, tau_vd
+        row[S_TAU_RW], row[S_TAU_FW] = previous[S_TAU_RW], previous[S_TAU_FW]
+        row[S_THR], row[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
 
     # -- cost per substructure ------------------------------------------------------------------
     def substructure_us(self, record: FloatArray, *, ecvt: bool = False) -> dict[str, float]:
@@ -619,8 +632,7 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
     if mode == MODE_FOM_EFFICIENT:  # same model; its own (hydraulic) step
         params = efficient_parameters(params)
     step = params.step
-    n = round(host_step / step)
-    if n < 1 or abs(n * step - host_step) > 1e-9 * host_step:
+    if not whole_steps(host_step, step):
         raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
                              f"brake FOM step {step} s", field="step")
     return mode, params.as_array()

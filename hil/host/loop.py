@@ -820,7 +820,7 @@ class Host:
         reason = " ".join(loop.reason.split())  # one line
         complete = not reason and self.rows_done == self.n
         if complete:
-            self._final_row()
+            self._final_row(loop)
         delays = self.stats.summary()  # once: the HDF5 attributes and the result share it
         try:
             self.close(complete=complete, reason=reason, delays=delays)
@@ -873,19 +873,10 @@ class Host:
                     or self.foreign_host_frames:
                 return NOTHING
 
-    def _final_row(self) -> None:
-        """Row n: the state at the end, like the offline run's last row."""
-        from models.hybrid import SIGNALS  # noqa: PLC0415  numba kernels: 1.3 s start-up, only a model run needs them
-
-        model = self.model
-        last = self.record[self.n]
-        prev = self.record[self.n - 1]
-        last[:] = prev
-        out = model.host_outputs()
-        idx = {s: i for i, s in enumerate(SIGNALS)}
-        last[idx["t"]] = model.time
-        for name in ("v", "x", "w_vd", "w_rw", "w_fw"):
-            last[idx[name]] = out[name]
+    def _final_row(self, loop: _LoopState) -> None:
+        """Row n: the state at the end, with the newest feedback (models.hybrid.final_row)."""
+        self._release(loop, self.n)
+        self.model.final_row(self.record[self.n], loop.w_en, loop.tau_vd, self.record[self.n - 1])
         self.rows_done = self.n + 1
 
 
