@@ -332,9 +332,11 @@ class Host:
     # -- lifecycle --------------------------------------------------------------------------
     def _run_metadata(self) -> dict[str, Any]:
         cfg = self.config
+        scenario = "paper" if cfg.scenario is None else cfg.scenario.name
         return run_metadata(
-            source="hil-host", brakes=cfg.brakes, seed=cfg.seed, prototype=cfg.prototype_label,
-            duration_s=cfg.duration, exchange_period_s=cfg.period_s, bus=self.bus_spec,
+            source="hil-host", scenario=scenario, brakes=cfg.brakes, seed=cfg.seed,
+            prototype=cfg.prototype_label, duration_s=cfg.duration,
+            exchange_period_s=cfg.period_s, bus=self.bus_spec,
             rom_artifacts=cfg.rom_artifacts, host_step_s=cfg.host_step, sync=cfg.sync_mode,
             pacing=cfg.pacing, rerun_decimate=cfg.rerun_decimate)
 

@@ -522,7 +522,8 @@ def cross_check_via_bus(cfg: StudyConfig, result: StudyResult, *, bus: str = "au
     The first ``n_prototypes`` prototypes, with one ROM configuration (``mixed`` if studied, else
     the last one; the FOM if no ROM configuration was studied), run through the host in
     lockstep against the bench emulator as a separate process (``hil-host --sync lockstep
-    --spawn-vps``), on ``bus`` (default: vcan0 if present, else the loopback transport). In
+    --spawn-vps``), on ``bus`` (default ``auto``: a bus of the pair's own), following the study's
+    scenario. In
     lockstep the exchange scheme is the offline one, so only the contract's quantisation
     differs: every compared signal must stay below ``VIA_BUS_LIMIT_PCT`` NRMSE.
 
@@ -549,6 +550,8 @@ def cross_check_via_bus(cfg: StudyConfig, result: StudyResult, *, bus: str = "au
             bus=bus, brakes=config, duration=cfg.duration, rate_hz=1.0 / cfg.exchange_period,
             pacing="fast", sync="lockstep", spawn_vps=True,
             prototype=PrototypeParameters.from_dict(result.prototypes[record.index]),
+            scenario=cfg.scenario,
+            duration_limit=max(45.0, cfg.scenario.duration if cfg.scenario else 0.0),
             out=Path(cfg.out) / "via_bus" / run_name(record.index, config))
         with Host(host_cfg, slots) as host:
             bus_run = host.run()

@@ -20,12 +20,10 @@ from typing import Any
 
 #: the distribution whose version is recorded
 DISTRIBUTION = "rths-motorcycle"
-#: the scenario every run follows (models.scenario)
-SCENARIO = "motorcycle-45s: throttle trapezoid 5-17 s, brake force trapezoid 20-37 s, wavy road"
 
 
-def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duration_s: float,
-                 exchange_period_s: float, bus: str = "",
+def run_metadata(*, source: str, scenario: str, brakes: str, seed: int, prototype: str,
+                 duration_s: float, exchange_period_s: float, bus: str = "",
                  rom_artifacts: Mapping[str, Path] | None = None,
                  started_utc: str | None = None, **extra: Any) -> dict[str, Any]:
     """The metadata of one run.
@@ -33,6 +31,8 @@ def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duratio
     Parameters
     ----------
     source : the program that wrote it (``hil simulate``, ``hil-host``).
+    scenario : the name of the driving scenario the run followed (models.scenario: ``paper``,
+        a named manoeuvre or the CSV file it came from).
     brakes : brake configuration (fom, pce, ffnn, mixed).
     seed : seed of the prototype LHS (and of fault injection).
     prototype : ``nominal`` or the LHS index, as given.
@@ -48,7 +48,7 @@ def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duratio
         "software_version": software_version(),
         "git_revision": git_revision(),
         "started_utc": started_utc or utc_now(),
-        "scenario": SCENARIO,
+        "scenario": scenario,
         "brakes": brakes,
         "seed": int(seed),
         "prototype_label": str(prototype),

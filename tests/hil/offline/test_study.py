@@ -274,3 +274,28 @@ def test_via_bus_cross_check_matches_offline(tmp_path, linear_rom_slots) -> None
     assert 0.0 < check["max_nrmse_pct"] < 0.1  # quantisation only: small but not zero
     result.via_bus = check
     assert result.summary()["via_bus"]["passed"] is True
+
+
+@pytest.mark.timeout(300)
+def test_via_bus_cross_check_follows_the_study_scenario(tmp_path, linear_rom_slots) -> None:
+    """A study of another scenario than the paper's is cross-checked on that scenario: the
+    throttle opened at once, where the paper's scenario idles for 5 s (the bus run would
+    differ)."""
+    from hil.host.recording.hdf5 import read_recording
+    from hil.offline.study import cross_check_via_bus, run_name
+    from models.scenario import Scenario
+
+    early_throttle = Scenario("early-throttle", np.array([0.0, 0.2, 1.0]),
+                              np.array([[0.0, 0.0, 0.0], [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]]))
+    cfg = StudyConfig(prototypes=1, seed=1, configs=("fom", "pce"), out=tmp_path, jobs=1,
+                      duration=1.0, scenario=early_throttle)
+
+    def slots(config: str):
+        return (("fom", None), ("fom", None)) if config == "fom" else linear_rom_slots
+
+    result = run_study(cfg, build_slots=slots)
+    check = cross_check_via_bus(cfg, result, n_prototypes=1, build_slots=slots)
+    assert check["prototypes"] == [0]
+    assert check["passed"], json.dumps(check, default=str)
+    _, attrs = read_recording(tmp_path / "via_bus" / run_name(0, "pce"))
+    assert attrs["scenario"] == "early-throttle"

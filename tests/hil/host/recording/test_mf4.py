@@ -12,8 +12,8 @@ from hil.host.recording.mf4 import Mf4Recorder, read_mf4_metadata
 from hil.host.signals import DELAY_UNITS, SIGNAL_DESCRIPTIONS, SIGNAL_UNITS
 from hil.offline.export import export_mf4
 
-META = run_metadata(source="test", brakes="pce", seed=7, prototype="3", duration_s=0.01,
-                    exchange_period_s=1e-3, bus="virtual:x")
+META = run_metadata(source="test", scenario="paper", brakes="pce", seed=7, prototype="3",
+                    duration_s=0.01, exchange_period_s=1e-3, bus="virtual:x")
 
 
 def _write(recorder_cls, path, rows: int = 11, complete: bool = True):
