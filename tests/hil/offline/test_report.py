@@ -105,6 +105,30 @@ def test_rom_figures_from_artifacts(study, monkeypatch) -> None:
     assert "front pce: design points" not in notes
 
 
+def test_report_names_and_draws_narx_configurations(monkeypatch, tmp_path) -> None:
+    """A study of the dynamic ROMs: every table, legend and caption has their names."""
+    monkeypatch.setattr(hil.offline.simulate, "simulate", make_fake_simulate(tmp_path / "log"))
+    cfg = StudyConfig(prototypes=2, configs=("fom", "narx-pce", "narx-ffnn", "narx-mixed"),
+                      out=tmp_path / "study", jobs=1, duration=30.0, roms_dir=tmp_path / "roms")
+    study = run_study(cfg, build_slots=fake_slots)
+    paths = write_report(study, cfg.out)
+    md = paths["markdown"].read_text()
+    table3 = md[md.index("## Table 3"):md.index("## Table 4")]
+    for label in ("NARX-PCE", "NARX-FFNN", "NARX mixed"):
+        assert f"FOM-{label} ours" in table3
+        assert label in md[:md.index("## Table 3")]
+    report = _strict(paths["json"])
+    assert (cfg.out / report["figures"]["brake_torques"]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_every_configuration_has_a_label_and_a_style() -> None:
+    from hil.offline.labels import LABELS, STYLES
+    from models.rom.configs import BRAKE_CONFIGS
+
+    assert set(BRAKE_CONFIGS) <= set(LABELS) and set(BRAKE_CONFIGS) <= set(STYLES)
+    assert len(set(LABELS.values())) == len(LABELS)
+
+
 def test_json_safe() -> None:
     assert json_safe({"a": float("nan"), "b": [np.float64(1.5), float("inf")],
                       "c": np.int64(2)}) == {"a": None, "b": [1.5, None], "c": 2}
@@ -113,7 +137,7 @@ def test_json_safe() -> None:
 def test_convergence_figure_reads_the_convergence_json(tmp_path) -> None:
     import json as _json
 
-    from hil.offline.report import figure_convergence
+    from hil.offline.figures import figure_convergence
     from hil.offline.roms import convergence_path
 
     assert figure_convergence(tmp_path, tmp_path / "c.png")[0] is None  # nothing yet: a note
