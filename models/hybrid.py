@@ -62,13 +62,23 @@ from models.rom.evaluator import (
     narx_step,
 )
 from models.scenario import Scenario, paper_scenario, scenario_inputs
-
-#: recorded signals, in column order (docs/architecture.md)
-SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_en", "tau_vd",
-                            "tau_rw", "tau_fw", "thr", "F_br")
-(S_T, S_V, S_X, S_W_EN, S_W_VD, S_W_RW, S_W_FW, S_TAU_EN, S_TAU_VD, S_TAU_RW, S_TAU_FW, S_THR,
- S_F_BR) = range(13)
-N_SIGNALS = len(SIGNALS)
+from models.signals import (
+    N_SIGNALS,
+    S_F_BR,
+    S_T,
+    S_TAU_EN,
+    S_TAU_FW,
+    S_TAU_RW,
+    S_TAU_VD,
+    S_THR,
+    S_V,
+    S_W_EN,
+    S_W_FW,
+    S_W_RW,
+    S_W_VD,
+    S_X,
+)
+from models.signals import SIGNALS as SIGNALS  # re-exported: the recorded columns
 
 #: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
 #: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)

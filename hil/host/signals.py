@@ -1,28 +1,13 @@
-"""Names, SI units and descriptions of everything a recording holds: the one home of that layout.
+"""Names, SI units and descriptions of everything a recording holds.
 
-The recording order of the kernel's signals is :data:`models.hybrid.SIGNALS` (models import
-nothing of hil, so the names are repeated there); every writer (HDF5, MF4, Rerun) and reader
-(plot, export, view) takes units and descriptions from here.
+The kernel's signals, their order and units are :mod:`models.signals`; this module adds what a
+recording holds besides (descriptions, the delay series). Every writer (HDF5, MF4, Rerun) and
+reader (plot, export, view) takes units and descriptions from here.
 """
 
 from __future__ import annotations
 
-#: unit of every recorded signal, in recording order (models.hybrid.SIGNALS)
-SIGNAL_UNITS: dict[str, str] = {
-    "t": "s",
-    "v": "m/s",
-    "x": "m",
-    "w_en": "rad/s",
-    "w_vd": "rad/s",
-    "w_rw": "rad/s",
-    "w_fw": "rad/s",
-    "tau_en": "N m",
-    "tau_vd": "N m",
-    "tau_rw": "N m",
-    "tau_fw": "N m",
-    "thr": "1",
-    "F_br": "N",
-}
+from models.signals import SIGNAL_UNITS as SIGNAL_UNITS  # re-exported, in recording order
 
 #: one line per recorded signal: what it is, where it comes from
 SIGNAL_DESCRIPTIONS: dict[str, str] = {
