@@ -16,7 +16,7 @@ Watchdog (the policy: :mod:`vps_emulator.watchdog`): when it trips the bench ent
 ramp step in the detecting period. CONFIGURE is answered in every state but RUNNING (a bench
 serves host session after session); in RUNNING it is refused with a status frame.
 
-Sessions (issue 14): a ``HostSession`` offer switches the bench to the host's session (every
+Sessions: a ``HostSession`` offer switches the bench to the host's session (every
 later frame carries it in its CRC, and in its MAC with ``--auth``) unless it is RUNNING or the
 offer is stale; frames of any other session are rejected, so a STOP replayed from an old frame
 log does nothing. Commands are checked for plausibility (range, rate of change) before they are

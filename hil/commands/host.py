@@ -206,8 +206,8 @@ def _bus_hint(err: ConfigError) -> str:
     """A socketcan bus on a kernel without AF_CAN: say so and what to use instead."""
     text = str(err)
     if "socketcan" in text and ("Errno 97" in text or "Address family not supported" in text):
-        return (" (this kernel has no SocketCAN support, AF_CAN; use --bus auto for the "
-                "loopback transport between processes)")
+        return (" (this kernel has no SocketCAN support, AF_CAN; use --bus auto: udp_multicast "
+                "on the interface-local group, between processes)")
     return ""
 
 

@@ -1,4 +1,4 @@
-"""Output paths (issue 14 item 9): refused before anything starts, and nothing created then."""
+"""Output paths: refused before anything starts, and nothing created then."""
 
 from __future__ import annotations
 

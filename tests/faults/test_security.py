@@ -1,8 +1,8 @@
-"""Sessions, second senders, plausibility and the authenticated mode, at the codec level (issue 14).
+"""Sessions, second senders, plausibility and the authenticated mode, at the codec level.
 
-Every test here fails on the contract of before issue 14: there frames carried no session, a
-node's own frame IDs from elsewhere were ``UNKNOWN_ID`` and ignored, interleaved counter
-streams were half accepted, and nothing checked rate of change.
+Every test here fails on a contract whose frames carry no session, which ignores a node's own
+frame IDs from elsewhere as ``UNKNOWN_ID``, half accepts interleaved counter streams, or checks
+no rate of change.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def test_session_frames_accepted_in_their_session(contract):
 
 
 def test_replayed_stop_from_earlier_session_rejected(contract):
-    """Issue 14, item 3: every STOP (and every frame) of an old log is refused in a new session."""
+    """Every STOP (and every frame) of an old log is refused in a new session."""
     old_log = _session_log(contract, SESSION_A)
     rx = _bench_rx_in(contract, SESSION_B)
     verdicts = [rx.check(fid, data)[0] for fid, data in old_log[1:]]
@@ -81,7 +81,7 @@ def test_replay_rejection_rate_over_random_sessions(contract):
         stop = _session_log(contract, old, n_commands=1)[-1][1]
         rx = _bench_rx_in(contract, new, n_commands=1)
         accepted += rx.check(stop_id, stop)[0] <= Check.SKIPPED_COUNTER
-    assert accepted <= 0.01 * trials  # expected 2000 / 585 = 3.4; before issue 14: every one
+    assert accepted <= 0.01 * trials  # expected 2000 / 585 = 3.4; without E2E: every one
 
 
 def test_crc_start_differs_per_session_and_none(contract):
@@ -132,7 +132,7 @@ def test_duplicated_corruption_is_not_another_session(contract):
 
 # ---------------------------------------------------------------------------- second senders
 def test_own_frame_id_from_the_bus_is_a_second_sender(contract):
-    """Issue 14, item 7: a bench that receives BenchFeedback knows another bench is on the bus."""
+    """A bench that receives BenchFeedback knows another bench is on the bus."""
     rx = contract.bench_receiver(session=SESSION_A)
     old = contract.feedback.sender_state(SESSION_B).pack(0, 101.0, 1.0)
     assert rx.check(contract.feedback.frame_id, old)[0] == Check.WRONG_SESSION  # a replay
@@ -199,7 +199,7 @@ def test_peer_restart_is_not_a_second_sender(contract):
 
 # ---------------------------------------------------------------------------- plausibility
 def test_feedback_jump_refused(contract):
-    """Issue 14, item 3: forged feedback made w_en jump 167 -> 900 rad/s in one exchange."""
+    """Forged feedback that makes w_en jump 167 -> 900 rad/s in one exchange is refused."""
     plaus = Plausibility(contract.feedback, 1e-3)
     assert plaus.check((10, 167.0, 12.0)) == (Check.OK, None)
     assert plaus.check((11, 900.0, 12.0)) == (Check.IMPLAUSIBLE, "w_en")
@@ -208,7 +208,7 @@ def test_feedback_jump_refused(contract):
 
 
 def test_forged_command_refused(contract):
-    """Issue 14, item 3: a forged command tau_en = 100 N m, thr = 1 was applied."""
+    """A forged command tau_en = 100 N m, thr = 1 is never applied."""
     plaus = Plausibility(contract.command, 1e-3)
     assert plaus.check((0, 10.0, 200.0, 0.2))[0] == Check.OK
     assert plaus.check((1, 100.0, 200.0, 1.0)) == (Check.IMPLAUSIBLE, "tau_en")
@@ -242,7 +242,7 @@ def test_genuine_fast_trajectory_passes(contract):
 
 
 def test_random_frames_rarely_pass_e2e_and_never_plausibility(contract):
-    """Issue 14, item 3: 2 of 2000 random 0x100 frames were applied. E2E alone still lets about
+    """Random 0x100 frames (without checks, 2 of 2000 were applied). E2E alone still lets about
     1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
     rng = np.random.default_rng(5)
     rx = _bench_rx_in(contract, SESSION_A, n_commands=5)

@@ -1,8 +1,8 @@
-"""Issue 14 end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
+"""Sessions end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
-Each case failed before issue 14: a STOP replayed from an old frame log took the bench RUNNING ->
-READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
-complete; forged feedback jumps were applied; there was no authenticated mode.
+Each case fails without sessions and plausibility: a STOP replayed from an old frame log takes
+the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback is half accepted
+and the run called complete; forged feedback jumps are applied; there is no authenticated mode.
 """
 
 from __future__ import annotations
@@ -111,7 +111,8 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
 
 
 def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
-    """Before issue 14: complete=true with 3892 of 9978 feedback frames from the other bench."""
+    """Without the second-sender check: complete=true with 3892 of 9978 feedback frames from the
+    other bench."""
     channel = "e2e-two-benches"
     with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host:
         try:  # found during the handshake (raised) or at the first exchanges (the result)
@@ -224,7 +225,7 @@ def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
 
 
 def test_forged_feedback_jump_is_refused(linear_rom_slots):
-    """Issue 14: forged feedback made w_en jump 167 -> 900 rad/s in one exchange. Here a frame
+    """Forged feedback made w_en jump 167 -> 900 rad/s in one exchange. Here a frame
     in the session, with a fresh counter (it passes E2E), goes out just before the genuine
     feedback of exchange 100 (the bench's own injector puts it there, so it is deterministic
     and the bench does not take it for a second bench)."""
@@ -287,7 +288,7 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
 
 
 def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slots):
-    """Issue 14: one forged BenchStatus SAFE_STOP stopped the host ("watchdog")."""
+    """One forged BenchStatus SAFE_STOP (no session) never stops the host ("watchdog")."""
     contract = load_contract()
     channel = "e2e-forged-status"
     rogue = open_bus(f"virtual:{channel}")

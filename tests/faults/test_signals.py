@@ -1,7 +1,7 @@
-"""`hil` ends on SIGTERM and SIGHUP as on Ctrl-C: outputs flushed, marked, exit 128 + N (issue 14).
+"""`hil` ends on SIGTERM and SIGHUP as on Ctrl-C: outputs flushed, marked, exit 128 + N.
 
-Before issue 14, ``hil simulate ... --out`` died of SIGTERM (exit -15): no message, no
-``incomplete_reason``, and the rows of the last chunk lost.
+Not dying of SIGTERM (exit -15) with no message, no ``incomplete_reason`` and the rows of the
+last chunk lost.
 """
 
 from __future__ import annotations

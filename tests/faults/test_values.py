@@ -1,9 +1,9 @@
-"""Values that cannot work are refused before anything starts, naming the option (issue 14, 8).
+"""Values that cannot work are refused before anything starts, naming the option.
 
-Before issue 14: ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` ended in tracebacks,
-``--duration 0.0001`` ran zero exchanges and called it complete, ``--seed -1 --inject ...`` blamed
-``--inject``, and ``--rate`` 10..20 Hz passed although the control frame's 16-bit ``period_us``
-cannot carry the period.
+Without these checks ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` end in
+tracebacks, ``--duration 0.0001`` runs zero exchanges and calls it complete, ``--seed -1 --inject
+...`` blames ``--inject``, and ``--rate`` 10..20 Hz passes although the control frame's 16-bit
+``period_us`` cannot carry the period.
 """
 
 from __future__ import annotations

@@ -12,9 +12,9 @@ arrive, and the root attribute ``complete`` is 0 at open and turned 1 only by
 ``incomplete_reason``.
 
 A write error (ENOSPC, EIO, quota) leaves HDF5's metadata cache inconsistent: the file on disk is
-unreadable and the handle cannot be closed (H5Fclose fails half-way). The segfault of issue 14 is
-the library working on, and at exit flushing, such a half-closed file: reproduced without any
-thread (a failed flush, a close, exit -> SIGSEGV), so not a race (h5py serialises every call).
+unreadable and the handle cannot be closed (H5Fclose fails half-way), and the library working on
+(at exit: flushing) such a half-closed file crashes the process: a failed flush, a close, exit ->
+SIGSEGV, without any thread, so not a race (h5py serialises every call).
 After the first error the recorder therefore never touches that handle again: its descriptor is
 pointed at /dev/null and the handle is parked open until exit (pending flushes succeed harmlessly
 there), the broken file is removed, and :meth:`close` rewrites it, compressed, from the copy it

@@ -78,7 +78,7 @@ def test_t_is_a_dimension_scale_attached_to_every_signal(tmp_path) -> None:
     assert attrs["ok"] is True and attrs["nested"] == {"a": [1, 2]}
 
 
-# -- write errors (issue 14: recordings that never lie) ------------------------------------------
+# -- write errors: recordings that never lie -----------------------------------------------------
 class _FailingWrites:
     """Make the n-th dataset write (and every later one) raise OSError(EIO)."""
 
