@@ -22,6 +22,23 @@ from hil.offline.paper import (
 if TYPE_CHECKING:
     from hil.offline.study import StudyResult
 
+#: the caption of each figure ({models}: the hybrid models compared)
+CAPTIONS: dict[str, str] = {
+    "fom_histories": "FOM front brake torque and speed of every prototype with the mean "
+                     "(source Fig. 4).",
+    "brake_torques": "Mean brake torques, {models} (source Fig. 5); right: zoomed braking "
+                     "detail (shaded window).",
+    "speeds": "Mean wheel, engine and output-shaft speeds of all hybrid models (source "
+              "Fig. 6); right: zoomed braking detail (shaded window).",
+    "torques_v": "Mean engine and shaft torques and speed of all hybrid models (source "
+                 "Fig. 7); right: zoomed braking detail (shaded window).",
+    "rom_surfaces": "Experimental-design points and fitted ROM surfaces per brake.",
+    "sobol": "First-order and total Sobol' indices of each brake's PCE.",
+    "rom_convergence": "Test NRMSE of each ROM against the design size, every seed (dots) "
+                       "and the median (line), from `hil rom convergence` (docs/rom.md).",
+}
+
+
 def _fmt(x: float | None, digits: int = 3) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
@@ -107,22 +124,27 @@ def report_markdown(result: StudyResult, report: dict[str, Any],
               "the FOM signal is constant over the run while the ROM's is not.", ""]
     lines += _markdown_tables(result, report)
     if result.via_bus is not None:
-        vb = result.via_bus
-        lines += ["## Cross-check over the bus", "",
-                  f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
-                  f" model re-run through `hil-host --sync lockstep` against the bench emulator "
-                  f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
-                  f"subset), limit {vb['limit_pct']} %: "
-                  f"**{'passed' if vb['passed'] else 'FAILED'}**"
-                  f" (max {vb['max_nrmse_pct']:.2g} %).", "",
-                  "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
-        lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
-        lines.append("")
+        lines += _via_bus_section(result.via_bus)
     lines += [*manoeuvre_markdown(report["manoeuvre"]), "## Timing", ""]
     lines += _timing_table(result)
     lines += ["", report["timing_note"], ""]
     lines += _markdown_tail(result, report, figures, out_dir)
     return "\n".join(lines)
+
+
+def _via_bus_section(vb: dict[str, Any]) -> list[str]:
+    """The cross-check over the bus: which runs, where, and the NRMSE against the offline ones."""
+    lines = ["## Cross-check over the bus", "",
+             f"Prototypes {vb['prototypes']} with the {LABELS.get(vb['config'], vb['config'])}"
+             f" model re-run through `hil-host --sync lockstep` against the bench emulator "
+             f"process on `{vb['bus']}`; NRMSE against the offline runs (max over the "
+             f"subset), limit {vb['limit_pct']} %: "
+             f"**{'passed' if vb['passed'] else 'FAILED'}**"
+             f" (max {vb['max_nrmse_pct']:.2g} %).", "",
+             "| signal | NRMSE bus vs offline [%] |", "|---|---|"]
+    lines += [f"| {k} | {v:.2g} |" for k, v in vb["nrmse_pct"].items()]
+    lines.append("")
+    return lines
 
 
 def _markdown_tables(result: StudyResult, report: dict[str, Any]) -> list[str]:
@@ -157,20 +179,8 @@ def _markdown_tail(result: StudyResult, report: dict[str, Any], figures: dict[st
     """Figures, Sobol' indices, notes and the reproducibility section of the report."""
     cfg = result.config
     lines: list[str] = []
-    captions = {
-        "fom_histories": "FOM front brake torque and speed of every prototype with the mean "
-                         "(source Fig. 4).",
-        "brake_torques": f"Mean brake torques, {' vs '.join(LABELS.get(c, c) for c in cfg.configs)}"
-                         " (source Fig. 5); right: zoomed braking detail (shaded window).",
-        "speeds": "Mean wheel, engine and output-shaft speeds of all hybrid models (source "
-                  "Fig. 6); right: zoomed braking detail (shaded window).",
-        "torques_v": "Mean engine and shaft torques and speed of all hybrid models (source "
-                     "Fig. 7); right: zoomed braking detail (shaded window).",
-        "rom_surfaces": "Experimental-design points and fitted ROM surfaces per brake.",
-        "sobol": "First-order and total Sobol' indices of each brake's PCE.",
-        "rom_convergence": "Test NRMSE of each ROM against the design size, every seed (dots) "
-                           "and the median (line), from `hil rom convergence` (docs/rom.md).",
-    }
+    captions = {**CAPTIONS, "brake_torques": CAPTIONS["brake_torques"].format(
+        models=" vs ".join(LABELS.get(c, c) for c in cfg.configs))}
     lines += ["## Figures", ""]
     for name, p in figures.items():
         if p is not None:

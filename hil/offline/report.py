@@ -57,34 +57,10 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     """
     out_dir = Path(out_dir)
     fig_dir = out_dir / "figures"
-    cfg = result.config
     figures, notes, sobol = draw_figures(result, out_dir)
-    conditions = result.conditions
-    cpu = os.cpu_count() or 1
-    timing_note = (
-        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over "
-        "prototypes. "
-        + "; ".join(f"runs measured with executor={c['executor']}, jobs={c['jobs']} "
-                    f"(up to {c['jobs']} runs sharing {cpu} CPU cores)" for c in conditions)
-        + ("." if len(conditions) <= 1 else
-           ". WARNING: the timings mix runs measured under different conditions (resumed study)."))
     report = {
         **result.summary(),
-        "nrmse_definition": NRMSE_DEFINITION,
-        "nrmse_counts": {c: result.counts.get(c, 0) for c in result.nrmse_pct},
-        "nrmse_runs": result.nrmse_runs,
-        "source": {"table3": SOURCE_TABLE3, "table4": SOURCE_TABLE4,
-                   "compute_s": SOURCE_COMPUTE_S, "duration_s": SOURCE_DURATION_S,
-                   "prototypes": SOURCE_PROTOTYPES},
-        "timing_conditions": conditions, "timing_note": timing_note,
-        "exchange_period_s": cfg.exchange_period,
-        "seeds": {"prototypes_lhs": cfg.seed,
-                  "rom_design": "hil.offline.roms defaults (200 LHS points per brake, seed 0)"},
-        "prototype_parameters": result.prototypes,
-        "run_list": [{"prototype": r.index, "config": r.config, "path": str(r.path),
-                      "complete": r.complete, "reason": r.reason, "compute_s": r.compute_s,
-                      "reused": r.reused, "executor": r.executor, "jobs": r.jobs,
-                      "measured_at": r.measured_at} for r in result.runs],
+        **_study_facts(result),
         "sobol": sobol,
         "figures": {k: (None if v is None else str(v.relative_to(out_dir)))
                     for k, v in figures.items()},
@@ -98,3 +74,37 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     md_path = out_dir / "report.md"
     md_path.write_text(report_markdown(result, report, figures, out_dir), encoding="utf-8")
     return {"markdown": md_path, "json": json_path, "figures": fig_dir}
+
+
+def _study_facts(result: StudyResult) -> dict[str, Any]:
+    """What the study measured and how: NRMSE, the source's values, timing conditions, seeds,
+    prototypes and every run."""
+    cfg = result.config
+    return {
+        "nrmse_definition": NRMSE_DEFINITION,
+        "nrmse_counts": {c: result.counts.get(c, 0) for c in result.nrmse_pct},
+        "nrmse_runs": result.nrmse_runs,
+        "source": {"table3": SOURCE_TABLE3, "table4": SOURCE_TABLE4,
+                   "compute_s": SOURCE_COMPUTE_S, "duration_s": SOURCE_DURATION_S,
+                   "prototypes": SOURCE_PROTOTYPES},
+        "timing_conditions": result.conditions, "timing_note": _timing_note(result.conditions),
+        "exchange_period_s": cfg.exchange_period,
+        "seeds": {"prototypes_lhs": cfg.seed,
+                  "rom_design": "hil.offline.roms defaults (200 LHS points per brake, seed 0)"},
+        "prototype_parameters": result.prototypes,
+        "run_list": [{"prototype": r.index, "config": r.config, "path": str(r.path),
+                      "complete": r.complete, "reason": r.reason, "compute_s": r.compute_s,
+                      "reused": r.reused, "executor": r.executor, "jobs": r.jobs,
+                      "measured_at": r.measured_at} for r in result.runs],
+    }
+
+
+def _timing_note(conditions: list[dict[str, Any]]) -> str:
+    cpu = os.cpu_count() or 1
+    return (
+        "compute_s is the simulation loop only (hil.offline.simulate), per run, median over "
+        "prototypes. "
+        + "; ".join(f"runs measured with executor={c['executor']}, jobs={c['jobs']} "
+                    f"(up to {c['jobs']} runs sharing {cpu} CPU cores)" for c in conditions)
+        + ("." if len(conditions) <= 1 else
+           ". WARNING: the timings mix runs measured under different conditions (resumed study)."))
