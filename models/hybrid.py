@@ -43,7 +43,7 @@ from models.brake import (
     brake_n_states,
     efficient_parameters,
 )
-from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.ecvt import Ecvt, EcvtParameters, ecvt_advance, ecvt_workspace
 from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
     EngineParameters,
@@ -392,6 +392,8 @@ class HybridModel:
             slots.append(p)
         self.pbf, self.pbr = slots
         self.ecvt = Ecvt(self.ecvt_params, prototype.J, step=self.host_step)
+        #: the offline eCVT's RK4 stages and held inputs (models.ecvt.ecvt_workspace)
+        self._ecvt_work = ecvt_workspace()
         self._work = rk4_workspace(BODY_STATES)
         self._u = np.zeros(3)
         self._row = np.zeros(N_SIGNALS)
@@ -422,7 +424,7 @@ class HybridModel:
         run_offline(0, 1, self.n_sub, self.host_step, self.xe.copy(), self.pe, self.xb.copy(),
                     self.pb, self.modes, self.pbf, self.xbf.copy(), self.wbf.copy(), self.pbr,
                     self.xbr.copy(), self.wbr.copy(), self._work, self._u,
-                    self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self.ecvt._work,
+                    self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self._ecvt_work,
                     self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64), self._sc_t,
                     self._sc_v)
         host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0, self._sc_t, self._sc_v)
@@ -531,7 +533,7 @@ class HybridModel:
             got = run_offline(k0, k0 + m, self.n_sub, self.host_step, self.xe, self.pe, self.xb,
                               self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
                               self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
-                              self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
+                              self.ecvt.p, self.ecvt.step, self._ecvt_work, self._fb,
                               record[done:done + m], self.counters, self._sc_t, self._sc_v)
             self.k += int(got)
             done += int(got)
@@ -606,7 +608,7 @@ class HybridModel:
         if ecvt:
             xc = self.ecvt.state.copy()
             replays["ecvt"] = lambda r: _replay_ecvt(r, self.exchange_period, xc, self.ecvt.p,
-                                                     self.ecvt.step, self.ecvt._work.copy())
+                                                     self.ecvt.step, self._ecvt_work.copy())
         out = {}
         for name, replay in replays.items():
             replay(rows[:0])  # compile or load outside the timed call
