@@ -80,8 +80,8 @@ from models.signals import (
 )
 from models.signals import SIGNALS as SIGNALS  # re-exported: the recorded columns
 
-#: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
-#: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)
+#: brake modes: 0 the reference FOM (all states RK4 at 1 us), 1 a static ROM, 2 the efficient FOM
+#: (exact bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S), 3 a NARX (dynamic) ROM
 MODE_FOM = 0
 MODE_ROM = 1
 MODE_FOM_EFFICIENT = 2
