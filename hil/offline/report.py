@@ -11,24 +11,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hil.offline import paper
 from hil.offline.figures import draw_figures
 from hil.offline.machine import machine_info, package_versions
 from hil.offline.manoeuvres import manoeuvre_table
 from hil.offline.markdown import report_markdown
-from hil.offline.paper import (
-    NRMSE_DEFINITION,
-    SOURCE_COMPUTE_S,
-    SOURCE_DURATION_S,
-    SOURCE_PROTOTYPES,
-    SOURCE_TABLE3,
-    SOURCE_TABLE4,
-)
 
 if TYPE_CHECKING:
     from hil.offline.study import StudyResult
 
-__all__ = ["NRMSE_DEFINITION", "SOURCE_COMPUTE_S", "SOURCE_TABLE3", "SOURCE_TABLE4", "json_safe",
-           "write_report"]
+__all__ = ["json_safe", "write_report"]
 
 def json_safe(obj: Any) -> Any:
     """Recursively replace nan/inf by None and numpy scalars by Python ones (strict JSON)."""
@@ -81,12 +73,12 @@ def _study_facts(result: StudyResult) -> dict[str, Any]:
     prototypes and every run."""
     cfg = result.config
     return {
-        "nrmse_definition": NRMSE_DEFINITION,
+        "nrmse_definition": paper.NRMSE_DEFINITION,
         "nrmse_counts": {c: result.counts.get(c, 0) for c in result.nrmse_pct},
         "nrmse_runs": result.nrmse_runs,
-        "source": {"table3": SOURCE_TABLE3, "table4": SOURCE_TABLE4,
-                   "compute_s": SOURCE_COMPUTE_S, "duration_s": SOURCE_DURATION_S,
-                   "prototypes": SOURCE_PROTOTYPES},
+        "source": {"table3": paper.SOURCE_TABLE3, "table4": paper.SOURCE_TABLE4,
+                   "compute_s": paper.SOURCE_COMPUTE_S, "duration_s": paper.SOURCE_DURATION_S,
+                   "prototypes": paper.SOURCE_PROTOTYPES},
         "timing_conditions": result.conditions, "timing_note": _timing_note(result.conditions),
         "exchange_period_s": cfg.exchange_period,
         "seeds": {"prototypes_lhs": cfg.seed,

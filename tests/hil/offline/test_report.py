@@ -12,14 +12,8 @@ import numpy as np
 import pytest
 
 import hil.offline.simulate
-from hil.offline.report import (
-    NRMSE_DEFINITION,
-    SOURCE_COMPUTE_S,
-    SOURCE_TABLE3,
-    SOURCE_TABLE4,
-    json_safe,
-    write_report,
-)
+from hil.offline.paper import NRMSE_DEFINITION, SOURCE_COMPUTE_S, SOURCE_TABLE3, SOURCE_TABLE4
+from hil.offline.report import json_safe, write_report
 from hil.offline.roms import artifact_path
 from hil.offline.study import StudyConfig, run_study
 from tests.hil.offline.test_study import fake_slots, make_fake_simulate
