@@ -57,3 +57,48 @@ def test_rerun_panels_one_unit_each_and_every_entity_shown() -> None:
         unit = title[title.index("[") + 1:title.index("]")]
         assert "," not in unit, title
     assert METADATA_ENTITY.startswith("run/")
+
+
+def _output_set(tmp_path, paths, rows_final):
+    import numpy as np
+
+    from hil.host.recording.outputs import OutputSet
+    from hil.host.signals import DELAY_UNITS, SIGNAL_UNITS
+
+    n = 2500
+    signals = np.zeros((n + 1, len(SIGNAL_UNITS)))
+    signals[:, 0] = np.arange(n + 1) * 1e-3
+    delays = np.zeros((n, len(DELAY_UNITS)))
+    return OutputSet(paths, signals=signals, signal_names=list(SIGNAL_UNITS), delays=delays,
+                     period_s=1e-3, metadata={"source": "test"}, recording_attrs={},
+                     final_rows=lambda: rows_final[0]), signals
+
+
+def test_output_set_without_outputs_drops_frames_and_closes_once(tmp_path) -> None:
+    from hil.host.recording.outputs import OutputPaths
+
+    outputs, _ = _output_set(tmp_path, OutputPaths(), [0])
+    outputs.log_frame(object())  # no frame log: dropped
+    assert outputs.problem() == "" and outputs.recorder is None and outputs.frame_log is None
+    outputs.close(rows=0)
+    outputs.close(rows=0)
+
+
+def test_output_set_writes_the_final_rows_and_marks_the_recording(tmp_path) -> None:
+    import can
+
+    from hil.host.recording.hdf5 import read_recording
+    from hil.host.recording.outputs import OutputPaths
+
+    rows_final = [0]
+    paths = OutputPaths(out=tmp_path / "run.h5", log_frames=tmp_path / "frames.blf")
+    outputs, signals = _output_set(tmp_path, paths, rows_final)
+    for i in range(3):
+        outputs.log_frame(can.Message(arbitration_id=0x100 + i, data=b"\x00" * 8))
+    rows_final[0] = 1200  # one block is final: the output thread writes it
+    outputs.close(rows=2000, complete=False, reason="stopped early", attrs={"frames_sent": 3})
+    data, attrs = read_recording(tmp_path / "run.h5")
+    assert data["t"].shape == (2000,) and data["t"][-1] == signals[1999, 0]
+    assert attrs["complete"] is False and attrs["incomplete_reason"] == "stopped early"
+    assert attrs["frames_sent"] == 3
+    assert len(list(can.BLFReader(str(tmp_path / "frames.blf")))) == 3
