@@ -1,8 +1,8 @@
 """Sessions, second senders, plausibility and the authenticated mode, at the codec level.
 
-Every test here fails on a contract without sessions: there frames carried no session, a
-node's own frame IDs from elsewhere were ``UNKNOWN_ID`` and ignored, interleaved counter
-streams were half accepted, and nothing checked rate of change.
+Every test here fails on a contract whose frames carry no session, which ignores a node's own
+frame IDs from elsewhere as ``UNKNOWN_ID``, half accepts interleaved counter streams, or checks
+no rate of change.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def test_replay_rejection_rate_over_random_sessions(contract):
         stop = _session_log(contract, old, n_commands=1)[-1][1]
         rx = _bench_rx_in(contract, new, n_commands=1)
         accepted += rx.check(stop_id, stop)[0] <= Check.SKIPPED_COUNTER
-    assert accepted <= 0.01 * trials  # expected 2000 / 585 = 3.4; without sessions: every one
+    assert accepted <= 0.01 * trials  # expected 2000 / 585 = 3.4; without E2E: every one
 
 
 def test_crc_start_differs_per_session_and_none(contract):
@@ -206,8 +206,7 @@ def test_peer_restart_is_not_a_second_sender(contract):
 
 # ---------------------------------------------------------------------------- plausibility
 def test_feedback_jump_refused(contract):
-    """Without plausibility checks, forged feedback made w_en jump 167 -> 900 rad/s in one
-    exchange."""
+    """Forged feedback that makes w_en jump 167 -> 900 rad/s in one exchange is refused."""
     plaus = Plausibility(contract.feedback, 1e-3)
     assert plaus.check((10, 167.0, 12.0)) == (Check.OK, None)
     assert plaus.check((11, 900.0, 12.0)) == (Check.IMPLAUSIBLE, "w_en")
@@ -216,7 +215,7 @@ def test_feedback_jump_refused(contract):
 
 
 def test_forged_command_refused(contract):
-    """Without plausibility checks, a forged command tau_en = 100 N m, thr = 1 was applied."""
+    """A forged command tau_en = 100 N m, thr = 1 is never applied."""
     plaus = Plausibility(contract.command, 1e-3)
     assert plaus.check((0, 10.0, 200.0, 0.2))[0] == Check.OK
     assert plaus.check((1, 100.0, 200.0, 1.0)) == (Check.IMPLAUSIBLE, "tau_en")
@@ -250,9 +249,8 @@ def test_genuine_fast_trajectory_passes(contract):
 
 
 def test_random_frames_rarely_pass_e2e_and_never_plausibility(contract):
-    """Without plausibility checks, 2 of 2000 random 0x100 frames were applied. E2E alone still
-    lets about 1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check
-    stops them."""
+    """Random 0x100 frames (without checks, 2 of 2000 were applied). E2E alone still lets about
+    1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
     rng = np.random.default_rng(5)
     rx = _bench_rx_in(contract, SESSION_A, n_commands=5)
     plaus = Plausibility(contract.command, 1e-3)

@@ -1,9 +1,8 @@
 """Sessions end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
-Each case failed on a contract without sessions: a STOP replayed from an old frame log took
-the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback was half
-accepted and the run called complete; forged feedback jumps were applied; there was no
-authenticated mode.
+Each case fails without sessions and plausibility: a STOP replayed from an old frame log takes
+the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback is half accepted
+and the run called complete; forged feedback jumps are applied; there is no authenticated mode.
 """
 
 from __future__ import annotations
@@ -113,7 +112,7 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
 
 
 def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
-    """Without second-sender checks: complete=true with 3892 of 9978 feedback frames from the
+    """Without the second-sender check: complete=true with 3892 of 9978 feedback frames from the
     other bench."""
     channel = "e2e-two-benches"
     with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host:
@@ -356,7 +355,7 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
 
 
 def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slots):
-    """Without sessions, one forged BenchStatus SAFE_STOP stopped the host ("watchdog")."""
+    """One forged BenchStatus SAFE_STOP (no session) never stops the host ("watchdog")."""
     contract = load_contract()
     channel = "e2e-forged-status"
     rogue = open_bus(f"virtual:{channel}")
