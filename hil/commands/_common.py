@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -18,8 +19,9 @@ from models.scenario import MAX_SCENARIO_DURATION_S, SCENARIOS, Scenario
 __all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "MAX_SEED", "add_overwrite_argument",
            "add_run_arguments", "add_scenario_arguments", "add_version_argument",
            "check_exchanges", "check_outputs", "check_writable", "emit", "explain",
-           "float_in_range", "int_at_least", "positive_float", "resolve_scenario", "rom_artifacts",
-           "run_duration", "scenario_and_duration", "seed_int"]
+           "float_in_range", "input_clashes", "int_at_least", "positive_float",
+           "resolve_scenario", "rom_artifacts", "run_duration", "run_inputs",
+           "scenario_and_duration", "seed_int"]
 
 #: seeds are stored as int64 in HDF5/JSON attributes and fed to numpy's SeedSequence (>= 0)
 MAX_SEED = 2**63 - 1
@@ -165,15 +167,98 @@ def check_writable(path: Path | None, field_name: str, *, overwrite: bool = Fals
     check_outputs({field_name: path}, overwrite=overwrite)
 
 
-def check_outputs(outputs: dict[str, Path | None], *, overwrite: bool = False) -> None:
-    """One ConfigError naming the option of the first unusable output path (same file twice,
-    an existing directory, an existing file without --overwrite, an unwritable parent)."""
+def check_outputs(outputs: dict[str, Path | None], *, overwrite: bool = False,
+                  inputs: dict[str, Path | None] | None = None) -> None:
+    """One ConfigError naming the option of the first unusable output path.
+
+    Refused: an output that is one of the ``inputs`` (``{option: path read}``) under any
+    name (a symlink, a hard link, ``..``), so no output ever replaces what a command reads;
+    a file name longer than the file system allows; the same file twice, an existing
+    directory, an existing file without ``--overwrite``, an unwritable parent
+    (:func:`hil.host.recording.outputs.output_path_problems`).
+    """
     from hil.host.recording.outputs import output_path_problems
 
-    problems = output_path_problems(outputs, overwrite=overwrite)
+    problems = [*_long_names(outputs)]
+    problems += input_clashes({o: p for o, p in outputs.items()
+                               if o not in dict(problems)}, inputs or {})
+    problems += output_path_problems({o: p for o, p in outputs.items()
+                                      if o not in dict(problems)}, overwrite=overwrite)
     if problems:
         (option, first), rest = problems[0], problems[1:]
         raise ConfigError("; ".join([first, *(f"{o}: {m}" for o, m in rest)]), field=option)
+
+
+def input_clashes(outputs: dict[str, Path | None], inputs: dict[str, Path | None]
+                  ) -> list[tuple[str, str]]:
+    """``[(output option, message)]`` for every output path that is an input file: the same
+    file (:func:`os.path.samefile`, catching hard links) or the same resolved path (symlinks,
+    also dangling ones and files still to be made)."""
+    problems = []
+    for option, out in outputs.items():
+        if out is None:
+            continue
+        for source, path in inputs.items():
+            if path is not None and _same_file(Path(out), Path(path)):
+                problems.append((option, f"{out} is {path}, the {source} input; an output "
+                                         f"never replaces an input: give it its own path"))
+                break
+    return problems
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists() and os.path.samefile(a, b):
+            return True
+    except OSError:
+        pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _long_names(outputs: dict[str, Path | None]) -> list[tuple[str, str]]:
+    """Outputs whose file or directory name is longer than the file system allows."""
+    problems = []
+    for option, out in outputs.items():
+        if out is None:
+            continue
+        limit = _name_max(Path(out))
+        long = [part for part in Path(out).parts if len(os.fsencode(part)) > limit]
+        if long:
+            problems.append((option, f"file name of {len(os.fsencode(long[0]))} bytes "
+                                     f"({long[0][:24]}...); the file system allows at most "
+                                     f"{limit}"))
+    return problems
+
+
+def _name_max(path: Path) -> int:
+    """The longest file name the nearest existing parent of ``path`` accepts [bytes]."""
+    parent = path.absolute().parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        return os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def run_inputs(args: argparse.Namespace) -> dict[str, Path | None]:
+    """Every file a run reads, by option: the ``--scenario`` CSV, the ROM artifacts of
+    ``--brakes`` in ``--roms`` (also those still to be built there) and an ``--auth`` key;
+    the ``inputs`` of :func:`check_outputs` for `hil simulate`, `hil study` and `hil-host`."""
+    inputs: dict[str, Path | None] = {}
+    if getattr(args, "scenario", None) not in (None, *SCENARIOS):
+        inputs["--scenario"] = Path(args.scenario)
+    roms = getattr(args, "roms", None)
+    configs = getattr(args, "configs", None)
+    brakes = [c.strip() for c in configs.split(",")] if isinstance(configs, str) else \
+        [getattr(args, "brakes", "")]
+    if roms is not None:
+        for config in brakes:
+            for brake, path in rom_artifacts(config, Path(roms)).items():
+                inputs[f"--roms {brake} artifact"] = path
+    if getattr(args, "auth", None) is not None:
+        inputs["--auth"] = Path(args.auth)
+    return inputs
 
 
 def rom_artifacts(brakes: str, roms_dir: Path) -> dict[str, Path]:

@@ -28,10 +28,7 @@ def run(args: argparse.Namespace) -> int:
                           field="run")
     if args.to.suffix.lower() != ".mf4":
         raise ConfigError(f"expected a .mf4 file, got {args.to}", field="--to")
-    if args.to.resolve() == args.run.resolve():
-        raise ConfigError(f"{args.to} is the recording itself; give the MF4 its own path",
-                          field="--to")
-    check_outputs({"--to": args.to}, overwrite=args.overwrite)
+    check_outputs({"--to": args.to}, overwrite=args.overwrite, inputs={"run": args.run})
     try:
         summary = export_mf4(args.run, args.to)
     except (OSError, ValueError) as err:

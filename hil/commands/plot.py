@@ -15,23 +15,28 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run", type=Path, help="the HDF5 recording")
     p.add_argument("--against", type=Path, default=None,
                    help="a reference recording drawn behind the run (e.g. hil simulate --out)")
-    p.add_argument("--out", type=Path, default=None, help="the PNG to write (default: RUN.png "
-                                                           "beside the recording)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="the picture to write, .png, .pdf or .svg (default: RUN.png beside the "
+                        "recording)")
     add_overwrite_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.offline.plot import default_png, plot_run
+    from hil.offline.plot import FIGURE_SUFFIXES, default_png, plot_run
 
     for option, path in (("run", args.run), ("--against", args.against)):
         if path is not None and not path.is_file():
             raise ConfigError(f"expected an HDF5 recording, got {path} (no such file)",
                               field=option)
     out = args.out if args.out is not None else default_png(args.run)
-    check_outputs({"--out": out}, overwrite=args.overwrite)
+    if out.suffix.lower() not in FIGURE_SUFFIXES:
+        raise ConfigError(f"expected a picture file ({', '.join(FIGURE_SUFFIXES)}), got {out}",
+                          field="--out")
+    check_outputs({"--out": out}, overwrite=args.overwrite,
+                  inputs={"run": args.run, "--against": args.against})
     try:
         png = plot_run(args.run, against=args.against, out=out)
-    except (OSError, KeyError) as err:
-        raise ConfigError(f"cannot plot {args.run}: {err}", field="run") from err
+    except OSError as err:
+        raise ConfigError(f"cannot write {out}: {err}", field="--out") from err
     print(png)
     return 0

@@ -14,6 +14,7 @@ from hil.commands._common import (
     emit,
     positive_float,
     rom_artifacts,
+    run_inputs,
     scenario_and_duration,
 )
 from hil.link.errors import ConfigError
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.roms.exists() and not args.roms.is_dir():
         raise ConfigError(f"expected a directory of ROM artifacts, got the file {args.roms}",
                           field="--roms")
-    check_outputs({"--out": args.out}, overwrite=args.overwrite)
+    check_outputs({"--out": args.out}, overwrite=args.overwrite, inputs=run_inputs(args))
     if args.out is not None:
         try:
             recorder_for(args.out)

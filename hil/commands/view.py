@@ -21,14 +21,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.offline.view import view_recording
+    from hil.offline.view import display_missing, view_recording
 
     if not args.run.is_file():
         raise ConfigError(f"expected an HDF5 recording, got {args.run} (no such file)",
                           field="run")
     if args.save is not None and args.save.suffix.lower() != ".rrd":
         raise ConfigError(f"expected a .rrd file, got {args.save}", field="--save")
-    check_outputs({"--save": args.save}, overwrite=args.overwrite)
+    check_outputs({"--save": args.save}, overwrite=args.overwrite, inputs={"run": args.run})
+    if args.save is None and args.connect is None and display_missing():
+        raise ConfigError(f"no display to open a Rerun viewer on ({display_missing()}); write a "
+                          f"file with --save RUN.rrd (then open it with `rerun RUN.rrd` where "
+                          f"there is a display) or stream to a running viewer with --connect "
+                          f"rerun+http://HOST:9876/proxy", field="--save")
     rows = view_recording(args.run, save=args.save, connect=args.connect)
     print(f"{args.run}: {rows} rows sent to Rerun"
           + (f" ({args.save})" if args.save is not None else ""))

@@ -8,13 +8,14 @@ real-time run. One unit per axis, the unit in the label.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hil.host.recording.hdf5 import read_group, read_recording
 from hil.host.signals import DELAY_UNITS, SIGNAL_UNITS
+from hil.offline.recordings import load_recording
 
 #: (signal, title) of the time-series panels, in reading order
 PANELS: tuple[tuple[str, str], ...] = (
@@ -23,6 +24,8 @@ PANELS: tuple[tuple[str, str], ...] = (
     ("v", "vehicle speed"), ("F_br", "brake lever force"), ("tau_fw", "front brake torque"),
     ("tau_rw", "rear brake torque"),
 )
+#: picture formats `hil plot --out` writes (matplotlib's by suffix; the default is PNG)
+FIGURE_SUFFIXES: tuple[str, ...] = (".png", ".pdf", ".svg")
 #: (delay series, title) of the histogram panels
 HISTOGRAMS: tuple[tuple[str, str], ...] = (
     ("rtt_us", "round trip"), ("feedback_age", "feedback age"),
@@ -38,16 +41,19 @@ def default_png(run: Path) -> Path:
 def plot_run(run: Path, *, against: Path | None = None, out: Path | None = None) -> Path:
     """Draw the run summary of the recording ``run`` (optionally against ``against``).
 
-    Returns the PNG path written (``out``, default :func:`default_png`).
+    Returns the PNG path written (``out``, default :func:`default_png`). A file that is not
+    a recording (:func:`hil.offline.recordings.load_recording`) is a ConfigError naming it
+    (field ``run`` or ``--against``), raised before anything is drawn.
     """
+    recording = load_recording(run)
+    data, attrs = recording.signals, recording.attrs
+    delays = recording.groups.get("delays", {})
+    reference = load_recording(against, "--against").signals if against is not None else None
     import matplotlib  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
-    data, attrs = read_recording(run)
-    delays = read_group(run, "delays")
-    reference = read_recording(against)[0] if against is not None else None
     n_rows = 2 + (1 if delays else 0)
     fig, axes = plt.subplots(n_rows, 4, figsize=(16, 3.4 * n_rows), squeeze=False)
     for ax, (name, title) in zip(axes.flat, PANELS, strict=False):
@@ -59,8 +65,13 @@ def plot_run(run: Path, *, against: Path | None = None, out: Path | None = None)
     fig.tight_layout()
     png = Path(out) if out is not None else default_png(run)
     png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    partial = png.with_name(f".{png.name}.partial")  # the picture appears whole or not at all
+    try:
+        fig.savefig(partial, dpi=110, format=png.suffix.lstrip(".").lower() or "png")
+        os.replace(partial, png)
+    finally:
+        plt.close(fig)
+        partial.unlink(missing_ok=True)
     return png
 
 

@@ -1,6 +1,9 @@
-"""Output paths (issue 14 item 9): refused before anything starts, and nothing created then."""
+"""Output paths: refused before anything starts, and nothing created then; no output ever
+replaces an input, under any name."""
 
 from __future__ import annotations
+
+import os
 
 import psutil
 import pytest
@@ -82,3 +85,83 @@ def test_socketcan_without_af_can_says_so(capsys) -> None:
     code, err = _run(host_cli.main, ["--bus", "socketcan:vcan0", "--duration", "1"], capsys)
     assert code == 2 and "--bus" in err
     assert "--bus auto" in err
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A short real recording (50 exchanges of `hil simulate`)."""
+    path = tmp_path_factory.mktemp("rec") / "in.h5"
+    assert cli.main(["simulate", "--duration", "0.05", "--quiet", "--out", str(path)]) == 0
+    return path
+
+
+def _alias(tmp_path, target, name: str, kind: str):
+    alias = tmp_path / name
+    if kind == "symlink":
+        alias.symlink_to(target)
+    else:
+        os.link(target, alias)
+    return alias
+
+
+@pytest.mark.parametrize("kind", ["symlink", "hardlink"])
+@pytest.mark.parametrize("command", ["plot", "plot --against", "view --save", "export --to"])
+def test_no_output_replaces_an_input(command, kind, recording, tmp_path, capsys) -> None:
+    before = recording.read_bytes()
+    if command == "plot":
+        out = _alias(tmp_path, recording, "alias.png", kind)
+        argv = ["plot", str(recording), "--out", str(out)]
+    elif command == "plot --against":
+        ref = tmp_path / "ref.h5"
+        ref.write_bytes(before)
+        out = _alias(tmp_path, ref, "alias.png", kind)
+        argv = ["plot", str(recording), "--against", str(ref), "--out", str(out)]
+    elif command == "view --save":
+        out = _alias(tmp_path, recording, "alias.rrd", kind)
+        argv = ["view", str(recording), "--save", str(out)]
+    else:
+        out = _alias(tmp_path, recording, "alias.mf4", kind)
+        argv = ["export", str(recording), "--to", str(out)]
+    target = ref if command == "plot --against" else recording
+    code, err = _run(cli.main, [*argv, "--overwrite"], capsys)
+    assert code == 2, err
+    assert "an output never replaces an input" in err and str(target) in err, err
+    assert target.read_bytes() == before
+    assert out.samefile(target) and out.is_symlink() == (kind == "symlink")
+
+
+def test_simulate_out_never_replaces_its_scenario(tmp_path, capsys) -> None:
+    csv = tmp_path / "manoeuvre.csv"
+    csv.write_text("t,thr,F_br\n0,0,0\n0.05,0.2,0\n")
+    before = csv.read_bytes()
+    alias = tmp_path / "run.h5"
+    alias.symlink_to(csv)
+    code, err = _run(cli.main, ["simulate", "--scenario", str(csv), "--out", str(alias),
+                                "--overwrite", "--quiet"], capsys)
+    assert code == 2 and "--out" in err and "the --scenario input" in err, err
+    assert csv.read_bytes() == before
+
+
+def test_simulate_out_never_replaces_a_rom_artifact(tmp_path, capsys) -> None:
+    from hil.commands._common import rom_artifacts
+
+    roms = tmp_path / "roms"
+    roms.mkdir()
+    artifact = rom_artifacts("pce", roms)["front"]
+    artifact.write_bytes(b"an artifact")
+    code, err = _run(cli.main, ["simulate", "--brakes", "pce", "--roms", str(roms), "--out",
+                                str(roms / "sub" / ".." / artifact.name), "--overwrite",
+                                "--quiet"], capsys)
+    assert code == 2 and "--roms front artifact input" in err, err
+    assert artifact.read_bytes() == b"an artifact"
+
+
+@pytest.mark.parametrize("command", ["simulate", "host"])
+def test_a_name_too_long_is_refused_in_one_line(command, tmp_path, capsys) -> None:
+    out = tmp_path / ("r" * 300 + ".h5")
+    argv = ["--duration", "0.05", "--out", str(out), "--quiet"]
+    main = host_cli.main if command == "host" else cli.main
+    code, err = _run(main, argv if command == "host" else ["simulate", *argv], capsys)
+    assert code == 2, err
+    assert "--out" in err and "at most 255" in err and "Traceback" not in err, err
+    assert len(err.splitlines()) == 1, err
