@@ -14,7 +14,10 @@ trapezoids, read as follows (``docs/models.md`` discusses the reading):
 
 from __future__ import annotations
 
+import csv
+import io
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,6 +102,10 @@ def road_height_series(x: FloatArray) -> FloatArray:
 SCENARIO_COLUMNS: tuple[str, ...] = ("thr", "F_br_front", "F_br_rear")
 #: longest scenario accepted [s]
 MAX_SCENARIO_DURATION_S = 3600.0
+#: most breakpoints a scenario table may have (one per 3.6 ms over the longest scenario)
+MAX_SCENARIO_ROWS = 1_000_000
+#: largest scenario file read [bytes]: checked before reading (MAX_SCENARIO_ROWS of ~40 bytes)
+MAX_SCENARIO_BYTES = 64 * 2**20
 #: Table 1 box of the brake force [N] and the throttle range [-] that a scenario must respect
 FORCE_BOX_N = (0.0, BRAKE_FORCE_PLATEAU_N)
 THROTTLE_BOX = (0.0, 1.0)
@@ -287,23 +294,31 @@ def named_scenario(name: str) -> Scenario:
                              f"{sorted(SCENARIOS)} or a CSV file", field="scenario") from None
 
 
-def parse_scenario_csv(text: str, source: str = "<csv>") -> Scenario:
-    """A :class:`Scenario` from CSV text with header ``t,thr,F_br`` or
-    ``t,thr,F_br_front,F_br_rear`` (s, -, N); the file is read by the caller.
+def parse_scenario_csv(text: str | Iterable[str], source: str = "<csv>") -> Scenario:
+    """A :class:`Scenario` from CSV with header ``t,thr,F_br`` or ``t,thr,F_br_front,F_br_rear``
+    (s, -, N): a string, or lines as an open text file yields them (read as a stream by the
+    :mod:`csv` module: quoted cells, a UTF-8 byte-order mark before the header).
 
     Raises ParameterError naming ``source``, the line (from 1, the header is line 1) and the
-    column of the first problem: missing column, unparsable or non-finite value, time not
-    increasing (or not starting at 0), value outside the Table 1 box, duration over an hour.
+    column of the first problem: missing column, unparsable or non-finite value (a number is
+    written in ASCII digits, ``1_0`` is not one), time not increasing (or not starting at 0),
+    value outside the Table 1 box, duration over an hour, more than
+    :data:`MAX_SCENARIO_ROWS` data rows (reading stops there).
     """
-    lines = text.splitlines()
-    header = [c.strip() for c in lines[0].split(",")] if lines else []
+    reader = csv.reader(io.StringIO(text) if isinstance(text, str) else text)
+    header = [c.strip().lstrip("\ufeff").strip() for c in next(reader, [])]
     columns = _csv_columns(header, source)
     rows: list[list[float]] = []
-    for number, line in enumerate(lines[1:], start=2):
-        if not line.strip():
+    for cells in reader:
+        if not any(c.strip() for c in cells):
             continue
-        cells = [c.strip() for c in line.split(",")]
-        rows.append(_csv_row(cells, header, columns, source, number, rows))
+        if len(rows) == MAX_SCENARIO_ROWS:
+            raise ParameterError(f"{source}: line {reader.line_num}: more than "
+                                 f"{MAX_SCENARIO_ROWS} data rows; expected at most that many "
+                                 f"breakpoints (the table is interpolated linearly)",
+                                 field="scenario")
+        rows.append(_csv_row([c.strip() for c in cells], header, columns, source,
+                             reader.line_num, rows))
     if len(rows) < 2:
         raise ParameterError(f"{source}: expected at least 2 data rows, got {len(rows)}",
                              field="scenario")
@@ -331,21 +346,31 @@ def _csv_row(cells: list[str], header: list[str], columns: list[int],
     for j, (col, (lo, hi)) in enumerate(zip(columns, boxes, strict=True)):
         name = header[col]
         where = f"{source}: line {number}, column {col + 1} ({name})"
-        if col >= len(cells):
+        if col >= len(cells) or not cells[col]:
             raise ParameterError(f"{where}: missing value", field="scenario")
-        try:
-            value = float(cells[col])
-        except ValueError:
-            raise ParameterError(f"{where}: not a number: {cells[col]!r}",
-                                 field="scenario") from None
+        cell = cells[col]
+        value = _number(cell)
+        if value is None:
+            raise ParameterError(f"{where}: not a number: {cell!r}", field="scenario")
         if not math.isfinite(value):
-            raise ParameterError(f"{where}: not finite: {cells[col]!r}", field="scenario")
+            raise ParameterError(f"{where}: not finite: {cell!r}", field="scenario")
         if not lo <= value <= hi:
-            raise ParameterError(f"{where}: {value:g} outside [{lo:g}, {hi:g}]",
+            raise ParameterError(f"{where}: {cell} outside [{lo:g}, {hi:g}]",
                                  field="scenario")
         if j == 0 and (value <= previous[-1][0] if previous else value != 0.0):
-            expected = f"> {previous[-1][0]:g} (time must increase)" if previous else "0"
-            raise ParameterError(f"{where}: expected {expected}, got {value:g}",
-                                 field="scenario")
+            expected = (f"> {previous[-1][0]:.12g} (time must increase)" if previous
+                        else "0")
+            raise ParameterError(f"{where}: expected {expected}, got {cell}", field="scenario")
         row.append(value)
     return row
+
+
+def _number(cell: str) -> float | None:
+    """The value of a CSV cell written as a plain number (ASCII, no ``_`` separators, which
+    :class:`float` would accept), else None; ``nan``/``inf`` parse (and are refused later)."""
+    if "_" in cell or not cell.isascii():
+        return None
+    try:
+        return float(cell)
+    except ValueError:
+        return None

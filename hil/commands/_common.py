@@ -14,7 +14,7 @@ from typing import Any
 
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKE_CONFIGS, DEFAULT_ROMS_DIR
-from models.scenario import MAX_SCENARIO_DURATION_S, SCENARIOS, Scenario
+from models.scenario import MAX_SCENARIO_BYTES, MAX_SCENARIO_DURATION_S, SCENARIOS, Scenario
 
 __all__ = ["BRAKE_CONFIGS", "DEFAULT_ROMS_DIR", "MAX_SEED", "add_overwrite_argument",
            "add_run_arguments", "add_scenario_arguments", "add_version_argument",
@@ -132,10 +132,28 @@ def resolve_scenario(spec: str) -> Scenario:
     if not path.is_file():
         raise ConfigError(f"expected one of {list(SCENARIOS)} or a CSV file, got {spec!r}",
                           field="--scenario")
+    size = path.stat().st_size
+    if size > MAX_SCENARIO_BYTES:
+        raise ConfigError(f"{path}: {size / 2**20:.1f} MiB; expected a scenario file of at "
+                          f"most {MAX_SCENARIO_BYTES / 2**20:g} MiB (not read)",
+                          field="--scenario")
     try:
-        return parse_scenario_csv(path.read_text(encoding="utf-8"), str(path))
-    except (ParameterError, UnicodeDecodeError) as err:
+        with path.open("rb") as raw:
+            if raw.read(2) in (b"\xff\xfe", b"\xfe\xff"):
+                raise ConfigError(f"{path}: UTF-16 text; expected UTF-8 (in a spreadsheet: "
+                                  f"save as 'CSV UTF-8')", field="--scenario")
+        # utf-8-sig: the byte-order mark a spreadsheet's "CSV UTF-8" writes is not the header
+        with path.open(encoding="utf-8-sig", newline="") as lines:
+            return parse_scenario_csv(lines, str(path))
+    except ParameterError as err:
         raise ConfigError(str(err), field="--scenario") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: not UTF-8 text ({err.reason}: byte "
+                          f"0x{err.object[err.start]:02x}); expected a UTF-8 CSV file",
+                          field="--scenario") from err
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read ({err.strerror or err})",
+                          field="--scenario") from err
 
 
 def run_duration(duration: float | None, scenario: Scenario) -> float:

@@ -98,3 +98,36 @@ def test_table_checks_on_direct_construction() -> None:
         scenario.Scenario("x", np.array([0.0, 1.0, 1.0]), np.zeros((3, 3)))
     with pytest.raises(ParameterError, match="F_br_rear must lie in"):
         scenario.Scenario("x", np.array([0.0, 1.0]), np.array([[0, 0, 0], [0, 0, 51.0]]))
+
+
+@pytest.mark.parametrize("text", [
+    '"t","thr","F_br"\n0,0,0\n1,0.5,10\n',       # a spreadsheet's quoted header
+    "\ufefft,thr,F_br\n0,0,0\n1,0.5,10\n",        # a byte-order mark left in the text
+    't,thr,F_br\r\n0,"0",0\r\n1,0.5,10\r\n',     # CRLF lines, a quoted cell
+])
+def test_csv_as_spreadsheets_write_it(text: str) -> None:
+    sc = scenario.parse_scenario_csv(text, "sheet.csv")
+    np.testing.assert_array_equal(sc.times, [0.0, 1.0])
+    np.testing.assert_array_equal(sc.values[1], [0.5, 10.0, 10.0])
+
+
+@pytest.mark.parametrize("cell", ["1_0", "\u0661\u0660", "0x10"])
+def test_csv_numbers_are_plain_decimal(cell: str) -> None:
+    with pytest.raises(ParameterError, match=rf"line 3, column 3 \(F_br\): not a number: "
+                                             rf"'{cell}'"):
+        scenario.parse_scenario_csv(f"t,thr,F_br\n0,0,0\n1,0,{cell}\n", "bad.csv")
+
+
+def test_csv_over_limit_names_the_value_as_written() -> None:
+    with pytest.raises(ParameterError, match=r"line 3, column 1 \(t\): 3600.0004 outside "
+                                             r"\[0, 3600\]"):
+        scenario.parse_scenario_csv("t,thr,F_br\n0,0,0\n3600.0004,0,0\n", "bad.csv")
+
+
+def test_csv_is_read_as_a_stream_and_stops_at_the_row_cap(monkeypatch) -> None:
+    import itertools
+
+    monkeypatch.setattr(scenario, "MAX_SCENARIO_ROWS", 100)
+    endless = itertools.chain(["t,thr,F_br\n"], (f"{k},0,0\n" for k in itertools.count()))
+    with pytest.raises(ParameterError, match=r"line 102: more than 100 data rows"):
+        scenario.parse_scenario_csv(endless, "endless.csv")

@@ -36,3 +36,41 @@ def test_simulate_runs_a_csv_scenario(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["simulate", "--scenario", str(csv), "--json", "--quiet"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["duration_s"] == pytest.approx(0.05) and summary["complete"]
+
+
+def test_excel_csv_utf8_with_byte_order_mark_runs(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    csv = tmp_path / "excel.csv"
+    csv.write_bytes(b'\xef\xbb\xbf"t","thr","F_br"\r\n0,0.3,0\r\n0.05,0.3,20\r\n')
+    assert main(["simulate", "--scenario", str(csv), "--json", "--quiet"]) == 0
+    assert json.loads(capsys.readouterr().out)["complete"]
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "latin-1"])
+def test_not_utf8_is_refused_naming_the_file(encoding: str, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    csv = tmp_path / "other.csv"
+    csv.write_text("t,thr,F_br\n0,0,0\n1,0,10 \u00b0\n", encoding=encoding)
+    assert main(["simulate", "--scenario", str(csv), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--scenario" in err and str(csv) in err and "UTF-8" in err, err
+    assert len(err.splitlines()) == 1, err
+
+
+def test_an_oversized_file_is_refused_before_it_is_read(tmp_path: Path, monkeypatch,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    from models import scenario
+
+    csv = tmp_path / "huge.csv"
+    with csv.open("wb") as f:  # sparse: a 65 MiB file that costs no disk
+        f.write(b"t,thr,F_br\n0,0,0\n")
+        f.truncate(scenario.MAX_SCENARIO_BYTES + 2**20)
+
+    def unread(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the oversized file was parsed")
+
+    monkeypatch.setattr(scenario, "parse_scenario_csv", unread)
+    assert main(["simulate", "--scenario", str(csv), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--scenario" in err and "65.0 MiB" in err and "at most 64 MiB" in err, err
