@@ -9,8 +9,10 @@ from pathlib import Path
 from hil.commands._common import (
     DEFAULT_ROMS_DIR,
     add_scenario_arguments,
+    check_outputs,
     emit,
     int_at_least,
+    run_inputs,
     scenario_and_duration,
     seed_int,
 )
@@ -40,7 +42,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="rebuild ROM artifacts in --roms that do not match (else refused)")
     study.add_argument("--json", action="store_true",
                        help="print one JSON summary on stdout (full precision)")
-    study.add_argument("--quiet", action="store_true", help="no progress bar")
+    study.add_argument("--overwrite", action="store_true",
+                       help="replace the runs and report of a study of another configuration "
+                            "(seed, prototypes, duration, manoeuvre) in --out; without it such a "
+                            "directory is refused and kept")
+    study.add_argument("--quiet", action="store_true", help="no progress")
 
 
 def _validate(args: argparse.Namespace) -> tuple[str, ...]:
@@ -70,25 +76,44 @@ def _validate(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.offline.report import write_report
-    from hil.offline.study import StudyConfig, cross_check_via_bus, run_study
+    from hil.offline.study import StudyConfig
+    from hil.offline.study_store import StudyStore, store_identity
 
     configs = _validate(args)
     scenario, duration = scenario_and_duration(args)
     out = Path(args.out)
-    show = not args.quiet and sys.stderr.isatty()
+    for name in ("report.md", "report.json", "study.json"):  # replaced by every study
+        check_outputs({"--out": out / name}, overwrite=True, inputs=run_inputs(args))
     cfg = StudyConfig(prototypes=args.prototypes, seed=args.seed, configs=configs, out=out,
                       jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
-                      duration=duration, roms_dir=args.roms, progress=show,
+                      duration=duration, roms_dir=args.roms, progress=not args.quiet,
                       rebuild=args.rebuild, scenario=scenario)
+    with StudyStore(out, store_identity(cfg), overwrite=args.overwrite) as store:
+        if store.removed:
+            sys.stderr.write(f"hil: --overwrite: removed {len(store.removed)} run(s) of the "
+                             f"other study in {out / 'runs'}\n")
+        return _run_locked(args, cfg)
+
+
+def _run_locked(args: argparse.Namespace, cfg) -> int:
+    from hil.offline.report import write_report
+    from hil.offline.study import cross_check_via_bus, run_study
+
     result = run_study(cfg)
     if args.via_bus:
         result.via_bus = cross_check_via_bus(cfg, result)
-    paths = write_report(result, out)
+    try:
+        paths: dict[str, Path] | None = write_report(result, cfg.out)
+    except OSError as err:  # the runs are stored; only the report is missing
+        paths, reason = None, f"cannot write the report into {cfg.out}: {err.strerror or err}"
     if args.json:
-        emit({**result.summary(), "report": {k: str(v) for k, v in paths.items()}})
+        emit({**result.summary(), "report": None if paths is None else
+              {k: str(v) for k, v in paths.items()}})
     else:
         _print_summary(result, paths)
+    if paths is None:
+        sys.stderr.write(f"hil: study incomplete: {reason}\n")
+        return 1
     if not result.complete:
         sys.stderr.write(f"hil: study incomplete: {len(result.failed)} run(s) failed, see "
                          f"{paths['markdown']}\n")
@@ -96,15 +121,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(result, paths: dict[str, Path]) -> None:
+def _print_summary(result, paths: dict[str, Path] | None) -> None:
     s = result.summary()
-    print(f"study: {s['prototypes']} prototypes x {len(s['configs'])} configs, "
-          f"{s['runs']['run']} run, {s['runs']['reused']} reused, complete={s['complete']}")
+    runs = s["runs"]
+    print(f"study: {s['prototypes']} prototypes x {len(s['configs'])} configs: "
+          f"{runs['run']} {'run' if runs['run'] == 1 else 'runs'} computed, "
+          f"{runs['reused']} reused, complete={s['complete']}")
     for c, row in result.timing.items():
-        m = row["compute_s_median"]
-        print(f"{c:>6}: compute median {m if m is None else f'{m:.2f} s'}, "
-              f"speedup vs FOM {row['speedup_vs_fom']}")
+        m, speedup = row["compute_s_median"], row["speedup_vs_fom"]
+        print(f"{c:>6}: compute median {'-' if m is None else f'{m:.2f} s'}, "
+              f"speedup vs FOM {'-' if speedup is None else f'{speedup:.2f}'}")
     for c, sig in result.nrmse_pct.items():
         print(f"{c:>6}: NRMSE mean [%] " + ", ".join(
             f"{k} {v['mean']:.3g}" if v["mean"] is not None else f"{k} -" for k, v in sig.items()))
-    print(f"report: {paths['markdown']}")
+    if paths is not None:
+        print(f"report: {paths['markdown']}")
