@@ -304,6 +304,21 @@ def _replay_ecvt(record, dt, xc, pc, hc, wc):
 BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
 
 
+#: compute per compiled call of :meth:`HybridModel.run` at most [s]: Python (signal handlers,
+#: progress, the recorder) runs only between calls
+MAX_CALL_S = 0.2
+#: exchanges in the first call, before the cost of one is known
+FIRST_CALL_EXCHANGES = 10
+
+
+def _next_call_size(m: int, elapsed_s: float, most: int) -> int:
+    """Exchanges in the next compiled call: aimed at half of :data:`MAX_CALL_S` from the last
+    call's cost (``m`` exchanges in ``elapsed_s``), growing at most 4x a call, in [1, most]."""
+    if elapsed_s <= 0.0:
+        return min(most, 4 * m)
+    return max(1, min(most, 4 * m, int(m * 0.5 * MAX_CALL_S / elapsed_s)))
+
+
 class HybridModel:
     """Engine + body + two brakes (FOM or ROM each), stepped against the eCVT.
 
@@ -483,7 +498,9 @@ class HybridModel:
         record : ndarray, shape (n + 1, 13), optional
             Output buffer (n = duration / T); allocated when None.
         chunk : float
-            Simulated seconds per compiled call (progress granularity).
+            Simulated seconds per compiled call at most (progress granularity); fewer when a
+            call would take longer than :data:`MAX_CALL_S` of compute (sized from the last
+            call), so that the caller gets control back, and a signal its effect, within that.
         on_chunk : callable(rows_done, record) -> bool | None, optional
             Called after each chunk; returning True stops the run early (abort hook).
 
@@ -515,14 +532,17 @@ class HybridModel:
             raise ValueError(f'run "chunk": expected a positive number of seconds, got {chunk!r}')
         per_chunk = max(1, round(chunk / self.exchange_period))
         done = 0
+        m_next = min(per_chunk, FIRST_CALL_EXCHANGES)
         while done < n:
-            m = min(per_chunk, n - done)
+            m = min(m_next, n - done)
             k0 = self.k
+            started = time.perf_counter()
             got = run_offline(k0, k0 + m, self.n_sub, self.host_step, self.xe, self.pe, self.xb,
                               self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
                               self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
                               self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
                               record[done:done + m], self.counters, self._sc_t, self._sc_v)
+            m_next = _next_call_size(m, time.perf_counter() - started, per_chunk)
             self.k += int(got)
             done += int(got)
             if got < m:
