@@ -498,9 +498,10 @@ class HybridModel:
         record : ndarray, shape (n + 1, 13), optional
             Output buffer (n = duration / T); allocated when None.
         chunk : float
-            Simulated seconds per compiled call at most (progress granularity); fewer when a
-            call would take longer than :data:`MAX_CALL_S` of compute (sized from the last
-            call), so that the caller gets control back, and a signal its effect, within that.
+            Simulated seconds between ``on_chunk`` calls (progress granularity). A chunk runs
+            as one compiled call or several: each takes at most about :data:`MAX_CALL_S` of
+            compute (sized from the last call's cost), so that Python, and with it a signal
+            handler, runs at least that often however slow the substructures are.
         on_chunk : callable(rows_done, record) -> bool | None, optional
             Called after each chunk; returning True stops the run early (abort hook).
 
@@ -533,8 +534,9 @@ class HybridModel:
         per_chunk = max(1, round(chunk / self.exchange_period))
         done = 0
         m_next = min(per_chunk, FIRST_CALL_EXCHANGES)
+        boundary = min(n, per_chunk)  # where the next chunk ends (on_chunk is called there)
         while done < n:
-            m = min(m_next, n - done)
+            m = min(m_next, boundary - done)
             k0 = self.k
             started = time.perf_counter()
             got = run_offline(k0, k0 + m, self.n_sub, self.host_step, self.xe, self.pe, self.xb,
@@ -549,6 +551,9 @@ class HybridModel:
                 raise NumericalFault(f"hybrid run: non-finite state at exchange "
                                      f"{int(self.counters[C_FAULT_K])} (t = "
                                      f"{self.counters[C_FAULT_K] * self.exchange_period:.4f} s)")
+            if done < boundary:
+                continue
+            boundary = min(n, done + per_chunk)
             if on_chunk is not None and on_chunk(done, record):
                 return record[:done]
         # final row: the state at the end (no advance)

@@ -94,23 +94,33 @@ def test_sigint_ends_an_hour_long_simulation_at_once(tmp_path):
 
 
 def test_compiled_calls_are_bounded_in_compute_not_only_in_simulated_time(monkeypatch):
-    """A call that would take longer than MAX_CALL_S is split, however long ``chunk`` is; the
-    result does not depend on how the run was split."""
+    """A chunk that would take longer than MAX_CALL_S runs as several compiled calls, however
+    long ``chunk`` is (on_chunk still at the chunk's end); the result does not depend on how
+    the run was split."""
     import models.hybrid
     from models.hybrid import HybridModel
     from models.parameters import PrototypeParameters
 
-    def run(max_call_s: float) -> tuple[int, np.ndarray]:
-        monkeypatch.setattr(models.hybrid, "MAX_CALL_S", max_call_s)
-        calls = []
-        model = HybridModel(PrototypeParameters.nominal())
-        record = model.run(0.2, chunk=3600.0, on_chunk=lambda done, rec: calls.append(done))
-        return len(calls), record
+    kernel = models.hybrid.run_offline
 
-    calls, split = run(1e-12)  # every call over budget: one exchange each after the first
+    def run(max_call_s: float) -> tuple[int, list[int], np.ndarray]:
+        calls, chunks = [], []
+
+        def counted(*args):
+            calls.append(1)
+            return kernel(*args)
+
+        model = HybridModel(PrototypeParameters.nominal())  # (its warm-up call not counted)
+        monkeypatch.setattr(models.hybrid, "MAX_CALL_S", max_call_s)
+        monkeypatch.setattr(models.hybrid, "run_offline", counted)
+        record = model.run(0.2, chunk=0.1, on_chunk=lambda done, rec: chunks.append(done))
+        return len(calls), chunks, record
+
+    calls, chunks, split = run(1e-12)  # every call over budget: one exchange each after the first
     assert calls == 1 + (200 - models.hybrid.FIRST_CALL_EXCHANGES)
-    whole_calls, whole = run(3600.0)
-    assert whole_calls < calls
+    assert chunks == [100, 200]
+    whole_calls, whole_chunks, whole = run(3600.0)
+    assert whole_calls <= 4 and whole_chunks == [100, 200]
     np.testing.assert_array_equal(split, whole)
 
 
