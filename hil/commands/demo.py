@@ -38,7 +38,7 @@ def _reference(out_dir: Path, duration: float, roms_dir: Path) -> dict[str, np.n
             return data
     print(f"computing the offline FOM reference ({duration:g} s scenario) ...", flush=True)
     result = simulate(PrototypeParameters.nominal(), "fom", duration=duration, out=path,
-                      roms_dir=roms_dir, progress=sys.stderr.isatty())
+                      roms_dir=roms_dir, progress=True)
     print(f"  FOM offline compute {result.compute_s:.1f} s "
           f"(realtime factor {result.realtime_factor:.2f})")
     return result.signals
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     roms_dir = DEFAULT_ROMS_DIR
     _platform_line()
     print("1/3 brake ROMs (built once, then cached) ...", flush=True)
-    slots = brake_slots(DEMO_BRAKES, roms_dir, progress=sys.stderr.isatty())
+    slots = brake_slots(DEMO_BRAKES, roms_dir, progress=True)  # lines when not a terminal
     config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration, overwrite=True,
                         pacing="realtime", spawn_vps=True, out=out / "run.h5",
                         rerun_file=out / "run.rrd", log_frames=out / "frames.blf",

@@ -91,7 +91,7 @@ def _simulate(args: argparse.Namespace, prototype, scenario):  # -> SimulationRe
     started = utc_now()
     return simulate(prototype, args.brakes, duration=args.duration,
                     exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                    progress=not args.quiet and sys.stderr.isatty(), rebuild=args.rebuild,
+                    progress=not args.quiet, rebuild=args.rebuild,
                     scenario=scenario,
                     attrs=run_metadata(source="hil simulate", brakes=args.brakes, seed=args.seed,
                                        prototype=args.prototype, duration_s=args.duration,
