@@ -20,21 +20,30 @@ from hil.commands._common import (
     add_run_arguments,
     add_version_argument,
     check_exchanges,
+    check_outputs,
     check_writable,
     emit,
+    float_in_range,
     positive_float,
     rom_artifacts,
+    run_inputs,
     scenario_and_duration,
 )
 from hil.host.compensation import COMPENSATION_ORDERS
-from hil.host.config import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, HostConfig, HostConfigError
+from hil.host.config import (
+    FEEDBACK_TIMEOUT_MS,
+    WATCHDOG_MS,
+    HostConfig,
+    HostConfigError,
+    rate_range_hz,
+)
 from hil.host.loop import Host
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 
 #: the flag of each HostConfig field (problems are reported in the flags' words)
 FLAGS: dict[str, str] = {
-    "bus": "--bus", "brakes": "--brakes", "duration": "--duration", "rate_hz": "--rate",
+    "bus": "--bus", "brakes": "--brakes", "duration": "--duration", "rate_hz": "--exchange-rate",
     "pacing": "--pacing", "sync": "--sync", "spawn_vps": "--spawn-vps", "out": "--out",
     "rerun_file": "--rerun", "rerun_connect": "--rerun-connect", "log_frames": "--log-frames",
     "feedback_timeout_ms": "--feedback-timeout-ms", "max_feedback_loss": "--max-feedback-loss",
@@ -56,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "
                         "with --spawn-vps on a port of the pair's own)")
     add_run_arguments(p)  # --brakes, --prototype, --seed, --scenario, --duration, --roms, ...
-    p.add_argument("--exchange-rate", "--rate", dest="rate", type=float, default=1000.0,
+    p.add_argument("--exchange-rate", "--rate", dest="rate", default=1000.0,
+                   type=float_in_range("--exchange-rate", *rate_range_hz(HostConfig.host_step)),
                    help="host <-> bench exchange rate [Hz], [20, 10000] (not a CAN bitrate; "
                         "substructures integrated at 0.1 ms inside); --rate is the old name")
     p.add_argument("--pacing", choices=("realtime", "fast"), default="realtime",
@@ -138,6 +148,8 @@ def _config(args: argparse.Namespace) -> HostConfig:
     except ParameterError as err:
         raise ConfigError(str(err), field="--prototype") from err
     scenario, duration = scenario_and_duration(args)
+    check_outputs({"--out": args.out, "--rerun": args.rerun_file,
+                   "--log-frames": args.log_frames}, overwrite=True, inputs=run_inputs(args))
     config = HostConfig(
         bus=args.bus, brakes=args.brakes, prototype=prototype, duration=duration,
         scenario=scenario, duration_limit=max(45.0, scenario.duration),

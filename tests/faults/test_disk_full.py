@@ -1,4 +1,4 @@
-"""Recordings that never lie (issue 14): a full disk or a failing writer ends the run with the
+"""Recordings that never lie: a full disk or a failing writer ends the run with the
 reason and exit 1, and leaves readable files holding exactly the rows produced, marked
 complete = false, never a segfault. On a small tmpfs (needs root to mount) and with injected
 writer faults."""

@@ -130,15 +130,22 @@ def test_no_output_replaces_an_input(command, kind, recording, tmp_path, capsys)
     assert out.samefile(target) and out.is_symlink() == (kind == "symlink")
 
 
-def test_simulate_out_never_replaces_its_scenario(tmp_path, capsys) -> None:
+@pytest.mark.parametrize(("command", "option", "suffix"), [
+    ("simulate", "--out", ".h5"), ("host", "--out", ".h5"), ("host", "--rerun", ".rrd"),
+    ("host", "--log-frames", ".blf")])
+def test_run_outputs_never_replace_the_scenario(command, option, suffix, tmp_path,
+                                                capsys) -> None:
     csv = tmp_path / "manoeuvre.csv"
     csv.write_text("t,thr,F_br\n0,0,0\n0.05,0.2,0\n")
     before = csv.read_bytes()
-    alias = tmp_path / "run.h5"
+    alias = tmp_path / f"run{suffix}"
     alias.symlink_to(csv)
-    code, err = _run(cli.main, ["simulate", "--scenario", str(csv), "--out", str(alias),
-                                "--overwrite", "--quiet"], capsys)
-    assert code == 2 and "--out" in err and "the --scenario input" in err, err
+    argv = ["--scenario", str(csv), option, str(alias), "--overwrite", "--quiet"]
+    if command == "host":
+        code, err = _run(host_cli.main, ["--bus", "virtual:inputs", *argv], capsys)
+    else:
+        code, err = _run(cli.main, ["simulate", *argv], capsys)
+    assert code == 2 and option in err and "the --scenario input" in err, err
     assert csv.read_bytes() == before
 
 

@@ -1,9 +1,10 @@
-"""Values that cannot work are refused before anything starts, naming the option (issue 14, 8).
+"""Values that cannot work are refused before anything starts, naming the option.
 
-Before issue 14: ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` ended in tracebacks,
+Once ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` ended in tracebacks,
 ``--duration 0.0001`` ran zero exchanges and called it complete, ``--seed -1 --inject ...`` blamed
-``--inject``, and ``--rate`` 10..20 Hz passed although the control frame's 16-bit ``period_us``
-cannot carry the period.
+``--inject``, ``--rate`` 10..20 Hz passed although the control frame's 16-bit ``period_us``
+cannot carry the period, and ``--exchange-rate 0`` / ``nan`` ended in tracebacks while the
+refusal of 5 and 20000 named the old flag ``--rate``.
 """
 
 from __future__ import annotations
@@ -37,8 +38,14 @@ def _run(main, argv, capsys) -> tuple[int, str]:
     (["--seed", "-1", "--prototype", "3"], "--seed", "[0, 2**63 - 1]"),
     (["--seed", "-1", "--inject", "drop=0.1"], "--seed", "[0, 2**63 - 1]"),
     (["--seed", str(2**64)], "--seed", "[0, 2**63 - 1]"),
-    (["--rate", "10"], "--rate", "[20, 10000]"),
-    (["--rate", "16"], "--rate", "[20, 10000]"),
+    (["--rate", "10"], "--exchange-rate", "[20, 10000]"),
+    (["--rate", "16"], "--exchange-rate", "[20, 10000]"),
+    (["--exchange-rate", "0"], "--exchange-rate", "[20, 10000], got 0"),
+    (["--exchange-rate", "nan"], "--exchange-rate", "[20, 10000], got nan"),
+    (["--exchange-rate", "-5"], "--exchange-rate", "[20, 10000], got -5"),
+    (["--exchange-rate", "5"], "--exchange-rate", "[20, 10000], got 5"),
+    (["--exchange-rate", "20000"], "--exchange-rate", "[20, 10000], got 20000"),
+    (["--exchange-rate", "inf"], "--exchange-rate", "[20, 10000], got inf"),
     (["--duration", "0.0001"], "--duration", "at least one exchange period"),
     (["--rate", "20", "--duration", "0.04"], "--duration", "at least one exchange period"),
 ])
@@ -47,6 +54,7 @@ def test_hil_host_refuses(argv, field, allowed, capsys):
     assert code == 2, err
     last = err.splitlines()[-1]  # the one-line message (after argparse's usage, if any)
     assert field in last and allowed in last, err
+    assert "--rate:" not in last.replace("--exchange-rate/--rate:", ""), err  # the old name
     assert "Traceback" not in err and "--inject" not in last
 
 
