@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import pytest
 
@@ -64,6 +65,8 @@ def test_an_added_configuration_resumes_the_stored_study(study, tmp_path, capsys
     rc, out, err = study("--configs", "fom,pce,ffnn", capsys=capsys)
     assert rc == 0, err
     assert "2 runs computed, 4 reused" in out
+    assert "speedup vs FOM 1.00" in out
+    assert not re.search(r"\d\.\d{5,}", out), out  # console figures are formatted
 
 
 def test_two_studies_on_one_directory(study, tmp_path, capsys) -> None:
