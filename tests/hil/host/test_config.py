@@ -50,10 +50,10 @@ def test_the_command_line_names_its_flags(tmp_path) -> None:
     with pytest.raises(HostConfigError) as err:
         config.validate(names=FLAGS)
     text = in_flag_words(err.value)
-    assert text.startswith("--rate: the period 1/rate must be a whole multiple")
+    assert text.startswith("--exchange-rate: the period 1/rate must be a whole multiple")
     assert "; --inject-vps: only for a spawned bench" in text
     assert f"; --log-frames: {same} is also the --rerun file" in text
-    assert err.value.field == "--rate"
+    assert err.value.field == "--exchange-rate"
     with pytest.raises(HostConfigError, match=r"log_frames: .* is also the rerun_file file"):
         config.validate()
 
