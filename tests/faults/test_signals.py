@@ -1,6 +1,10 @@
 """`hil` ends on SIGTERM and SIGHUP as on Ctrl-C: outputs flushed, marked, exit 128 + N; the
 signal reaches long work (compiled calls bounded in compute, a signal that lands in a
-finaliser delivered again)."""
+finaliser delivered again).
+
+Not dying of SIGTERM (exit -15) with no message, no ``incomplete_reason`` and the rows of the
+last chunk lost.
+"""
 
 from __future__ import annotations
 

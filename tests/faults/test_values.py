@@ -1,10 +1,10 @@
 """Values that cannot work are refused before anything starts, naming the option.
 
-Once ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` ended in tracebacks,
-``--duration 0.0001`` ran zero exchanges and called it complete, ``--seed -1 --inject ...`` blamed
-``--inject``, ``--rate`` 10..20 Hz passed although the control frame's 16-bit ``period_us``
-cannot carry the period, and ``--exchange-rate 0`` / ``nan`` ended in tracebacks while the
-refusal of 5 and 20000 named the old flag ``--rate``.
+Without these checks ``--seed -1 --prototype 3`` and ``simulate --duration 1e-9`` end in
+tracebacks, ``--duration 0.0001`` runs zero exchanges and calls it complete, ``--seed -1 --inject
+...`` blames ``--inject``, ``--rate`` 10..20 Hz passes although the control frame's 16-bit
+``period_us`` cannot carry the period, ``--exchange-rate 0`` / ``nan`` end in tracebacks and the
+refusal of 5 and 20000 names the old flag ``--rate``.
 """
 
 from __future__ import annotations
