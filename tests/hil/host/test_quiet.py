@@ -25,7 +25,11 @@ def test_enough_quiet_left_goes_ahead() -> None:
     assert gate.forced == 0
 
 
-def test_a_busy_loop_holds_the_writer_until_its_wait_begins() -> None:
+def test_a_busy_loop_holds_the_writer_until_its_wait_begins(monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    # no forced release in this test: on a loaded machine the main thread can be descheduled for
+    # longer than MAX_WAIT_S, and only the loop's window may let the writer go here
+    monkeypatch.setattr(quiet_module, "MAX_WAIT_S", 30.0)
     gate = QuietWindow(budget_ns=300_000)
     gate.busy()
     released = threading.Event()
