@@ -1,1 +1,1 @@
-"""The host runtime: the exchange loop, delay statistics, recording and the hil-host CLI."""
+"""The host runtime: configuration, the exchange loop, the bench process, delays, recording."""

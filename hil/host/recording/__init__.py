@@ -1,1 +1,2 @@
-"""Recorders: HDF5 time series, Rerun streams, CAN frame logs."""
+"""Everything a host run writes: the output set, HDF5 and MF4 recordings, Rerun streams, CAN
+frame logs, run metadata."""
