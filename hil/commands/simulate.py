@@ -14,6 +14,7 @@ from hil.commands._common import (
     emit,
     positive_float,
     rom_artifacts,
+    run_inputs,
     scenario_and_duration,
 )
 from hil.link.errors import ConfigError
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.roms.exists() and not args.roms.is_dir():
         raise ConfigError(f"expected a directory of ROM artifacts, got the file {args.roms}",
                           field="--roms")
-    check_outputs({"--out": args.out}, overwrite=args.overwrite)
+    check_outputs({"--out": args.out}, overwrite=args.overwrite, inputs=run_inputs(args))
     if args.out is not None:
         try:
             recorder_for(args.out)
@@ -90,7 +91,7 @@ def _simulate(args: argparse.Namespace, prototype, scenario):  # -> SimulationRe
     started = utc_now()
     return simulate(prototype, args.brakes, duration=args.duration,
                     exchange_period=args.exchange_period, roms_dir=args.roms, out=args.out,
-                    progress=not args.quiet and sys.stderr.isatty(), rebuild=args.rebuild,
+                    progress=not args.quiet, rebuild=args.rebuild,
                     scenario=scenario,
                     attrs=run_metadata(source="hil simulate",
                                        scenario="paper" if scenario is None else scenario.name,

@@ -18,8 +18,17 @@ from typing import Any
 
 import can
 
-from hil.link.auth import Authenticator
-from hil.link.contract import NO_SESSION, Check, E2EReceiver, E2ESender, FrameCodec
+from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
+from hil.link.contract import (
+    NO_SESSION,
+    Check,
+    E2EReceiver,
+    E2ESender,
+    Reason,
+    State,
+    implied_crc_register,
+)
+from hil.link.contract.e2e import FrameCodec
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
 
@@ -65,6 +74,10 @@ class SessionLink:
     ----------
     session : int
         The current session (:data:`NO_SESSION` before the first).
+    modes : dict of str to int
+        Frames of the contract's IDs refused because the other node runs another mode:
+        ``"authenticated"`` (20-byte frames to a plain node), ``"plain"`` (8-byte frames to an
+        authenticated node), ``"other_key"`` (authenticated frames whose MAC fails).
     """
 
     def __init__(self, receiver: E2EReceiver, senders: Iterable[E2ESender],
@@ -73,6 +86,7 @@ class SessionLink:
         self.senders = tuple(senders)
         self.auth = auth
         self.session = NO_SESSION
+        self.modes = {"authenticated": 0, "plain": 0, "other_key": 0}
 
     def set_session(self, session: int) -> None:
         """Switch everything to ``session`` (counters and freshness restart)."""
@@ -98,6 +112,96 @@ class SessionLink:
             verdict, pdu = self.auth.verify(frame_id, data)
             if verdict not in (Check.OK, Check.UNKNOWN_ID):
                 self.receiver.counts[verdict] += 1
+                self._note_mode(frame_id, data, verdict)
                 return verdict, None, None
             data = pdu if pdu is not None else data
+        elif len(data) == AUTH_FRAME_LENGTH:
+            self._note_mode(frame_id, data, Check.BAD_LENGTH)
         return self.receiver.check(frame_id, data)
+
+    def weigh_own_id(self, frame_id: int, data: bytes, ours: bool) -> Check:
+        """Count and weigh a frame with one of this node's own IDs that another node sent
+        (``ours``: it passes this session's checks, as the node decides; before a session any
+        frame is). See :meth:`~hil.link.contract.E2EReceiver.weigh_foreign`."""
+        rx = self.receiver
+        pdu = data[:PDU_LENGTH] if self.auth is not None else data
+        verdict = Check.BAD_LENGTH if len(pdu) != PDU_LENGTH else \
+            rx.weigh_foreign(frame_id, implied_crc_register(pdu), ours)
+        rx.counts[verdict] += 1
+        return verdict
+
+    def _note_mode(self, frame_id: int, data: bytes, verdict: Check) -> None:
+        """Count a refused frame as the other node's mode when its 8-byte PDU is a genuine one
+        (its CRC right for no session or this one; random bytes: 2 in 256)."""
+        if verdict not in (Check.BAD_MAC, Check.BAD_LENGTH) or \
+                len(data) not in (PDU_LENGTH, AUTH_FRAME_LENGTH):
+            return
+        codec = self.receiver.codec(frame_id)
+        register = implied_crc_register(data[:PDU_LENGTH])
+        if codec is None or register not in (codec.crc_start(NO_SESSION),
+                                             codec.crc_start(self.session)):
+            return
+        if verdict == Check.BAD_MAC:
+            self.modes["other_key"] += 1
+        elif len(data) == PDU_LENGTH:
+            self.modes["plain"] += 1
+        elif self.auth is None:
+            self.modes["authenticated"] += 1
+
+    def mismatch(self) -> str:
+        """Why the other node's frames are all refused, if it is their mode ("" if not).
+
+        Examples
+        --------
+        >>> from hil.link.contract import load_contract
+        >>> c = load_contract()
+        >>> link = SessionLink(c.host_receiver(), ())
+        >>> status = c.bench_status.sender_state().pack(0, 1, 1, 0, 0, 0)  # a bench's power-on
+        >>> _ = link.check(c.bench_status.frame_id, status + bytes(12))  # authenticated there
+        >>> link.mismatch()
+        '1 frame(s) from the other node were authenticated (--auth there, not here)'
+        """
+        modes = self.modes
+        if modes["authenticated"]:
+            return (f"{modes['authenticated']} frame(s) from the other node were authenticated "
+                    f"(--auth there, not here)")
+        if modes["plain"]:
+            return (f"{modes['plain']} frame(s) from the other node were plain, not "
+                    f"authenticated (--auth here, not there)")
+        if modes["other_key"]:
+            return (f"{modes['other_key']} frame(s) from the other node failed their MAC (the "
+                    f"nodes' --auth keys differ)")
+        return ""
+
+    def strangers(self) -> list[str]:
+        """Other nodes on the bus, in words, as this node's checks found them (may be empty).
+
+        A confirmed second sender of this node's own frames (:class:`~hil.link.contract.
+        SenderEvidence`), and a bench that never joined the session: a BenchStatus right for no
+        session that reads as a power-on status (INIT, ``power_on``; a bench started after the
+        offer sends only that). Random bytes read so with p = 2**-20 per frame (CRC 8 bits,
+        state 4, reason 8).
+        """
+        rx = self.receiver
+        found = [f"a second sender of frame 0x{fid:03X} in this session"
+                 for fid in sorted(rx.second_sender)]
+        for fid, data in sorted(rx.outside_session.items()):
+            codec = rx.codec(fid)
+            if codec is None or codec.name != "BenchStatus":
+                continue
+            check, _, values = codec.decode(data, codec.crc_start(NO_SESSION))
+            if check < Check.BAD_CRC and values is not None and \
+                    (int(values[0]), int(values[1])) == (State.INIT, Reason.POWER_ON):
+                found.append("a second bench that never joined this session (its power-on "
+                             "BenchStatus)")
+        return found
+
+    def bus_report(self) -> dict[str, Any]:
+        """JSON-ready: verdict counts, foreign frames of own IDs, mismatch, other nodes."""
+        rx = self.receiver
+        return {
+            "checks": {Check(i).name.lower(): n for i, n in enumerate(rx.counts) if n},
+            "foreign_frames": {f"0x{fid:03X}": n for fid, n in sorted(rx.evidence.seen.items())},
+            "mode_mismatch": self.mismatch(),
+            "other_nodes": self.strangers(),
+        }

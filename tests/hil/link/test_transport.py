@@ -1,8 +1,9 @@
-"""The loopback transport serves nothing but the bus, and every wait on it is bounded (issue 14)."""
+"""The loopback transport serves nothing but the bus, and every wait on it is bounded."""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -104,7 +105,7 @@ def test_fd_frames_relayed(transport):
 
 def test_bus_request_cannot_open_another_interface(transport):
     # upstream merged the client's config into can.Bus(...): any interface, any channel
-    with open_bus(transport.spec, bustype="socketcan", interface_name="x") as a, \
+    with RemoteBus(transport.url, bustype="socketcan", interface_name="x") as a, \
             open_bus(transport.spec) as b:
         a.send(can.Message(arbitration_id=7, data=b"\x01", is_extended_id=False))
         assert b.recv(5.0) is not None
@@ -112,15 +113,16 @@ def test_bus_request_cannot_open_another_interface(transport):
 
 def test_periodic_tasks_refused(transport):
     with open_bus(transport.spec) as a:
-        a.remote_protocol.send_periodic_start(
-            can.Message(arbitration_id=1, data=b"", is_extended_id=False), 0.01, None)
+        # python-can-remote's periodic-task request, as its client sends it
+        a._ws.send(json.dumps({"type": "periodic_start", "payload": {
+            "period": 0.01, "duration": None, "msg": {"arbitration_id": 1, "data": []}}}))
         with pytest.raises(can.CanError, match="frames only"):
             for _ in range(50):
                 a.recv(0.1)
 
 
 def _silent_server() -> tuple[socket.socket, int, threading.Event]:
-    """Accepts TCP connections and never answers (the peer of issue 14 item 5)."""
+    """Accepts TCP connections and never answers (a peer that hangs a client without timeouts)."""
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen()
@@ -165,7 +167,7 @@ def test_frozen_transport_shutdown_bounded():
 
 
 def test_client_that_sends_no_bus_request_is_dropped(transport):
-    import hil.link.transport as mod
+    import hil.link.relay as mod
 
     # a raw upgraded connection that never sends its bus request is closed by the relay
     wait = mod.HANDSHAKE_TIMEOUT_S + 5
@@ -177,3 +179,22 @@ def test_client_that_sends_no_bus_request_is_dropped(transport):
             data += chunk
         assert data.startswith(b"HTTP/1.1 101")
         assert time.monotonic() - t0 < mod.HANDSHAKE_TIMEOUT_S + 3
+
+
+def test_hil_remote_is_a_python_can_interface(transport):
+    with can.Bus(interface="hil-remote", channel=transport.url) as a, \
+            can.Bus(interface="hil-remote", channel=transport.url) as b:
+        assert isinstance(a, RemoteBus)
+        a.send(can.Message(arbitration_id=0x55, data=b"\x01", is_extended_id=False))
+        assert b.recv(5.0).arbitration_id == 0x55
+
+
+def test_the_relay_sends_a_client_only_what_its_filters_pass(transport):
+    keep = [{"can_id": 0x101, "can_mask": 0x7FF}]
+    with open_bus(transport.spec, can_filters=keep) as rx, open_bus(transport.spec) as tx:
+        for arb_id in (0x300, 0x101, 0x301):
+            tx.send(can.Message(arbitration_id=arb_id, data=b"\x00", is_extended_id=False))
+        assert rx.recv(5.0).arbitration_id == 0x101
+        # nothing else was even sent to it: its websocket holds no further message
+        with pytest.raises(TimeoutError):
+            rx._ws.recv(0.3)
