@@ -99,15 +99,7 @@ class EcvtNode:
             FaultInjectingBus(bus, injector, self.sim_time, incoming=False)
         self._raw_bus = bus
         self.mode = mode
-        self.contract = load_contract()
-        self.rx = self.contract.bench_receiver()
-        self._tx_feedback = self.contract.feedback.sender_state()
-        self._tx_status = self.contract.bench_status.sender_state()
-        self.link = SessionLink(self.rx, (self._tx_feedback, self._tx_status), auth)
-        self._offer = self.contract.session_offer
-        self._plausible = Plausibility(self.contract.command, 1e-3)
-        self._seq_mod = 1 << self.contract.command.layouts["seq"].length
-        self._cmd_id = self.contract.command.frame_id
+        self._init_contract(auth)
         self.ecvt_params = ecvt_params or EcvtParameters()
         self.ecvt: Ecvt | None = None
         self.state = State.INIT
@@ -132,6 +124,18 @@ class EcvtNode:
         self._told: set[Check] = set()
         self._mode_told = ""
         self._mode_answered = 0.0
+
+    def _init_contract(self, auth: Authenticator | None) -> None:
+        """The contract's codecs, this node's receiver and senders, its session link."""
+        self.contract = load_contract()
+        self.rx = self.contract.bench_receiver()
+        self._tx_feedback = self.contract.feedback.sender_state()
+        self._tx_status = self.contract.bench_status.sender_state()
+        self.link = SessionLink(self.rx, (self._tx_feedback, self._tx_status), auth)
+        self._offer = self.contract.session_offer
+        self._plausible = Plausibility(self.contract.command, 1e-3)
+        self._seq_mod = 1 << self.contract.command.layouts["seq"].length
+        self._cmd_id = self.contract.command.frame_id
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes) -> None:
