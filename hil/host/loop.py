@@ -214,8 +214,6 @@ class Host:
         self._own_bus = bus is None
         self.bus_spec = "<given>" if bus is not None else self._resolve_spec()
         self.metadata = self._run_metadata()
-        #: the simulated time the injector's timed faults see [s] (set at each send/receive)
-        self._t_sim = 0.0
         self.bus: can.BusABC = self._with_faults(bus if bus is not None else self._open_bus())
         self.bench: BenchProcess | None = None
         try:
@@ -260,7 +258,12 @@ class Host:
         self._heartbeat = 0
 
     def _init_feedback(self, config: HostConfig) -> None:
-        """How feedback is waited for and used: lockstep timeout, emulated delay, compensation."""
+        """How feedback is waited for and used: lockstep timeout, emulated delay, compensation;
+        the simulated time the frames see."""
+        #: the exchange period [s], bound once: the loop's sim times are k * it
+        self._period_s = config.period_s
+        #: the simulated time the injector's timed faults see [s] (set at each send/receive)
+        self._t_sim = 0.0
         self._lockstep_timeout = max(config.lockstep_timeout, 3 * config.period_s)
         self._compensating = config.compensate != "none"
         self._predictor = FeedbackPredictor(COMPENSATION_ORDERS[config.compensate])
@@ -445,13 +448,13 @@ class Host:
         data = self._tx_status.pack(int(State.RUNNING), int(Reason.NONE), self._heartbeat,
                                     self.fb_rejected & 0xFF, stats.deadline_misses & 0xFF,
                                     self.rx.lost & 0xFF)
-        self._send(self.contract.host_status.frame_id, data, k * self.config.period_s)
+        self._send(self.contract.host_status.frame_id, data, k * self._period_s)
 
     def _receive(self, timeout: float, k_now: int) -> Intake:
         """Receive and check one frame within ``timeout`` (the feedback intake, in one place):
         :data:`NOTHING` when none came, an :class:`Intake` with ``j >= -1`` for an accepted
         feedback answering command ``j``, :data:`OTHER` for any other frame."""
-        self._t_sim = k_now * self.config.period_s
+        self._t_sim = k_now * self._period_s
         try:
             msg = self.bus.recv(timeout)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
@@ -809,7 +812,7 @@ class Host:
         tau_en, w_vd, thr = self.model.host_command(w_en)
         t_send = time.perf_counter_ns()
         self._send(self._cmd_id, self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr),
-                   k * cfg.period_s)
+                   k * self._period_s)
         self.stats.on_send(k, t_send)
         self._wait_from_ns[k] = t_send
         if k % STATUS_EVERY == 0:
