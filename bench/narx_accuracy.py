@@ -27,7 +27,7 @@ from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
 from models.hybrid import S_F_BR, S_TAU_FW, S_TAU_RW, S_W_FW, S_W_RW, HybridModel
 from models.parameters import PrototypeParameters
 from models.rom.dynamic_design import brake_preset, build_dynamic_design
-from models.rom.evaluator import time_narx_us
+from models.rom.narx_evaluator import time_narx_us
 from models.rom.metrics import nrmse_pct
 from models.rom.narx import NarxFFNN, NarxPCE
 from models.scenario import SCENARIOS, named_scenario, parse_scenario_csv

@@ -50,13 +50,8 @@ from models.engine import (
 from models.errors import NumericalFault, ParameterError
 from models.integrate import rk4_workspace
 from models.parameters import PrototypeParameters
-from models.rom.evaluator import (
-    check_narx_packed,
-    check_packed,
-    evaluate_packed,
-    narx_state,
-    narx_step,
-)
+from models.rom.evaluator import CLAMPED_INPUT, CLAMPED_OUTPUT, check_packed, evaluate_packed
+from models.rom.narx_evaluator import check_narx_packed, narx_state, narx_step
 from models.scenario import Scenario, paper_scenario, scenario_inputs
 
 #: recorded signals, in column order (docs/architecture.md)
@@ -80,7 +75,10 @@ C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
 C_FAULT = 2
 C_FAULT_K = 3
-N_COUNTERS = 4
+#: ROM excursions front / rear: host steps whose ROM output was clamped to its output limits
+C_EXCURSION_FRONT = 4
+C_EXCURSION_REAR = 5
+N_COUNTERS = 6
 
 _BODY_V = 7
 _BODY_X = 0
@@ -99,8 +97,11 @@ def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):
         tau, clamped = narx_step(pb, xb, force, omega)
     else:
         tau, clamped = evaluate_packed(pb, force, omega)
-    if clamped == 1:
-        counters[slot] += 1
+    if clamped > 0:
+        if clamped & CLAMPED_INPUT:
+            counters[slot] += 1
+        if clamped & CLAMPED_OUTPUT:
+            counters[slot + C_EXCURSION_FRONT] += 1
     return tau
 
 
@@ -159,7 +160,7 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,
         ROM; pass any small arrays).
     work : (5, 14) RK4 stages; u : (3,) input buffer.
     row : (13,) receives the signals at t_k (:data:`SIGNALS`).
-    counters : int64 (4,) accumulated ROM clamps, fault flag and fault index.
+    counters : int64 (6,) accumulated ROM clamps, fault flag and index, ROM excursions.
     sc_t, sc_v : scenario table (n,), (n, 3) (:func:`models.scenario.scenario_inputs`).
 
     Returns
@@ -423,11 +424,14 @@ class HybridModel:
         return self.k * self.n_sub * self.host_step
 
     def counter_dict(self) -> dict[str, int]:
-        """``rom_clamps_front``, ``rom_clamps_rear`` (host steps with a clamped ROM input) and
+        """``rom_clamps_front``, ``rom_clamps_rear`` (host steps with a clamped ROM input),
+        ``rom_excursions_front``, ``rom_excursions_rear`` (host steps with a ROM output clamped
+        to its output limits) and
         ``fault`` (1 after a NaN/Inf)."""
         c = self.counters
         return {"rom_clamps_front": int(c[C_CLAMP_FRONT]), "rom_clamps_rear": int(c[C_CLAMP_REAR]),
-                "fault": int(c[C_FAULT])}
+                "rom_excursions_front": int(c[C_EXCURSION_FRONT]),
+                "rom_excursions_rear": int(c[C_EXCURSION_REAR]), "fault": int(c[C_FAULT])}
 
     # -- real-time host path --------------------------------------------------------------------
     def host_outputs(self) -> dict[str, float]:

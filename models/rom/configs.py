@@ -3,7 +3,19 @@ checks them (the host's configuration, the offline tools and the CLIs read them 
 
 from __future__ import annotations
 
-__all__ = ["BRAKE_CONFIGS", "CONFIG_METHODS", "FOM_CONFIGS"]
+__all__ = ["BRAKES", "BRAKE_CONFIGS", "CONFIG_METHODS", "FOM_CONFIGS", "METHODS", "NARX_METHODS"]
+
+#: the brake substructures a ROM can replace
+BRAKES: tuple[str, ...] = ("front", "rear")
+#: ROM method name -> (module, estimator class), imported lazily where an artifact is rebuilt
+METHODS: dict[str, tuple[str, str]] = {
+    "pce": ("models.rom.pce", "PolynomialChaos"),
+    "ffnn": ("models.rom.ffnn", "BayesianFFNN"),
+    "narx-pce": ("models.rom.narx", "NarxPCE"),
+    "narx-ffnn": ("models.rom.narx", "NarxFFNN"),
+}
+#: the dynamic methods (a state per brake, models.rom.narx_evaluator)
+NARX_METHODS: tuple[str, ...] = ("narx-pce", "narx-ffnn")
 
 #: which ROM each brake uses in each hybrid configuration (mixed = FFNN front + PCE rear; narx-*
 #: are the dynamic ROMs, narx-mixed = NARX-FFNN front + NARX-PCE rear)

@@ -1,4 +1,6 @@
-"""Real-time evaluators of the brake ROMs: one flat float64 "packed" array and one numba kernel.
+"""Real-time evaluator of the static brake ROMs (PCE, FFNN): one flat float64 "packed" array and
+one numba kernel. The dynamic (NARX) ROMs have their own format in
+:mod:`models.rom.narx_evaluator`.
 
 The host calls a brake ROM once per 0.1 ms step, with scalar inputs, from inside its numba
 kernels. :func:`evaluate_packed` is that call: allocation-free, no Python objects, the ROM kind
@@ -16,21 +18,29 @@ Packed layout (all float64; integers stored exactly as floats)::
     [10] has_floor      1 if the output is floored (see models.rom.floor), else 0
     [11] floor          output floor [N m] (ignored when has_floor is 0)
     [12] has_cutoff     1 if the input has a dead zone (see models.rom.floor), else 0
-    [13] cutoff         force [N] at or below which the torque is exactly 0 (the brake's
-                        static cut-off; ignored when has_cutoff is 0)
-    [14:] data
+    [13] cutoff         force [N] at or below which the torque is exactly 0 (learned from the
+                        design; ignored when has_cutoff is 0)
+    [14] has_limits     1 if the output is bounded by the design's observed range, else 0
+    [15] out_lo [16] out_hi  output limits [N m] (models.rom.floor.output_limits)
+    [17:] data
         PCE:  P rows (a_F, a_w, c) sorted by (a_F, a_w); c = coef * sqrt(2 a_F + 1) sqrt(2 a_w + 1)
               multiplies the *plain* Legendre product P_aF(u_F) P_aw(u_w), evaluated by the
               three-term recurrence (k+1) P_{k+1} = (2k+1) u P_k - k P_{k-1}.
         FFNN: y_lo, y_hi, W1 (H x 2, row-major), b1 (H), W2 (H), b2 (1); inputs mapped to
               [-1, 1] on the design box, output mapped back from [-1, 1] to [y_lo, y_hi].
 
-Out-of-box and fault conventions of :func:`evaluate_packed`:
+:func:`check_packed` bounds every field against the basis it describes before any kernel sees
+the array (a degree, an index or a size out of range would make the kernel read or loop out of
+bounds).
 
-* an input outside the design box is clamped to it and the call returns ``clamped = 1``
-  (0 otherwise): the ROM never extrapolates, the caller counts the clamped steps;
+Out-of-box and fault conventions of :func:`evaluate_packed` (``flags``):
+
+* an input outside the design box is clamped to it (bit ``CLAMPED_INPUT``): the ROM never
+  extrapolates, the caller counts the clamped steps;
+* an output beyond the limits is clamped to them (bit ``CLAMPED_OUTPUT``, a ROM excursion),
+  counted by the caller too;
 * a non-finite input (NaN, or +-Inf, which :class:`models.errors.NumericalFault` also treats as
-  a fault) returns ``torque = NaN`` and ``clamped = -1``: the caller must treat it as a
+  a fault) returns ``torque = NaN`` and ``flags = -1``: the caller must treat it as a
   numerical fault and stop, never continue silently.
 """
 
@@ -43,19 +53,30 @@ import numpy.typing as npt
 from numba import njit
 
 from models._typing import FloatArray, IntArray
+from models.rom.timing import median_call_us
 
 KIND_PCE = 1
 KIND_FFNN = 2
 KIND_NAMES = {KIND_PCE: "pce", KIND_FFNN: "ffnn"}
-PACKED_VERSION = 3
-HEADER = 14
+PACKED_VERSION = 4
+HEADER = 17
+#: flag bits of :func:`evaluate_packed` (also of the NARX step)
+CLAMPED_INPUT = 1
+CLAMPED_OUTPUT = 2
+#: largest total degree of a packed PCE (the automatic search stops at 25)
+MAX_PCE_DEGREE = 40
+#: largest hidden layer of a packed FFNN
+MAX_HIDDEN = 1024
+#: largest magnitude of any stored number: sums of bounded terms stay finite
+MAX_MAGNITUDE = 1.0e100
 
 
 # ---------------------------------------------------------------------------------------------
 # packing (Python side)
 # ---------------------------------------------------------------------------------------------
 def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: int,
-            floor: float | None = None, cutoff: float | None = None) -> FloatArray:
+            floor: float | None = None, cutoff: float | None = None,
+            limits: tuple[float, float] | None = None) -> FloatArray:
     b = np.asarray(bounds, dtype=np.float64)
     if b.shape != (2, 2):
         raise ValueError(
@@ -70,6 +91,8 @@ def _header(kind: int, bounds: npt.ArrayLike, size1: int, size2: int, n_data: in
         head[10], head[11] = 1.0, float(floor)
     if cutoff is not None:
         head[12], head[13] = 1.0, float(cutoff)
+    if limits is not None:
+        head[14], head[15], head[16] = 1.0, float(limits[0]), float(limits[1])
     return head
 
 
@@ -77,6 +100,7 @@ def pack_pce(
     bounds: npt.ArrayLike, multi_indices: npt.ArrayLike, coef: npt.ArrayLike,
     floor: float | None = None,
     cutoff: float | None = None,
+    limits: tuple[float, float] | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input orthonormal-Legendre PCE.
 
@@ -91,10 +115,12 @@ def pack_pce(
     cutoff : float or None, [N]
         Input dead zone (``input_cutoff`` of the estimator): torque exactly 0 for
         ``force <= cutoff``.
+    limits : (float, float) or None, [N m]
+        Output limits (:func:`models.rom.floor.output_limits` of the design's range).
 
     Returns
     -------
-    ndarray, shape (14 + 3 P,)
+    ndarray, shape (17 + 3 P,)
     """
     _header(KIND_PCE, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     alphas = np.asarray(multi_indices, dtype=np.int64)
@@ -110,7 +136,7 @@ def pack_pce(
     data = np.column_stack([a.astype(np.float64), scaled]).ravel()
     degree = int(a.sum(axis=1).max()) if a.size else 0
     return np.concatenate([_header(KIND_PCE, bounds, a.shape[0], degree, data.size, floor,
-                                   cutoff), data])
+                                   cutoff, limits), data])
 
 
 def pack_ffnn(
@@ -122,6 +148,7 @@ def pack_ffnn(
     b2: float,
     floor: float | None = None,
     cutoff: float | None = None,
+    limits: tuple[float, float] | None = None,
 ) -> FloatArray:
     """Packed array of a 2-input, one-hidden-layer tanh network with [-1, 1] scalings.
 
@@ -133,14 +160,12 @@ def pack_ffnn(
         Output scaling: the network output -1 maps to ``y_range[0]``, +1 to ``y_range[1]``.
     w1 : array_like, shape (H, 2); b1 : shape (H,); w2 : shape (H,); b2 : float
         Weights in scaled units.
-    floor : float or None, [N m]
-        Output floor (``output_floor`` of the estimator).
-    cutoff : float or None, [N]
-        Input dead zone (``input_cutoff`` of the estimator).
+    floor, cutoff, limits :
+        As :func:`pack_pce`.
 
     Returns
     -------
-    ndarray, shape (14 + 2 + 4 H + 1,)
+    ndarray, shape (17 + 2 + 4 H + 1,)
     """
     _header(KIND_FFNN, bounds, 0, 0, 0)  # bounds first: the 2-input contract
     w1a = np.asarray(w1, dtype=np.float64)
@@ -155,47 +180,125 @@ def pack_ffnn(
     data = np.concatenate(
         [np.asarray(y_range, dtype=np.float64).reshape(2), w1a.ravel(), b1a, w2a, [float(b2)]]
     )
-    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size, floor, cutoff), data])
+    return np.concatenate([_header(KIND_FFNN, bounds, hidden, 0, data.size, floor, cutoff,
+                                   limits), data])
+
+
+# ---------------------------------------------------------------------------------------------
+# validation (shared with the NARX format)
+# ---------------------------------------------------------------------------------------------
+def as_real_array(packed: npt.ArrayLike, what: str) -> FloatArray:
+    """``packed`` as a contiguous 1-D float64 array; refuses complex, object, bool and text
+    dtypes instead of converting them (a complex array would silently lose its imaginary part)."""
+    raw = np.asarray(packed)
+    if raw.dtype.kind not in "fiu":
+        raise ValueError(f"{what}: expected a real (float or integer) array, got dtype "
+                         f"{raw.dtype}")
+    arr = np.ascontiguousarray(raw, dtype=np.float64)
+    if arr.ndim != 1:
+        raise ValueError(f"{what}: expected a 1-D array, got shape {arr.shape}")
+    return arr
+
+
+def int_field(arr: FloatArray, index: int, name: str, lo: int, hi: int, what: str) -> int:
+    """Header field ``arr[index]`` as an int, which must be an exact integer in [lo, hi]."""
+    value = float(arr[index])
+    if not (math.isfinite(value) and value == int(value) and lo <= value <= hi):
+        raise ValueError(f"{what}: header field [{index}] {name}: expected an integer in "
+                         f"[{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def check_magnitudes(values: FloatArray, name: str, what: str) -> None:
+    """Every value finite and at most :data:`MAX_MAGNITUDE` in magnitude."""
+    bad = ~(np.abs(values) <= MAX_MAGNITUDE)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{what}: {name}: expected finite values of magnitude <= "
+                         f"{MAX_MAGNITUDE:g}, got {float(values[first])!r} at position {first}")
+
+
+def check_box(arr: FloatArray, what: str) -> None:
+    """The design box ``arr[3:7]``: finite, lo < hi."""
+    check_magnitudes(arr[3:7], "header fields [3:7] (design box)", what)
+    if not (arr[4] > arr[3] and arr[6] > arr[5]):
+        raise ValueError(f"{what}: header fields [3:7] (design box): expected lo < hi, got "
+                         f"{arr[3:7].tolist()}")
+
+
+def check_limits(arr: FloatArray, at: int, what: str) -> None:
+    """Output limits ``arr[at]`` (flag 0/1), ``arr[at + 1] <= arr[at + 2]``, finite."""
+    int_field(arr, at, "has_limits", 0, 1, what)
+    check_magnitudes(arr[at + 1:at + 3], f"header fields [{at + 1}:{at + 3}] (output limits)",
+                     what)
+    if arr[at + 1] > arr[at + 2]:
+        raise ValueError(f"{what}: output limits: expected lo <= hi, got "
+                         f"{arr[at + 1:at + 3].tolist()}")
+
+
+def _check_pce_rows(arr: FloatArray, n_terms: int, degree: int, what: str) -> None:
+    rows = arr[HEADER:].reshape(n_terms, 3)
+    alphas = rows[:, :2]
+    if not (np.all(alphas == np.floor(alphas)) and np.all(alphas >= 0)
+            and np.all(alphas.sum(axis=1) <= degree)):
+        raise ValueError(f"{what}: PCE multi-indices: expected non-negative integers of total "
+                         f"degree <= {degree} (header field [8]), got rows outside that set")
+    if int(alphas.sum(axis=1).max()) != degree:
+        raise ValueError(f"{what}: header field [8] degree {degree}: expected the largest "
+                         f"total degree of the terms, got {int(alphas.sum(axis=1).max())}")
+    key = alphas[:, 0] * (MAX_PCE_DEGREE + 1) + alphas[:, 1]
+    if n_terms > 1 and not np.all(np.diff(key) > 0):
+        raise ValueError(f"{what}: PCE multi-indices: expected distinct rows sorted by "
+                         f"(a_F, a_w)")
 
 
 def check_packed(packed: npt.ArrayLike) -> FloatArray:
-    """Validate a packed array's header and length; return it as contiguous float64.
+    """Validate a static packed array completely; return it as contiguous float64.
+
+    Every header field is bounded (kind, version, sizes against :data:`MAX_PCE_DEGREE` and
+    :data:`MAX_HIDDEN`, the length they imply, flags 0/1), the PCE multi-indices against the
+    degree, and every number against :data:`MAX_MAGNITUDE`.
 
     Raises
     ------
     ValueError
         Naming the header field, what was expected and what was found.
     """
-    arr = np.ascontiguousarray(packed, dtype=np.float64)
-    if arr.ndim != 1 or arr.size < HEADER:
+    arr = as_real_array(packed, "packed ROM")
+    if arr.size < HEADER:
         raise ValueError(
             f"packed ROM: expected a 1-D array of at least {HEADER} values, got shape {arr.shape}"
         )
-    kind = int(arr[0])
-    if kind not in KIND_NAMES or arr[0] != kind:
-        raise ValueError(
-            f"packed ROM: expected kind in {sorted(KIND_NAMES)}, got {float(arr[0])!r}"
-        )
+    kind = int_field(arr, 0, "kind", min(KIND_NAMES), max(KIND_NAMES), "packed ROM")
+    what = f"packed ROM ({KIND_NAMES[kind]})"
     if arr[1] != PACKED_VERSION:
         raise ValueError(
             f"packed ROM: expected layout version {PACKED_VERSION}, got {float(arr[1]):g}"
         )
-    if arr[2] != 2:
-        raise ValueError(f"packed ROM: expected n_inputs 2, got {float(arr[2]):g}")
-    lo, hi = arr[3:7:2], arr[4:7:2]
-    if not (np.all(np.isfinite(arr[3:7])) and np.all(hi > lo)):
-        raise ValueError(
-            f"packed ROM: expected finite bounds with lo < hi, got {arr[3:7].tolist()}"
-        )
-    size1 = int(arr[7])
-    expected = HEADER + (3 * size1 if kind == KIND_PCE else 2 + 4 * size1 + 1)
+    int_field(arr, 2, "n_inputs", 2, 2, what)
+    check_box(arr, what)
+    if kind == KIND_PCE:
+        degree = int_field(arr, 8, "degree", 0, MAX_PCE_DEGREE, what)
+        size1 = int_field(arr, 7, "terms", 1, (degree + 1) * (degree + 2) // 2, what)
+        expected = HEADER + 3 * size1
+    else:
+        size1 = int_field(arr, 7, "hidden units", 1, MAX_HIDDEN, what)
+        int_field(arr, 8, "size2", 0, 0, what)
+        expected = HEADER + 2 + 4 * size1 + 1
     if arr[9] != arr.size or arr.size != expected:
         raise ValueError(
-            f"packed ROM ({KIND_NAMES[kind]}): expected length {expected} (header says "
-            f"{float(arr[9]):g}), got {arr.size}"
+            f"{what}: expected length {expected} (header says {float(arr[9]):g}), got {arr.size}"
         )
-    if not np.all(np.isfinite(arr[HEADER:])):
-        raise ValueError(f"packed ROM ({KIND_NAMES[kind]}): non-finite values in the data")
+    int_field(arr, 10, "has_floor", 0, 1, what)
+    int_field(arr, 12, "has_cutoff", 0, 1, what)
+    check_magnitudes(arr[10:14], "header fields [10:14] (floor, cut-off)", what)
+    check_limits(arr, 14, what)
+    check_magnitudes(arr[HEADER:], "data", what)
+    if kind == KIND_PCE:
+        _check_pce_rows(arr, size1, degree, what)
+    elif not arr[HEADER + 1] > arr[HEADER]:
+        raise ValueError(f"{what}: output scaling: expected y_lo < y_hi, got "
+                         f"{arr[HEADER:HEADER + 2].tolist()}")
     return arr
 
 
@@ -253,6 +356,18 @@ def _ffnn_kernel(packed: FloatArray, u0: float, u1: float) -> float:
 
 
 @njit(cache=True)
+def limit_output(packed: FloatArray, at: int, value: float, flags: int) -> tuple[float, int]:
+    """``value`` clamped to the output limits at ``packed[at:at + 3]`` (when set), with
+    :data:`CLAMPED_OUTPUT` added to ``flags`` if it was beyond them."""
+    if packed[at] != 0.0:
+        if value < packed[at + 1]:
+            return packed[at + 1], flags | CLAMPED_OUTPUT
+        if value > packed[at + 2]:
+            return packed[at + 2], flags | CLAMPED_OUTPUT
+    return value, flags
+
+
+@njit(cache=True)
 def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[float, int]:
     """Brake torque of a packed ROM at one point.
 
@@ -270,8 +385,10 @@ def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[flo
     -------
     torque : float, [N m]
         NaN on a fault.
-    clamped : int
-        0 inside the design box, 1 if an input was clamped to it, -1 for a non-finite input.
+    flags : int
+        0 inside the design box and the output limits; else the bits :data:`CLAMPED_INPUT`
+        (an input clamped to the box) and :data:`CLAMPED_OUTPUT` (the output clamped to the
+        limits); -1 for a non-finite input.
     """
     if not (math.isfinite(force) and math.isfinite(omega)):
         return math.nan, -1
@@ -282,18 +399,18 @@ def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[flo
     w_hi = packed[6]
     if force < f_lo:
         force = f_lo
-        clamped = 1
+        clamped = CLAMPED_INPUT
     elif force > f_hi:
         force = f_hi
-        clamped = 1
+        clamped = CLAMPED_INPUT
     if omega < w_lo:
         omega = w_lo
-        clamped = 1
+        clamped = CLAMPED_INPUT
     elif omega > w_hi:
         omega = w_hi
-        clamped = 1
+        clamped = CLAMPED_INPUT
     if packed[12] != 0.0 and force <= packed[13]:
-        return 0.0, clamped  # the released brake: exactly the FOM's dead zone
+        return 0.0, clamped  # the released brake: the design's dead zone, exactly
     u0 = (2.0 * force - (f_lo + f_hi)) / (f_hi - f_lo)
     u1 = (2.0 * omega - (w_lo + w_hi)) / (w_hi - w_lo)
     if packed[0] == KIND_PCE:
@@ -302,7 +419,7 @@ def evaluate_packed(packed: FloatArray, force: float, omega: float) -> tuple[flo
         torque = _ffnn_kernel(packed, u0, u1)
     if packed[10] != 0.0 and torque < packed[11]:
         torque = packed[11]
-    return torque, clamped
+    return limit_output(packed, 14, torque, clamped)
 
 
 @njit(cache=True)
@@ -311,14 +428,15 @@ def evaluate_packed_batch(
 ) -> int:
     """Evaluate ``X[i] = (force [N], omega [rad/s])`` into ``out`` [N m] and ``clamped``.
 
-    Returns the number of clamped points (faults, ``clamped == -1``, are not counted).
+    Returns the number of points with a clamped input (faults, ``clamped == -1``, are not
+    counted).
     """
     n_clamped = 0
     for i in range(X.shape[0]):
         t, c = evaluate_packed(packed, X[i, 0], X[i, 1])
         out[i] = t
         clamped[i] = c
-        if c == 1:
+        if c > 0 and c & CLAMPED_INPUT:
             n_clamped += 1
     return n_clamped
 
@@ -360,7 +478,7 @@ class Evaluator:
         return self.packed[3:7].reshape(2, 2).copy()
 
     def __call__(self, force: float, omega: float) -> tuple[float, int]:
-        """Torque [N m] and clamp flag (0, 1, or -1 on a non-finite input) at one point."""
+        """Torque [N m] and flags (0, the clamp bits, or -1 on a non-finite input)."""
         torque, clamped = evaluate_packed(self.packed, float(force), float(omega))
         return float(torque), int(clamped)
 
@@ -392,222 +510,11 @@ class Evaluator:
 def time_evaluator_us(
     packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7, seed: int = 0
 ) -> float:
-    """Median cost of one :func:`evaluate_packed` call [us], measured inside a compiled loop.
-
-    ``n_calls`` random points in the design box per repeat (``gc`` disabled while timing).
-    """
-    import gc  # noqa: PLC0415
-    import time  # noqa: PLC0415
-
+    """Median cost of one :func:`evaluate_packed` call [us], measured inside a compiled loop
+    (:func:`models.rom.timing.median_call_us`), ``n_calls`` random points in the design box."""
     arr = check_packed(packed)
-    lo, hi = arr[3:7:2], arr[4:7:2]
-    X = np.random.default_rng(seed).uniform(lo, hi, size=(int(n_calls), 2))
-    out = np.empty(X.shape[0])
-    flags = np.empty(X.shape[0], dtype=np.int64)
-    evaluate_packed_batch(arr, X, out, flags)  # compile / warm
-    per_call = []
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(int(repeats)):
-            t0 = time.perf_counter_ns()
-            evaluate_packed_batch(arr, X, out, flags)
-            per_call.append((time.perf_counter_ns() - t0) / X.shape[0] / 1e3)
-    finally:
-        if was_enabled:
-            gc.enable()
-    return float(np.median(per_call))
-
-
-
-# ---------------------------------------------------------------------------------------------
-# NARX (dynamic) brake ROMs: packed layout in models.rom.narx; one compiled step with a state
-# ---------------------------------------------------------------------------------------------
-KIND_NARX_PCE = 3
-KIND_NARX_FFNN = 4
-NARX_KIND_NAMES = {KIND_NARX_PCE: "narx-pce", KIND_NARX_FFNN: "narx-ffnn"}
-NARX_VERSION = 1
-NARX_HEADER = 12
-#: largest degree the compiled PCE step supports (scratch space in the state)
-MAX_NARX_DEGREE = 6
-
-
-@njit(cache=True)
-def _friction(nodes, values, w):
-    """M(|w|) [m], linear between nodes, held beyond the last; 0 at w == 0."""
-    a = abs(w)
-    if a == 0.0:
-        return 0.0
-    k = nodes.shape[0]
-    if a >= nodes[k - 1]:
-        return values[k - 1]
-    i = np.searchsorted(nodes, a, side="right") - 1
-    f = (a - nodes[i]) / (nodes[i + 1] - nodes[i])
-    return values[i] * (1.0 - f) + values[i + 1] * f
-
-
-def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
-    """Validate a packed NARX array (header, length, finite data); return it contiguous."""
-    arr = np.ascontiguousarray(packed, dtype=np.float64)
-    if arr.ndim != 1 or arr.size < NARX_HEADER:
-        raise ValueError(f"packed NARX ROM: expected a 1-D array of at least {NARX_HEADER} "
-                         f"values, got shape {arr.shape}")
-    kind = int(arr[0])
-    if kind not in NARX_KIND_NAMES or arr[0] != kind or arr[1] != NARX_VERSION:
-        raise ValueError(f"packed NARX ROM: expected kind in {sorted(NARX_KIND_NAMES)} and "
-                         f"version {NARX_VERSION}, got {arr[:2].tolist()}")
-    m, size, k = int(arr[7]), int(arr[8]), int(arr[11])
-    n_reg = m + 1
-    model = size * (n_reg + 1) if kind == KIND_NARX_PCE else size * (n_reg + 2) + 1
-    expected = NARX_HEADER + m + 2 * k + model
-    if arr[9] != arr.size or arr.size != expected:
-        raise ValueError(f"packed NARX ROM: expected length {expected} (header says "
-                         f"{float(arr[9]):g}), got {arr.size}")
-    if not np.isfinite(arr).all():
-        raise ValueError("packed NARX ROM: non-finite values")
-    return arr
-
-
-def narx_state(packed: FloatArray) -> FloatArray:
-    """Zeroed state of one brake (the released brake at rest, never slid): m filter states,
-    the held friction level (signed M of the last nonzero wheel speed [m]), scratch space."""
-    m = int(packed[7])
-    return np.zeros(m + 1 + (m + 1) * (MAX_NARX_DEGREE + 1))
-
-
-@njit(cache=True)
-def _pce_map(packed, base, size, n_reg, state, m):
-    """PCE sum on the plain Legendre tables in the scratch space ``state[m:]``."""
-    deg = MAX_NARX_DEGREE + 1
-    total = 0.0
-    for t in range(size):
-        row = base + t * (n_reg + 1)
-        prod = packed[row + n_reg]
-        for j in range(n_reg):
-            prod *= state[m + j * deg + int(packed[row + j])]
-        total += prod
-    return total
-
-
-@njit(cache=True)
-def _ffnn_map(packed, base, size, n_reg, z):
-    """One-hidden-layer tanh network on the regressors ``z``."""
-    w1 = base
-    b1 = w1 + size * n_reg
-    w2 = b1 + size
-    out = packed[w2 + size]
-    for h in range(size):
-        a = packed[b1 + h]
-        for j in range(n_reg):
-            a += packed[w1 + h * n_reg + j] * z[j]
-        out += packed[w2 + h] * math.tanh(a)
-    return out
-
-
-@njit(cache=True)
-def narx_step(packed, state, force, omega):
-    """One host step of a NARX brake ROM: update ``state`` in place with ``force`` [N] held,
-    return ``(torque [N m], clamped)`` at wheel speed ``omega`` [rad/s].
-
-    ``clamped`` is 1 when an input left the box (clamped to it), -1 for a non-finite input
-    (torque NaN: a fault, state untouched), else 0. Allocates nothing.
-    """
-    if not (math.isfinite(force) and math.isfinite(omega)):
-        return math.nan, -1
-    clamped = 0
-    f_lo, f_hi, w_hi = packed[3], packed[4], packed[6]
-    if force < f_lo or force > f_hi:
-        force = min(max(force, f_lo), f_hi)
-        clamped = 1
-    if abs(omega) > w_hi:
-        clamped = 1
-    m = int(packed[7])
-    size = int(packed[8])
-    k = int(packed[11])
-    n_reg = m + 1
-    r0 = force / f_hi
-    scratch = state[m + 1:]
-    for i in range(m):
-        state[i] = packed[NARX_HEADER + i] * state[i] + (1.0 - packed[NARX_HEADER + i]) * r0
-    base = NARX_HEADER + m + 2 * k
-    if omega != 0.0:  # sliding: the friction level of this speed, kept for a later standstill
-        nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
-        values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
-        state[m] = math.copysign(_friction(nodes, values, omega), omega)
-    if packed[0] == KIND_NARX_FFNN:
-        scratch[0] = 2.0 * r0 - 1.0
-        for i in range(m):
-            scratch[i + 1] = 2.0 * state[i] - 1.0
-        y = _ffnn_map(packed, base, size, n_reg, scratch)
-    else:
-        last = base + (size - 1) * (n_reg + 1)  # rows are graded: the last has the top degree
-        top = 0
-        for j in range(n_reg):
-            top += int(packed[last + j])
-        _legendre_tables(scratch, state, m, r0, top)
-        y = _pce_map(packed, base, size, n_reg, scratch, 0)
-    if y <= 0.0:
-        return 0.0, clamped
-    return y * packed[10] * state[m], clamped
-
-
-@njit(cache=True)
-def _legendre_tables(scratch, state, m, r0, top):
-    """Plain Legendre P_0..P_top of every regressor (r0, filter states) into ``scratch``."""
-    deg = MAX_NARX_DEGREE + 1
-    for j in range(m + 1):
-        u = 2.0 * (r0 if j == 0 else state[j - 1]) - 1.0
-        at = j * deg
-        scratch[at] = 1.0
-        scratch[at + 1] = u
-        for n in range(1, top):
-            scratch[at + n + 1] = ((2 * n + 1) * u * scratch[at + n]
-                                   - n * scratch[at + n - 1]) / (n + 1)
-
-
-@njit(cache=True)
-def _simulate(packed, X, state, out, flags):
-    for i in range(X.shape[0]):
-        out[i], flags[i] = narx_step(packed, state, X[i, 0], X[i, 1])
-
-
-def narx_simulate(packed: npt.ArrayLike, X: npt.ArrayLike,
-                  return_clamped: bool = False) -> FloatArray | tuple[FloatArray, IntArray]:
-    """Free-run torque [N m] over a sequence ``X`` (n, 2) [N, rad/s] from the released brake."""
-    arr = check_narx_packed(packed)
-    x = np.ascontiguousarray(X, dtype=np.float64)
-    out = np.empty(x.shape[0])
-    flags = np.empty(x.shape[0], dtype=np.int64)
-    _simulate(arr, x, narx_state(arr), out, flags)
-    return (out, flags) if return_clamped else out
-
-
-def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7,
-                 seed: int = 0, cpu: bool = False) -> float:
-    """Median cost of one :func:`narx_step` [us] in a compiled loop, random box inputs.
-
-    Wall-clock time like :func:`time_evaluator_us`; ``cpu=True``: this thread's CPU time
-    instead (not inflated when other processes share the cores).
-    """
-    import gc  # noqa: PLC0415
-    import time  # noqa: PLC0415
-
-    arr = check_narx_packed(packed)
     X = np.random.default_rng(seed).uniform(arr[3:7:2], arr[4:7:2], size=(int(n_calls), 2))
     out = np.empty(X.shape[0])
     flags = np.empty(X.shape[0], dtype=np.int64)
-    state = narx_state(arr)
-    _simulate(arr, X, state, out, flags)
-    per_call = []
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for _ in range(int(repeats)):
-            clock = time.thread_time_ns if cpu else time.perf_counter_ns
-            t0 = clock()
-            _simulate(arr, X, state, out, flags)
-            per_call.append((clock() - t0) / X.shape[0] / 1e3)
-    finally:
-        if was_enabled:
-            gc.enable()
-    return float(np.median(per_call))
+    return median_call_us(lambda: evaluate_packed_batch(arr, X, out, flags), X.shape[0],
+                          repeats=repeats)

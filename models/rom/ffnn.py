@@ -39,9 +39,9 @@ from sklearn.base import BaseEstimator, RegressorMixin
 
 from models._typing import FloatArray, IntArray
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask, output_limits
 from models.rom.metrics import nrmse_pct
-from models.rom.pce import check_fitted, validated_x, validated_xy
+from models.rom.validation import check_fitted, validated_x, validated_xy
 
 _DT = torch.float64
 
@@ -299,6 +299,9 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
     bounds_ : ndarray, shape (n_features, 2)
     y_range_ : ndarray, shape (2,), [unit of y]
         Output scaling: network output -1 / +1 maps to ``y_range_[0]`` / ``y_range_[1]``.
+    output_range_ : ndarray, shape (2,), [unit of y]
+        Observed output range of the whole design (the packed evaluator's limits, widened by
+        :data:`models.rom.floor.OUTPUT_MARGIN`).
     n_features_in_ : int
     """
 
@@ -419,6 +422,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         if live is not None:  # the dead zone is exact: nothing to learn there
             idx_tr = idx_tr[live[idx_tr]]
         self.bounds_ = resolve_bounds(self.bounds, X)
+        self.output_range_ = np.array([float(y.min()), float(y.max())])
         # the dead zone: samples at the floor are censored (the network only has to stay at or
         # below the floor there), the output scaling spans the active samples
         active = active_mask(y[idx_tr], self.output_floor, "BayesianFFNN")
@@ -576,7 +580,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
 
         Raises
         ------
-        RomNotFittedError
+        models.rom.validation.RomNotFittedError
             Before ``fit`` (a :class:`models.errors.NotFittedError`).
         """
         check_fitted(self)
@@ -592,6 +596,7 @@ class BayesianFFNN(RegressorMixin, BaseEstimator):
         return pack_ffnn(
             self.bounds_, (float(self.y_range_[0]), float(self.y_range_[1])),
             self.W1_, self.b1_, self.W2_, self.b2_, self.output_floor, self.input_cutoff,
+            output_limits(self.output_range_),
         )
 
     def to_torch(self) -> torch.nn.Module:

@@ -1,20 +1,23 @@
-"""The dead zone of the brake ROMs: reproduced exactly, not approximated.
+"""The dead zone, floor and output limits of the brake ROMs, learned from the design data alone.
 
-Below the brake's static cut-off force the settled FOM torque is identically zero (the master
-cylinder's preload and the seal rollback hold the pads off the disc: ``A_p p_mc <= k_s c``, see
-:attr:`models.brake.BrakeParameters.cutoff_force`), and in the scenario the brake force is zero
-for 28 of 45 s. A smooth surrogate fitted through the kink leaves an offset of a few tenths of a
-newton metre there (up to 1.5 N m for the front FFNN at F = 0, w < 1 rad/s), which then
-dominates its error in the coupled run and drives the creeping wheel.
+The ROM builders treat the full-order model as a black box: they see the design's inputs ``X`` and
+outputs ``y``, never the model's parameters. Three facts of the released brake are read from that
+data (docs/rom.md, "dead zone"):
 
-Two estimator options reproduce it:
+* ``input_cutoff`` [N]: the largest region ``X[:, 0] <= c`` where every design output is exactly
+  0 (:func:`learn_input_cutoff`). Between the last design point inside it and the first outside
+  the true edge is unknown; ``c`` is their midpoint, so it is within half a sampling interval of
+  the truth. The output is exactly 0 there and only the samples above it are fitted.
+* ``output_floor`` [N m]: the design's minimum when it is attained by at least
+  :data:`MIN_FLOOR_TIES` samples exactly (a plateau, not a chance minimum,
+  :func:`learn_output_floor`); only the samples above it are fitted (censored for the FFNN) and
+  the output is ``max(floor, prediction)``.
+* output limits: the design's observed output range widened by :data:`OUTPUT_MARGIN` of its span
+  on each side (:func:`output_limits`). The compiled evaluators clamp to them and count the
+  clamped steps as ROM excursions: a ROM never answers far outside what its design has seen.
 
-* ``input_cutoff`` [N]: the output is exactly 0 wherever the first input (the brake force) is at
-  or below it, and only the samples above it are fitted. This is the FOM's own dead zone, taken
-  from the brake parameters and stored in the artifact (:mod:`models.rom.evaluator` header).
-* ``output_floor`` [N m]: only the samples with ``y > floor`` are fitted (censored for the FFNN)
-  and the output is ``max(floor, prediction)``: a brake torque is never negative for
-  ``omega >= 0``.
+A grey-box variant may pass the full-order model's own cut-off instead (labelled so wherever it
+is reported).
 """
 
 from __future__ import annotations
@@ -22,6 +25,52 @@ from __future__ import annotations
 import numpy as np
 
 from models._typing import BoolArray, FloatArray
+
+#: samples that must sit exactly at the design's minimum for it to be learned as a floor
+MIN_FLOOR_TIES = 2
+#: the output limits extend the design's observed range by this share of its span on each side
+#: (Latin-hypercube designs do not reach the box corners, where the true extremes lie)
+OUTPUT_MARGIN = 0.25
+
+
+def learn_input_cutoff(X: FloatArray, y: FloatArray, column: int = 0) -> float | None:
+    """Edge of the largest region ``X[:, column] <= c`` whose design outputs are all exactly 0.
+
+    Returns the midpoint between the largest input inside the region and the smallest outside
+    it, or None when the smallest input already gives a nonzero output (no dead zone) or every
+    output is 0 (nothing but a dead zone: no edge seen).
+    """
+    x = np.asarray(X, dtype=np.float64)[:, column]
+    order = np.argsort(x, kind="stable")
+    nonzero = np.flatnonzero(np.asarray(y, dtype=np.float64)[order] != 0.0)
+    if nonzero.size == 0 or nonzero[0] == 0:
+        return None
+    first = int(nonzero[0])
+    inside, outside = float(x[order[first - 1]]), float(x[order[first]])
+    if outside == inside:  # a tie straddles the edge: the region ends below it
+        below = x[order[:first]] < inside
+        if not below.any():
+            return None
+        inside = float(x[order[:first]][below].max())
+    return 0.5 * (inside + outside)
+
+
+def learn_output_floor(y: FloatArray) -> float | None:
+    """The design's minimum output when at least :data:`MIN_FLOOR_TIES` samples attain it
+    exactly, else None."""
+    values = np.asarray(y, dtype=np.float64)
+    if values.size == 0:
+        return None
+    low = float(values.min())
+    return low if int(np.count_nonzero(values == low)) >= MIN_FLOOR_TIES else None
+
+
+def output_limits(observed: FloatArray) -> tuple[float, float]:
+    """Output limits ``(lo, hi)`` from the observed range ``(y_min, y_max)`` of a design:
+    widened by :data:`OUTPUT_MARGIN` of the span (of 1 for a constant output) on each side."""
+    lo, hi = float(observed[0]), float(observed[1])
+    span = hi - lo if hi > lo else 1.0
+    return lo - OUTPUT_MARGIN * span, hi + OUTPUT_MARGIN * span
 
 
 def check_cutoff(cutoff: float | None, owner: str) -> None:

@@ -34,17 +34,8 @@ an internal signal a simulation provides; the ROM then predicts both from the in
 force [N] and wheel speed [rad/s] held per ``step`` [s]; ``predict`` simulates in free run from
 the released brake.
 
-Packed layout (float64) for the compiled step :func:`narx_step`::
-
-    [0] kind 3 narx-pce / 4 narx-ffnn  [1] NARX_VERSION  [2] n_inputs 2
-    [3] F_lo [4] F_hi [5] w_lo [6] w_hi   box [N], [rad/s] (inputs clamped to it)
-    [7] m filters   [8] size: PCE terms P / FFNN hidden units H   [9] total length
-    [10] s clamp scale [N]   [11] K friction nodes
-    [12:] a (m), w nodes (K), M values (K) [m], then
-          PCE: P rows (alpha_0..alpha_m, c) with c scaled for plain Legendre products
-          FFNN: W1 (H x (m+1) row-major), b1 (H), W2 (H), b2
-The state of one brake is ``narx_state(packed)``: the m filter states, the held friction
-level, then scratch space.
+Packed layout and the compiled step :func:`models.rom.narx_evaluator.narx_step`: see
+:mod:`models.rom.narx_evaluator`.
 """
 
 from __future__ import annotations
@@ -58,7 +49,8 @@ from numba import njit
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from models._typing import FloatArray
-from models.rom.evaluator import (
+from models.rom.floor import output_limits
+from models.rom.narx_evaluator import (
     KIND_NARX_FFNN,
     KIND_NARX_PCE,
     MAX_NARX_DEGREE,
@@ -66,7 +58,8 @@ from models.rom.evaluator import (
     NARX_VERSION,
     narx_simulate,
 )
-from models.rom.pce import check_fitted, design_matrix, multi_indices
+from models.rom.pce import design_matrix, multi_indices
+from models.rom.validation import check_fitted
 
 #: default filter time constants [s]
 DEFAULT_TIME_CONSTANTS = (3.0e-4, 1.0e-3, 3.0e-3, 1.0e-2, 3.0e-2)
@@ -182,6 +175,7 @@ class _NarxBase(BaseEstimator, RegressorMixin):
         self.bounds_ = np.asarray(self.bounds, dtype=float)
         self.poles_ = np.exp(-self.step / np.asarray(self.time_constants, dtype=float))
         self.scale_ = float(c.max())
+        self.output_range_ = np.array([float(tau.min()), float(tau.max())])
         self.nodes_ = friction_nodes(float(self.bounds_[1, 1]))
         self.friction_ = fit_friction_curve(x[:, 1], c, tau, self.nodes_)
         t0 = time.perf_counter()
@@ -216,6 +210,8 @@ class _NarxBase(BaseEstimator, RegressorMixin):
         head[3:7] = self.bounds_.ravel()
         head[7], head[8] = m, size
         head[10], head[11] = self.scale_, k
+        head[12] = 1.0
+        head[13:15] = output_limits(self.output_range_)
         body = np.concatenate([self.poles_, self.nodes_, self.friction_, data])
         head[9] = NARX_HEADER + body.size
         return np.concatenate([head, body])
@@ -259,6 +255,9 @@ class NarxPCE(_NarxBase):
         Filter poles, friction-curve nodes [rad/s] and values [m].
     scale_ : float
         Clamp-force scale [N].
+    output_range_ : ndarray, shape (2,), [N m]
+        Observed torque range of the design (the packed step's limits, widened by
+        :data:`models.rom.floor.OUTPUT_MARGIN`).
     mean_, variance_, sobol_first_, sobol_total_ :
         Moments and Sobol' indices of the map under uniform regressors on [-1, 1].
     """
@@ -306,7 +305,7 @@ class NarxPCE(_NarxBase):
         return design_matrix(R, self.alphas_) @ self.coef_
 
     def to_packed(self) -> FloatArray:
-        """Packed array for :func:`narx_step` (module docstring)."""
+        """Packed array for :func:`models.rom.narx_evaluator.narx_step`."""
         check_fitted(self)
         norm = np.prod(np.sqrt(2.0 * self.alphas_ + 1.0), axis=1)
         rows = np.column_stack([self.alphas_.astype(float), self.coef_ * norm])
@@ -390,7 +389,7 @@ class NarxFFNN(_NarxBase):
         return mapped
 
     def to_packed(self) -> FloatArray:
-        """Packed array for :func:`narx_step` (module docstring)."""
+        """Packed array for :func:`models.rom.narx_evaluator.narx_step`."""
         check_fitted(self)
         data = np.concatenate([self.W1_.ravel(), self.b1_, self.W2_, self.b2_])
         return self._pack_head(self.hidden, data)

@@ -8,13 +8,11 @@ from collections.abc import Iterator
 import numpy as np
 import numpy.typing as npt
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.exceptions import NotFittedError as _SkNotFittedError
-from sklearn.utils.validation import check_is_fitted, validate_data
 
 from models._typing import FloatArray, IntArray
-from models.errors import NotFittedError
 from models.rom.box import bounds_problems, resolve_bounds, to_unit_box
-from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask
+from models.rom.floor import active_mask, apply_floor, check_cutoff, live_mask, output_limits
+from models.rom.validation import check_fitted, validated_x, validated_xy
 
 #: hard ceiling on the automatic degree search when ``max_degree`` is None
 DEFAULT_MAX_DEGREE = 25
@@ -22,35 +20,6 @@ DEFAULT_MAX_DEGREE = 25
 MAX_TERMS_RATIO = 0.5
 #: the automatic search stops after this many degrees in a row without improvement
 PATIENCE = 2
-
-
-class RomNotFittedError(NotFittedError, _SkNotFittedError):
-    """A ROM was used before ``fit``: both :class:`models.errors.NotFittedError` and sklearn's."""
-
-
-def check_fitted(estimator: BaseEstimator) -> None:
-    """``sklearn.utils.validation.check_is_fitted`` raising :class:`RomNotFittedError`."""
-    try:
-        check_is_fitted(estimator)
-    except _SkNotFittedError as err:
-        raise RomNotFittedError(str(err)) from err
-
-
-def validated_xy(estimator: BaseEstimator, X: npt.ArrayLike,
-                 y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """sklearn's ``validate_data`` for ``fit`` (float64, numeric ``y``), typed as arrays.
-
-    ``validate_data`` is untyped (returns ``Any``); the arrays it returns are float64 already, so
-    :func:`numpy.asarray` only gives them a type and copies nothing.
-    """
-    X_valid, y_valid = validate_data(estimator, X, y, dtype=np.float64, y_numeric=True)
-    return np.asarray(X_valid, dtype=np.float64), np.asarray(y_valid, dtype=np.float64)
-
-
-def validated_x(estimator: BaseEstimator, X: npt.ArrayLike) -> FloatArray:
-    """sklearn's ``validate_data`` for ``predict`` (float64, fitted feature count), typed."""
-    return np.asarray(validate_data(estimator, X, dtype=np.float64, reset=False),
-                      dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -159,10 +128,15 @@ def _ols_with_loo(
     return coef, loo, loo * correction, rank
 
 
-def _sensitivity(
+def sobol_indices(
     coef: FloatArray, alphas: IntArray
 ) -> tuple[float, float, FloatArray, FloatArray]:
-    """Mean, variance, first-order and total Sobol' indices from orthonormal coefficients."""
+    """Mean, variance, first-order and total Sobol' indices from orthonormal coefficients.
+
+    Exact for an orthonormal basis: the variance is the sum of the squared non-constant
+    coefficients, a first-order index the share of the terms in one input only, a total index
+    the share of every term the input appears in.
+    """
     const = np.all(alphas == 0, axis=1)
     mean = float(np.sum(coef[const]))
     c2 = np.where(const, 0.0, coef**2)
@@ -206,8 +180,8 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         indices are then those of the polynomial, i.e. of the active map.
     input_cutoff : float or None, default None
         Dead zone on the first input [its unit, N for the brakes]: where ``X[:, 0] <=
-        input_cutoff`` the output is exactly 0 and those samples are not fitted (the FOM's
-        released brake, :attr:`models.brake.BrakeParameters.cutoff_force`).
+        input_cutoff`` the output is exactly 0 and those samples are not fitted (the released
+        brake; :func:`models.rom.floor.learn_input_cutoff` learns it from the design).
 
     Attributes
     ----------
@@ -230,6 +204,9 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         First-order Sobol' indices.
     sobol_total_ : ndarray, shape (n_features,)
         Total Sobol' indices.
+    output_range_ : ndarray, shape (2,), [unit of y]
+        Observed output range of the training data; the packed evaluator clamps to it widened
+        by :data:`models.rom.floor.OUTPUT_MARGIN` and counts the clamped calls.
 
     Examples
     --------
@@ -307,6 +284,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         self.bounds_ = resolve_bounds(self.bounds, X)
         active = active_mask(y, self.output_floor, "PolynomialChaos",
                              live_mask(X, self.input_cutoff))
+        self.output_range_ = np.array([float(y.min()), float(y.max())])
         X, y = X[active], y[active]
         n = X.shape[0]
         u = self._standardise(X)
@@ -347,7 +325,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
         return self
 
     def _set_sensitivity(self) -> None:
-        mean, var, first, total = _sensitivity(self.coef_, self.multi_indices_)
+        mean, var, first, total = sobol_indices(self.coef_, self.multi_indices_)
         self.mean_ = mean
         self.variance_ = var
         self.sobol_first_ = first
@@ -366,7 +344,7 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
 
         Raises
         ------
-        RomNotFittedError
+        models.rom.validation.RomNotFittedError
             Before ``fit`` (a :class:`models.errors.NotFittedError`).
         """
         check_fitted(self)
@@ -380,4 +358,4 @@ class PolynomialChaos(RegressorMixin, BaseEstimator):
 
         check_fitted(self)
         return pack_pce(self.bounds_, self.multi_indices_, self.coef_, self.output_floor,
-                        self.input_cutoff)
+                        self.input_cutoff, output_limits(self.output_range_))

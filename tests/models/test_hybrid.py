@@ -64,7 +64,8 @@ def test_record_layout(nominal_run: tuple[HybridModel, np.ndarray]) -> None:
     assert rec.shape == (45001, len(SIGNALS))
     np.testing.assert_allclose(rec[:, COL["t"]], np.arange(45001) * 1e-3, atol=1e-12)
     assert np.all(np.isfinite(rec))
-    assert m.counter_dict() == {"rom_clamps_front": 0, "rom_clamps_rear": 0, "fault": 0}
+    assert m.counter_dict() == {"rom_clamps_front": 0, "rom_clamps_rear": 0,
+                                "rom_excursions_front": 0, "rom_excursions_rear": 0, "fault": 0}
 
 
 def test_figure4_behaviour(nominal_run: tuple[HybridModel, np.ndarray]) -> None:

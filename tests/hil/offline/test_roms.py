@@ -39,19 +39,21 @@ def test_rom_build_json(method, roms_dir, capsys) -> None:
 
 
 def _assert_released_brake_is_exact(packed, brake: str) -> None:
-    """The built artifact carries the brake's static cut-off and gives exactly 0 below it."""
+    """The built artifact carries a dead zone learned from the design (within one sampling
+    interval of the FOM's cut-off, which only this test reads) and gives exactly 0 in it."""
     import numpy as np
 
-    from hil.offline.roms import brake_cutoff_force
+    from hil.offline.roms import fom_cutoff_force
     from models.rom.evaluator import Evaluator
 
-    cutoff = brake_cutoff_force(brake)
-    assert packed[12] == 1.0 and packed[13] == cutoff
+    learned = float(packed[13])
+    interval = 50.0 / POINTS  # Latin hypercube: one point per stratum of the force range
+    assert packed[12] == 1.0 and abs(learned - fom_cutoff_force(brake)) < interval
     ev = Evaluator(packed)
-    w = np.linspace(0.0, 1.0, 101)  # the released-brake corner of issue 10
+    w = np.linspace(0.0, 1.0, 101)  # the released-brake corner
     assert np.all(ev.predict(np.column_stack([np.zeros_like(w), w])) == 0.0)
     w_all = np.linspace(0.0, float(packed[6]), 301)
-    for force in (0.5, 1.0, cutoff):
+    for force in (0.25 * learned, 0.5 * learned, learned):
         assert np.all(ev.predict(np.column_stack([np.full_like(w_all, force), w_all])) == 0.0)
 
 

@@ -17,7 +17,7 @@ from models.rom.dynamic_design import (
     omega_sequence,
     run_fom,
 )
-from models.rom.evaluator import check_narx_packed, narx_simulate, narx_state, narx_step
+from models.rom.narx_evaluator import check_narx_packed, narx_simulate, narx_state, narx_step
 from models.rom.metrics import nrmse_pct
 from models.rom.narx import NarxFFNN, NarxPCE, friction_nodes
 
@@ -103,7 +103,9 @@ def test_free_run_is_bounded_far_outside_the_design(rom) -> None:
         f_max = abs(rom.b2_[0]) + np.sum(np.abs(rom.W2_))
     assert np.isfinite(tau).all()
     assert np.abs(tau).max() <= rom.scale_ * f_max * rom.friction_.max()
-    assert flags.max() == 1 and flags.min() == 0
+    lo, hi = rom.to_packed()[13:15]  # the output limits: the design's range, widened
+    assert lo <= tau.min() and tau.max() <= hi
+    assert set(np.unique(flags)) <= {0, 1, 2, 3} and (flags & 1).max() == 1 and flags.min() == 0
     assert np.all(np.sign(tau[tau != 0.0]) == np.sign(X[tau != 0.0, 1]))
 
 
@@ -133,7 +135,7 @@ def test_packed_check_names_the_problem(rom) -> None:
         check_narx_packed(packed[:-1])
     bad = packed.copy()
     bad[0] = 1.0
-    with pytest.raises(ValueError, match="expected kind"):
+    with pytest.raises(ValueError, match=r"\[0\] kind: expected an integer in \[3, 4\]"):
         check_narx_packed(bad)
 
 

@@ -62,7 +62,7 @@ def test_round_trip(saved, data) -> None:
 
 
 def test_missing_file(tmp_path) -> None:
-    with pytest.raises(ArtifactError, match=r"nope\.npz.*expected an existing file"):
+    with pytest.raises(ArtifactError, match=r"nope\.npz.*expected an existing regular file"):
         load_rom(tmp_path / "nope.npz")
 
 
@@ -71,14 +71,14 @@ def test_truncated(saved) -> None:
     raw = path.read_bytes()
     path.write_bytes(raw[: len(raw) // 2])
     with pytest.raises(ArtifactError, match=r"rom\.npz.*corrupt or truncated"):
-        load_rom(path)
+        load_rom(path, require_lock=False)
 
 
 def test_corrupt_bytes(saved) -> None:
     path, _, _ = saved
     path.write_bytes(b"this is not a zip file at all" * 10)
     with pytest.raises(ArtifactError, match=r"rom\.npz.*corrupt or truncated"):
-        load_rom(path)
+        load_rom(path, require_lock=False)
 
 
 def _rewrite(path, mutate) -> None:
@@ -95,8 +95,9 @@ def test_wrong_version(saved) -> None:
     path, _, _ = saved
     _rewrite(path, lambda a, m: m.update(format_version=FORMAT_VERSION + 1))
     with pytest.raises(ArtifactError,
-                       match=rf"rom\.npz: expected format_version 1, found {FORMAT_VERSION + 1}"):
-        load_rom(path)
+                       match=rf"rom\.npz: expected format_version {FORMAT_VERSION}, found "
+                             rf"{FORMAT_VERSION + 1}"):
+        load_rom(path, require_lock=False)
 
 
 def test_tampered_array_fails_checksum(saved) -> None:
@@ -107,8 +108,10 @@ def test_tampered_array_fails_checksum(saved) -> None:
         arrays["packed"][-1] += 1.0
 
     _rewrite(path, mutate)
+    with pytest.raises(ArtifactError, match=r"different from the file in .*roms\.lock\.json.*hil rom trust"):
+        load_rom(path)  # the lock refuses a changed file before anything else
     with pytest.raises(ArtifactError, match="sha256 of 'packed'"):
-        load_rom(path)
+        load_rom(path, require_lock=False)
 
 
 def test_corrupt_member_crc(saved) -> None:
@@ -120,7 +123,7 @@ def test_corrupt_member_crc(saved) -> None:
     raw[start] ^= 0xFF
     path.write_bytes(bytes(raw))
     with pytest.raises(ArtifactError, match=r"rom\.npz"):
-        load_rom(path)
+        load_rom(path, require_lock=False)
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,256 @@
+"""Real-time step of the dynamic (NARX) brake ROMs: packed layout, validation, one compiled step
+with a state (the static ROMs' evaluator is :mod:`models.rom.evaluator`).
+
+Packed layout (float64; the estimators are :mod:`models.rom.narx`)::
+
+    [0] kind 3 narx-pce / 4 narx-ffnn  [1] NARX_VERSION  [2] n_inputs 2
+    [3] F_lo [4] F_hi [5] w_lo [6] w_hi   box [N], [rad/s] (inputs clamped to it)
+    [7] m filters   [8] size: PCE terms P / FFNN hidden units H   [9] total length
+    [10] s clamp scale [N]   [11] K friction nodes
+    [12] has_limits [13] out_lo [14] out_hi   output limits [N m] (models.rom.floor)
+    [15:] a (m), w nodes (K), M values (K) [m], then
+          PCE: P rows (alpha_0..alpha_m, c) with c scaled for plain Legendre products
+          FFNN: W1 (H x (m+1) row-major), b1 (H), W2 (H), b2
+
+The state of one brake is :func:`narx_state`: the m filter states, the held friction level,
+then scratch space for the Legendre tables (degree <= :data:`MAX_NARX_DEGREE`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from models._typing import FloatArray, IntArray
+from models.rom.evaluator import (
+    CLAMPED_INPUT,
+    as_real_array,
+    check_box,
+    check_limits,
+    check_magnitudes,
+    int_field,
+    limit_output,
+)
+from models.rom.timing import median_call_us
+
+KIND_NARX_PCE = 3
+KIND_NARX_FFNN = 4
+NARX_KIND_NAMES = {KIND_NARX_PCE: "narx-pce", KIND_NARX_FFNN: "narx-ffnn"}
+NARX_VERSION = 2
+NARX_HEADER = 15
+#: largest degree the compiled PCE step supports (scratch space in the state)
+MAX_NARX_DEGREE = 6
+#: largest filter bank, hidden layer and friction-curve node count of a packed NARX ROM
+MAX_FILTERS = 16
+MAX_NARX_HIDDEN = 256
+MAX_FRICTION_NODES = 1024
+
+
+@njit(cache=True)
+def _friction(nodes, values, w):
+    """M(|w|) [m], linear between nodes, held beyond the last; 0 at w == 0."""
+    a = abs(w)
+    if a == 0.0:
+        return 0.0
+    k = nodes.shape[0]
+    if a >= nodes[k - 1]:
+        return values[k - 1]
+    i = np.searchsorted(nodes, a, side="right") - 1
+    f = (a - nodes[i]) / (nodes[i + 1] - nodes[i])
+    return values[i] * (1.0 - f) + values[i + 1] * f
+
+
+def _check_narx_data(arr: FloatArray, kind: int, m: int, size: int, k: int, what: str) -> None:
+    poles = arr[NARX_HEADER:NARX_HEADER + m]
+    if not np.all((poles > 0.0) & (poles < 1.0)):
+        raise ValueError(f"{what}: filter poles: expected values in (0, 1), got "
+                         f"{poles.tolist()}")
+    nodes = arr[NARX_HEADER + m:NARX_HEADER + m + k]
+    if not (nodes[0] == 0.0 and np.all(np.diff(nodes) > 0.0)):
+        raise ValueError(f"{what}: friction nodes: expected 0 first, then strictly increasing")
+    if kind != KIND_NARX_PCE:
+        return
+    n_reg = m + 1
+    rows = arr[NARX_HEADER + m + 2 * k:].reshape(size, n_reg + 1)[:, :n_reg]
+    top = rows[-1].sum()
+    if not (np.all(rows == np.floor(rows)) and np.all(rows >= 0)
+            and 0 <= top <= MAX_NARX_DEGREE and np.all(rows.sum(axis=1) <= top)):
+        raise ValueError(f"{what}: PCE multi-indices: expected non-negative integers of total "
+                         f"degree <= that of the last row, itself <= {MAX_NARX_DEGREE}, got "
+                         f"other values")
+
+
+def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
+    """Validate a packed NARX array completely; return it contiguous.
+
+    Header fields bounded (kind, version, m <= :data:`MAX_FILTERS`, sizes, node count, the
+    length they imply), the filter poles in (0, 1), the friction nodes increasing from 0, the PCE
+    multi-indices against :data:`MAX_NARX_DEGREE` (the state's scratch space), every number
+    finite and bounded.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, what was expected and what was found.
+    """
+    what = "packed NARX ROM"
+    arr = as_real_array(packed, what)
+    if arr.size < NARX_HEADER:
+        raise ValueError(f"{what}: expected a 1-D array of at least {NARX_HEADER} values, got "
+                         f"shape {arr.shape}")
+    kind = int_field(arr, 0, "kind", min(NARX_KIND_NAMES), max(NARX_KIND_NAMES), what)
+    if arr[1] != NARX_VERSION:
+        raise ValueError(f"{what}: expected version {NARX_VERSION}, got {float(arr[1])!r}")
+    int_field(arr, 2, "n_inputs", 2, 2, what)
+    check_box(arr, what)
+    if not arr[4] > 0.0:
+        raise ValueError(f"{what}: header field [4] F_hi: expected > 0, got {float(arr[4])!r}")
+    m = int_field(arr, 7, "filters", 1, MAX_FILTERS, what)
+    n_reg = m + 1
+    if kind == KIND_NARX_PCE:
+        size = int_field(arr, 8, "terms", 1, math.comb(n_reg + MAX_NARX_DEGREE, n_reg), what)
+        model = size * (n_reg + 1)
+    else:
+        size = int_field(arr, 8, "hidden units", 1, MAX_NARX_HIDDEN, what)
+        model = size * (n_reg + 2) + 1
+    k = int_field(arr, 11, "friction nodes", 2, MAX_FRICTION_NODES, what)
+    expected = NARX_HEADER + m + 2 * k + model
+    if arr[9] != arr.size or arr.size != expected:
+        raise ValueError(f"{what}: expected length {expected} (header says "
+                         f"{float(arr[9]):g}), got {arr.size}")
+    check_magnitudes(arr[10:11], "header field [10] clamp scale", what)
+    check_limits(arr, 12, what)
+    check_magnitudes(arr[NARX_HEADER:], "data", what)
+    _check_narx_data(arr, kind, m, size, k, what)
+    return arr
+
+
+def narx_state(packed: FloatArray) -> FloatArray:
+    """Zeroed state of one brake (the released brake at rest, never slid): m filter states,
+    the held friction level (signed M of the last nonzero wheel speed [m]), scratch space."""
+    m = int(packed[7])
+    return np.zeros(m + 1 + (m + 1) * (MAX_NARX_DEGREE + 1))
+
+
+@njit(cache=True)
+def _pce_map(packed, base, size, n_reg, state, m):
+    """PCE sum on the plain Legendre tables in the scratch space ``state[m:]``."""
+    deg = MAX_NARX_DEGREE + 1
+    total = 0.0
+    for t in range(size):
+        row = base + t * (n_reg + 1)
+        prod = packed[row + n_reg]
+        for j in range(n_reg):
+            prod *= state[m + j * deg + int(packed[row + j])]
+        total += prod
+    return total
+
+
+@njit(cache=True)
+def _ffnn_map(packed, base, size, n_reg, z):
+    """One-hidden-layer tanh network on the regressors ``z``."""
+    w1 = base
+    b1 = w1 + size * n_reg
+    w2 = b1 + size
+    out = packed[w2 + size]
+    for h in range(size):
+        a = packed[b1 + h]
+        for j in range(n_reg):
+            a += packed[w1 + h * n_reg + j] * z[j]
+        out += packed[w2 + h] * math.tanh(a)
+    return out
+
+
+@njit(cache=True)
+def narx_step(packed, state, force, omega):
+    """One host step of a NARX brake ROM: update ``state`` in place with ``force`` [N] held,
+    return ``(torque [N m], flags)`` at wheel speed ``omega`` [rad/s].
+
+    ``flags`` has the bit :data:`CLAMPED_INPUT` when an input left the box (clamped to it) and
+    ``CLAMPED_OUTPUT`` when the torque was clamped to the output limits; -1 for a non-finite
+    input (torque NaN: a fault, state untouched), else 0. Allocates nothing.
+    """
+    if not (math.isfinite(force) and math.isfinite(omega)):
+        return math.nan, -1
+    clamped = 0
+    f_lo, f_hi, w_hi = packed[3], packed[4], packed[6]
+    if force < f_lo or force > f_hi:
+        force = min(max(force, f_lo), f_hi)
+        clamped = CLAMPED_INPUT
+    if abs(omega) > w_hi:
+        clamped = CLAMPED_INPUT
+    m = int(packed[7])
+    size = int(packed[8])
+    k = int(packed[11])
+    n_reg = m + 1
+    r0 = force / f_hi
+    scratch = state[m + 1:]
+    for i in range(m):
+        state[i] = packed[NARX_HEADER + i] * state[i] + (1.0 - packed[NARX_HEADER + i]) * r0
+    base = NARX_HEADER + m + 2 * k
+    if omega != 0.0:  # sliding: the friction level of this speed, kept for a later standstill
+        nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
+        values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
+        state[m] = math.copysign(_friction(nodes, values, omega), omega)
+    if packed[0] == KIND_NARX_FFNN:
+        scratch[0] = 2.0 * r0 - 1.0
+        for i in range(m):
+            scratch[i + 1] = 2.0 * state[i] - 1.0
+        y = _ffnn_map(packed, base, size, n_reg, scratch)
+    else:
+        last = base + (size - 1) * (n_reg + 1)  # rows are graded: the last has the top degree
+        top = 0
+        for j in range(n_reg):
+            top += int(packed[last + j])
+        _legendre_tables(scratch, state, m, r0, top)
+        y = _pce_map(packed, base, size, n_reg, scratch, 0)
+    if y <= 0.0:
+        return 0.0, clamped
+    return limit_output(packed, 12, y * packed[10] * state[m], clamped)
+
+
+@njit(cache=True)
+def _legendre_tables(scratch, state, m, r0, top):
+    """Plain Legendre P_0..P_top of every regressor (r0, filter states) into ``scratch``."""
+    deg = MAX_NARX_DEGREE + 1
+    for j in range(m + 1):
+        u = 2.0 * (r0 if j == 0 else state[j - 1]) - 1.0
+        at = j * deg
+        scratch[at] = 1.0
+        scratch[at + 1] = u
+        for n in range(1, top):
+            scratch[at + n + 1] = ((2 * n + 1) * u * scratch[at + n]
+                                   - n * scratch[at + n - 1]) / (n + 1)
+
+
+@njit(cache=True)
+def _simulate(packed, X, state, out, flags):
+    for i in range(X.shape[0]):
+        out[i], flags[i] = narx_step(packed, state, X[i, 0], X[i, 1])
+
+
+def narx_simulate(packed: npt.ArrayLike, X: npt.ArrayLike,
+                  return_clamped: bool = False) -> FloatArray | tuple[FloatArray, IntArray]:
+    """Free-run torque [N m] over a sequence ``X`` (n, 2) [N, rad/s] from the released brake."""
+    arr = check_narx_packed(packed)
+    x = np.ascontiguousarray(X, dtype=np.float64)
+    out = np.empty(x.shape[0])
+    flags = np.empty(x.shape[0], dtype=np.int64)
+    _simulate(arr, x, narx_state(arr), out, flags)
+    return (out, flags) if return_clamped else out
+
+
+def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7,
+                 seed: int = 0, cpu: bool = False) -> float:
+    """Median cost of one :func:`narx_step` [us] in a compiled loop, random box inputs
+    (:func:`models.rom.timing.median_call_us`; ``cpu=True``: this thread's CPU time)."""
+    arr = check_narx_packed(packed)
+    X = np.random.default_rng(seed).uniform(arr[3:7:2], arr[4:7:2], size=(int(n_calls), 2))
+    out = np.empty(X.shape[0])
+    flags = np.empty(X.shape[0], dtype=np.int64)
+    state = narx_state(arr)
+    return median_call_us(lambda: _simulate(arr, X, state, out, flags), X.shape[0],
+                          repeats=repeats, cpu=cpu)
