@@ -1,17 +1,25 @@
-"""Table 3 like for like: the brake ROMs with and without the output floor and the input dead zone.
+"""Table 3 like for like: the black-box brake ROMs against fits without the floor or the dead zone
+and against the grey-box variant that reads the FOM's cut-off.
 
-For PCE and FFNN (both brakes, the default 200-point design, seed 0) three fits of the recipe of
-``hil.offline.roms`` that differ only in how the released brake is handled:
+For PCE and FFNN (both brakes, the default 200-point design, seed 0) four fits through the one
+static builder (``models.rom.builder.fit_static_rom``) that differ only in how the released brake
+is handled:
 
-* ``plain``: fitted through the kink (no floor, no cut-off);
-* ``floor``: ``output_floor = 0`` only (recipe 2: active samples, ``max(0, model)``);
-* ``floor+cutoff``: the recipe (3): also the brake's static cut-off force as an exact input dead
-  zone (``input_cutoff``: torque exactly 0 for F <= 1.56 N front / 1.90 N rear).
+* ``plain``: fitted through the kink (no floor, no dead zone; the source's setting);
+* ``floor``: the output floor learned from the design (its minimum, 0 N m, attained by many
+  samples), no dead zone;
+* ``black-box``: floor and input dead zone both learned from the design (the default build:
+  the largest force region whose design torques are all exactly 0, edge at the midpoint of the
+  sampling interval);
+* ``grey-box fom-cutoff``: the learned floor and the FOM's own static cut-off force read from
+  its parameters (1.56 N front / 1.90 N rear): knowledge a black box does not have, kept for
+  comparison and labelled so.
 
 Each pair (front, rear) runs the nominal 45 s hybrid simulation; the NRMSE [%] of tau_fw, tau_rw,
 v, w_fw, w_rw against the efficient FOM run is reported over the whole run and over the braking
-window (F_br > 0), and max |tau| of each ROM at F = 0, omega in [0, 1] rad/s (the released-brake
-corner) and at F = 1 N over the design speed range. ``--quick`` simulates 10 s.
+window (F_br > 0), with the learned cut-off, the ROM excursion counters and max |tau| of each
+ROM at F = 0, omega in [0, 1] rad/s (the released-brake corner) and at F = 1 N over the design
+speed range. ``--quick`` simulates 10 s.
 
     python bench/bench_dead_zone.py [--quick]
 """
@@ -26,9 +34,13 @@ from models.scenario import SCENARIO_DURATION_S
 
 import _timing as T  # noqa: N812
 
-VARIANTS = {"plain": {"output_floor": None, "dead_zone": False},
-            "floor": {"output_floor": 0.0, "dead_zone": False},
-            "floor+cutoff": {"output_floor": 0.0, "dead_zone": True}}
+#: variant -> (dead zone of hil.offline.roms.DEAD_ZONES, output floor)
+VARIANTS: dict[str, tuple[str, Any]] = {
+    "plain": ("none", None),
+    "floor": ("none", "learned"),
+    "black-box": ("learned", "learned"),
+    "grey-box fom-cutoff": ("fom-cutoff (grey-box)", "learned"),
+}
 SIGNALS = ("tau_fw", "tau_rw", "v", "w_fw", "w_rw")
 DURATION_S = {"full": SCENARIO_DURATION_S, "quick": 10.0}
 
@@ -45,22 +57,22 @@ def _corner(packed: np.ndarray, w_hi: float) -> dict[str, float]:
 
 
 def _fit_variants(method: str) -> dict[str, dict[str, Any]]:
-    from hil.offline.roms import TEST_FRACTION, VAL_FRACTION, _fit, _subset
-    from models.rom.design import build_design, split_design
-    from models.rom.metrics import nrmse_pct
+    from hil.offline.roms import fit_design, fom_cutoff_force
+    from models.rom.design import build_design
 
     out: dict[str, dict[str, Any]] = {v: {} for v in VARIANTS}
     for brake in ("front", "rear"):
         design = build_design(brake, n=200, seed=0, cache_dir=T.ROMS_DIR / "designs",
                               progress=False)
-        train, val, test = split_design(len(design.y), 0, VAL_FRACTION, TEST_FRACTION)
-        fit_on = _subset(design, np.concatenate([train, val])) if method == "pce" else design
-        for name, kw in VARIANTS.items():
-            est, _ = _fit(method, fit_on, 0, TEST_FRACTION, **kw)
-            packed = est.to_packed()
-            out[name][brake] = {"packed": packed, "test_nrmse_pct": float(
-                nrmse_pct(design.y[test], est.predict(design.X[test]))),
-                **_corner(packed, float(design.bounds[1, 1]))}
+        for name, (dead_zone, floor) in VARIANTS.items():
+            fit = fit_design(method, design, 0, dead_zone=dead_zone, output_floor=floor)
+            packed = fit.estimator.to_packed()
+            out[name][brake] = {"packed": packed,
+                                "test_nrmse_pct": fit.summary["test_nrmse_pct"],
+                                "input_cutoff_n": fit.summary["input_cutoff"],
+                                "output_floor_nm": fit.summary["output_floor"],
+                                "fom_cutoff_n": fom_cutoff_force(brake),
+                                **_corner(packed, float(design.bounds[1, 1]))}
     return out
 
 
@@ -89,7 +101,8 @@ def main() -> int:
             slots = (("rom", fits["front"].pop("packed")), ("rom", fits["rear"].pop("packed")))
             run = simulate(proto, method, duration=duration, slots=slots, profile=False)
             results["variants"][f"{method} {name}"] = {
-                "rom": fits, "nrmse_pct": _nrmse(fom.signals, run.signals, window)}
+                "rom": fits, "counters": run.counters,
+                "nrmse_pct": _nrmse(fom.signals, run.signals, window)}
             print(f"{method} {name}: done", flush=True)
     T.write_result(T.result_path("dead_zone", args.quick, args.out), meta, results)
     return 0

@@ -1,6 +1,6 @@
 """Brake-torque NRMSE of the dynamic (NARX) and static ROMs against the FOM, per manoeuvre.
 
-    PYTHONPATH=. .venv/bin/python bench/narx_accuracy.py [--roms results/roms] [--quick]
+    PYTHONPATH=. .venv/bin/python bench/narx_accuracy.py [--roms results/roms] [--rebuild]
 
 For each named scenario and an unseen random band-limited brake profile (0.5-6 Hz, 0-50 N,
 written to ``bench/results/unseen_brake_profile.csv`` and read back through the CSV parser), one
@@ -23,13 +23,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from hil.link.errors import ConfigError
 from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
 from models.hybrid import S_F_BR, S_TAU_FW, S_TAU_RW, S_W_FW, S_W_RW, HybridModel
 from models.parameters import PrototypeParameters
 from models.rom.dynamic_design import brake_preset, build_dynamic_design
-from models.rom.narx_evaluator import time_narx_us
 from models.rom.metrics import nrmse_pct
 from models.rom.narx import NarxFFNN, NarxPCE
+from models.rom.narx_evaluator import time_narx_us
 from models.scenario import SCENARIOS, named_scenario, parse_scenario_csv
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -92,23 +93,21 @@ def perfect_static(rec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return tf, tr
 
 
-def _static_slots(roms: Path) -> dict[str, tuple]:
-    from models.errors import ArtifactError
-    from models.rom.store import load_rom
+def _static_slots(roms: Path, rebuild: bool) -> dict[str, tuple]:
+    """The static ROMs of ``roms`` through :func:`hil.offline.roms.ensure_rom`: an artifact in
+    the lock, of the current design and made by the current training code, or (with
+    ``--rebuild``) rebuilt; any other is refused with its reason, never passed as new."""
+    from hil.offline.roms import brake_slots
 
-    out = {}
-    for method in ("pce", "ffnn"):
-        try:
-            packs = [load_rom(roms / f"{b}-{method}.rom.npz").packed for b in ("front", "rear")]
-        except ArtifactError:
-            continue
-        out[method] = (("rom", packs[0]), ("rom", packs[1]))
-    return out
+    return {method: brake_slots(method, roms, progress=False, rebuild=rebuild)
+            for method in ("pce", "ffnn")}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--roms", type=Path, default=Path("results") / "roms")
+    ap.add_argument("--rebuild", action="store_true",
+                    help="rebuild static ROM artifacts that are stale, untrusted or missing")
     args = ap.parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     UNSEEN_CSV.write_text(unseen_profile_csv())
@@ -118,7 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     configs = {m: (("narx", fits["front"][m][0].to_packed()),
                    ("narx", fits["rear"][m][0].to_packed()))
                for m in ("narx-pce", "narx-ffnn")}
-    configs.update(_static_slots(args.roms))
+    try:
+        configs.update(_static_slots(args.roms, args.rebuild))
+    except ConfigError as err:
+        sys.stderr.write(f"narx_accuracy: {err}\n")
+        return 2
     rom_info = {f"{b}/{m}": {"fit_s": round(s, 2), "eval_us": time_narx_us(e.to_packed()),
                              "eval_cpu_us": time_narx_us(e.to_packed(), cpu=True)}
                 for b, d in fits.items() for m, (e, s) in d.items()}

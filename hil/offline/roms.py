@@ -83,7 +83,7 @@ def fom_cutoff_force(brake: str) -> float:
 
 
 def fit_design(method: str, design: Any, seed: int, *, dead_zone: str = "learned",
-               output_floor: float | None | str = "learned", test_fraction: float | None = None
+               output_floor: float | str | None = "learned", test_fraction: float | None = None
                ) -> Any:
     """:func:`models.rom.builder.fit_static_rom` on a brake design, with a dead-zone variant
     of :data:`DEAD_ZONES` (``bench/bench_dead_zone.py`` compares them like for like)."""
@@ -91,7 +91,7 @@ def fit_design(method: str, design: Any, seed: int, *, dead_zone: str = "learned
 
     if dead_zone not in DEAD_ZONES:
         raise ValueError(f"unknown dead zone '{dead_zone}'; expected one of {list(DEAD_ZONES)}")
-    cutoff: float | None | str = {"learned": "learned", "none": None}.get(dead_zone) \
+    cutoff: float | str | None = {"learned": "learned", "none": None}.get(dead_zone) \
         if dead_zone != DEAD_ZONES[1] else fom_cutoff_force(design.brake)
     return fit_static_rom(design.X, design.y, method=method, bounds=design.bounds, seed=seed,
                           input_cutoff=cutoff, output_floor=output_floor,  # type: ignore[arg-type]
@@ -125,9 +125,9 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
 def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
     """One dynamic ROM on its dynamic design, free-run tested on an unseen sequence."""
     from models.rom.dynamic_design import brake_preset, build_dynamic_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-    from models.rom.narx_evaluator import time_narx_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.narx import NarxFFNN, NarxPCE  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.narx_evaluator import time_narx_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.store import designs_dir, save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     _, bounds = brake_preset(brake)

@@ -23,7 +23,7 @@ True
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -87,7 +87,7 @@ def sample_black_box(fn: Callable[[FloatArray], npt.ArrayLike], bounds: npt.Arra
     return X, y
 
 
-def _resolve(value: float | None | Learned, learned: float | None) -> tuple[float | None, str]:
+def _resolve(value: float | Learned | None, learned: float | None) -> tuple[float | None, str]:
     if isinstance(value, str):
         if value != "learned":
             raise ValueError(f"expected a float, None or 'learned', got {value!r}")
@@ -102,9 +102,10 @@ def fit_static_rom(
     method: str,
     bounds: npt.ArrayLike | None = None,
     seed: int = 0,
-    input_cutoff: float | None | Learned = "learned",
-    output_floor: float | None | Learned = "learned",
+    input_cutoff: float | Learned | None = "learned",
+    output_floor: float | Learned | None = "learned",
     test_fraction: float = TEST_FRACTION,
+    estimator_params: Mapping[str, Any] | None = None,
 ) -> StaticFit:
     """Fit one static ROM on a design ``(X, y)`` of a black box.
 
@@ -127,6 +128,10 @@ def fit_static_rom(
         Output floor: learned (:func:`models.rom.floor.learn_output_floor`), given, or none.
     test_fraction : float
         Share held out for the test NRMSE (0: fit on everything, ``test_nrmse_pct`` nan).
+    estimator_params : mapping or None
+        Further keyword arguments of the estimator (``degree``, ``max_degree`` of
+        :class:`~models.rom.pce.PolynomialChaos`; ``hidden_range``, ``n_init``, ``max_epochs``
+        of :class:`~models.rom.ffnn.BayesianFFNN`); the recipe's defaults otherwise.
 
     Returns
     -------
@@ -153,16 +158,21 @@ def fit_static_rom(
     fit_idx = np.concatenate([train, val])  # the test points teach nothing, not even the edge
     cutoff, cutoff_how = _resolve(input_cutoff, learn_input_cutoff(x[fit_idx], t[fit_idx]))
     floor, _ = _resolve(output_floor, learn_output_floor(t[fit_idx]))
+    extra_kw = dict(estimator_params or {})
+    fixed = {"bounds", "seed", "output_floor", "input_cutoff", "val_fraction", "test_fraction"}
+    if fixed & set(extra_kw):
+        raise TypeError(f"unrecognized keyword: estimator_params sets "
+                        f"{sorted(fixed & set(extra_kw))}, which fit_static_rom sets itself")
     t0 = time.perf_counter()
     if method == "pce":  # fitted on training + validation; its validation is the LOO error
-        pce = PolynomialChaos(bounds=bounds, output_floor=floor, input_cutoff=cutoff)
+        pce = PolynomialChaos(bounds=bounds, output_floor=floor, input_cutoff=cutoff, **extra_kw)
         estimator: Any = pce.fit(x[fit_idx], t[fit_idx])
         extra: dict[str, Any] = {"degree": int(pce.degree_), "loo_error": float(pce.loo_error_),
                                  "n_terms": len(pce.coef_)}
         n_train, n_val = len(fit_idx), 0
     else:  # splits the whole design itself, with the same seeded split
         ffnn = BayesianFFNN(seed=seed, bounds=bounds, output_floor=floor, input_cutoff=cutoff,
-                            val_fraction=VAL_FRACTION, test_fraction=test_fraction)
+                            val_fraction=VAL_FRACTION, test_fraction=test_fraction, **extra_kw)
         estimator = ffnn.fit(x, t)
         extra = {"hidden": int(ffnn.hidden_), "gamma": float(ffnn.gamma_),
                  "log_evidence": float(ffnn.log_evidence_),

@@ -513,11 +513,14 @@ def _rebuild(p: Path, meta: dict[str, Any], arrays: dict[str, np.ndarray],
     if isinstance(params.get("hidden_range"), list):
         params["hidden_range"] = tuple(params["hidden_range"])
     try:
-        est = cls(**params)
-        for key in meta["state_keys"]:
-            arr = arrays[f"state/{key}"]
-            setattr(est, key, arr.item() if arr.ndim == 0 else arr)
-        repacked = np.asarray(est.to_packed(), dtype=np.float64)
+        with np.errstate(all="ignore"):  # nonsense values may overflow before refusal
+            est = cls(**params)
+            for key in meta["state_keys"]:
+                arr = arrays[f"state/{key}"]
+                setattr(est, key, arr.item() if arr.ndim == 0 else arr)
+            repacked = np.asarray(est.to_packed(), dtype=np.float64)
+            corners = np.array([[packed[3], packed[5]], [packed[4], packed[6]]])
+            np.asarray(est.predict(corners), dtype=np.float64)  # the Python side must work too
     except Exception as err:  # an untrusted state: whatever it breaks is the file's fault
         raise ArtifactError(
             f"ROM file {p}: expected parameters and state of a fitted {cls_name}, found ones "

@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
 import torch
 
 from models.rom.evaluator import (
+    CLAMPED_INPUT,
+    CLAMPED_OUTPUT,
+    HEADER,
+    KIND_PCE,
+    MAX_HIDDEN,
     PACKED_VERSION,
     Evaluator,
     check_packed,
     evaluate_packed,
     evaluate_packed_batch,
+    pack_ffnn,
     pack_pce,
     time_evaluator_us,
 )
@@ -93,8 +98,84 @@ def test_check_packed_rejects_bad_arrays(estimator) -> None:
         Evaluator(packed).predict(np.zeros((3, 3)))
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="timing needs the JIT")
-def test_single_call_cost(estimator) -> None:
-    # median cost per call inside a compiled loop; generous bound for a shared 2-core CI box
-    # (targets PCE <= 1 us, FFNN <= 2 us: measured ~0.15-0.8 us, see docs/rom.md)
-    assert time_evaluator_us(estimator.to_packed(), n_calls=20_000, repeats=5) < 10.0
+def test_timing_harness_reports_a_cost(estimator) -> None:
+    # the figure itself belongs to bench/bench_rom_eval.py; here only that the harness runs
+    cost = time_evaluator_us(estimator.to_packed(), n_calls=2_000, repeats=2)
+    assert math.isfinite(cost) and cost > 0.0
+
+
+def _pce_packed() -> np.ndarray:
+    return pack_pce(BOUNDS, [[0, 0], [1, 0], [0, 1], [2, 0]], [3.0, 1.0, 0.5, 0.2],
+                    floor=0.0, cutoff=1.0, limits=(-1.0, 8.0))
+
+
+@pytest.mark.parametrize(("index", "value", "message"), [
+    (8, 2e9, r"\[8\] degree: expected an integer in \[0, 40\]"),
+    (8, 3.0, r"\[8\] degree 3: expected the largest total degree"),
+    (7, 1e7, r"\[7\] terms"),
+    (7, -1.0, r"\[7\] terms"),
+    (7, 2.5, r"\[7\] terms"),
+    (0, math.nan, r"\[0\] kind"),
+    (10, 7.0, r"\[10\] has_floor"),
+    (14, 0.5, r"\[14\] has_limits"),
+    (15, 9.0, r"output limits: expected lo <= hi"),
+    (4, -1.0, r"design box"),
+    (HEADER, 2e9, r"multi-indices"),  # a term degree far beyond the basis: a 10-minute loop
+    (HEADER + 1, -1.0, r"multi-indices"),
+    (HEADER + 3, 0.5, r"multi-indices"),
+    (HEADER + 2, 1e300, r"magnitude"),
+])
+def test_check_packed_bounds_every_field(index, value, message) -> None:
+    bad = _pce_packed()
+    check_packed(bad)
+    bad[index] = value
+    with pytest.raises(ValueError, match=message):
+        check_packed(bad)
+
+
+def test_check_packed_refuses_unsorted_terms_and_other_dtypes() -> None:
+    bad = _pce_packed()
+    bad[HEADER:HEADER + 6] = np.concatenate([bad[HEADER + 3:HEADER + 6], bad[HEADER:HEADER + 3]])
+    with pytest.raises(ValueError, match="sorted"):
+        check_packed(bad)
+    with pytest.raises(ValueError, match="complex128"):  # no ComplexWarning, a refusal
+        check_packed(_pce_packed().astype(np.complex128))
+    with pytest.raises(ValueError, match="object"):
+        check_packed(_pce_packed().astype(object))
+    ffnn = pack_ffnn(BOUNDS, (0.0, 1.0), [[1.0, 0.0]], [0.0], [1.0], 0.0)
+    ffnn[7] = MAX_HIDDEN + 1
+    with pytest.raises(ValueError, match=r"\[7\] hidden units"):
+        check_packed(ffnn)
+
+
+def test_outputs_beyond_the_limits_are_clamped_and_flagged(estimator) -> None:
+    packed = estimator.to_packed()
+    lo, hi = packed[15:17]
+    y_lo, y_hi = estimator.output_range_
+    assert lo < y_lo <= y_hi < hi  # the design's range, widened
+    Xt = np.random.default_rng(3).uniform(BOUNDS[:, 0], BOUNDS[:, 1], size=(300, 2))
+    _, flags = Evaluator(packed).predict(Xt, return_clamped=True)
+    assert np.all(flags == 0)  # inside the box, the fitted ROM stays inside its limits
+    tampered = packed.copy()  # coefficients / output weights x100: a 4000 N m brake
+    if packed[0] == KIND_PCE:
+        tampered[HEADER + 2::3] *= 100.0
+    else:
+        tampered[HEADER + 2 + 3 * int(packed[7]):] *= 100.0
+    out, flags = Evaluator(tampered).predict(Xt, return_clamped=True)
+    assert np.all((lo <= out) & (out <= hi))
+    assert np.count_nonzero(flags & CLAMPED_OUTPUT) > 0 and np.all(flags & CLAMPED_INPUT == 0)
+
+
+def test_rom_excursions_reach_the_run_counters() -> None:
+    from models.hybrid import HybridModel
+    from models.parameters import PrototypeParameters
+
+    good = pack_pce([[0.0, 50.0], [0.0, 52.0]], [[0, 0], [1, 0]], [20.0, 17.0 / math.sqrt(3)],
+                    limits=(0.0, 40.0))
+    wild = good.copy()
+    wild[HEADER + 2::3] *= 100.0  # x100: 300-3700 N m without the limits
+    model = HybridModel(PrototypeParameters.nominal(), ("rom", wild), ("rom", good))
+    rec = model.run(0.01)
+    counters = model.counter_dict()
+    assert counters["rom_excursions_front"] == 100 and counters["rom_excursions_rear"] == 0
+    assert np.all(rec[:, 10] <= 40.0)  # tau_fw held at the limit

@@ -17,9 +17,9 @@ from models.rom.dynamic_design import (
     omega_sequence,
     run_fom,
 )
-from models.rom.narx_evaluator import check_narx_packed, narx_simulate, narx_state, narx_step
 from models.rom.metrics import nrmse_pct
 from models.rom.narx import NarxFFNN, NarxPCE, friction_nodes
+from models.rom.narx_evaluator import check_narx_packed, narx_simulate, narx_state, narx_step
 
 
 @pytest.fixture(scope="module")

@@ -108,7 +108,8 @@ def test_tampered_array_fails_checksum(saved) -> None:
         arrays["packed"][-1] += 1.0
 
     _rewrite(path, mutate)
-    with pytest.raises(ArtifactError, match=r"different from the file in .*roms\.lock\.json.*hil rom trust"):
+    with pytest.raises(ArtifactError,
+                       match=r"different from the file in .*roms\.lock\.json.*hil rom trust"):
         load_rom(path)  # the lock refuses a changed file before anything else
     with pytest.raises(ArtifactError, match="sha256 of 'packed'"):
         load_rom(path, require_lock=False)
