@@ -87,6 +87,9 @@ def _nrmse(ref: dict[str, np.ndarray], got: dict[str, np.ndarray], window: np.nd
 def main() -> int:
     args = T.parser(__doc__.splitlines()[0]).parse_args()
     meta = T.run_meta()
+    import torch
+
+    torch.set_num_threads(1)  # the fits are sequential; extra threads only contend on 2 cores
     from hil.offline.simulate import simulate
     from hil.offline.study import braking_window
     from models.parameters import PrototypeParameters
