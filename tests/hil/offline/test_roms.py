@@ -114,3 +114,65 @@ def test_mixed_config_runs_ffnn_front_and_pce_rear(roms_dir) -> None:
     assert result.complete and result.steps == 1000
     with pytest.raises(ValueError, match="--brakes"):
         brake_slots("nonsense", roms_dir)
+
+
+def _rewrite(path, mutate) -> None:
+    """Rewrite an artifact with its checksums recomputed (what an editor of the file can do)."""
+    import numpy as np
+
+    from models.rom.store import _sha256
+
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    meta = json.loads(arrays.pop("__metadata__").tobytes())
+    mutate(arrays, meta)
+    meta["checksums"] = {k: _sha256(v) for k, v in arrays.items()}
+    arrays["__metadata__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def test_sobol_is_computed_from_the_coefficients_and_untrusted_files_exit_2(
+        roms_dir, tmp_path, capsys) -> None:
+    import numpy as np
+
+    from models.rom.pce import sobol_indices
+
+    built = build_rom("rear", "pce", points=POINTS, roms_dir=roms_dir, progress=False)
+    copy = tmp_path / "rear-pce.rom.npz"
+    copy.write_bytes(built.path.read_bytes())
+    _rewrite(copy, lambda a, m: a.update({"state/sobol_first_": np.array([0.5, 0.5])}))
+    capsys.readouterr()
+    assert main(["rom", "sobol", str(copy)]) == 2  # not in any lock: refused, no traceback
+    assert "hil rom trust" in capsys.readouterr().err
+    assert main(["rom", "trust", str(copy), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["method"] == "pce"
+    assert main(["rom", "sobol", str(copy), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    est = load_rom(copy).estimator
+    _, _, first, total = sobol_indices(est.coef_, est.multi_indices_)
+    assert list(out["sobol_first"].values()) == first.tolist() != [0.5, 0.5]
+    assert list(out["sobol_total"].values()) == total.tolist()
+
+
+def test_trust_refuses_an_invalid_file_with_exit_2(tmp_path, capsys) -> None:
+    bad = tmp_path / "front-pce.rom.npz"
+    bad.write_bytes(b"PK\x03\x04 not a ROM")
+    assert main(["rom", "trust", str(bad)]) == 2
+    assert "FILE" in capsys.readouterr().err
+    assert not (tmp_path / "roms.lock.json").exists()
+
+
+def test_ensure_rom_refuses_an_artifact_made_by_other_training_code(roms_dir, capsys) -> None:
+    from models.rom.identity import training_code_hash
+    from models.rom.store import trust_rom
+
+    ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
+    path = artifact_path(roms_dir, "front", "pce")
+    _rewrite(path, lambda a, m: m["identity"].update(code_sha256="0" * 64))
+    trust_rom(path)  # trusted, but made by other code: still refused
+    with pytest.raises(ConfigError, match="made by other code.*--rebuild"):
+        ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
+    assert rebuilt.metadata["identity"]["code_sha256"] == training_code_hash("pce")
+    capsys.readouterr()

@@ -12,7 +12,8 @@ import torch
 from models.errors import ArtifactError
 from models.rom.ffnn import BayesianFFNN
 from models.rom.pce import PolynomialChaos
-from models.rom.store import FORMAT_VERSION, load_rom, save_rom
+from models.rom.identity import params_hash, training_code_hash
+from models.rom.store import FORMAT_VERSION, _sha256, load_rom, lock_path, save_rom, trust_rom
 
 torch.set_num_threads(1)
 
@@ -156,3 +157,90 @@ def test_save_rejects_bad_input(tmp_path, data) -> None:
                  design_hash="h", metrics={"curve": [1.0, 2.0], "n": 3})
     with pytest.raises(ValueError, match="unknown estimator type"):
         save_rom(tmp_path / "x.npz", object(), brake="front", design_hash="h", metrics={})
+
+
+def test_declared_sizes_are_capped_before_decompression(tmp_path) -> None:
+    from models.rom.store import MAX_MEMBER_BYTES
+
+    bomb = tmp_path / "bomb.rom.npz"
+    meta = np.frombuffer(json.dumps({"format_version": FORMAT_VERSION}).encode(), dtype=np.uint8)
+    np.savez_compressed(bomb, __metadata__=meta, packed=np.zeros(MAX_MEMBER_BYTES // 8 + 1))
+    assert bomb.stat().st_size < MAX_MEMBER_BYTES // 100  # small on disk, large when expanded
+    with pytest.raises(ArtifactError, match=r"bomb\.rom\.npz: expected arrays of at most"):
+        load_rom(bomb, require_lock=False)
+
+
+def test_an_array_header_larger_than_its_data_is_refused(tmp_path) -> None:
+    path = tmp_path / "liar.rom.npz"
+    header = "{'descr': '<f8', 'fortran_order': False, 'shape': (1000000000000,), }"
+    npy = b"\x93NUMPY\x01\x00" + len(header.ljust(118) + "\n").to_bytes(2, "little")
+    npy += (header.ljust(118) + "\n").encode() + b"\0" * 64
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("packed.npy", npy)
+    with pytest.raises(ArtifactError, match=r"array 'packed\.npy': expected its header"):
+        load_rom(path, require_lock=False)
+
+
+def test_a_dunder_state_key_is_refused_with_a_message(saved) -> None:
+    path, _, _ = saved
+
+    def mutate(arrays, meta):
+        arrays["state/__class__"] = np.zeros(1)
+        meta["state_keys"].append("__class__")
+        meta["checksums"]["state/__class__"] = _sha256(arrays["state/__class__"])
+
+    _rewrite(path, mutate)
+    with pytest.raises(ArtifactError, match=r"state keys, found \['__class__'\]"):
+        load_rom(path, require_lock=False)
+
+
+def test_a_state_that_does_not_pack_to_the_stored_array_is_refused(saved) -> None:
+    path, method, _ = saved
+    key = "state/coef_" if method == "pce" else "state/W2_"
+
+    def mutate(arrays, meta):
+        arrays[key] = arrays[key] * 100.0
+        meta["checksums"][key] = _sha256(arrays[key])
+
+    _rewrite(path, mutate)
+    with pytest.raises(ArtifactError, match="packs to another"):
+        load_rom(path, require_lock=False)
+
+
+def test_the_lock_and_trust(saved, tmp_path) -> None:
+    path, method, _ = saved
+    assert json.loads(lock_path(path).read_text())["artifacts"][path.name]["source"] == "built"
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    copy = elsewhere / path.name
+    copy.write_bytes(path.read_bytes())
+    with pytest.raises(ArtifactError, match=r"not in .*roms\.lock\.json.*hil rom trust"):
+        load_rom(copy)
+    assert trust_rom(copy).method == method
+    assert load_rom(copy).method == method
+    copy.write_bytes(copy.read_bytes()[:-10])
+    with pytest.raises(ArtifactError, match="corrupt or truncated"):
+        trust_rom(copy)  # an invalid file is never trusted
+    with pytest.raises(ArtifactError, match="different from the file in"):
+        load_rom(copy)
+
+
+def test_identity_names_the_training_code(saved) -> None:
+    path, method, est = saved
+    identity = load_rom(path).metadata["identity"]
+    assert identity["code_sha256"] == training_code_hash(method)
+    assert identity["design_hash"] == "abc123"
+    assert identity["params_sha256"] == params_hash(
+        json.loads(json.dumps(est.get_params(deep=False), default=list)))
+    with pytest.raises(ArtifactError, match="made by other code"):
+        load_rom(path, expect_code_hash="0" * 64)
+
+
+def test_the_code_hash_is_derived_from_the_source(monkeypatch) -> None:
+    import models.rom.identity as identity
+
+    before = training_code_hash("ffnn")
+    real = identity._source
+    monkeypatch.setattr(identity, "_source", lambda m: real(m) + (b"#" if "ffnn" in m else b""))
+    assert training_code_hash("ffnn") != before  # a changed trainer, a new identity
+    assert training_code_hash("pce") == identity.training_code_hash("pce")
