@@ -171,7 +171,7 @@ def test_ensure_rom_refuses_an_artifact_made_by_other_training_code(roms_dir, ca
     path = artifact_path(roms_dir, "front", "pce")
     _rewrite(path, lambda a, m: m["identity"].update(code_sha256="0" * 64))
     trust_rom(path)  # trusted, but made by other code: still refused
-    with pytest.raises(ConfigError, match="made by other code.*--rebuild"):
+    with pytest.raises(ConfigError, match=r"made by other code.*--rebuild"):
         ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
     rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
     assert rebuilt.metadata["identity"]["code_sha256"] == training_code_hash("pce")

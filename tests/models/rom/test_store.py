@@ -11,8 +11,8 @@ import torch
 
 from models.errors import ArtifactError
 from models.rom.ffnn import BayesianFFNN
-from models.rom.pce import PolynomialChaos
 from models.rom.identity import params_hash, training_code_hash
+from models.rom.pce import PolynomialChaos
 from models.rom.store import FORMAT_VERSION, _sha256, load_rom, lock_path, save_rom, trust_rom
 
 torch.set_num_threads(1)
