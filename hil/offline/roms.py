@@ -30,6 +30,11 @@ from models.rom.configs import (  # re-exported: the one home of these names
     NARX_METHODS,
 )
 from models.rom.configs import METHODS as _ESTIMATORS
+from models.rom.layout import (  # re-exported: the one home of the layout
+    artifact_path,
+    convergence_path,
+    designs_dir,
+)
 
 #: where ROM artifacts (and their experimental designs) are cached by default
 DEFAULT_ROMS_DIR = Path("results") / "roms"
@@ -50,20 +55,6 @@ class BuiltRom:
 
     path: Path
     summary: dict[str, Any]
-
-
-def artifact_path(roms_dir: Path, brake: str, method: str) -> Path:
-    """Where the artifact of one brake and method lives (:func:`models.rom.store.artifact_path`)."""
-    from models.rom.store import artifact_path as _path  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-
-    return _path(roms_dir, brake, method)
-
-
-def convergence_path(roms_dir: Path, brake: str, method: str) -> Path:
-    """Where `hil rom convergence` stores its result (:func:`models.rom.store.convergence_path`)."""
-    from models.rom.store import convergence_path as _path  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-
-    return _path(roms_dir, brake, method)
 
 
 def _check_names(brake: str, method: str) -> None:
@@ -103,7 +94,7 @@ def build_rom(brake: str, method: str, *, points: int = 200, seed: int = 0,
     """Build (or rebuild) one ROM on the cached experimental design, save and lock its artifact."""
     from models.rom.design import build_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.evaluator import time_evaluator_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-    from models.rom.store import designs_dir, save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.store import save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     _check_names(brake, method)
     roms_dir = Path(roms_dir)
@@ -128,7 +119,7 @@ def _build_narx(brake: str, method: str, seed: int, roms_dir: Path) -> BuiltRom:
     from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.narx import NarxFFNN, NarxPCE  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.narx_evaluator import time_narx_us  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-    from models.rom.store import designs_dir, save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
+    from models.rom.store import save_rom  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     _, bounds = brake_preset(brake)
     design = build_dynamic_design(brake, DYNAMIC_DESIGN_S, seed, designs_dir(roms_dir))
@@ -239,7 +230,6 @@ def convergence(brake: str, method: str, points: list[int], seeds: int, *,
     """
     from models.rom.design import build_design  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
     from models.rom.metrics import nrmse_pct  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
-    from models.rom.store import designs_dir  # noqa: PLC0415  models.rom.* costs 1.5-4 s (chaospy/torch), only ROM work needs it
 
     _check_names(brake, method)
     if method in NARX_METHODS:

@@ -214,8 +214,9 @@ def check_magnitudes(values: FloatArray, name: str, what: str) -> None:
     bad = ~(np.abs(values) <= MAX_MAGNITUDE)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{what}: {name}: expected finite values of magnitude <= "
-                         f"{MAX_MAGNITUDE:g}, got {float(values[first])!r} at position {first}")
+        raise ValueError(f"{what}: {name}: non-finite or too large value "
+                         f"{float(values[first])!r} at position {first}; expected finite values "
+                         f"of magnitude <= {MAX_MAGNITUDE:g}")
 
 
 def check_box(arr: FloatArray, what: str) -> None:

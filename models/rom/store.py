@@ -17,9 +17,7 @@ the estimator rebuilt from its state must pack to exactly the stored array) and 
 in the directory's lock (:data:`LOCK_NAME`, written when a ROM is saved, extended by
 :func:`trust_rom`) are loaded.
 
-The directory of ROMs (``--roms``) holds ``<brake>-<method>.rom.npz`` (:func:`artifact_path`),
-the lock, ``designs/<design hash>.npz`` (:func:`designs_dir`, :func:`cached_design_points`) and
-``convergence/<brake>-<method>.json`` (:func:`convergence_path`).
+The layout of a directory of ROMs (``--roms``) is :mod:`models.rom.layout`.
 
 Every failure to read or match a file raises :class:`models.errors.ArtifactError` naming the file,
 what was expected and what was found.
@@ -46,13 +44,19 @@ from models.errors import ArtifactError
 from models.rom.configs import BRAKES, METHODS
 from models.rom.evaluator import KIND_NAMES, check_packed
 from models.rom.identity import artifact_identity
+from models.rom.layout import (  # noqa: F401  (re-exported: the store's view of the layout)
+    LOCK_NAME,
+    artifact_path,
+    cached_design_points,
+    convergence_path,
+    designs_dir,
+    lock_path,
+)
 from models.rom.narx_evaluator import NARX_KIND_NAMES, check_narx_packed
 from models.rom.validation import check_fitted
 
 #: bump when the file layout changes; load_rom refuses any other version
 FORMAT_VERSION = 2
-#: the lock file of a ROM directory: sha256 of every artifact built or trusted there
-LOCK_NAME = "roms.lock.json"
 LOCK_VERSION = 1
 INPUT_NAMES = {"front": ["F_br_fw", "w_fw"], "rear": ["F_br_rw", "w_rw"]}
 OUTPUT_NAMES = {"front": "tau_fw", "rear": "tau_rw"}
@@ -96,45 +100,8 @@ class RomArtifact:
 
 
 # ---------------------------------------------------------------------------------------------
-# the layout of a ROM directory
-# ---------------------------------------------------------------------------------------------
-def artifact_path(roms_dir: str | os.PathLike[str], brake: str, method: str) -> Path:
-    """Where the artifact of one brake and method lives."""
-    return Path(roms_dir) / f"{brake}-{method}.rom.npz"
-
-
-def designs_dir(roms_dir: str | os.PathLike[str]) -> Path:
-    """The design cache of a ROM directory (:func:`models.rom.design.build_design`)."""
-    return Path(roms_dir) / "designs"
-
-
-def convergence_path(roms_dir: str | os.PathLike[str], brake: str, method: str) -> Path:
-    """Where `hil rom convergence` stores its result (read by the study report)."""
-    return Path(roms_dir) / "convergence" / f"{brake}-{method}.json"
-
-
-def cached_design_points(roms_dir: str | os.PathLike[str],
-                         digest: str) -> tuple[FloatArray, FloatArray] | None:
-    """(X, y) of the cached design ``digest`` of a ROM directory, or None when it is not there
-    or unreadable (a reader never re-evaluates a design)."""
-    path = designs_dir(roms_dir) / f"{digest}.npz"
-    if not (isinstance(digest, str) and digest.isalnum() and path.is_file()):
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return np.asarray(npz["X"], dtype=np.float64), np.asarray(npz["y"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        return None
-
-
-# ---------------------------------------------------------------------------------------------
 # the lock
 # ---------------------------------------------------------------------------------------------
-def lock_path(artifact: str | os.PathLike[str]) -> Path:
-    """The lock file beside an artifact."""
-    return Path(artifact).parent / LOCK_NAME
-
-
 def _file_sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 

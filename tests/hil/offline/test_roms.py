@@ -5,12 +5,15 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 
 from hil.cli import main
 from hil.link.errors import ConfigError
 from hil.offline.roms import artifact_path, brake_slots, build_rom, ensure_rom
 from models.errors import ArtifactError
 from models.rom.store import load_rom
+
+torch.set_num_threads(1)  # the fits are sequential; more threads only contend
 
 POINTS = 30  # small real design (FOM-settled torques): seconds, not minutes
 
