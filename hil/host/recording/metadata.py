@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import subprocess
 import time
 from collections.abc import Mapping
@@ -18,14 +17,14 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
+import psutil
+
 #: the distribution whose version is recorded
 DISTRIBUTION = "rths-motorcycle"
-#: the scenario every run follows (models.scenario)
-SCENARIO = "motorcycle-45s: throttle trapezoid 5-17 s, brake force trapezoid 20-37 s, wavy road"
 
 
-def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duration_s: float,
-                 exchange_period_s: float, bus: str = "",
+def run_metadata(*, source: str, scenario: str, brakes: str, seed: int, prototype: str,
+                 duration_s: float, exchange_period_s: float, bus: str = "",
                  rom_artifacts: Mapping[str, Path] | None = None,
                  started_utc: str | None = None, **extra: Any) -> dict[str, Any]:
     """The metadata of one run.
@@ -33,6 +32,8 @@ def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duratio
     Parameters
     ----------
     source : the program that wrote it (``hil simulate``, ``hil-host``).
+    scenario : the name of the driving scenario the run followed (models.scenario: ``paper``,
+        a named manoeuvre or the CSV file it came from).
     brakes : brake configuration (fom, pce, ffnn, mixed).
     seed : seed of the prototype LHS (and of fault injection).
     prototype : ``nominal`` or the LHS index, as given.
@@ -48,7 +49,7 @@ def run_metadata(*, source: str, brakes: str, seed: int, prototype: str, duratio
         "software_version": software_version(),
         "git_revision": git_revision(),
         "started_utc": started_utc or utc_now(),
-        "scenario": SCENARIO,
+        "scenario": scenario,
         "brakes": brakes,
         "seed": int(seed),
         "prototype_label": str(prototype),
@@ -122,14 +123,10 @@ def git_revision() -> str:
 
 @functools.cache
 def process_start_s() -> float:
-    """Wall-clock start of this process [s since the epoch] (Linux /proc; else import time)."""
+    """Wall-clock start of this process [s since the epoch] (psutil; else import time)."""
     try:
-        with open("/proc/self/stat") as fh:
-            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
-        with open("/proc/stat") as fh:
-            boot = next(int(line.split()[1]) for line in fh if line.startswith("btime"))
-        return boot + ticks / os.sysconf("SC_CLK_TCK") - 1.0  # btime is whole seconds
-    except (OSError, ValueError, StopIteration, IndexError):
+        return float(psutil.Process().create_time())
+    except psutil.Error:
         return _IMPORTED_AT
 
 
