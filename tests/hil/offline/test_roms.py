@@ -5,12 +5,15 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 
 from hil.cli import main
 from hil.link.errors import ConfigError
 from hil.offline.roms import artifact_path, brake_slots, build_rom, ensure_rom
 from models.errors import ArtifactError
 from models.rom.store import load_rom
+
+torch.set_num_threads(1)  # the fits are sequential; more threads only contend
 
 POINTS = 30  # small real design (FOM-settled torques): seconds, not minutes
 
@@ -39,19 +42,21 @@ def test_rom_build_json(method, roms_dir, capsys) -> None:
 
 
 def _assert_released_brake_is_exact(packed, brake: str) -> None:
-    """The built artifact carries the brake's static cut-off and gives exactly 0 below it."""
+    """The built artifact carries a dead zone learned from the design (within one sampling
+    interval of the FOM's cut-off, which only this test reads) and gives exactly 0 in it."""
     import numpy as np
 
-    from hil.offline.roms import brake_cutoff_force
+    from hil.offline.roms import fom_cutoff_force
     from models.rom.evaluator import Evaluator
 
-    cutoff = brake_cutoff_force(brake)
-    assert packed[12] == 1.0 and packed[13] == cutoff
+    learned = float(packed[13])
+    interval = 50.0 / POINTS  # Latin hypercube: one point per stratum of the force range
+    assert packed[12] == 1.0 and abs(learned - fom_cutoff_force(brake)) < interval
     ev = Evaluator(packed)
-    w = np.linspace(0.0, 1.0, 101)  # the released-brake corner of issue 10
+    w = np.linspace(0.0, 1.0, 101)  # the released-brake corner
     assert np.all(ev.predict(np.column_stack([np.zeros_like(w), w])) == 0.0)
     w_all = np.linspace(0.0, float(packed[6]), 301)
-    for force in (0.5, 1.0, cutoff):
+    for force in (0.25 * learned, 0.5 * learned, learned):
         assert np.all(ev.predict(np.column_stack([np.full_like(w_all, force), w_all])) == 0.0)
 
 
@@ -112,3 +117,65 @@ def test_mixed_config_runs_ffnn_front_and_pce_rear(roms_dir) -> None:
     assert result.complete and result.steps == 1000
     with pytest.raises(ValueError, match="--brakes"):
         brake_slots("nonsense", roms_dir)
+
+
+def _rewrite(path, mutate) -> None:
+    """Rewrite an artifact with its checksums recomputed (what an editor of the file can do)."""
+    import numpy as np
+
+    from models.rom.store import _sha256
+
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    meta = json.loads(arrays.pop("__metadata__").tobytes())
+    mutate(arrays, meta)
+    meta["checksums"] = {k: _sha256(v) for k, v in arrays.items()}
+    arrays["__metadata__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def test_sobol_is_computed_from_the_coefficients_and_untrusted_files_exit_2(
+        roms_dir, tmp_path, capsys) -> None:
+    import numpy as np
+
+    from models.rom.pce import sobol_indices
+
+    built = build_rom("rear", "pce", points=POINTS, roms_dir=roms_dir, progress=False)
+    copy = tmp_path / "rear-pce.rom.npz"
+    copy.write_bytes(built.path.read_bytes())
+    _rewrite(copy, lambda a, m: a.update({"state/sobol_first_": np.array([0.5, 0.5])}))
+    capsys.readouterr()
+    assert main(["rom", "sobol", str(copy)]) == 2  # not in any lock: refused, no traceback
+    assert "hil rom trust" in capsys.readouterr().err
+    assert main(["rom", "trust", str(copy), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["method"] == "pce"
+    assert main(["rom", "sobol", str(copy), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    est = load_rom(copy).estimator
+    _, _, first, total = sobol_indices(est.coef_, est.multi_indices_)
+    assert list(out["sobol_first"].values()) == first.tolist() != [0.5, 0.5]
+    assert list(out["sobol_total"].values()) == total.tolist()
+
+
+def test_trust_refuses_an_invalid_file_with_exit_2(tmp_path, capsys) -> None:
+    bad = tmp_path / "front-pce.rom.npz"
+    bad.write_bytes(b"PK\x03\x04 not a ROM")
+    assert main(["rom", "trust", str(bad)]) == 2
+    assert "FILE" in capsys.readouterr().err
+    assert not (tmp_path / "roms.lock.json").exists()
+
+
+def test_ensure_rom_refuses_an_artifact_made_by_other_training_code(roms_dir, capsys) -> None:
+    from models.rom.identity import training_code_hash
+    from models.rom.store import trust_rom
+
+    ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
+    path = artifact_path(roms_dir, "front", "pce")
+    _rewrite(path, lambda a, m: m["identity"].update(code_sha256="0" * 64))
+    trust_rom(path)  # trusted, but made by other code: still refused
+    with pytest.raises(ConfigError, match=r"made by other code.*--rebuild"):
+        ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)
+    rebuilt = ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
+    assert rebuilt.metadata["identity"]["code_sha256"] == training_code_hash("pce")
+    capsys.readouterr()
