@@ -106,3 +106,40 @@ def _title(run: Path, attrs: dict[str, Any], against: Path | None) -> str:
     vs = f" against {Path(against).name}" if against is not None else ""
     return (f"{Path(run).name}{vs}: {attrs.get('source', '')}, brakes {attrs.get('brakes', '?')}, "
             f"prototype {attrs.get('prototype_label', '?')}, {state}")
+
+
+def plot_comparison(comparisons: Any, out: Path) -> Path:
+    """Difference plot of one or more :class:`hil.offline.compare.Comparison`: one panel per
+    signal, ``other - reference`` against time, the NRMSE in the legend."""
+    import matplotlib  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
+
+    comparisons = list(comparisons)
+    names = [s.name for s in comparisons[0].signals]
+    cols = min(3, len(names))
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 2.9 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, names, strict=False):
+        for cmp in comparisons:
+            err = {s.name: s for s in cmp.signals}[name]
+            ax.plot(cmp.t, cmp.difference[name], lw=0.8,
+                    label=f"{Path(cmp.other).name} - {Path(cmp.reference).name}: "
+                          f"NRMSE {err.nrmse_pct:.3g} %")
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_title(f"{name}: other - reference", fontsize=10)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"d{name} [{SIGNAL_UNITS.get(name, '')}]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    fig.suptitle("NRMSE = RMSE(reference, other) / (max - min of the reference) x 100",
+                 fontsize=10)
+    fig.tight_layout()
+    png = Path(out)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    return png

@@ -1,0 +1,55 @@
+"""What a recording says about the run that made it: scenario, prototype, ROM artifacts, and the
+resolved configuration (the ``config`` attribute; ``hil config show RUN.h5``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from hil.host.recording.metadata import SCENARIO as PAPER_DESCRIPTION
+from hil.link.errors import ConfigError
+from models.errors import ParameterError
+from models.parameters import PrototypeParameters, resolve_prototype
+from models.scenario import SCENARIOS, Scenario, named_scenario, parse_scenario_csv
+
+
+def run_config(attrs: Mapping[str, Any]) -> dict[str, Any]:
+    """The resolved configuration a recording holds (empty for recordings made before it was
+    stored)."""
+    config = attrs.get("config")
+    return dict(config) if isinstance(config, Mapping) else {}
+
+
+def scenario_of(attrs: Mapping[str, Any], where: str = "recording") -> Scenario:
+    """The scenario of a recorded run: the ``scenario`` option of its configuration (a named
+    scenario or a CSV file, read again), else the recorded scenario name; older recordings
+    that state only the paper scenario's description are the ``paper`` scenario."""
+    spec = run_config(attrs).get("scenario") or attrs.get("scenario") or "paper"
+    if spec == PAPER_DESCRIPTION:
+        spec = "paper"
+    if spec in SCENARIOS:
+        return named_scenario(str(spec))
+    path = Path(str(spec))
+    if not path.is_file():
+        raise ConfigError(f"{where}: its scenario {spec!r} is neither one of {list(SCENARIOS)} "
+                          f"nor a CSV file here", field="scenario")
+    try:
+        return parse_scenario_csv(path.read_text(encoding="utf-8"), str(path))
+    except (ParameterError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{where}: {err}", field="scenario") from err
+
+
+def prototype_of(attrs: Mapping[str, Any]) -> PrototypeParameters:
+    """The prototype of a recorded run: its stored parameter set, else label and seed."""
+    stored = attrs.get("prototype")
+    if isinstance(stored, Mapping):
+        return PrototypeParameters.from_dict(dict(stored), allow_out_of_bounds=True)
+    return resolve_prototype(str(attrs.get("prototype_label", "nominal")),
+                             seed=int(attrs.get("seed", 0)))
+
+
+def rom_artifacts_of(attrs: Mapping[str, Any]) -> dict[str, Path]:
+    """``{brake: artifact path}`` from the ``rom_<brake>_path`` attributes."""
+    return {key[len("rom_"):-len("_path")]: Path(str(value)) for key, value in attrs.items()
+            if key.startswith("rom_") and key.endswith("_path") and value}
