@@ -63,8 +63,11 @@ def run(args: argparse.Namespace) -> int:
     except RecorderError as err:  # not even the rows kept could be written
         sys.stderr.write(f"hil: run incomplete: {err}\n")
         return 1
+    from hil.commands._verdict import run_verdict, verdict_lines
+
+    verdict = run_verdict(args, result.summary(), result.signals, scenario)
     if args.json:
-        emit(result.summary())
+        emit({**result.summary(), "verdict": verdict.to_dict()})
     else:
         s = result.summary()
         print(f"{args.brakes} brakes, {result.steps} exchanges of {args.exchange_period * 1e3:g} "
@@ -77,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{name} {us:.1f}" for name, us in result.substructure_us.items()))
         if args.out:
             print(f"recording: {args.out}")
+        print(verdict_lines(verdict))
     if not result.complete:
         sys.stderr.write(f"hil: run incomplete: {result.reason}\n")
         return 1

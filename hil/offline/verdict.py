@@ -11,8 +11,8 @@ criterion                  figure                                  warn if >  in
 ``feedback_age_max``       oldest feedback used [periods]          2          --
 ``frames_lost``            frames lost / frames expected [%]       0          1
 ``supervision_events``     E2E-rejected frames + unanswered cmds   0          --
-``rom_<input>_outside``    share of time outside the box [%]       0          --
-``rom_<input>_excursion``  worst excursion / box width [%]         0          25
+``rom_<input>_outside``    share of time outside the box [%]       0          50
+``rom_<input>_excursion``  worst excursion / box width [%]         0          --
 =========================  ======================================  =========  =========
 
 The real-time criteria (deadline misses, feedback age, frames, supervision) do not apply to an
@@ -21,6 +21,10 @@ artifact) when the recorded signal leaves it: the compiled ROM then clamps the i
 (it never extrapolates) and the kernels count the clamped host steps (``rom_clamps_*``). The
 share and the worst excursion are computed here from the recorded inputs on the exchange grid
 (wheel speeds from the recording, brake forces from the scenario) and the artifact's box.
+An excursion has no invalidity limit by default: what a clamped input costs depends on the
+model's slope beyond its box, which the verdict cannot know; `hil compare RUN.h5 --split`
+measures it against the FOM. A ROM outside its box for more than half the run is no longer
+the model that was trained and validated: INVALID.
 
 The limits are a :class:`VerdictLimits` (a run file's ``[verdict]`` table, docs/verdict.md).
 """
@@ -67,9 +71,9 @@ class VerdictLimits:
     supervision_events_warn: float | None = 0.0
     supervision_events_invalid: float | None = None
     rom_outside_warn: float | None = 0.0
-    rom_outside_invalid: float | None = None
+    rom_outside_invalid: float | None = 50.0
     rom_excursion_warn: float | None = 0.0
-    rom_excursion_invalid: float | None = 25.0
+    rom_excursion_invalid: float | None = None
 
     @classmethod
     def from_mapping(cls, table: Mapping[str, Any], where: str = "verdict") -> VerdictLimits:
@@ -133,7 +137,7 @@ class Criterion:
         limits = ", ".join(f"{k} > {_num(v)}" for k, v in (("warn", self.warn_above),
                                                            ("invalid", self.invalid_above))
                            if v is not None)
-        text = f"{self.name:<28} {shown:<16} ({limits or 'no limit'})  {self.status}"
+        text = f"{self.name:<28} {shown:<18} ({limits or 'no limit'})  {self.status}"
         return f"{text}: {self.detail}" if self.detail else text
 
 
@@ -235,7 +239,7 @@ def judge(facts: RunFacts, limits: VerdictLimits | None = None) -> Verdict:
              "" if rt else "offline run"),
         crit("frames_lost", _frames_lost_pct(facts), "%",
              f"{facts.frames_lost} lost, {facts.frames_received} received"
-             if facts.frames_lost is not None else ("" if not rt else "not reported")),
+             if facts.frames_lost is not None else ("not recorded" if rt else "offline run")),
         crit("supervision_events", None if facts.supervision_events is None
              else float(facts.supervision_events), "",
              "E2E-rejected frames + commands never answered" if rt else "offline run"),
@@ -388,3 +392,14 @@ def _num(value: float | None) -> str:
     if value == 0 or (1e-3 <= abs(value) < 1e6):
         return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
     return f"{value:.3g}"
+
+
+def judge_run(summary: Mapping[str, Any], signals: Mapping[str, FloatArray], scenario: Any,
+              artifacts: Mapping[str, Path | str],
+              limits: VerdictLimits | Mapping[str, Any] | None = None) -> Verdict:
+    """The verdict on a run from its ``--json`` summary, its recorded signals, its scenario
+    and the ROM artifacts it used (``{brake: path}``; empty for FOM brakes)."""
+    if limits is not None and not isinstance(limits, VerdictLimits):
+        limits = VerdictLimits.from_mapping(limits)
+    rom = rom_inputs(signals["t"], signals, scenario, artifacts, summary.get("counters"))
+    return judge(facts_from_summary(summary, rom=rom), limits)
