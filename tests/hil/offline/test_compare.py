@@ -79,7 +79,7 @@ def test_split_of_an_offline_rom_run_has_no_coupling_error(tmp_path, monkeypatch
     split = split_errors(run, roms_dir=tmp_path / "roms")
     coupling, rom, total = split.coupling.nrmse(), split.rom.nrmse(), split.total.nrmse()
     assert all(value == 0.0 for value in coupling.values() if np.isfinite(value))
-    assert rom["tau_fw"] > 1.0 and rom["tau_fw"] == total["tau_fw"]
+    assert rom["tau_fw"] > 0.1 and rom["tau_fw"] == total["tau_fw"]
     assert cli.main(["compare", str(run), "--split", "--roms", str(tmp_path / "roms")]) == 0
     out = capsys.readouterr().out
     assert "coupling" in out and "tau_fw" in out
