@@ -28,12 +28,19 @@ def scenario_of(attrs: Mapping[str, Any], where: str = "recording") -> Scenario:
     spec = run_config(attrs).get("scenario") or attrs.get("scenario") or "paper"
     if spec == PAPER_DESCRIPTION:
         spec = "paper"
-    if spec in SCENARIOS:
+    return scenario_from_spec(spec, where=f"{where}: its scenario")
+
+
+def scenario_from_spec(spec: str | Path | Scenario, *, where: str = "scenario") -> Scenario:
+    """A scenario from a name (:data:`models.scenario.SCENARIOS`), a CSV file or itself."""
+    if isinstance(spec, Scenario):
+        return spec
+    if str(spec) in SCENARIOS:
         return named_scenario(str(spec))
     path = Path(str(spec))
     if not path.is_file():
-        raise ConfigError(f"{where}: its scenario {spec!r} is neither one of {list(SCENARIOS)} "
-                          f"nor a CSV file here", field="scenario")
+        raise ConfigError(f"{where}: expected one of {list(SCENARIOS)} or a CSV file, got "
+                          f"{str(spec)!r}", field="scenario")
     try:
         return parse_scenario_csv(path.read_text(encoding="utf-8"), str(path))
     except (ParameterError, UnicodeDecodeError) as err:
