@@ -29,11 +29,17 @@ COMMANDS: dict[str, str] = {
     "plot": "hil.commands.plot",
     "view": "hil.commands.view",
     "compare": "hil.commands.compare",
+    "config": "hil.commands.config",
 }
+
+
+#: sub-commands that take a run file (``--config RUN.toml``, hil.commands.runfile)
+RUN_FILE_COMMANDS = ("simulate", "study")
 
 
 def build_parser() -> argparse.ArgumentParser:
     from hil.commands._common import add_version_argument, explain
+    from hil.commands.runfile import add_config_argument
 
     parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
     add_version_argument(parser)
@@ -41,14 +47,45 @@ def build_parser() -> argparse.ArgumentParser:
                                 help="run `hil COMMAND --help` for its options")
     for module in COMMANDS.values():
         importlib.import_module(module).add_parser(sub)
+    for name in RUN_FILE_COMMANDS:
+        add_config_argument(sub.choices[name])
     return explain(parser)
 
 
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    """The arguments, a run file's options under the command line's (hil.commands.runfile)."""
+    from hil.commands.runfile import parse_with_run_file
+
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = parser.parse_args(argv).command
+    if command not in RUN_FILE_COMMANDS:
+        return parser.parse_args(argv)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parse_with_run_file(parser, argv, sub=sub.choices[command],
+                               insert_at=argv.index(command) + 1)
+
+
+def _store_config(args: argparse.Namespace) -> None:
+    """The resolved configuration into the run's HDF5 recording (``hil config show RUN.h5``)."""
+    from hil.offline.provenance import amend_recording
+
+    out = getattr(args, "out", None)
+    if getattr(args, "run_config", None) and out is not None:
+        amend_recording(out, config=args.run_config)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = _parse(argv)
+    except ConfigError as err:
+        sys.stderr.write(f"hil: error: {err}\n")
+        return 2
     restore = _signals.install()
     try:
-        return int(importlib.import_module(COMMANDS[args.command]).run(args))
+        code = int(importlib.import_module(COMMANDS[args.command]).run(args))
+        _store_config(args)
+        return code
     except ConfigError as err:
         sys.stderr.write(f"hil: error: {err}\n")
         return 2

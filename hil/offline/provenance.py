@@ -3,6 +3,7 @@ resolved configuration (the ``config`` attribute; ``hil config show RUN.h5``).""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -60,3 +61,21 @@ def rom_artifacts_of(attrs: Mapping[str, Any]) -> dict[str, Path]:
     """``{brake: artifact path}`` from the ``rom_<brake>_path`` attributes."""
     return {key[len("rom_"):-len("_path")]: Path(str(value)) for key, value in attrs.items()
             if key.startswith("rom_") and key.endswith("_path") and value}
+
+
+def amend_recording(path: Path, **attrs: Any) -> bool:
+    """Add root attributes to a finished HDF5 recording (a mapping as ``NAME_json``, decoded by
+    :func:`hil.host.recording.hdf5.decode_attrs`); False for a file of another format (an MF4
+    recording is written once, with what the run knew when it started)."""
+    import h5py  # noqa: PLC0415  only an amendment needs it
+
+    path = Path(path)
+    if path.suffix.lower() not in (".h5", ".hdf5") or not path.is_file():
+        return False
+    with h5py.File(path, "r+", locking=False) as f:
+        for key, value in attrs.items():
+            if isinstance(value, (Mapping, list)):
+                f.attrs[f"{key}_json"] = json.dumps(value, sort_keys=False, default=str)
+            else:
+                f.attrs[key] = value
+    return True

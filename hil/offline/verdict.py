@@ -31,7 +31,6 @@ The limits are a :class:`VerdictLimits` (a run file's ``[verdict]`` table, docs/
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from hil.link.errors import ConfigError
+from hil.offline.provenance import amend_recording
 from models._typing import FloatArray
 
 VALID = "VALID"
@@ -355,17 +355,9 @@ def facts_from_recording(data: Mapping[str, FloatArray], attrs: Mapping[str, Any
 
 
 def stamp_recording(path: Path, verdict: Verdict) -> bool:
-    """Store the verdict in an HDF5 recording as the ``verdict`` attribute (``verdict_json``,
-    decoded by :func:`hil.host.recording.hdf5.decode_attrs`) and ``verdict_status``.
-    Returns False for a recording of another format (MF4 is written once and not amended)."""
-    import h5py  # noqa: PLC0415  only a recording amendment needs it
-
-    if Path(path).suffix.lower() not in (".h5", ".hdf5") or not Path(path).is_file():
-        return False
-    with h5py.File(path, "r+", locking=False) as f:
-        f.attrs["verdict_json"] = json.dumps(verdict.to_dict(), sort_keys=True)
-        f.attrs["verdict_status"] = verdict.status
-    return True
+    """Store the verdict in an HDF5 recording: the ``verdict`` attribute (``verdict_json``)
+    and ``verdict_status``. False for a recording of another format."""
+    return amend_recording(Path(path), verdict=verdict.to_dict(), verdict_status=verdict.status)
 
 
 def _pct(part: int | None, whole: int) -> float | None:
