@@ -6,7 +6,9 @@
    with ROM brakes (mixed: FFNN front, PCE rear), for the 45 s scenario;
 3. writes results/demo/run.h5, run.rrd and frames.blf;
 4. prints the delay summary and the NRMSE against the offline FOM reference (computed once and
-   cached as results/demo/reference-fom.h5).
+   cached as results/demo/reference-fom.h5), that error split into the real-time coupling's and
+   the ROMs' (`hil compare run.h5 --split`), and the run's verdict (also stored in run.h5 and
+   shown on summary.png).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; exit code 1 if the real-time run ended early."""
-    from hil.host.loop import Host, HostConfig
+    from hil.host.loop import Host
     from hil.offline.roms import DEFAULT_ROMS_DIR, brake_slots
     from models.rom.metrics import nrmse_pct
 
@@ -65,10 +68,7 @@ def run(args: argparse.Namespace) -> int:
     _platform_line()
     print("1/3 brake ROMs (built once, then cached) ...", flush=True)
     slots = brake_slots(DEMO_BRAKES, roms_dir, progress=sys.stderr.isatty())
-    config = HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=args.duration, overwrite=True,
-                        pacing="realtime", spawn_vps=True, out=out / "run.h5",
-                        rerun_file=out / "run.rrd", log_frames=out / "frames.blf",
-                        progress=sys.stderr.isatty())
+    config = demo_config(out, args.duration, roms_dir)
     print(f"2/3 real-time run: host + vps-emulator, {DEMO_BRAKES} ROM brakes, "
           f"{args.duration:g} s at 1 kHz ...", flush=True)
     with Host(config, slots, notify=lambda text: print(f"    {text}", flush=True)) as host:
@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         value = nrmse_pct(reference[name][:n], result.signals[name][:n])
         shown = f"{value:7.3f} %" if np.isfinite(value) else "    n/a (reference constant)"
         print(f"    {name:<7} {shown}")
+    _split_and_verdict(out, s, result.signals, roms_dir)
     from hil.offline.plot import plot_run
 
     png = plot_run(out / "run.h5", against=out / "reference-fom.h5", out=out / "summary.png")
@@ -106,6 +107,34 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"hil demo: real-time run incomplete: {result.reason}\n")
         return 1
     return 0
+
+
+def demo_config(out: Path, duration: float, roms_dir: Path) -> Any:
+    """The demo's host configuration (hil.host.loop.HostConfig), with the ROMs' provenance."""
+    from hil.commands._common import rom_artifacts
+    from hil.host.loop import HostConfig
+
+    return HostConfig(bus="auto", brakes=DEMO_BRAKES, duration=duration, overwrite=True,
+                      pacing="realtime", spawn_vps=True, out=out / "run.h5",
+                      rerun_file=out / "run.rrd", log_frames=out / "frames.blf",
+                      rom_artifacts=rom_artifacts(DEMO_BRAKES, roms_dir),
+                      progress=sys.stderr.isatty())
+
+
+def _split_and_verdict(out: Path, summary: dict[str, Any], signals: dict[str, Any],
+                       roms_dir: Path) -> None:
+    """The run's error split into coupling and ROM error, and its verdict (in run.h5 too)."""
+    from hil.offline.compare import split_errors
+    from hil.offline.verdict import judge_run, stamp_recording
+    from models.scenario import paper_scenario
+
+    split = split_errors(out / "run.h5", roms_dir=roms_dir,
+                         fom_reference=out / "reference-fom.h5")
+    print("\n".join(f"    {line}" for line in split.lines()))
+    verdict = judge_run(summary, signals, paper_scenario(),
+                        demo_config(out, 0.0, roms_dir).rom_artifacts)
+    stamp_recording(out / "run.h5", verdict)
+    print("\n".join(f"    {line}" for line in verdict.lines()))
 
 
 def _platform_line() -> None:
