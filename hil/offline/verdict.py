@@ -257,9 +257,9 @@ def _rom_criteria(rom: RomInput, crit: Any) -> list[Criterion]:
     where = "inside its " + box
     if ex["share_pct"] > 0:
         where = (f"worst {_num(ex['worst_value'])} {rom.unit} at t = {ex['worst_t']:.3f} s, "
-                 f"{_num(ex['worst_excursion'])} {rom.unit} outside the {box}")
+                 f"{_num(ex['worst_excursion'])} {rom.unit} outside the {box}{clamps}")
     prefix = f"rom_{rom.brake}_{rom.name}"
-    return [crit(f"{prefix}_outside", ex["share_pct"], "% of time", where + clamps),
+    return [crit(f"{prefix}_outside", ex["share_pct"], "% of time", where),
             crit(f"{prefix}_excursion", ex["excursion_pct"], "% of box width",
                  f"{_num(ex['worst_excursion'])} {rom.unit} beyond the {box}")]
 
