@@ -204,7 +204,7 @@ def split_errors(run: Path, *, roms_dir: Path | None = None,
         raise ConfigError(f"{run}: brakes {brakes or '?'!r} has no ROM: there is no ROM error "
                           "to split off (compare it with `hil compare REF.h5 RUN.h5`)",
                           field="--split")
-    common = {"duration": float(attrs["duration_s"]),
+    common: dict[str, Any] = {"duration": float(attrs["duration_s"]),
               "exchange_period": float(attrs["exchange_period_s"]),
               "scenario": scenario_of(attrs, str(run)), "profile": False,
               "progress": progress, "roms_dir": Path(roms_dir or DEFAULT_ROMS_DIR)}
