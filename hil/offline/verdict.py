@@ -311,8 +311,9 @@ def facts_from_summary(summary: Mapping[str, Any], *, rom: tuple[RomInput, ...] 
     period = float(meta.get("exchange_period_s") or summary.get("exchange_period_s", 1e-3))
     duration = float(meta.get("duration_s") or summary.get("duration_s", 0.0))
     planned = round(duration / period)
-    common: dict[str, Any] = {"exchanges_planned": planned, "exchanges_done": int(summary.get("steps", 0)),
-              "reason": str(summary.get("reason", "")), "rom_inputs": rom}
+    common: dict[str, Any] = {"exchanges_planned": planned,
+                              "exchanges_done": int(summary.get("steps", 0)),
+                              "reason": str(summary.get("reason", "")), "rom_inputs": rom}
     if "deadline_misses" not in summary:  # offline
         return RunFacts(**common)
     age = (summary.get("feedback_age_periods") or {}).get("max")
