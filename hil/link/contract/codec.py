@@ -196,6 +196,8 @@ class Reason(IntEnum):
     SESSION_INVALID = 14
     #: contract 2, authenticated mode: frames failed their MAC or freshness check
     AUTH_ERROR = 15
+    #: the bench's operator stopped it (SIGINT / SIGTERM): ramped to its safe state
+    OPERATOR_STOP = 16
 
 
 class Request(IntEnum):
