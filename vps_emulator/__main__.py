@@ -103,7 +103,8 @@ def _authenticator(args: argparse.Namespace, problems: list[str]) -> Authenticat
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Exit codes: 0 stopped normally; 1 the bus failed during the run; 2 configuration error."""
+    """Exit codes: 0 stopped normally; 1 the bus failed during the run; 2 configuration error;
+    130 / 143 stopped by its operator (SIGINT / SIGTERM: safe state, announced on the bus)."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s vps-emulator %(levelname)s %(message)s")
@@ -130,6 +131,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.freeze()
         phase: list[PhaseLock] = []
         code = _serve(node, args, spec, stop, phase)
+        if code == 0 and stop.signum:  # stopped by its operator: 128 + N, as a shell reports
+            code = 128 + stop.signum
         if args.json:
             extra = {"phase_lock": phase[-1].summary()} if phase else {}
             _emit({**summary(node, injector), **extra, "exit_code": code})

@@ -361,7 +361,17 @@ class EcvtNode:
         self._tx_feedback.pack(0, 0.0, 0.0)
         self._tx_feedback.reset()
 
-    def _enter_safe_stop(self) -> None:
+    def operator_stop(self) -> None:
+        """The bench's operator stops it (SIGINT / SIGTERM): in a session, safe stop with reason
+        ``operator_stop`` (the caller ramps it, :meth:`safe_stop_tick` per period); said on the
+        bus at once, so that the host names it rather than lose the bench."""
+        if self.state == State.RUNNING:
+            self._enter_safe_stop(Reason.OPERATOR_STOP)
+        elif self.state != State.SAFE_STOP:  # idle: nothing to ramp, but say why it leaves
+            self._set_state(self.state, Reason.OPERATOR_STOP)
+        self.send_status()
+
+    def _enter_safe_stop(self, reason: Reason = Reason.WATCHDOG) -> None:
         self.safe_stop_ns = time.perf_counter_ns()
         self.counters.safe_stops += 1
         self.counters.safe_stop_periods = self.watchdog.silence_periods if self.watchdog else 0
@@ -369,7 +379,7 @@ class EcvtNode:
                                               else 0.0)
         self.counters.ramp_done_periods = -1
         self._ramp_ticks = 0
-        self._set_state(State.SAFE_STOP, Reason.WATCHDOG)
+        self._set_state(State.SAFE_STOP, reason)
 
     def safe_stop_tick(self) -> None:
         """In safe stop: ramp the output torque to zero over ``ramp_periods`` and report it."""

@@ -20,9 +20,12 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.requested = False
+        #: the signal that asked (0: none); the exit code is 128 + it
+        self.signum = 0
 
     def __call__(self, signum: int, frame: object) -> None:
         self.requested = True
+        self.signum = self.signum or signum
 
 
 def serve(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop: bool,
@@ -41,7 +44,7 @@ def serve(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop:
     node.lockstep_timeout = lockstep_timeout
     serving = _Serving(node, pacing)
     try:
-        while not stop.requested:
+        while not _stopped_by_operator(node, stop):
             if node.stop_requested and exit_on_stop:
                 return
             if node.mode == "free" and node.state in (State.RUNNING, State.SAFE_STOP):
@@ -56,6 +59,18 @@ def serve(node: EcvtNode, *, pacing: str, lockstep_timeout: float, exit_on_stop:
         serving.close_clock()
         if phase_out is not None and serving.last_phase is not None:
             phase_out.append(serving.last_phase)
+
+
+def _stopped_by_operator(node: EcvtNode, stop: StopFlag) -> bool:
+    """After a signal: safe stop announced on the bus, the torque ramped to zero one period at
+    a time (``ramp_periods``, frames no longer served), then True."""
+    if not stop.requested:
+        return False
+    node.operator_stop()
+    while node.state == State.SAFE_STOP and node.output_torque_scale > 0.0:
+        time.sleep(node.period_s)
+        node.safe_stop_tick()
+    return True
 
 
 class _Serving:

@@ -26,9 +26,11 @@ from hil.commands._common import (
     rom_artifacts,
     scenario_and_duration,
 )
+from hil.commands.runfile import add_config_argument, parse_with_run_file
 from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.config import FEEDBACK_TIMEOUT_MS, WATCHDOG_MS, HostConfig, HostConfigError
 from hil.host.loop import Host
+from hil.host.result import HostResult
 from hil.link.errors import ConfigError, HilError
 from models.errors import ModelError, ParameterError
 
@@ -90,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fault injection passed to the spawned bench (with --spawn-vps)")
     p.add_argument("--verbose", "-v", action="count", default=0,
                    help="more log lines on stderr (-v info, -vv debug)")
+    add_config_argument(p)
     return p
 
 
@@ -188,6 +191,27 @@ def _fail(args: argparse.Namespace, code: int, message: str) -> int:
     return code
 
 
+def _report(args: argparse.Namespace, host: Host, result: HostResult, code: int) -> None:
+    """The run's summary and verdict (also of a partial run), in JSON or text; the verdict and
+    the resolved configuration stored in the --out recording."""
+    from hil.commands._verdict import run_verdict, verdict_lines
+    from hil.offline.provenance import amend_recording
+
+    s = result.summary()
+    verdict = run_verdict(args, s, result.signals, host.config.scenario)
+    if args.out is not None and getattr(args, "run_config", None):
+        amend_recording(args.out, config=args.run_config)
+    if args.json:
+        emit({**s, "verdict": verdict.to_dict(), "exit_code": code})
+        return
+    if args.quiet:
+        return
+    print(f"{s['steps']} exchanges, complete={s['complete']}, misses={s['deadline_misses']}, "
+          f"rtt p50/p99 {s['rtt_us']['p50']}/{s['rtt_us']['p99']} us, "
+          f"compute p99 {s['compute_us']['p99']} us")
+    print(verdict_lines(verdict))
+
+
 def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
     """Every n-th exchange to Rerun (all when the exchange rate is at most --rerun-rate)."""
     return max(1, round(rate_hz / rerun_rate_hz))
@@ -212,7 +236,11 @@ def _bus_hint(err: ConfigError) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = parse_with_run_file(build_parser(), argv)
+    except ConfigError as err:
+        _say(f"error: {err}")
+        return 2
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s hil-host %(levelname)s %(message)s")
     # SIGTERM and SIGHUP end the run like Ctrl-C: outputs flushed and marked incomplete.
@@ -226,20 +254,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         with host:
             result = host.run()
     except KeyboardInterrupt as err:
-        what = str(err) or "interrupted"
-        return _fail(args, _signals.exit_code(err),
-                     f"{what}; outputs flushed and marked incomplete")
+        what = f"{str(err) or 'interrupted'}; outputs flushed and marked incomplete"
+        partial = getattr(err, "result", None)  # the exchanges run before it (Host.run)
+        if partial is None:
+            return _fail(args, _signals.exit_code(err), what)
+        _report(args, host, partial, _signals.exit_code(err))
+        _say(what)
+        return _signals.exit_code(err)
     except ConfigError as err:  # e.g. another host on the bus: refused before anything ran
         return _fail(args, 2, f"error: {in_flag_words(err)}")
     except HilError as err:  # before the loop: bench absent or faulted during the handshake
         return _fail(args, 1, f"error: {' '.join(str(err).split())}")
-    s = result.summary()
-    if args.json:
-        emit({**s, "exit_code": 0 if result.complete else 1})
-    elif not args.quiet:
-        print(f"{s['steps']} exchanges, complete={s['complete']}, misses={s['deadline_misses']}, "
-              f"rtt p50/p99 {s['rtt_us']['p50']}/{s['rtt_us']['p99']} us, "
-              f"compute p99 {s['compute_us']['p99']} us")
+    _report(args, host, result, 0 if result.complete else 1)
     if not result.complete:
         _say(f"run incomplete: {result.reason}")
         return 1

@@ -627,9 +627,12 @@ class Host:
         gc.collect()
         gc.freeze()
         self.outputs.start_clock(time.time())  # the wall_time timeline of the Rerun recording
+        interrupted: KeyboardInterrupt | None = None
         try:
             with clock:
                 self._exchanges(loop, clock, bar)
+        except KeyboardInterrupt as err:  # Ctrl-C, SIGTERM: the partial run's result rides on it
+            loop.reason, interrupted = str(err) or "interrupted", err
         except NumericalFault as err:
             loop.reason = f"NumericalFault: {err}"
         except BusLostError as err:
@@ -643,7 +646,11 @@ class Host:
             gc.unfreeze()
             if bar is not None:
                 bar.close()
-        return self._result(loop, clock)
+        result = self._result(loop, clock)
+        if interrupted is not None:
+            interrupted.result = result  # type: ignore[attr-defined]
+            raise interrupted
+        return result
 
     def _exchanges(self, loop: _LoopState, clock: RealtimeClock, bar: Any) -> None:
         """Exchange after exchange until the end or a stop reason (``loop.reason``)."""
@@ -769,6 +776,8 @@ class Host:
         if not (final or self._bench_out_of_running()):
             return ""
         state, reason = self.bench_state.name.lower(), self.bench_reason.name.lower()
+        if self.bench_reason == Reason.OPERATOR_STOP:
+            return f"bench stopped by its operator (it reports {state}) at exchange {k}"
         if self.bench_state in (State.SAFE_STOP, State.FAULT):
             if self.bench_reason == Reason.SECOND_NODE:
                 return (f"bench entered {state} (second_node: a second bench is on bus "

@@ -42,6 +42,7 @@ import numpy as np
 from hil.link.errors import ConfigError
 from hil.offline.provenance import amend_recording
 from models._typing import FloatArray
+from models.scenario import paper_scenario
 
 VALID = "VALID"
 WARNINGS = "VALID WITH WARNINGS"
@@ -288,6 +289,7 @@ def rom_inputs(t: FloatArray, signals: Mapping[str, FloatArray], scenario: Any,
     table at the recorded times) and its wheel speed (recorded), with the artifact's box."""
     from models.rom.store import load_rom  # noqa: PLC0415  models.rom costs 1.5-4 s; only ROM runs need it
 
+    scenario = scenario if scenario is not None else paper_scenario()
     out: list[RomInput] = []
     t = np.asarray(t, dtype=np.float64)
     for brake, path in sorted(artifacts.items()):

@@ -41,7 +41,9 @@ def test_one_bench_serves_two_sessions_and_keeps_running() -> None:
         out, err = bench.communicate(timeout=30)
     assert f"vps-emulator: bus {spec}" in err
     summary = json.loads(out)
-    assert summary["exit_code"] == 0 and summary["steps"] > 0
+    # terminated by its operator between sessions: 128 + SIGTERM, the reason said
+    assert summary["exit_code"] == 143 and summary["steps"] > 0
+    assert summary["reason"] == "operator_stop"
 
 
 @pytest.mark.timeout(120)
