@@ -134,7 +134,7 @@ def simulate(brakes: str = "fom", *, prototype: str | int = "nominal", seed: int
               "scenario": _scenario_spec(scenario, sc), "duration": duration,
               "exchange_period": exchange_period, "roms": str(roms),
               "out": None if out is None else str(out)}
-    attrs = run_metadata(source="hil.api.simulate", brakes=brakes, seed=seed,
+    attrs = run_metadata(source="hil.api.simulate", scenario=sc.name, brakes=brakes, seed=seed,
                          prototype=str(prototype), duration_s=duration,
                          exchange_period_s=exchange_period, rom_artifacts=artifacts,
                          started_utc=utc_now(), config=_flat(config))

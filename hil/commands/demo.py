@@ -41,7 +41,7 @@ def _reference(out_dir: Path, duration: float, roms_dir: Path) -> dict[str, np.n
             return data
     print(f"computing the offline FOM reference ({duration:g} s scenario) ...", flush=True)
     result = simulate(PrototypeParameters.nominal(), "fom", duration=duration, out=path,
-                      roms_dir=roms_dir, progress=sys.stderr.isatty())
+                      roms_dir=roms_dir, progress=True)
     print(f"  FOM offline compute {result.compute_s:.1f} s "
           f"(realtime factor {result.realtime_factor:.2f})")
     return result.signals
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     roms_dir = DEFAULT_ROMS_DIR
     _platform_line()
     print("1/3 brake ROMs (built once, then cached) ...", flush=True)
-    slots = brake_slots(DEMO_BRAKES, roms_dir, progress=sys.stderr.isatty())
+    slots = brake_slots(DEMO_BRAKES, roms_dir, progress=True)  # lines when not a terminal
     config = demo_config(out, args.duration, roms_dir)
     print(f"2/3 real-time run: host + vps-emulator, {DEMO_BRAKES} ROM brakes, "
           f"{args.duration:g} s at 1 kHz ...", flush=True)

@@ -8,11 +8,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from hil.host.recording.metadata import SCENARIO as PAPER_DESCRIPTION
 from hil.link.errors import ConfigError
 from models.errors import ParameterError
 from models.parameters import PrototypeParameters, resolve_prototype
 from models.scenario import SCENARIOS, Scenario, named_scenario, parse_scenario_csv
+
+#: what recordings made before scenarios were data state as their scenario: the paper one
+PAPER_DESCRIPTION = ("motorcycle-45s: throttle trapezoid 5-17 s, brake force trapezoid 20-37 s, "
+                     "wavy road")
 
 
 def run_config(attrs: Mapping[str, Any]) -> dict[str, Any]:
