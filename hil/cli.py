@@ -1,4 +1,4 @@
-"""The `hil` command line: simulate, rom, study, demo, latency, transport, export, plot, view.
+"""The `hil` command line: simulate, rom, study, demo, latency, transport, export, plot, view, fmu.
 
 Configuration errors end before any run starts with exit code 2 and a one-line message naming the
 field and what is allowed; a run that fails part-way exits 1 and leaves its outputs flushed and
@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "export": "hil.commands.export",
     "plot": "hil.commands.plot",
     "view": "hil.commands.view",
+    "fmu": "hil.commands.fmu",
 }
 
 

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from hil.commands import fmu as fmu_commands
 from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, seed_int
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKES, METHODS
@@ -15,8 +16,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rom = sub.add_parser("rom", help="reduced-order brake models")
     rom_sub = rom.add_subparsers(dest="rom_command", required=True)
     build = rom_sub.add_parser("build", help="build a brake ROM on its experimental design")
-    build.add_argument("--brake", choices=BRAKES, required=True,
-                       help="which brake substructure the ROM replaces")
+    build.add_argument("--brake", choices=BRAKES,
+                       help="which brake substructure the ROM replaces (or --fmu/--python)")
     build.add_argument("--method", choices=METHODS, required=True,
                        help="polynomial chaos expansion or feed-forward neural network")
     build.add_argument("--points", type=int_at_least("--points", 20), default=200,
@@ -30,6 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--json", action="store_true",
                        help="print one JSON summary on stdout (full precision)")
     build.add_argument("--quiet", action="store_true", help="no progress bar")
+    fmu_commands.add_blackbox_build_arguments(build)
     conv = rom_sub.add_parser(
         "convergence", help="ROM test error against the design size and the seed",
         description="Builds seeded designs of each size, fits one ROM on each and tests all on "
@@ -50,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sobol.add_argument("file", type=Path, help="a PCE artifact (hil rom build --method pce)")
     sobol.add_argument("--json", action="store_true",
                        help="print one JSON summary on stdout (full precision)")
+    fmu_commands.add_export_parser(rom_sub)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,12 +62,19 @@ def run(args: argparse.Namespace) -> int:
         return _sobol(args)
     if args.rom_command == "convergence":
         return _convergence(args)
+    if args.rom_command == "export":
+        return fmu_commands.run_export(args)
     raise ConfigError(f"unknown rom command {args.rom_command!r}", field="rom")
 
 
 def _build(args: argparse.Namespace) -> int:
     from hil.offline.roms import artifact_path, build_rom
 
+    if fmu_commands.is_blackbox_build(args):
+        return fmu_commands.run_blackbox_build(args)
+    if args.brake is None:
+        raise ConfigError("expected --brake front|rear, --fmu FILE or --python MODULE:CALLABLE",
+                          field="--brake")
     existing = artifact_path(args.out, args.brake, args.method)
     if existing.exists() and not args.rebuild:
         raise ConfigError(f"{existing} exists; pass --rebuild to overwrite it", field="--rebuild")
@@ -115,9 +125,12 @@ def _convergence(args: argparse.Namespace) -> int:
 
 
 def _sobol(args: argparse.Namespace) -> int:
+    from hil.substructures.artifact import is_blackbox_rom
     from models.errors import ArtifactError
     from models.rom.store import load_rom
 
+    if is_blackbox_rom(args.file):
+        return fmu_commands.run_blackbox_sobol(args)
     try:
         artifact = load_rom(args.file, expect_method="pce")
     except ArtifactError as err:

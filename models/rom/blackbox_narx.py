@@ -1,0 +1,420 @@
+"""Dynamic ROMs of any black box: a nonlinear map of filtered input histories (no output feedback).
+
+The brake NARX ROMs (:mod:`models.rom.narx`) are grey: they use the brake's pad clamp force and
+friction-curve structure. These use nothing but the inputs and the output of a sequence::
+
+    r_i,k  = clip((u_i,k - lo_i) / (hi_i - lo_i), 0, 1)        every input, scaled to the box
+    e_ij,k = a_j e_ij,k-1 + (1 - a_j) r_i,k                    a_j = exp(-h / T_j), j = 1..m
+    y_k    = max(floor, y_lo + (f(z_k) + 1) (y_hi - y_lo) / 2)   z_k = 2 (r_k, e_k) - 1
+
+``f`` is a total-degree orthonormal-Legendre expansion (``narx-pce``) or a one-hidden-layer tanh
+network (``narx-ffnn``). The filter states start at 0 (every input at its lower bound, held
+since ever). Without output feedback a free run cannot diverge and the one-step fit is the
+free-run fit. The floor (when the design's output sits exactly at its minimum often enough)
+is reproduced exactly, with a censored fit as in :mod:`models.rom.narx`.
+
+Packed layout (float64) for the compiled step :func:`blackbox_narx_step`::
+
+    [0] kind 5 narx-pce / 6 narx-ffnn   [1] BB_NARX_VERSION   [2] d inputs   [3] m filters
+    [4] size: PCE terms P / hidden units H   [5] total length   [6] has_floor   [7] floor
+    [8] y_lo  [9] y_hi  [10] PCE top degree (0 for FFNN)  [11] 0
+    [12:12+2d] lo_0, hi_0, lo_1, hi_1, ...    then the m poles a_j, then
+    PCE: P rows (alpha_0..alpha_{n-1}, c) with c scaled for plain Legendre products, n = d(m+1)
+    FFNN: W1 (H x n, row-major), b1 (H), W2 (H), b2
+Regressor order: input i occupies ``z[i(m+1)]`` (r_i) and ``z[i(m+1) + 1 + j]`` (e_ij).
+The state is ``blackbox_narx_state(packed)``: d m filter states, then scratch space.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import cast
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from sklearn.base import BaseEstimator, RegressorMixin
+
+from models._typing import FloatArray, IntArray
+from models.rom.pce import check_fitted, design_matrix, multi_indices
+
+KIND_BB_NARX_PCE = 5
+KIND_BB_NARX_FFNN = 6
+BB_NARX_KIND_NAMES = {KIND_BB_NARX_PCE: "narx-pce", KIND_BB_NARX_FFNN: "narx-ffnn"}
+BB_NARX_VERSION = 1
+BB_HEADER = 12
+#: filter time constants [s]: from one host step's neighbourhood to a tenth of a second
+DEFAULT_TIME_CONSTANTS = (1.0e-3, 1.0e-2, 1.0e-1)
+#: the floor is the design minimum when at least this share of the samples sits exactly on it
+FLOOR_SHARE = 0.01
+MAX_DEGREE = 6
+
+
+def floor_from_data(y: FloatArray, share: float = FLOOR_SHARE) -> float | None:
+    """The output floor the data shows: its minimum when at least ``share`` of the samples (and
+    2) are exactly at it, else None."""
+    lo = float(np.min(y))
+    hits = int(np.count_nonzero(y == lo))
+    return lo if hits >= max(2, math.ceil(share * y.size)) else None
+
+
+@njit(cache=True)
+def _filter_regressors(poles, r):
+    """Regressors (n, d(m+1)) on [-1, 1] from scaled inputs r (n, d), zero initial filters."""
+    n, d = r.shape
+    m = poles.shape[0]
+    out = np.empty((n, d * (m + 1)))
+    e = np.zeros((d, m))
+    for k in range(n):
+        for i in range(d):
+            base = i * (m + 1)
+            out[k, base] = 2.0 * r[k, i] - 1.0
+            for j in range(m):
+                e[i, j] = poles[j] * e[i, j] + (1.0 - poles[j]) * r[k, i]
+                out[k, base + 1 + j] = 2.0 * e[i, j] - 1.0
+    return out
+
+
+def blackbox_narx_state(packed: FloatArray) -> FloatArray:
+    """Zeroed state: d m filter states, then scratch (Legendre tables or regressors)."""
+    d, m = int(packed[2]), int(packed[3])
+    n_reg = d * (m + 1)
+    return np.zeros(d * m + n_reg * (MAX_DEGREE + 1))
+
+
+@njit(cache=True)
+def blackbox_narx_step(packed, state, u):
+    """One step: update ``state`` with the inputs ``u`` (d,) held, return ``(y, clamped)``.
+
+    ``clamped`` is 1 when an input left the box (clamped to it), -1 for a non-finite input
+    (``y`` NaN, state untouched), else 0. Allocates nothing.
+    """
+    d = int(packed[2])
+    m = int(packed[3])
+    size = int(packed[4])
+    for i in range(d):
+        if not math.isfinite(u[i]):
+            return math.nan, -1
+    clamped = 0
+    n_reg = d * (m + 1)
+    poles = BB_HEADER + 2 * d
+    scratch = d * m
+    deg = MAX_DEGREE + 1
+    for i in range(d):
+        lo = packed[BB_HEADER + 2 * i]
+        hi = packed[BB_HEADER + 2 * i + 1]
+        r = (u[i] - lo) / (hi - lo)
+        if r < 0.0:
+            r = 0.0
+            clamped = 1
+        elif r > 1.0:
+            r = 1.0
+            clamped = 1
+        state[scratch + (i * (m + 1)) * deg] = 2.0 * r - 1.0
+        for j in range(m):
+            a = packed[poles + j]
+            state[i * m + j] = a * state[i * m + j] + (1.0 - a) * r
+            state[scratch + (i * (m + 1) + 1 + j) * deg] = 2.0 * state[i * m + j] - 1.0
+    base = poles + m
+    if packed[0] == KIND_BB_NARX_PCE:
+        f = _pce_sum(packed, state, base, size, n_reg, scratch, int(packed[10]))
+    else:
+        f = _ffnn_sum(packed, state, base, size, n_reg, scratch)
+    y = packed[8] + 0.5 * (f + 1.0) * (packed[9] - packed[8])
+    if packed[6] != 0.0 and y < packed[7]:
+        y = packed[7]
+    return y, clamped
+
+
+@njit(cache=True)
+def _pce_sum(packed, state, base, size, n_reg, scratch, top):
+    """Sum of the plain-Legendre rows; tables P_0..P_top of every regressor in the scratch."""
+    deg = MAX_DEGREE + 1
+    for j in range(n_reg):
+        at = scratch + j * deg
+        z = state[at]
+        state[at] = 1.0
+        if top >= 1:
+            state[at + 1] = z
+        for n in range(1, top):
+            state[at + n + 1] = ((2 * n + 1) * z * state[at + n] - n * state[at + n - 1]) / (n + 1)
+    total = 0.0
+    for t in range(size):
+        row = base + t * (n_reg + 1)
+        prod = packed[row + n_reg]
+        for j in range(n_reg):
+            prod *= state[scratch + j * deg + int(packed[row + j])]
+        total += prod
+    return total
+
+
+@njit(cache=True)
+def _ffnn_sum(packed, state, base, size, n_reg, scratch):
+    """One-hidden-layer tanh network on the regressors (stored at stride MAX_DEGREE + 1)."""
+    deg = MAX_DEGREE + 1
+    w1 = base
+    b1 = w1 + size * n_reg
+    w2 = b1 + size
+    out = packed[w2 + size]
+    for h in range(size):
+        a = packed[b1 + h]
+        for j in range(n_reg):
+            a += packed[w1 + h * n_reg + j] * state[scratch + j * deg]
+        out += packed[w2 + h] * math.tanh(a)
+    return out
+
+
+@njit(cache=True)
+def _simulate(packed, U, state, out, flags):
+    for k in range(U.shape[0]):
+        out[k], flags[k] = blackbox_narx_step(packed, state, U[k])
+
+
+def check_blackbox_narx_packed(packed: npt.ArrayLike) -> FloatArray:
+    """Validate a packed black-box NARX array (kind, version, length, finite); return it."""
+    arr = np.ascontiguousarray(packed, dtype=np.float64)
+    if arr.ndim != 1 or arr.size < BB_HEADER or int(arr[0]) not in BB_NARX_KIND_NAMES \
+            or arr[1] != BB_NARX_VERSION:
+        raise ValueError(f"packed black-box NARX ROM: expected kind in "
+                         f"{sorted(BB_NARX_KIND_NAMES)} and version {BB_NARX_VERSION}, got "
+                         f"{arr[:2].tolist() if arr.ndim == 1 else arr.shape}")
+    d, m, size = int(arr[2]), int(arr[3]), int(arr[4])
+    n_reg = d * (m + 1)
+    body = size * (n_reg + 1) if arr[0] == KIND_BB_NARX_PCE else size * (n_reg + 2) + 1
+    expected = BB_HEADER + 2 * d + m + body
+    if arr[5] != arr.size or arr.size != expected or not np.isfinite(arr).all():
+        raise ValueError(f"packed black-box NARX ROM: expected {expected} finite values "
+                         f"(header says {float(arr[5]):g}), got {arr.size}")
+    return arr
+
+
+def blackbox_narx_simulate(packed: npt.ArrayLike, U: npt.ArrayLike, return_clamped: bool = False
+                           ) -> FloatArray | tuple[FloatArray, IntArray]:
+    """Free-run output over the input sequence ``U`` (n, d) from the zero state."""
+    arr = check_blackbox_narx_packed(packed)
+    u = np.ascontiguousarray(U, dtype=np.float64)
+    if u.ndim != 2 or u.shape[1] != int(arr[2]):
+        raise ValueError(f"blackbox_narx_simulate: expected U of shape (n, {int(arr[2])}), got "
+                         f"{u.shape}")
+    out = np.empty(u.shape[0])
+    flags = np.empty(u.shape[0], dtype=np.int64)
+    _simulate(arr, u, blackbox_narx_state(arr), out, flags)
+    return (out, flags) if return_clamped else out
+
+
+class _BlackBoxNarx(BaseEstimator, RegressorMixin):
+    """Shared fit/predict; subclasses fit and pack the map ``f``."""
+
+    _kind = 0
+
+    def _check(self, X: npt.ArrayLike, owner: str) -> FloatArray:
+        x = np.asarray(X, dtype=np.float64)
+        b = np.asarray(self.bounds, dtype=np.float64)
+        if b.ndim != 2 or b.shape[1] != 2 or not (np.isfinite(b).all() and
+                                                  np.all(b[:, 1] > b[:, 0])):
+            raise ValueError(f"{owner}: bounds: expected rows [lo, hi] with lo < hi, got "
+                             f"{self.bounds!r}")
+        if x.ndim != 2 or x.shape[1] != b.shape[0] or x.shape[0] < 2 or not np.isfinite(x).all():
+            raise ValueError(f"{owner}: expected a finite sequence X of shape (n >= 2, "
+                             f"{b.shape[0]}), got {x.shape}")
+        T = np.asarray(self.time_constants, dtype=np.float64)
+        if T.ndim != 1 or T.size < 1 or not np.all(T > 0.0):
+            raise ValueError(f"{owner}: time_constants: expected positive seconds, got "
+                             f"{self.time_constants!r}")
+        if not (isinstance(self.step, float) and self.step > 0.0):
+            raise ValueError(f"{owner}: step: expected a positive float [s], got {self.step!r}")
+        return x
+
+    def _regressors(self, X: FloatArray) -> FloatArray:
+        lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
+        r = np.clip((X - lo) / (hi - lo), 0.0, 1.0)
+        z: FloatArray = _filter_regressors(self.poles_, np.ascontiguousarray(r))
+        return z
+
+    def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> _BlackBoxNarx:
+        """Fit on one time-ordered sequence: inputs ``X`` (n, d) held per ``step``, outputs
+        ``y`` (n,) at the step ends, from the box's initial state."""
+        x = self._check(X, type(self).__name__ + ".fit")
+        t = np.asarray(y, dtype=np.float64).ravel()
+        if t.shape != (x.shape[0],) or not np.isfinite(t).all():
+            raise ValueError(f"{type(self).__name__}.fit: expected y finite of shape "
+                             f"({x.shape[0]},), got {t.shape}")
+        self.bounds_ = np.asarray(self.bounds, dtype=np.float64)
+        self.poles_ = np.exp(-self.step / np.asarray(self.time_constants, dtype=np.float64))
+        lo, hi = float(t.min()), float(t.max())
+        self.y_range_ = np.array([lo, hi if hi > lo else lo + 1.0])
+        self.floor_ = np.array([np.nan]) if (f := floor_from_data(t)) is None else np.array([f])
+        target = 2.0 * (t - self.y_range_[0]) / (self.y_range_[1] - self.y_range_[0]) - 1.0
+        t_floor = None if np.isnan(self.floor_[0]) else -1.0 + 2.0 * (
+            self.floor_[0] - self.y_range_[0]) / (self.y_range_[1] - self.y_range_[0])
+        rows = slice(None, None, int(self.stride))
+        self._fit_map(self._regressors(x)[rows], target[rows], t_floor)
+        self.n_features_in_ = x.shape[1]
+        return self
+
+    def predict(self, X: npt.ArrayLike) -> FloatArray:
+        """Free-run output from the zero state (the compiled step, in a loop)."""
+        check_fitted(self)
+        x = self._check(X, type(self).__name__ + ".predict")
+        return cast(FloatArray, blackbox_narx_simulate(self.to_packed(), x))
+
+    def _pack(self, size: int, top: int, data: FloatArray) -> FloatArray:
+        d, m = self.bounds_.shape[0], self.poles_.size
+        head = np.zeros(BB_HEADER)
+        head[0], head[1], head[2], head[3], head[4] = self._kind, BB_NARX_VERSION, d, m, size
+        if not np.isnan(self.floor_[0]):
+            head[6], head[7] = 1.0, self.floor_[0]
+        head[8], head[9], head[10] = self.y_range_[0], self.y_range_[1], top
+        body = np.concatenate([self.bounds_.ravel(), self.poles_, data])
+        head[5] = BB_HEADER + body.size
+        return np.concatenate([head, body])
+
+    def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
+        raise NotImplementedError
+
+    def to_packed(self) -> FloatArray:
+        raise NotImplementedError
+
+
+class BlackBoxNarxPCE(_BlackBoxNarx):
+    """Legendre expansion of the filtered input histories of any box (module docstring).
+
+    Parameters
+    ----------
+    bounds : array_like, shape (d, 2)
+        Input box ``[[lo, hi], ...]`` in the inputs' units.
+    degree : int, default 3
+        Total degree (1..6).
+    time_constants : tuple of float, [s]
+    step : float, [s]
+        Sample time of the sequences (the host step).
+    censor_iterations : int
+        Active-set iterations of the censored least squares (with a floor).
+    stride : int
+        The map is fitted on every ``stride``-th sample (the filters see every sample).
+
+    Attributes
+    ----------
+    alphas_ : ndarray of int64, shape (P, d (m + 1)); coef_ : ndarray, shape (P,)
+    bounds_, poles_, y_range_, floor_ (NaN: none) : ndarray
+    mean_, variance_, sobol_first_, sobol_total_ :
+        Of the map under uniform regressors on [-1, 1] (per regressor).
+    """
+
+    _kind = KIND_BB_NARX_PCE
+
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 1.0),), degree: int = 3,
+                 time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS,
+                 step: float = 1.0e-4, censor_iterations: int = 8, stride: int = 8) -> None:
+        self.bounds = bounds
+        self.degree = degree
+        self.time_constants = time_constants
+        self.step = step
+        self.censor_iterations = censor_iterations
+        self.stride = stride
+
+    def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
+        if not (isinstance(self.degree, int) and 1 <= self.degree <= MAX_DEGREE):
+            raise ValueError(f"degree: expected an int in [1, {MAX_DEGREE}], got {self.degree!r}")
+        self.alphas_ = multi_indices(Z.shape[1], self.degree)
+        psi = design_matrix(Z, self.alphas_)
+        use = np.ones(target.size, dtype=bool)
+        active = use if t_floor is None else target > t_floor
+        use = active.copy()
+        for _ in range(int(self.censor_iterations)):
+            coef, *_ = np.linalg.lstsq(psi[use], target[use], rcond=None)
+            if t_floor is None:
+                break
+            new = active | (psi @ coef > t_floor)
+            if np.array_equal(new, use):
+                break
+            use = new
+        self.coef_ = coef
+        c2 = coef[1:] ** 2
+        nz = self.alphas_[1:] > 0
+        self.mean_ = float(coef[0])
+        self.variance_ = float(c2.sum())
+        only = nz & (nz.sum(axis=1, keepdims=True) == 1)
+        self.sobol_first_ = (c2[:, None] * only).sum(axis=0) / max(self.variance_, 1e-300)
+        self.sobol_total_ = (c2[:, None] * nz).sum(axis=0) / max(self.variance_, 1e-300)
+
+    def to_packed(self) -> FloatArray:
+        """Packed array for :func:`blackbox_narx_step` (module docstring)."""
+        check_fitted(self)
+        norm = np.prod(np.sqrt(2.0 * self.alphas_ + 1.0), axis=1)
+        rows = np.column_stack([self.alphas_.astype(np.float64), self.coef_ * norm])
+        top = int(self.alphas_.sum(axis=1).max())
+        return self._pack(self.alphas_.shape[0], top, rows.ravel())
+
+
+class BlackBoxNarxFFNN(_BlackBoxNarx):
+    """One tanh hidden layer on the filtered input histories of any box (module docstring).
+
+    Parameters
+    ----------
+    bounds, time_constants, step, stride :
+        As :class:`BlackBoxNarxPCE`.
+    hidden : int, default 16
+    max_iter : int, default 400
+        L-BFGS iterations on the (censored) squared error.
+    seed : int, default 0
+
+    Attributes
+    ----------
+    W1_ (H, n), b1_ (H,), W2_ (H,), b2_ (1,) : ndarray
+    bounds_, poles_, y_range_, floor_ : ndarray
+    """
+
+    _kind = KIND_BB_NARX_FFNN
+
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 1.0),), hidden: int = 16,
+                 time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS,
+                 step: float = 1.0e-4, max_iter: int = 400, seed: int = 0,
+                 stride: int = 8) -> None:
+        self.bounds = bounds
+        self.hidden = hidden
+        self.time_constants = time_constants
+        self.step = step
+        self.max_iter = max_iter
+        self.seed = seed
+        self.stride = stride
+
+    def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
+        import torch  # noqa: PLC0415  (training only)
+
+        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= 256):
+            raise ValueError(f"hidden: expected an int in [1, 256], got {self.hidden!r}")
+        torch.manual_seed(int(self.seed))
+        z = torch.as_tensor(Z, dtype=torch.float64)
+        t = torch.as_tensor(target, dtype=torch.float64)
+        n_reg = Z.shape[1]
+        w1 = torch.nn.Parameter(torch.randn(self.hidden, n_reg, dtype=torch.float64)
+                                / math.sqrt(n_reg))
+        b1 = torch.nn.Parameter(0.1 * torch.randn(self.hidden, dtype=torch.float64))
+        w2 = torch.nn.Parameter(torch.randn(self.hidden, dtype=torch.float64)
+                                / math.sqrt(self.hidden))
+        b2 = torch.nn.Parameter(torch.zeros(1, dtype=torch.float64))
+        opt = torch.optim.LBFGS([w1, b1, w2, b2], max_iter=int(self.max_iter),
+                                tolerance_grad=1e-10, tolerance_change=1e-14, history_size=50,
+                                line_search_fn="strong_wolfe")
+
+        def closure() -> torch.Tensor:
+            opt.zero_grad()
+            out = torch.tanh(z @ w1.T + b1) @ w2 + b2
+            if t_floor is not None:
+                out = torch.clamp(out, min=t_floor)
+            loss = torch.mean((out - t) ** 2)
+            loss.backward()
+            return loss
+
+        opt.step(closure)
+        self.W1_ = w1.detach().numpy().copy()
+        self.b1_ = b1.detach().numpy().copy()
+        self.W2_ = w2.detach().numpy().copy()
+        self.b2_ = b2.detach().numpy().copy()
+
+    def to_packed(self) -> FloatArray:
+        """Packed array for :func:`blackbox_narx_step` (module docstring)."""
+        check_fitted(self)
+        data = np.concatenate([self.W1_.ravel(), self.b1_, self.W2_, self.b2_])
+        return self._pack(self.W1_.shape[0], 0, data)
