@@ -68,8 +68,9 @@ def add_blackbox_build_arguments(build: argparse.ArgumentParser) -> None:
     build.add_argument("--output", action="append", default=[], metavar="NAME",
                        help="a model output to reduce (repeat; one ROM per output)")
     build.add_argument("--settle-s", type=positive_float("--settle-s", 0.0, 60.0),
-                       default=5e-3, help="static design: settle window [s]: settled when "
-                       "every output moved by <= 1e-9 relative over 3 windows in a row")
+                       default=0.5, help="static design: settled once every output stayed "
+                       "within 1e-9 relative over the last T seconds (T longer than any dead "
+                       "time of the model; default 0.5)")
     build.add_argument("--step-s", type=positive_float("--step-s", 0.0, 1.0), default=1e-4,
                        help="co-simulation step [s] (dynamic designs: the ROM's step)")
     build.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
@@ -98,7 +99,7 @@ def run_blackbox_build(args: argparse.Namespace) -> int:
         model = BlackBox("fmu", str(args.fmu), parse_starts(args.start))
     else:
         model = BlackBox("python", args.python, parse_starts(args.start))
-    crit = SettleCriterion(step_s=args.step_s, window_s=args.settle_s)
+    crit = SettleCriterion(step_s=args.step_s, span_s=args.settle_s)
     try:
         summary = build_blackbox_rom(model, box, list(args.output), args.method,
                                      points=args.points, seed=args.seed, criterion=crit,

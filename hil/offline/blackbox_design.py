@@ -146,28 +146,32 @@ class BlackBox:
 class SettleCriterion:
     """When a held co-simulation counts as settled (the static design's criterion).
 
-    The inputs are held from the initial state; the box is stepped with ``step_s`` and every
-    ``window_s`` the outputs are compared with their values one window earlier. The point is
-    settled when, for ``quiet_windows`` windows in a row, every output changed by at most
-    ``rtol * max(|y|, atol)``; not settled after ``max_time_s`` is an error naming the point.
-    A mode of time constant ``T`` is then left with a relative error of about
-    ``rtol * T / window_s``. An output that stays exactly constant for ``quiet_windows``
-    windows counts as settled, so the window must be longer than any dead time of the model.
+    The inputs are held from the initial state and the box is stepped with ``step_s``; its
+    outputs are sampled every ``span_s / checks`` (a checkpoint). The point is settled at the
+    first checkpoint ``t >= span_s`` at which every output at each of the last ``checks``
+    checkpoints (the whole last ``span_s``) lies within ``rtol * max(|y(t)|, atol)`` of
+    ``y(t)``; not settled after ``max_time_s`` is an error naming the point. A mode of time
+    constant ``T`` is left with a relative error below about ``rtol * max(1, T / span_s)``.
+
+    Only outputs are looked at, so a model that answers after a dead time looks settled at its
+    initial output until the dead time is over: ``span_s`` (``--settle-s``) must exceed the
+    longest dead time in the box (the brakes: the clearance take-up, ~0.24 s at 1.6 N front,
+    0.09 s at 2 N, longer only within ~0.04 N of the cut-off force).
 
     Attributes
     ----------
-    step_s, window_s : float, [s]
+    step_s, span_s : float, [s]
+    checks : int
     rtol : float
     atol : float, [output units]
-    quiet_windows : int
     max_time_s : float, [s]
     """
 
     step_s: float = 1.0e-4
-    window_s: float = 5.0e-3
+    span_s: float = 0.5
+    checks: int = 5
     rtol: float = 1.0e-9
     atol: float = 1.0e-9
-    quiet_windows: int = 3
     max_time_s: float = 20.0
 
     def problems(self) -> list[str]:
@@ -175,15 +179,18 @@ class SettleCriterion:
         out = []
         if not (math.isfinite(self.step_s) and self.step_s > 0.0):
             out.append(f"--step-s: expected a positive number of seconds, got {self.step_s!r}")
-        elif not (math.isfinite(self.window_s) and self.window_s >= self.step_s):
-            out.append(f"--settle-s: expected a number of seconds >= --step-s "
-                       f"({self.step_s:g}), got {self.window_s!r}")
+        elif not (math.isfinite(self.span_s) and self.span_s >= self.checks * self.step_s):
+            out.append(f"--settle-s: expected a number of seconds >= {self.checks} x --step-s "
+                       f"({self.checks * self.step_s:g}), got {self.span_s!r}")
+        elif self.max_time_s < self.span_s:
+            out.append(f"max_time_s: expected >= --settle-s ({self.span_s:g}), got "
+                       f"{self.max_time_s!r}")
         return out
 
     @property
     def window_steps(self) -> int:
-        """Steps per window (rounded, at least 1)."""
-        return max(1, round(self.window_s / self.step_s))
+        """Steps between checkpoints (rounded, at least 1)."""
+        return max(1, round(self.span_s / self.checks / self.step_s))
 
 
 def settle(sub: Substructure, u: FloatArray, crit: SettleCriterion) -> tuple[FloatArray, float]:
@@ -197,22 +204,20 @@ def settle(sub: Substructure, u: FloatArray, crit: SettleCriterion) -> tuple[Flo
     sub.reset()
     n, h = crit.window_steps, crit.step_s
     k = 0
-    y_prev: FloatArray | None = None
-    quiet = 0
-    max_windows = max(1, math.ceil(crit.max_time_s / (n * h)))
+    recent: list[FloatArray] = []
+    max_windows = max(crit.checks + 1, math.ceil(crit.max_time_s / (n * h)))
     for _ in range(max_windows):
         for _ in range(n):
             y = sub.step(k * h, h, u)
             k += 1
-        if y_prev is not None:
-            still = np.abs(y - y_prev) <= crit.rtol * np.maximum(np.abs(y), crit.atol)
-            quiet = quiet + 1 if bool(still.all()) else 0
-            if quiet >= crit.quiet_windows:
-                return y, k * h
-        y_prev = y
+        tol = crit.rtol * np.maximum(np.abs(y), crit.atol)
+        if len(recent) == crit.checks and all(bool((np.abs(r - y) <= tol).all())
+                                              for r in recent):
+            return y, k * h
+        recent = [*recent[-(crit.checks - 1):], y] if crit.checks > 1 else [y]
     raise SubstructureError(f"{sub.source}: outputs {list(sub.output_names)} not settled within "
-                            f"{crit.max_time_s:g} s (rtol {crit.rtol:g} per {crit.window_s:g} s "
-                            f"window) at inputs {dict(zip(sub.input_names, u.tolist(), strict=True))}",
+                            f"{crit.max_time_s:g} s (rtol {crit.rtol:g} over {crit.span_s:g} s) "
+                            f"at inputs {dict(zip(sub.input_names, u.tolist(), strict=True))}",
                             source=sub.source)
 
 

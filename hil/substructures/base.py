@@ -33,7 +33,8 @@ class Substructure(ABC):
     """A numerical substructure seen from outside: named inputs in, named outputs out.
 
     Subclasses implement :meth:`_reset_internal`, :meth:`_step_internal` and
-    :meth:`_close_internal`; :meth:`step` checks the shapes, the step and finiteness once.
+    :meth:`_close_internal`, and set ``_closed = False`` once their model is open;
+    :meth:`step` checks the shapes, the step and finiteness once.
 
     Attributes
     ----------
@@ -53,7 +54,7 @@ class Substructure(ABC):
         self.input_names = tuple(inputs)
         #: output names, in the order of the returned ``y``
         self.output_names = tuple(outputs)
-        self._closed = False
+        self._closed = True  # a subclass sets False once its model is open
 
     def reset(self) -> None:
         """Back to the model's initial state (a fresh co-simulation from t = 0)."""

@@ -7,6 +7,7 @@ are supported (``fmpy.fmi2.FMU2Slave`` / ``fmpy.fmi3.FMU3Slave``).
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import shutil
 from collections.abc import Mapping, Sequence
@@ -139,6 +140,41 @@ def read_fmu_info(path: str | Path) -> FmuInfo:
                    model_identifier=str(md.coSimulation.modelIdentifier), variables=variables)
 
 
+#: FMU SHA-256 -> the directory it is unpacked in, for the life of the process: an FMU's shared
+#: library stays loaded once opened (unloading and loading again a library that embeds an
+#: interpreter, as pythonfmu's does, crashes), so every instance of one FMU shares one copy
+_EXTRACTED: dict[str, str] = {}
+
+
+#: FMU SHA-256 -> terminated instances kept for reuse (reset, never freed: freeing an instance
+#: of a pythonfmu FMU and instantiating it again crashes the process)
+_IDLE: dict[str, list[tuple[Any, Any, Any]]] = {}
+#: FMU SHA-256 -> instances ever created in this process
+_LIVE: dict[str, int] = {}
+
+
+def _is_pythonfmu(unzip: str) -> bool:
+    return (Path(unzip) / "resources" / "slavemodule.txt").is_file()
+
+
+def _extracted(info: FmuInfo) -> str:
+    import fmpy  # noqa: PLC0415
+
+    where = _EXTRACTED.get(info.sha256)
+    if where is None or not Path(where).is_dir():
+        where = fmpy.extract(info.path)
+        _EXTRACTED[info.sha256] = where
+        if len(_EXTRACTED) == 1:
+            atexit.register(_remove_extracted)
+    return where
+
+
+def _remove_extracted() -> None:
+    for where in _EXTRACTED.values():
+        shutil.rmtree(where, ignore_errors=True)
+    _EXTRACTED.clear()
+
+
 def _unit(v: Any) -> str:
     if getattr(v, "unit", None):
         return str(v.unit)
@@ -168,7 +204,6 @@ class FmuSubstructure(Substructure):
                  start_values: Mapping[str, float] | None = None,
                  instance_name: str = "hil") -> None:
         super().__init__(str(source), inputs, outputs)
-        self._closed = True  # until instantiated
         self.info = read_fmu_info(source)
         problems = []
         for name, want in [*((n, "input") for n in inputs), *((n, "output") for n in outputs)]:
@@ -196,32 +231,46 @@ class FmuSubstructure(Substructure):
         self._open()
 
     def _open(self) -> None:
-        import fmpy  # noqa: PLC0415
-
-        self._unzip = fmpy.extract(self.info.path)
-        kwargs = {"unzipDirectory": self._unzip,
-                  "modelIdentifier": self.info.model_identifier,
-                  "instanceName": self._instance_name}
+        self._unzip = _extracted(self.info)
+        idle = _IDLE.get(self.info.sha256)
         try:
-            if self.info.fmi_version.startswith("3"):
-                from fmpy.fmi3 import FMU3Slave  # noqa: PLC0415
-
-                self._slave = FMU3Slave(instantiationToken=self.info.guid, **kwargs)
-                self._set, self._get = self._slave.setFloat64, self._slave.getFloat64
-            else:
-                from fmpy.fmi2 import FMU2Slave  # noqa: PLC0415
-
-                self._slave = FMU2Slave(guid=self.info.guid, **kwargs)
-                self._set, self._get = self._slave.setReal, self._slave.getReal
+            if idle:
+                self._slave, self._set, self._get = idle.pop()
+                self._closed = False
+                self._reset_internal()
+                return
+            if _LIVE.get(self.info.sha256, 0) and _is_pythonfmu(self._unzip):
+                raise SubstructureError(
+                    f"FMU {self.info.file_name}: a pythonfmu FMU runs one instance per process "
+                    "(a second one crashes its embedded interpreter); open the second one in "
+                    "another process", source=self.source)
+            self._slave, self._set, self._get = self._new_slave()
             self._slave.instantiate()
+            _LIVE[self.info.sha256] = _LIVE.get(self.info.sha256, 0) + 1
             self._closed = False
             self._initialise()
+        except SubstructureError:
+            raise
         except Exception as err:
             self._closed = False
             self.close()
             raise SubstructureError(f"FMU {self.info.file_name}: could not be instantiated "
                                     f"({type(err).__name__}: {err})",
                                     source=self.source) from err
+
+    def _new_slave(self) -> tuple[Any, Any, Any]:
+        kwargs = {"unzipDirectory": self._unzip,
+                  "modelIdentifier": self.info.model_identifier,
+                  "instanceName": self._instance_name}
+        if self.info.fmi_version.startswith("3"):
+            from fmpy.fmi3 import FMU3Slave  # noqa: PLC0415
+
+            slave3 = FMU3Slave(instantiationToken=self.info.guid, **kwargs)
+            return slave3, slave3.setFloat64, slave3.getFloat64
+        from fmpy.fmi2 import FMU2Slave  # noqa: PLC0415
+
+        slave2 = FMU2Slave(guid=self.info.guid, **kwargs)
+        return slave2, slave2.setReal, slave2.getReal
 
     def _initialise(self) -> None:
         if self.info.fmi_version.startswith("3"):
@@ -260,9 +309,9 @@ class FmuSubstructure(Substructure):
     def _reset_internal(self) -> None:
         try:
             self._slave.reset()
-        except Exception:  # an FMU without a working reset: a fresh instance instead
-            self._slave.freeInstance()
-            self._slave.instantiate()
+        except Exception as err:
+            raise SubstructureError(f"FMU {self.info.file_name}: fmi2Reset failed "
+                                    f"({type(err).__name__}: {err})", source=self.source) from err
         self._initialise()
 
     def _step_internal(self, t: float, h: float, u: FloatArray) -> FloatArray:
@@ -280,13 +329,11 @@ class FmuSubstructure(Substructure):
         return np.asarray(self._get(self._vr_out), dtype=np.float64)
 
     def _close_internal(self) -> None:
-        if self._slave is not None:
+        if self._slave is not None:  # terminated and kept for the next instance (see _IDLE)
             try:
                 self._slave.terminate()
-            except Exception:  # noqa: S110  terminate may fail after an error; free anyway
+            except Exception:  # noqa: S110  a failed run may not terminate; still reusable by reset
                 pass
-            self._slave.freeInstance()
+            _IDLE.setdefault(self.info.sha256, []).append((self._slave, self._set, self._get))
             self._slave = None
-        if self._unzip is not None:
-            shutil.rmtree(self._unzip, ignore_errors=True)
-            self._unzip = None
+        self._unzip = None

@@ -60,6 +60,7 @@ class PythonSubstructure(Substructure):
         if self._stateful and not callable(getattr(self._model, "step", None)):
             raise SubstructureError(f"--python {source}: class {self._target.__name__} has no "
                                     "step(t, h, inputs) method", source=source)
+        self._closed = False
 
     @property
     def stateful(self) -> bool:
