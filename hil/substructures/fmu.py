@@ -228,6 +228,7 @@ class FmuSubstructure(Substructure):
         self._instance_name = instance_name
         self._unzip: str | None = None
         self._slave: Any = None
+        self._raw: RawCalls | None = None
         self._open()
 
     def _open(self) -> None:
@@ -315,14 +316,14 @@ class FmuSubstructure(Substructure):
         self._initialise()
 
     def _step_internal(self, t: float, h: float, u: FloatArray) -> FloatArray:
-        self._set(self._vr_in, u.tolist())
-        try:
-            self._slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        except Exception as err:
-            raise SubstructureError(f"FMU {self.info.file_name}: doStep at t={t:.9g} s, "
-                                    f"h={h:g} s failed ({type(err).__name__}: {err})",
-                                    source=self.source) from err
-        return np.asarray(self._get(self._vr_out), dtype=np.float64)
+        if self._raw is None:
+            self._raw = RawCalls(self)
+        status = self._raw.step(t, h, u)
+        if status > 1:  # fmi2OK 0, fmi2Warning 1; Discard, Error, Fatal, Pending are failures
+            raise SubstructureError(f"FMU {self.info.file_name}: setReal/doStep/getReal at "
+                                    f"t={t:.9g} s, h={h:g} s returned status {status}",
+                                    source=self.source)
+        return self._raw.y.copy()
 
     def outputs(self) -> FloatArray:
         """The current outputs without stepping."""
@@ -336,4 +337,63 @@ class FmuSubstructure(Substructure):
                 pass
             _IDLE.setdefault(self.info.sha256, []).append((self._slave, self._set, self._get))
             self._slave = None
+            self._raw = None
         self._unzip = None
+
+
+class RawCalls:
+    """The three FMI calls of one co-simulation step, straight on the FMU's shared library.
+
+    FMPy's wrappers convert lists to ctypes arrays and log every call (~20-70 us per step);
+    this keeps preallocated ctypes arrays and calls ``fmi2SetReal``/``fmi2DoStep``/
+    ``fmi2GetReal`` (FMI 3: ``fmi3SetFloat64``/``fmi3DoStep``/``fmi3GetFloat64``) of the
+    library FMPy loaded, on the instance FMPy created. ``y`` is a numpy view of the output array.
+    """
+
+    def __init__(self, sub: FmuSubstructure) -> None:
+        import ctypes  # noqa: PLC0415
+
+        vr_in, vr_out = sub.value_references
+        slave = sub.slave
+        self._component = slave.component
+        self._n_in, self._n_out = len(vr_in), len(vr_out)
+        self._vr_in = (ctypes.c_uint32 * self._n_in)(*vr_in)
+        self._vr_out = (ctypes.c_uint32 * self._n_out)(*vr_out)
+        self._u = (ctypes.c_double * self._n_in)()
+        self._y = (ctypes.c_double * self._n_out)()
+        #: the outputs of the last step (a view of the ctypes array)
+        self.y = np.ctypeslib.as_array(self._y)
+        dll = slave.dll
+        self._fmi3 = sub.info.fmi_version.startswith("3")
+        if self._fmi3:
+            self._set, self._do, self._get = (dll.fmi3SetFloat64, dll.fmi3DoStep,
+                                              dll.fmi3GetFloat64)
+            self._event = ctypes.c_bool()
+            self._terminate = ctypes.c_bool()
+            self._early = ctypes.c_bool()
+            self._last = ctypes.c_double()
+            self._do.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                 ctypes.c_bool, ctypes.POINTER(ctypes.c_bool),
+                                 ctypes.POINTER(ctypes.c_bool), ctypes.POINTER(ctypes.c_bool),
+                                 ctypes.POINTER(ctypes.c_double)]
+        else:
+            self._set, self._do, self._get = dll.fmi2SetReal, dll.fmi2DoStep, dll.fmi2GetReal
+            self._do.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                                 ctypes.c_int]
+        for fn in (self._set, self._get):
+            fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32), ctypes.c_size_t,
+                           ctypes.POINTER(ctypes.c_double)]
+        for fn in (self._set, self._do, self._get):
+            fn.restype = ctypes.c_int
+
+    def step(self, t: float, h: float, u: FloatArray) -> int:
+        """Set ``u``, step ``[t, t + h]``, get the outputs into :attr:`y`; the worst status."""
+        for i in range(self._n_in):
+            self._u[i] = u[i]
+        status = self._set(self._component, self._vr_in, self._n_in, self._u)
+        if self._fmi3:
+            status = max(status, self._do(self._component, t, h, True, self._event,
+                                          self._terminate, self._early, self._last))
+        else:
+            status = max(status, self._do(self._component, t, h, 1))
+        return int(max(status, self._get(self._component, self._vr_out, self._n_out, self._y)))
