@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -39,6 +40,7 @@ from models.brake import (
     brake_n_states,
     efficient_parameters,
 )
+from models.cstep import FMU_SLOT_KIND, FMU_STATE_SIZE, fmu_step
 from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
 from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
@@ -72,9 +74,12 @@ MODE_FOM = 0
 MODE_ROM = 1
 MODE_FOM_EFFICIENT = 2
 MODE_NARX = 3
+#: a brake FMU stepped through its C entry points (models.cstep); the slot value is an object
+#: with ``packed`` (the slot array) and ``reset()`` (hil.substructures.brake_fmu.FmuBrake)
+MODE_FMU = 4
 #: brake-slot kinds (the first element of a BrakeSpec) and their modes
 SLOT_KINDS: dict[str, int] = {"fom": MODE_FOM_EFFICIENT, "fom-reference": MODE_FOM,
-                              "rom": MODE_ROM, "narx": MODE_NARX}
+                              "rom": MODE_ROM, "narx": MODE_NARX, "fmu": MODE_FMU}
 #: counter slots: ROM clamps front / rear, fault flag (1 = NaN/Inf), exchange index of the fault
 C_CLAMP_FRONT = 0
 C_CLAMP_REAR = 1
@@ -97,6 +102,8 @@ def _brake(mode, pb, xb, wb, force, omega, h, counters, slot):
         return brake_advance(xb, pb, force, omega, h, wb)
     if mode == MODE_NARX:
         tau, clamped = narx_step(pb, xb, force, omega)
+    elif mode == MODE_FMU:
+        return fmu_step(pb, xb, force, omega, h)
     else:
         tau, clamped = evaluate_packed(pb, force, omega)
     if clamped == 1:
@@ -381,6 +388,9 @@ class HybridModel:
             self.modes[i] = mode
             slots.append(p)
         self.pbf, self.pbr = slots
+        #: brake FMUs, reset with the model (their state lives in the FMU)
+        self._fmus: list[Any] = [spec[1] for spec, mode in zip((brakes_front, brakes_rear), self.modes,
+                                                      strict=True) if mode == MODE_FMU]
         self.ecvt = Ecvt(self.ecvt_params, prototype.J, step=self.host_step)
         self._work = rk4_workspace(BODY_STATES)
         self._u = np.zeros(3)
@@ -389,6 +399,8 @@ class HybridModel:
         self.counters: IntArray = np.zeros(N_COUNTERS, dtype=np.int64)
         self.reset()
         self._warm_up()
+        if self._fmus:  # the warm-up stepped them
+            self.reset()
 
     # -- state ----------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -397,6 +409,8 @@ class HybridModel:
         self.xb = body_initial_state(self.pb)
         self.xbf, self.wbf = _brake_state(self.modes[0], self.pbf)
         self.xbr, self.wbr = _brake_state(self.modes[1], self.pbr)
+        for fmu in self._fmus:
+            fmu.reset()
         self.ecvt.reset()
         w_en, tau_vd = self.ecvt.outputs()
         # settled idle torque: the governor's demand at the idle speed
@@ -604,6 +618,13 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
         raise ValueError(f'"{name}": unknown brake kind {spec[0]!r}; expected one of '
                          f"{list(SLOT_KINDS)}")
     mode = SLOT_KINDS[kind]
+    if mode == MODE_FMU:
+        packed = getattr(value, "packed", None)
+        if not (isinstance(packed, np.ndarray) and packed.shape == (7,)
+                and packed[0] == FMU_SLOT_KIND and callable(getattr(value, "reset", None))):
+            raise ValueError(f'"{name}": the fmu slot takes an opened brake FMU '
+                             f"(hil.substructures.brake_fmu.FmuBrake), got {type(value).__name__}")
+        return mode, packed
     packed_checks = {MODE_ROM: (check_packed, "ROM"), MODE_NARX: (check_narx_packed, "NARX ROM")}
     if mode in packed_checks:
         check, what = packed_checks[mode]
@@ -632,4 +653,6 @@ def _brake_state(mode: int, p: FloatArray) -> tuple[FloatArray, FloatArray]:
         return x, rk4_workspace(int(brake_n_states(p)))
     if mode == MODE_NARX:
         return narx_state(p), np.zeros((5, 1))
+    if mode == MODE_FMU:
+        return np.zeros(FMU_STATE_SIZE), np.zeros((5, 1))
     return np.zeros(1), np.zeros((5, 1))

@@ -53,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "docs/security.md): the key file the host uses too, mode 0600")
     parser.add_argument("--ramp-periods", type=int, default=2,
                         help="safe stop: periods over which the output torque ramps to zero")
+    parser.add_argument("--fmu", type=Path, default=None,
+                        help="the eCVT as a co-simulation FMU (tau_en, w_vd [, thr] in; w_en, "
+                             "tau_vd out, matched by name; docs/fmi.md)")
+    parser.add_argument("--map", type=Path, default=None, metavar="FILE",
+                        help="JSON object renaming contract signals to the FMU's variables")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on exit")
     parser.add_argument("--verbose", "-v", action="count", default=0)
     return parser
@@ -110,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     problems = _validate(args)
     auth = _authenticator(args, problems)
     injector = _injector(args, problems)
+    factory = _ecvt_factory(args, problems)
     if problems:
         return _refuse(args, "; ".join(problems), "; ".join(problems))
     stop = StopFlag()
@@ -123,7 +129,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.stderr.flush()
     with bus:
         node = EcvtNode(bus, mode=args.mode, injector=injector, ramp_periods=args.ramp_periods,
-                        lockstep_timeout=args.lockstep_timeout, auth=auth)
+                        lockstep_timeout=args.lockstep_timeout, auth=auth,
+                        ecvt_factory=factory)
         node.warm_up()  # compiled and exercised before the bench reports anything
         # as in the host loop: keep the collector off everything allocated at start-up
         gc.collect()
@@ -134,6 +141,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             extra = {"phase_lock": phase[-1].summary()} if phase else {}
             _emit({**summary(node, injector), **extra, "exit_code": code})
     return code
+
+
+def _ecvt_factory(args: argparse.Namespace, problems: list[str]) -> Any:
+    """The eCVT FMU behind ``--fmu`` (None: the built-in eCVT, or a problem noted)."""
+    if args.fmu is None:
+        if args.map is not None:
+            problems.append("--map: renames the variables of an --fmu; give --fmu too")
+        return None
+    from hil.link.errors import ConfigError
+    from hil.substructures.ecvt_fmu import FmuEcvtFactory
+
+    try:
+        return FmuEcvtFactory(args.fmu, args.map)
+    except ConfigError as err:
+        problems.append(str(err))
+        return None
 
 
 def _injector(args: argparse.Namespace, problems: list[str]) -> FaultInjector | None:

@@ -84,12 +84,15 @@ class EcvtNode:
     ecvt_params : eCVT constants (the bench hardware).
     ramp_periods : periods over which the output torque ramps to zero in safe stop.
     status_every : periods between two status frames.
+    ecvt_factory : ``crank_inertia -> model`` with the :class:`models.ecvt.Ecvt` interface
+        (``advance``, ``outputs``, ``reset``); None: the built-in eCVT.
     """
 
     def __init__(self, bus: can.BusABC, *, mode: str = "lockstep",
                  ecvt_params: EcvtParameters | None = None, ramp_periods: int = 2,
                  status_every: int = 10, injector=None, lockstep_timeout: float = 1.0,
-                 start_grace_s: float = START_GRACE_S, auth: Authenticator | None = None) -> None:
+                 start_grace_s: float = START_GRACE_S, auth: Authenticator | None = None,
+                 ecvt_factory=None) -> None:
         if mode not in ("lockstep", "free"):
             raise ValueError(f"mode: expected 'lockstep' or 'free', got {mode!r}")
         self.bus = bus
@@ -104,6 +107,8 @@ class EcvtNode:
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._cmd_id = self.contract.command.frame_id
         self.ecvt_params = ecvt_params or EcvtParameters()
+        #: crank_inertia -> the eCVT model (default the built-in one; an FMU: vps-emulator --fmu)
+        self._make_ecvt = ecvt_factory or (lambda j: Ecvt(self.ecvt_params, crank_inertia=j))
         self.ecvt: Ecvt | None = None
         self.state = State.INIT
         self.reason = Reason.POWER_ON
@@ -259,7 +264,7 @@ class EcvtNode:
         self.period_s = period_us * 1e-6
         self._plausible = Plausibility(self.contract.command, self.period_s)
         self.watchdog_periods = max(1, int(watchdog_periods))
-        self.ecvt = Ecvt(self.ecvt_params, crank_inertia=float(inertia))
+        self.ecvt = self._make_ecvt(float(inertia))
         self._reset_run()
         self._set_state(State.READY, Reason.HOST_REQUEST)
         self.send_status()  # answered even when already READY (a new session)
@@ -355,7 +360,7 @@ class EcvtNode:
     def warm_up(self) -> None:
         """Compile and exercise the per-period path (eCVT step, frame packing) before the bench
         reports anything, so the first command of a session is not served by the compiler."""
-        ecvt = Ecvt(self.ecvt_params, crank_inertia=0.003)
+        ecvt = self._make_ecvt(0.003)
         ecvt.advance(10.0, 10.0, 0.5, self.period_s)
         ecvt.outputs()
         self._tx_feedback.pack(0, 0.0, 0.0)

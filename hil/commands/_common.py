@@ -40,6 +40,14 @@ def positive_float(name: str, low: float = 0.0,
     return parse
 
 
+def brake_config(text: str) -> str:
+    """An argparse type for ``--brakes``: a name of BRAKE_CONFIGS or ``fmu:FRONT.fmu,REAR.fmu``."""
+    if text in BRAKE_CONFIGS or text.startswith("fmu:"):
+        return text
+    raise argparse.ArgumentTypeError(f"--brakes: expected one of {list(BRAKE_CONFIGS)} or "
+                                     f"fmu:FRONT.fmu,REAR.fmu, got {text!r}")
+
+
 def int_at_least(name: str, low: int) -> Callable[[str], int]:
     """An argparse type accepting integers ``>= low``; the message names the option."""
     def parse(text: str) -> int:
@@ -91,10 +99,11 @@ def check_exchanges(duration: float, period: float, field_name: str = "--duratio
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `hil simulate` and `hil-host`: what to run."""
-    parser.add_argument("--brakes", choices=BRAKE_CONFIGS, default="fom",
+    parser.add_argument("--brakes", type=brake_config, default="fom",
                         help="brake substructures: fom (efficient full-order), fom-reference "
                              "(the 1 us all-RK4 FOM), pce, ffnn, mixed (FFNN front + PCE rear), "
-                             "narx-pce, narx-ffnn, narx-mixed (dynamic ROMs)")
+                             "narx-pce, narx-ffnn, narx-mixed (dynamic ROMs), or "
+                             "fmu:FRONT.fmu,REAR.fmu (brake FMUs, docs/fmi.md)")
     parser.add_argument("--prototype", default="nominal",
                         help='"nominal" (Table 2 means) or INDEX into the seeded 30-prototype LHS')
     parser.add_argument("--seed", type=seed_int(), default=0,

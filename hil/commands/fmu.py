@@ -1,4 +1,4 @@
-"""`hil fmu` (export-model, info) and the FMU/Python options of `hil rom build`, `hil rom export`."""
+"""`hil fmu` (export-model, info); the FMU/Python options of `hil rom build`; `hil rom export`."""
 
 from __future__ import annotations
 

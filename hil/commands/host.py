@@ -165,10 +165,14 @@ def _build_host(args: argparse.Namespace) -> Host:
         _say(f"note: Rerun gets every {config.rerun_decimate}-th exchange "
              f"({args.rate / config.rerun_decimate:g} Hz; --rerun-rate {args.rerun_rate:g} "
              f"asked); --out keeps all")
-    if args.brakes not in FOM_CONFIGS:
+    if args.brakes not in FOM_CONFIGS and not args.brakes.startswith("fmu:"):
         _check_roms_dir(args.roms, args.brakes)
     try:
         slots = brake_slots(args.brakes, args.roms, progress=config.progress)
+        if args.brakes.startswith("fmu:"):  # opened for the life of this process
+            from hil.substructures.brake_fmu import open_slot
+
+            slots = (open_slot(slots[0], "front"), open_slot(slots[1], "rear"))
     except (ModelError, OSError) as err:  # missing/corrupt artifact that cannot be rebuilt
         raise ConfigError(f"cannot load the {args.brakes} brake ROMs from {args.roms}: "
                           f"{err}", field="--roms") from err

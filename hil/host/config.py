@@ -151,7 +151,7 @@ class HostConfig:
 
     def _run_problems(self) -> list[Problem]:
         problems = []
-        if self.brakes not in BRAKE_CONFIGS:
+        if self.brakes not in BRAKE_CONFIGS and not self.brakes.startswith("fmu:"):
             problems.append(("brakes", f"expected {'|'.join(BRAKE_CONFIGS)}, got "
                                        f"{self.brakes!r}"))
         if not 0.0 < self.duration <= self.duration_limit:

@@ -21,7 +21,7 @@ MODELS: dict[str, tuple[str, str, str]] = {
     "ecvt": ("EcvtSlave", "ecvt", ""),
 }
 
-_SCRIPT = '''"""FMU entry point of the {model} model of rths-motorcycle (needs the package installed)."""
+_SCRIPT = '''"""FMU entry point of the {model} model of rths-motorcycle (needs it installed)."""
 
 from hil.offline.fmu_slaves import {base}
 

@@ -194,6 +194,10 @@ def brake_slots(config: str, roms_dir: Path, *, points: int = 200, progress: boo
     ("fom-reference", None) or ("rom", packed)."""
     if config in FOM_CONFIGS:
         return (config, None), (config, None)
+    if config.startswith("fmu:"):  # brake FMUs, opened where the model runs
+        from hil.substructures.brake_fmu import parse_fmu_brakes  # noqa: PLC0415
+
+        return parse_fmu_brakes(config)
     if config not in CONFIG_METHODS:
         raise ConfigError(f"expected one of {list(BRAKE_CONFIGS)}, got {config!r}",
                           field="--brakes")

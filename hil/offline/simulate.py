@@ -112,6 +112,13 @@ def simulate(prototype: PrototypeParameters, brakes: str, *,
     check_exchange_period(exchange_period)
     if slots is None:
         slots = brake_slots(brakes, roms_dir, progress=progress, rebuild=rebuild)
+    if any(kind == "fmu" and isinstance(value, str | Path) for kind, value in slots):
+        from hil.substructures.brake_fmu import opened_slots  # noqa: PLC0415  (FMPy: FMU runs only)
+
+        with opened_slots(slots) as live:
+            return simulate(prototype, brakes, duration=duration, exchange_period=exchange_period,
+                            roms_dir=roms_dir, out=out, progress=progress, slots=live,
+                            attrs=attrs, profile=profile, rebuild=rebuild, scenario=scenario)
     model = HybridModel(prototype, brakes_front=slots[0], brakes_rear=slots[1],
                         exchange_period=exchange_period, host_step=HOST_STEP_S,
                         scenario=scenario)

@@ -91,9 +91,9 @@ class Substructure(ABC):
         y = self._step_internal(float(t), float(h), x)
         if not np.isfinite(y).all():
             bad = [n for n, v in zip(self.output_names, y, strict=True) if not math.isfinite(v)]
+            at = dict(zip(self.input_names, x.tolist(), strict=True))
             raise SubstructureError(f"{self.source}: non-finite output {bad} at t={t + h:.9g} s "
-                                    f"with inputs {dict(zip(self.input_names, x.tolist(), strict=True))}",
-                                    source=self.source)
+                                    f"with inputs {at}", source=self.source)
         return y
 
     def close(self) -> None:

@@ -333,7 +333,7 @@ class FmuSubstructure(Substructure):
         if self._slave is not None:  # terminated and kept for the next instance (see _IDLE)
             try:
                 self._slave.terminate()
-            except Exception:  # noqa: S110  a failed run may not terminate; still reusable by reset
+            except Exception:
                 pass
             _IDLE.setdefault(self.info.sha256, []).append((self._slave, self._set, self._get))
             self._slave = None

@@ -280,8 +280,7 @@ def _ridge_solve(psi: FloatArray, target: FloatArray, ridge: float) -> FloatArra
     """Least squares with a Tikhonov term ``ridge * mean(diag(psi^T psi))``."""
     gram = psi.T @ psi
     gram[np.diag_indices_from(gram)] += ridge * float(np.mean(np.diag(gram)))
-    coef: FloatArray = np.linalg.solve(gram, psi.T @ target)
-    return coef
+    return np.asarray(np.linalg.solve(gram, psi.T @ target), dtype=np.float64)
 
 
 class BlackBoxNarxPCE(_BlackBoxNarx):

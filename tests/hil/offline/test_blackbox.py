@@ -63,13 +63,14 @@ def test_settle_waits_out_a_dead_time_shorter_than_the_span():
         y, took = settle(sub, np.array([4.0, 0.5]), crit)
     assert y[0] == pytest.approx(float(lag_map(np.array(4.0), np.array(0.5))), rel=2e-9)
     assert 0.5 <= took < 3.0
-    with pytest.raises(Exception, match="not settled within 0.6 s"), \
+    with pytest.raises(Exception, match=r"not settled within 0\.6 s"), \
             PythonSubstructure(f"{__name__}:PyLag", ["u", "v"], ["y"]) as sub:
         settle(sub, np.array([4.0, 0.5]), SettleCriterion(step_s=1e-3, span_s=0.5,
                                                           max_time_s=0.6))
 
 
-def test_an_fmu_we_did_not_write_gets_a_pce_within_one_percent(lag_fmu, tmp_path, capsys):
+def test_an_fmu_we_did_not_write_gets_a_pce_within_one_percent(lag_fmu, tmp_path,  # noqa: F811
+                                                               capsys):
     summary = _build(capsys, "--fmu", str(lag_fmu), "--input", "u=0:6", "--input", "v=0:1",
                      "--output", "y", "--method", "pce", "--points", "80", "--step-s", "1e-3",
                      "--out", str(tmp_path))
@@ -133,5 +134,5 @@ def test_bad_options_exit_2_naming_the_option(argv, message, capsys):
 
 
 def test_parse_inputs_lists_every_problem():
-    with pytest.raises(ValueError, match="expected NAME=LO:HI.*'a'.*b: expected LO < HI"):
+    with pytest.raises(ValueError, match=r"expected NAME=LO:HI.*'a'.*b: expected LO < HI"):
         parse_inputs(["a", "b=2:1"])

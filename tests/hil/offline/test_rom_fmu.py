@@ -121,7 +121,8 @@ def test_blackbox_narx_fmu_equals_the_evaluator(tmp_path):
     from models.rom.blackbox_narx import BlackBoxNarxPCE, blackbox_narx_simulate
 
     rng = np.random.default_rng(3)
-    U = np.column_stack([np.repeat(rng.uniform(0, 6, 200), 100), np.repeat(rng.uniform(0, 1, 200), 100)])
+    U = np.column_stack([np.repeat(rng.uniform(0, 6, 200), 100),
+                         np.repeat(rng.uniform(0, 1, 200), 100)])
     y = np.convolve(np.maximum(0.0, U[:, 0] - 1.0) * (1 + U[:, 1]), np.full(50, 0.02))[:U.shape[0]]
     est = BlackBoxNarxPCE(bounds=((0.0, 6.0), (0.0, 1.0))).fit(U, y)
     path = save_blackbox_rom(tmp_path / "lag-y-narx-pce.rom.npz", est, method="narx-pce",

@@ -28,7 +28,8 @@ class LagModel(Fmi2Slave):
         self.y = 0.0
 
     def do_step(self, current_time, step_size):
-        target = 0.0 if self.u <= 1.0 else 3.0 * math.tanh(0.5 * (self.u - 1.0)) * (1.0 + 0.3 * self.v)
+        live = 3.0 * math.tanh(0.5 * (self.u - 1.0)) * (1.0 + 0.3 * self.v)
+        target = 0.0 if self.u <= 1.0 else live
         self.y = target + (self.y - target) * math.exp(-step_size / 0.05)
         return True
 '''

@@ -19,7 +19,7 @@ def test_info_identifies_the_fmu(brake_front_fmu):
     assert info.names("input") == ["F_br", "w_fw"]
     assert info.names("output") == ["tau_fw"]
     assert len(info.guid) >= 32
-    with pytest.raises(ValueError, match="no variable 'tau_rw'.*tau_fw"):
+    with pytest.raises(ValueError, match=r"no variable 'tau_rw'.*tau_fw"):
         info.variable("tau_rw")
 
 
@@ -65,7 +65,7 @@ def test_step_checks_shape_and_finiteness(lag_fmu):
 
 
 def test_missing_file_and_unknown_kind(tmp_path):
-    with pytest.raises(SubstructureError, match="expected an existing .fmu file"):
+    with pytest.raises(SubstructureError, match=r"expected an existing \.fmu file"):
         read_fmu_info(tmp_path / "none.fmu")
     (tmp_path / "bad.fmu").write_bytes(b"not a zip")
     with pytest.raises(SubstructureError, match="expected a readable FMU"):
