@@ -32,6 +32,7 @@ import _timing as T  # noqa: N812
 
 SECTIONS = ("c_eval", "fmu_step", "agreement")
 HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>

@@ -389,8 +389,9 @@ class HybridModel:
             slots.append(p)
         self.pbf, self.pbr = slots
         #: brake FMUs, reset with the model (their state lives in the FMU)
-        self._fmus: list[Any] = [spec[1] for spec, mode in zip((brakes_front, brakes_rear), self.modes,
-                                                      strict=True) if mode == MODE_FMU]
+        specs = (brakes_front, brakes_rear)
+        self._fmus: list[Any] = [spec[1] for spec, mode in zip(specs, self.modes, strict=True)
+                                 if mode == MODE_FMU]
         self.ecvt = Ecvt(self.ecvt_params, prototype.J, step=self.host_step)
         self._work = rk4_workspace(BODY_STATES)
         self._u = np.zeros(3)
