@@ -48,7 +48,10 @@ class FmuEcvt:
 
     def __init__(self, path: Path, crank_inertia: float, names: dict[str, str] | None = None
                  ) -> None:
-        info = read_fmu_info(path)
+        try:
+            info = read_fmu_info(path)
+        except SubstructureError as err:
+            raise ConfigError(str(err), field="--fmu") from err
         rename = {n: (names or {}).get(n, n) for n in _NAMES}
         have = {v.name: v for v in info.variables}
         missing = [rename[n] for n in (*REQUIRED_INPUTS, *OUTPUTS) if rename[n] not in have]

@@ -7,7 +7,7 @@
 #define MAX_NARX_DEGREE 6
 #define BB_HEADER 12
 
-#if ROM_KIND == 1 || ROM_KIND == 2
+#if ROM_KIND == 1
 static double pce_kernel(double u0, double u1) {
     int n_terms = (int)PACKED[7];
     double acc = 0.0, p0_prev = 0.0, p0 = 1.0, p1_prev = 0.0, p1 = 1.0, nxt;
@@ -38,7 +38,9 @@ static double pce_kernel(double u0, double u1) {
     }
     return acc;
 }
+#endif
 
+#if ROM_KIND == 2
 static double ffnn_kernel(double u0, double u1) {
     int hidden = (int)PACKED[7];
     double y_lo = PACKED[HEADER], y_hi = PACKED[HEADER + 1];
@@ -50,7 +52,9 @@ static double ffnn_kernel(double u0, double u1) {
     }
     return y_lo + 0.5 * (z + 1.0) * (y_hi - y_lo);
 }
+#endif
 
+#if ROM_KIND == 1 || ROM_KIND == 2
 /* models.rom.evaluator.evaluate_packed */
 static double rom_static(double force, double omega, int *clamped) {
     double f_lo = PACKED[3], f_hi = PACKED[4], w_lo = PACKED[5], w_hi = PACKED[6];
@@ -67,7 +71,11 @@ static double rom_static(double force, double omega, int *clamped) {
     if (PACKED[12] != 0.0 && force <= PACKED[13]) return 0.0;
     u0 = (2.0 * force - (f_lo + f_hi)) / (f_hi - f_lo);
     u1 = (2.0 * omega - (w_lo + w_hi)) / (w_hi - w_lo);
-    torque = PACKED[0] == 1.0 ? pce_kernel(u0, u1) : ffnn_kernel(u0, u1);
+#if ROM_KIND == 1
+    torque = pce_kernel(u0, u1);
+#else
+    torque = ffnn_kernel(u0, u1);
+#endif
     if (PACKED[10] != 0.0 && torque < PACKED[11]) torque = PACKED[11];
     return torque;
 }
