@@ -30,7 +30,7 @@ import numpy as np
 
 import _timing as T  # noqa: N812
 
-SECTIONS = ("c_eval", "fmu_step", "agreement")
+SECTIONS = ("c_eval", "fmu_step", "kernel", "agreement")
 HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
@@ -41,7 +41,7 @@ int main(int argc, char **argv) {
     long n = atol(argv[1]), i;
     double F[1024], W[1024], sink = 0.0;
     int clamped, r;
-    struct timespec a, b;
+    struct timespec a, b, ca, cb;
     srand(1);
     for (r = 0; r < 1024; r++) {
         F[r] = PACKED[3] + (PACKED[4] - PACKED[3]) * rand() / (double)RAND_MAX;
@@ -51,6 +51,7 @@ int main(int argc, char **argv) {
     static double state[N_STATE];
 #endif
     clock_gettime(CLOCK_MONOTONIC, &a);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ca);
     for (i = 0; i < n; i++) {
 #if ROM_KIND == 1 || ROM_KIND == 2
         sink += rom_static(F[i & 1023], W[i & 1023], &clamped);
@@ -59,7 +60,9 @@ int main(int argc, char **argv) {
 #endif
     }
     clock_gettime(CLOCK_MONOTONIC, &b);
-    printf("%%.6f %%g\n", ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / n, sink);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &cb);
+    printf("%%.6f %%.6f %%g\n", ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / n,
+           ((cb.tv_sec - ca.tv_sec) * 1e9 + (cb.tv_nsec - ca.tv_nsec)) / n, sink);
     return 0;
 }
 """
@@ -72,7 +75,8 @@ def _artifacts() -> dict[str, Path]:
             for m in ("pce", "ffnn", "narx-pce")}
 
 
-def _c_ns_per_call(fmu: Path, ident: str, n: int, work: Path) -> float:
+def _c_ns_per_call(fmu: Path, ident: str, n: int, work: Path) -> tuple[float, float]:
+    """Median (wall, CPU) ns per call of the FMU's own C evaluator in a tight loop."""
     from hil.offline.rom_fmu import CFLAGS, c_compiler
 
     with zipfile.ZipFile(fmu) as zf:
@@ -83,9 +87,10 @@ def _c_ns_per_call(fmu: Path, ident: str, n: int, work: Path) -> float:
     flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
     subprocess.run([c_compiler(), *flags, "-o", str(exe), str(src / "harness.c"), "-lm"],
                    check=True)
-    runs = [float(subprocess.run([str(exe), str(n)], capture_output=True, text=True,
-                                 check=True).stdout.split()[0]) for _ in range(5)]
-    return float(np.median(runs))
+    runs = [subprocess.run([str(exe), str(n)], capture_output=True, text=True,
+                           check=True).stdout.split() for _ in range(5)]
+    return (float(np.median([float(r[0]) for r in runs])),
+            float(np.median([float(r[1]) for r in runs])))
 
 
 def c_eval(quick: bool) -> dict[str, Any]:
@@ -101,15 +106,15 @@ def c_eval(quick: bool) -> dict[str, Any]:
             fmu = Path(tmp) / f"{ident}.fmu"
             export_rom_fmu(path, fmu)
             load = T.loadavg()
-            ns = _c_ns_per_call(fmu, ident, n if method != "narx-pce" else n // 10,
-                                Path(tmp) / ident)
+            ns, cpu_ns = _c_ns_per_call(fmu, ident, n if method != "narx-pce" else n // 10,
+                                        Path(tmp) / ident)
             packed = load_rom(path).packed
             numba_us = time_narx_us(packed) if method.startswith("narx") else \
                 time_evaluator_us(packed)
-            out[method] = {"c_ns_per_call": round(ns, 2), "numba_us_per_call": numba_us,
-                           "load": load}
-            print(f"c_eval {method}: C {ns:.1f} ns/call, numba {numba_us * 1e3:.1f} ns/call",
-                  flush=True)
+            out[method] = {"c_ns_per_call": round(ns, 2), "c_cpu_ns_per_call": round(cpu_ns, 2),
+                           "numba_us_per_call": numba_us, "load": load}
+            print(f"c_eval {method}: C {ns:.1f} ns/call ({cpu_ns:.1f} CPU), numba "
+                  f"{numba_us * 1e3:.1f} ns/call", flush=True)
     return out
 
 
@@ -124,21 +129,22 @@ def _step_costs(fmu: Path, inputs: list[str], output: str, u: list[float], h: fl
         sub.step(0.0, h, x)
         raw = sub._raw
         assert raw is not None
+        clock = time.thread_time  # CPU time of this thread: not inflated by other processes
         with T.gc_paused():
-            t0 = time.perf_counter()
+            t0 = clock()
             for k in range(n):
                 slave.setReal(vr_in, u)
                 slave.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
                 slave.getReal(vr_out)
-            t1 = time.perf_counter()
+            t1 = clock()
             for k in range(n):
                 sub.step(k * h, h, x)
-            t2 = time.perf_counter()
+            t2 = clock()
             for k in range(n):
                 raw.step(k * h, h, x)
-            t3 = time.perf_counter()
-    return {"fmpy_us": (t1 - t0) / n * 1e6, "adapter_us": (t2 - t1) / n * 1e6,
-            "raw_us": (t3 - t2) / n * 1e6}
+            t3 = clock()
+    return {"fmpy_cpu_us": (t1 - t0) / n * 1e6, "adapter_cpu_us": (t2 - t1) / n * 1e6,
+            "raw_cpu_us": (t3 - t2) / n * 1e6}
 
 
 def fmu_step(quick: bool) -> dict[str, Any]:
@@ -162,11 +168,45 @@ def fmu_step(quick: bool) -> dict[str, Any]:
             load = T.loadavg()
             cost = _step_costs(Path(path), inputs, output, [30.0, 20.0], 1e-4,
                                n if "FOM" not in name else n // 10)
-            per_exchange = {"host_step_2_brakes_x10_us": 20 * cost["raw_us"],
-                            "exchange_step_2_brakes_us": 2 * cost["raw_us"]}
+            per_exchange = {"host_step_2_brakes_x10_cpu_us": 20 * cost["raw_cpu_us"],
+                            "exchange_step_2_brakes_cpu_us": 2 * cost["raw_cpu_us"]}
             out[name] = {**{k: round(v, 3) for k, v in cost.items()},
                          **{k: round(v, 2) for k, v in per_exchange.items()}, "load": load}
             print(f"fmu_step {name}: {out[name]}", flush=True)
+    return out
+
+
+def kernel(quick: bool) -> dict[str, Any]:
+    """Brake cost per exchange inside the host kernel (HybridModel.substructure_us, 20 brake
+    steps per 1 ms exchange): exported ROM FMUs called by address, against the same ROMs as
+    native packed slots and the native FOM; and whether the runs are bit-identical."""
+    from hil.offline.rom_fmu import export_rom_fmu
+    from hil.offline.roms import ensure_rom
+    from hil.offline.simulate import simulate
+    from models.parameters import PrototypeParameters
+
+    duration = 5.0 if quick else 20.0
+    proto = PrototypeParameters.nominal()
+    out: dict[str, Any] = {"duration_s": duration}
+    with tempfile.TemporaryDirectory() as tmp:
+        arts = {b: ensure_rom(b, "pce", T.ROMS_DIR, progress=False) for b in ("front", "rear")}
+        fmus = [export_rom_fmu(arts[b].path, Path(tmp) / f"{b}_pce.fmu")["path"]
+                for b in ("front", "rear")]
+        native = (("rom", arts["front"].packed), ("rom", arts["rear"].packed))
+        runs = {"pce native": ("pce", native),
+                "pce fmu": (f"fmu:{fmus[0]},{fmus[1]}", None),
+                "fom native": ("fom", T.scenario_slots("fom"))}
+        signals = {}
+        for name, (brakes, slots) in runs.items():
+            load = T.loadavg()
+            run = simulate(proto, brakes, duration=duration, slots=slots, profile=True)
+            signals[name] = run.signals
+            out[name] = {"brakes_us_per_exchange": round(run.substructure_us["brakes"], 3),
+                         "load": load}
+            print(f"kernel {name}: {out[name]}", flush=True)
+    out["fmu_equals_native_bit_for_bit"] = all(
+        np.array_equal(signals["pce native"][k], signals["pce fmu"][k])
+        for k in signals["pce native"])
     return out
 
 
