@@ -67,7 +67,7 @@ def test_the_fom_fmu_in_the_kernel_equals_the_native_fom(brake_front_fmu, tmp_pa
 
 
 def test_brake_fmu_specs_are_checked(tmp_path, lag_fmu, brake_front_fmu):
-    with pytest.raises(ConfigError, match="--brakes: expected fmu:FRONT.fmu,REAR.fmu"):
+    with pytest.raises(ConfigError, match=r"--brakes: expected fmu:FRONT\.fmu,REAR\.fmu"):
         parse_fmu_brakes("fmu:only.fmu")
     with pytest.raises(ConfigError, match="not found"):
         parse_fmu_brakes(f"fmu:{tmp_path / 'a.fmu'},{tmp_path / 'b.fmu'}")
