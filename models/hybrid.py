@@ -29,7 +29,11 @@ from numba import njit
 from models._typing import FloatArray, IntArray
 from models._validation import whole_steps
 from models.body import N_STATES as BODY_STATES
+from models.body import WF as _BODY_WF
+from models.body import WR as _BODY_WR
 from models.body import BodyParameters, body_dynamics, body_initial_state, output_shaft_speed
+from models.body import V as _BODY_V
+from models.body import X as _BODY_X
 from models.brake import (
     FRONT_BRAKE,
     REAR_BRAKE,
@@ -41,7 +45,7 @@ from models.brake import (
     efficient_parameters,
 )
 from models.cstep import FMU_SLOT_KIND, FMU_STATE_SIZE, fmu_step
-from models.ecvt import Ecvt, EcvtParameters, ecvt_advance
+from models.ecvt import Ecvt, EcvtParameters, ecvt_advance, ecvt_workspace
 from models.engine import N_STATES as ENGINE_STATES
 from models.engine import (
     EngineParameters,
@@ -60,16 +64,26 @@ from models.rom.evaluator import (
     narx_step,
 )
 from models.scenario import Scenario, paper_scenario, scenario_inputs
+from models.signals import (
+    N_SIGNALS,
+    S_F_BR,
+    S_T,
+    S_TAU_EN,
+    S_TAU_FW,
+    S_TAU_RW,
+    S_TAU_VD,
+    S_THR,
+    S_V,
+    S_W_EN,
+    S_W_FW,
+    S_W_RW,
+    S_W_VD,
+    S_X,
+)
+from models.signals import SIGNALS as SIGNALS  # re-exported: the recorded columns
 
-#: recorded signals, in column order (docs/architecture.md)
-SIGNALS: tuple[str, ...] = ("t", "v", "x", "w_en", "w_vd", "w_rw", "w_fw", "tau_en", "tau_vd",
-                            "tau_rw", "tau_fw", "thr", "F_br")
-(S_T, S_V, S_X, S_W_EN, S_W_VD, S_W_RW, S_W_FW, S_TAU_EN, S_TAU_VD, S_TAU_RW, S_TAU_FW, S_THR,
- S_F_BR) = range(13)
-N_SIGNALS = len(SIGNALS)
-
-#: brake modes: the reference FOM (all states RK4 at 1 us), a ROM, the efficient FOM (exact
-#: bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S)
+#: brake modes: 0 the reference FOM (all states RK4 at 1 us), 1 a static ROM, 2 the efficient FOM
+#: (exact bristles, hydraulic RK4 at models.brake.EFFICIENT_STEP_S), 3 a NARX (dynamic) ROM
 MODE_FOM = 0
 MODE_ROM = 1
 MODE_FOM_EFFICIENT = 2
@@ -86,11 +100,6 @@ C_CLAMP_REAR = 1
 C_FAULT = 2
 C_FAULT_K = 3
 N_COUNTERS = 4
-
-_BODY_V = 7
-_BODY_X = 0
-_BODY_WF = 12
-_BODY_WR = 13
 
 
 @njit(cache=True)
@@ -160,7 +169,8 @@ def host_advance(k, n_sub, h, w_en, tau_vd, xe, pe, xb, pb, modes,
     xe, pe : engine state (1,) and parameters.
     xb, pb : body state (14,) and parameters.
     modes : int64 array (2,)
-        Brake modes [front, rear]: 0 FOM, 1 static ROM, 2 NARX ROM (state in xbf / xbr).
+        Brake modes [front, rear]: 0 reference FOM, 1 static ROM, 2 efficient FOM, 3 NARX ROM
+        (FOM and NARX state in xbf / xbr).
     pbf, xbf, wbf / pbr, xbr, wbr :
         Front / rear brake: parameter or packed-ROM array, FOM state, FOM RK4 work (unused for
         ROM; pass any small arrays).
@@ -311,6 +321,21 @@ def _replay_ecvt(record, dt, xc, pc, hc, wc):
 BrakeSpec = tuple[str, "BrakeParameters | FloatArray | None"]
 
 
+#: compute per compiled call of :meth:`HybridModel.run` at most [s]: Python (signal handlers,
+#: progress, the recorder) runs only between calls
+MAX_CALL_S = 0.2
+#: exchanges in the first call, before the cost of one is known
+FIRST_CALL_EXCHANGES = 10
+
+
+def _next_call_size(m: int, elapsed_s: float, most: int) -> int:
+    """Exchanges in the next compiled call: aimed at half of :data:`MAX_CALL_S` from the last
+    call's cost (``m`` exchanges in ``elapsed_s``), growing at most 4x a call, in [1, most]."""
+    if elapsed_s <= 0.0:
+        return min(most, 4 * m)
+    return max(1, min(most, 4 * m, int(m * 0.5 * MAX_CALL_S / elapsed_s)))
+
+
 class HybridModel:
     """Engine + body + two brakes (FOM or ROM each), stepped against the eCVT.
 
@@ -393,6 +418,8 @@ class HybridModel:
         self._fmus: list[Any] = [spec[1] for spec, mode in zip(specs, self.modes, strict=True)
                                  if mode == MODE_FMU]
         self.ecvt = Ecvt(self.ecvt_params, prototype.J, step=self.host_step)
+        #: the offline eCVT's RK4 stages and held inputs (models.ecvt.ecvt_workspace)
+        self._ecvt_work = ecvt_workspace()
         self._work = rk4_workspace(BODY_STATES)
         self._u = np.zeros(3)
         self._row = np.zeros(N_SIGNALS)
@@ -427,7 +454,7 @@ class HybridModel:
         run_offline(0, 1, self.n_sub, self.host_step, self.xe.copy(), self.pe, self.xb.copy(),
                     self.pb, self.modes, self.pbf, self.xbf.copy(), self.wbf.copy(), self.pbr,
                     self.xbr.copy(), self.wbr.copy(), self._work, self._u,
-                    self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self.ecvt._work,
+                    self.ecvt.state.copy(), self.ecvt.p, self.ecvt.step, self._ecvt_work,
                     self._fb.copy(), rec, np.zeros(N_COUNTERS, dtype=np.int64), self._sc_t,
                     self._sc_v)
         host_command(self.xe, self.pe, self.xb, self.pb, 0.0, 0.0, self._sc_t, self._sc_v)
@@ -498,7 +525,10 @@ class HybridModel:
         record : ndarray, shape (n + 1, 13), optional
             Output buffer (n = duration / T); allocated when None.
         chunk : float
-            Simulated seconds per compiled call (progress granularity).
+            Simulated seconds between ``on_chunk`` calls (progress granularity). A chunk runs
+            as one compiled call or several: each takes at most about :data:`MAX_CALL_S` of
+            compute (sized from the last call's cost), so that Python, and with it a signal
+            handler, runs at least that often however slow the substructures are.
         on_chunk : callable(rows_done, record) -> bool | None, optional
             Called after each chunk; returning True stops the run early (abort hook).
 
@@ -530,35 +560,55 @@ class HybridModel:
             raise ValueError(f'run "chunk": expected a positive number of seconds, got {chunk!r}')
         per_chunk = max(1, round(chunk / self.exchange_period))
         done = 0
+        m_next = min(per_chunk, FIRST_CALL_EXCHANGES)
+        boundary = min(n, per_chunk)  # where the next chunk ends (on_chunk is called there)
         while done < n:
-            m = min(per_chunk, n - done)
+            m = min(m_next, boundary - done)
             k0 = self.k
+            started = time.perf_counter()
             got = run_offline(k0, k0 + m, self.n_sub, self.host_step, self.xe, self.pe, self.xb,
                               self.pb, self.modes, self.pbf, self.xbf, self.wbf, self.pbr,
                               self.xbr, self.wbr, self._work, self._u, self.ecvt.state,
-                              self.ecvt.p, self.ecvt.step, self.ecvt._work, self._fb,
+                              self.ecvt.p, self.ecvt.step, self._ecvt_work, self._fb,
                               record[done:done + m], self.counters, self._sc_t, self._sc_v)
+            m_next = _next_call_size(m, time.perf_counter() - started, per_chunk)
             self.k += int(got)
             done += int(got)
             if got < m:
                 raise NumericalFault(f"hybrid run: non-finite state at exchange "
                                      f"{int(self.counters[C_FAULT_K])} (t = "
                                      f"{self.counters[C_FAULT_K] * self.exchange_period:.4f} s)")
+            if done < boundary:
+                continue
+            boundary = min(n, done + per_chunk)
             if on_chunk is not None and on_chunk(done, record):
                 return record[:done]
-        # final row: the state at the end (no advance)
-        last = record[n]
-        last[:] = 0.0
-        last[S_T] = self.time
-        tau_en, w_vd, thr = self.host_command(self._fb[0])
-        out = self.host_outputs()
-        last[S_V], last[S_X] = out["v"], out["x"]
-        last[S_W_EN], last[S_W_VD] = self._fb[0], w_vd
-        last[S_W_RW], last[S_W_FW] = out["w_rw"], out["w_fw"]
-        last[S_TAU_EN], last[S_TAU_VD] = tau_en, self._fb[1]
-        last[S_TAU_RW], last[S_TAU_FW] = record[n - 1, S_TAU_RW], record[n - 1, S_TAU_FW]
-        last[S_THR], last[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
+        self.final_row(record[n], float(self._fb[0]), float(self._fb[1]), record[n - 1])
         return record
+
+    def final_row(self, row: FloatArray, w_en: float, tau_vd: float,
+                  previous: FloatArray) -> None:
+        """Fill ``row`` with the signals at the end of a run, t_k, without advancing: the last
+        row of every recording (offline and over the bus).
+
+        Parameters
+        ----------
+        row : ndarray, shape (13,), :data:`SIGNALS`
+            Receives the row.
+        w_en, tau_vd : float
+            The eCVT's outputs at t_k [rad/s], [N m] (the feedback the host holds at the end).
+        previous : ndarray, shape (13,)
+            Row k - 1: the brake torques are held from it (they belong to an interval).
+        """
+        tau_en, w_vd, thr = self.host_command(w_en)
+        out = self.host_outputs()
+        row[S_T] = self.time
+        row[S_V], row[S_X] = out["v"], out["x"]
+        row[S_W_EN], row[S_W_VD] = w_en, w_vd
+        row[S_W_RW], row[S_W_FW] = out["w_rw"], out["w_fw"]
+        row[S_TAU_EN], row[S_TAU_VD] = tau_en, tau_vd
+        row[S_TAU_RW], row[S_TAU_FW] = previous[S_TAU_RW], previous[S_TAU_FW]
+        row[S_THR], row[S_F_BR] = thr, scenario_inputs(self._sc_t, self._sc_v, self.time)[1]
 
     # -- cost per substructure ------------------------------------------------------------------
     def substructure_us(self, record: FloatArray, *, ecvt: bool = False) -> dict[str, float]:
@@ -598,7 +648,7 @@ class HybridModel:
         if ecvt:
             xc = self.ecvt.state.copy()
             replays["ecvt"] = lambda r: _replay_ecvt(r, self.exchange_period, xc, self.ecvt.p,
-                                                     self.ecvt.step, self.ecvt._work.copy())
+                                                     self.ecvt.step, self._ecvt_work.copy())
         out = {}
         for name, replay in replays.items():
             replay(rows[:0])  # compile or load outside the timed call
@@ -641,8 +691,7 @@ def _brake_slot(name: str, spec: BrakeSpec, preset: BrakeParameters, host_step: 
     if mode == MODE_FOM_EFFICIENT:  # same model; its own (hydraulic) step
         params = efficient_parameters(params)
     step = params.step
-    n = round(host_step / step)
-    if n < 1 or abs(n * step - host_step) > 1e-9 * host_step:
+    if not whole_steps(host_step, step):
         raise ParameterError(f'"{name}": host_step {host_step} s must be a multiple of the '
                              f"brake FOM step {step} s", field="step")
     return mode, params.as_array()

@@ -1,8 +1,8 @@
-"""Issue 14 end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
+"""Sessions end to end (host loop + bench node on a virtual bus): replays, forgeries, second nodes.
 
-Each case failed before issue 14: a STOP replayed from an old frame log took the bench RUNNING ->
-READY (reported "bench lost"); a second emulator's feedback was half accepted and the run called
-complete; forged feedback jumps were applied; there was no authenticated mode.
+Each case fails without sessions and plausibility: a STOP replayed from an old frame log takes
+the bench RUNNING -> READY (reported "bench lost"); a second emulator's feedback is half accepted
+and the run called complete; forged feedback jumps are applied; there is no authenticated mode.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import os
 import time
 
 import can
+import numpy as np
 import pytest
 
 from hil.host.loop import BenchLostError, Host, HostConfig
@@ -111,7 +112,8 @@ def test_stop_replayed_from_an_earlier_session_does_not_stop_the_bench(linear_ro
 
 
 def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
-    """Before issue 14: complete=true with 3892 of 9978 feedback frames from the other bench."""
+    """Without the second-sender check: complete=true with 3892 of 9978 feedback frames from the
+    other bench."""
     channel = "e2e-two-benches"
     with _bench(channel), _bench(channel), Host(_config(channel), linear_rom_slots) as host:
         try:  # found during the handshake (raised) or at the first exchanges (the result)
@@ -123,19 +125,36 @@ def test_second_emulator_on_the_bus_stops_the_run_naming_it(linear_rom_slots):
     assert "a second bench is on bus" in reason or "second_node" in reason, reason
 
 
-def test_a_second_bench_s_ready_is_not_taken_for_ours(linear_rom_slots):
-    """A second bench's READY in our session (its answer to our CONFIGURE, late) mid-run: our
-    bench sees it too and reports second_node; the host waits for that instead of stopping at
-    once with "left running" (a CI run of the two-bench test did, at exchange 1)."""
+def _late_ready(frames: int):
+    """A second bench's READY in our session (its answer to our CONFIGURE, late), ``frames``
+    times with its counter going on, from a third node mid-run."""
     contract = load_contract()
 
-    def late_ready(host: Host, tap: can.BusABC) -> None:
+    def act(host: Host, tap: can.BusABC) -> None:
         frame = contract.bench_status
-        data = frame.sender_state(host.link.session).pack(int(State.READY),
-                                                          int(Reason.HOST_REQUEST), 1, 0, 0, 0)
-        tap.send(can.Message(arbitration_id=frame.frame_id, data=data, is_extended_id=False))
+        tx = frame.sender_state(host.link.session)
+        for heartbeat in range(frames):
+            data = tx.pack(int(State.READY), int(Reason.HOST_REQUEST), heartbeat, 0, 0, 0)
+            tap.send(can.Message(arbitration_id=frame.frame_id, data=data, is_extended_id=False))
+    return act
 
-    result, node = _run_with_a_third_node("e2e-late-ready", 100, late_ready, linear_rom_slots)
+
+def test_a_lone_ready_from_a_third_node_is_counted_and_not_taken_for_ours(linear_rom_slots):
+    """One READY in our session from another node: our bench counts a foreign frame of its
+    own ID (one frame is no evidence of a second bench); the host does not stop with "left
+    running" (the genuine bench's next status says RUNNING)."""
+    result, node = _run_with_a_third_node("e2e-late-ready", 100, _late_ready(1),
+                                          linear_rom_slots)
+    assert result.complete, result.reason
+    assert node.counters.checks.get("foreign_frame") == 1 and node.state == State.READY
+
+
+def test_a_second_bench_s_ready_stream_is_a_second_bench(linear_rom_slots):
+    """Enough frames of one sender in our session: our bench reports second_node; the host
+    waits for that instead of stopping at once with "left running"."""
+    threshold = load_contract().bench_receiver().evidence.rule.threshold
+    result, node = _run_with_a_third_node("e2e-late-readies", 100, _late_ready(threshold),
+                                          linear_rom_slots)
     assert not result.complete
     assert "second_node" in result.reason and "left running" not in result.reason, result.reason
     assert node.state == State.FAULT
@@ -160,6 +179,10 @@ def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
         for stack in ref:
             stack.close()
     assert result.complete, result.reason
+    # it is named all the same (before: nothing said a second bench was there)
+    assert result.bus["other_nodes"] == [
+        "a second bench that never joined this session (its power-on BenchStatus)"]
+    assert "never joined" in str(result.summary()["bus"])
 
 
 def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slots):
@@ -185,17 +208,62 @@ def test_second_host_in_another_session_does_not_disturb_the_run(linear_rom_slot
     assert host.other_session_frames == 5 and node.counters.applied == round(DURATION * 1000)
 
 
-def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
+def _intruder(frames: int):
+    """A node that knows the session (a forger) and sends ``frames`` HostStatus frames in it:
+    someone commands *our* bench."""
     contract = load_contract()
 
-    def intruder(host: Host, other: can.BusABC) -> None:  # knows the session (a forger):
-        tx = contract.host_status.sender_state(host.link.session)  # someone commands *our* bench
-        other.send(can.Message(arbitration_id=contract.host_status.frame_id,
-                               data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
+    def act(host: Host, other: can.BusABC) -> None:
+        tx = contract.host_status.sender_state(host.link.session)
+        for _ in range(frames):
+            other.send(can.Message(arbitration_id=contract.host_status.frame_id,
+                                   data=tx.pack(2, 0, 1, 0, 0, 0), is_extended_id=False))
+    return act
 
-    result, _ = _run_with_a_third_node("e2e-same-session", 50, intruder, linear_rom_slots)
+
+def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
+    rule = load_contract().host_receiver().evidence.rule
+    result, _ = _run_with_a_third_node("e2e-same-session", 50, _intruder(rule.threshold),
+                                       linear_rom_slots)
     assert not result.complete
     assert "another node sends host frames in this run's session" in result.reason
+
+
+def test_one_host_frame_in_our_session_is_counted_not_a_stop(linear_rom_slots):
+    """One CRC-passing frame is what random bytes give once in 256: counted, not a second host
+    (before the evidence rule it stopped the run)."""
+    result, _ = _run_with_a_third_node("e2e-one-frame", 50, _intruder(1), linear_rom_slots)
+    assert result.complete, result.reason
+    assert result.bus["foreign_frames"] == {"0x710": 1}
+    assert result.bus["checks"].get("foreign_frame") == 1
+
+
+def _noise(frame_ids, per_id: int, seed: int):
+    rng = np.random.default_rng(seed)
+
+    def act(host: Host, other: can.BusABC) -> None:
+        for _ in range(per_id):
+            for fid in frame_ids:
+                other.send(can.Message(arbitration_id=fid, is_extended_id=False,
+                                       data=rng.integers(0, 256, 8, np.uint8).tobytes()))
+    return act
+
+
+def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots):
+    """Random payloads on every host and bench frame ID (about 1 in 256 passes the CRC): before
+    the evidence rule the host stopped ("another node sends host frames") or the bench faulted
+    (second_node) at the first that passed."""
+    contract = load_contract()
+    ids = sorted(contract.by_id)
+    result, node = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
+                                          linear_rom_slots)
+    assert result.complete, result.reason
+    host_own = {f"0x{c.frame_id:03X}" for c in contract.frames.values() if c.sender == "Host"}
+    assert set(result.bus["foreign_frames"]) == host_own
+    assert sum(result.bus["foreign_frames"].values()) == 400 * len(host_own)
+    assert result.bus["other_nodes"] == []
+    assert node.state == State.READY and node.reason == Reason.HOST_REQUEST
+    assert node.counters.checks.get("bad_crc", 0) > 300
 
 
 def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
@@ -224,7 +292,7 @@ def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
 
 
 def test_forged_feedback_jump_is_refused(linear_rom_slots):
-    """Issue 14: forged feedback made w_en jump 167 -> 900 rad/s in one exchange. Here a frame
+    """Forged feedback made w_en jump 167 -> 900 rad/s in one exchange. Here a frame
     in the session, with a fresh counter (it passes E2E), goes out just before the genuine
     feedback of exchange 100 (the bench's own injector puts it there, so it is deterministic
     and the bench does not take it for a second bench)."""
@@ -287,7 +355,7 @@ def test_auth_key_problems_refused_before_anything_starts(tmp_path, linear_rom_s
 
 
 def test_forged_bench_status_of_no_session_does_not_stop_the_host(linear_rom_slots):
-    """Issue 14: one forged BenchStatus SAFE_STOP stopped the host ("watchdog")."""
+    """One forged BenchStatus SAFE_STOP (no session) never stops the host ("watchdog")."""
     contract = load_contract()
     channel = "e2e-forged-status"
     rogue = open_bus(f"virtual:{channel}")
@@ -324,3 +392,38 @@ def test_a_refused_session_stops_the_host_with_that_reason(linear_rom_slots, mon
                                                      "e2e-refused: the offer was stale"):
                 host.run()
         assert node.counters.offers_refused >= 1 and node.state == State.INIT
+
+
+def _other_key(tmp_path):
+    path = tmp_path / "other.key"
+    path.write_text(os.urandom(32).hex())
+    path.chmod(0o600)
+    return path
+
+
+@pytest.mark.parametrize(("host_key", "bench_key", "words"), [
+    ("other", "bench", "the nodes' --auth keys differ"),
+    (None, "bench", "--auth there, not here"),
+    ("bench", None, "--auth here, not there"),
+])
+def test_a_mode_mismatch_is_named_on_both_sides_within_the_handshake(
+        linear_rom_slots, key_file, tmp_path, caplog, host_key, bench_key, words):
+    """Before: a 30 s wait, then "bench did not reach ready ... (is vps-emulator running on
+    that bus?)", and the bench said nothing about the frames it refused."""
+    from hil.link.errors import ConfigError
+
+    keys = {"bench": key_file, "other": _other_key(tmp_path), None: None}
+    channel = f"e2e-mode-{host_key}-{bench_key}"
+    bench_auth = Authenticator(load_key(keys[bench_key]), load_contract()) if bench_key else None
+    started = time.monotonic()
+    with caplog.at_level("WARNING", logger="vps_emulator.node"), \
+            _bench(channel, auth=bench_auth), \
+            Host(_config(channel, auth=keys[host_key]), linear_rom_slots) as host, \
+            pytest.raises(ConfigError, match="runs another mode") as info:
+        host.run()
+    assert time.monotonic() - started < 10.0  # the start timeout: named well before it
+    mirrored = {"the nodes' --auth keys differ": "keys differ",
+                "--auth there, not here": "--auth here, not there",
+                "--auth here, not there": "--auth there, not here"}
+    assert words in str(info.value) and info.value.field == "auth"
+    assert mirrored[words] in caplog.text  # the bench's side, in its log
