@@ -92,9 +92,9 @@ def run_blackbox_build(args: argparse.Namespace) -> int:
     if args.brake is not None:
         raise ConfigError("--brake builds a project brake ROM; leave it out with --fmu/--python",
                           field="--brake")
+    box = parse_inputs(args.input)
     if not args.output:
         raise ConfigError("expected at least one --output NAME", field="--output")
-    box = parse_inputs(args.input)
     if args.fmu is not None:
         model = BlackBox("fmu", str(args.fmu), parse_starts(args.start))
     else:
