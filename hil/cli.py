@@ -1,5 +1,5 @@
 """The `hil` command line: simulate, rom, study, demo, latency, transport, export, plot, view,
-contract, compare, config.
+contract, compare, config, fmu.
 
 Configuration errors end before any run starts with exit code 2 and a one-line message naming the
 field and what is allowed; a run that fails part-way exits 1 and leaves its outputs flushed and
@@ -31,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "contract": "hil.commands.contract",
     "compare": "hil.commands.compare",
     "config": "hil.commands.config",
+    "fmu": "hil.commands.fmu",
 }
 
 

@@ -1,8 +1,9 @@
-"""`hil rom build | convergence | sobol | trust`: brake ROMs on their designs, their convergence,
-Sobol' indices computed from a PCE's coefficients, trusting an artifact built elsewhere.
+"""`hil rom build | convergence | sobol | trust | export`: brake ROMs on their designs (or on any
+black box, hil.commands.fmu), their convergence, Sobol' indices computed from a PCE's
+coefficients, trusting an artifact built elsewhere, exporting one as an FMU.
 
-Each sub-command is one ``(add, run)`` pair in :data:`SUBCOMMANDS`; another module registers its
-own the same way (``SUBCOMMANDS["export"] = (add_export, run_export)``).
+Each sub-command is one ``(add, run)`` pair in :data:`SUBCOMMANDS`; one that lives in another
+module sits there the same way (``"export"`` from :mod:`hil.commands.fmu`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hil.commands import fmu as fmu_commands
 from hil.commands._common import DEFAULT_ROMS_DIR, emit, int_at_least, seed_int
 from hil.link.errors import ConfigError
 from hil.offline.roms import BRAKES, METHODS
@@ -44,8 +46,8 @@ def _add_build(rom_sub: argparse._SubParsersAction) -> None:
         description="Fits a ROM on the design's inputs and outputs only (the dead zone, floor "
                     "and output limits are learned from them), saves it and records its hash "
                     "in the directory's lock file.")
-    build.add_argument("--brake", choices=BRAKES, required=True,
-                       help="which brake substructure the ROM replaces")
+    build.add_argument("--brake", choices=BRAKES,
+                       help="which brake substructure the ROM replaces (or --fmu/--python)")
     build.add_argument("--method", choices=METHODS, required=True,
                        help="polynomial chaos expansion, feed-forward neural network, or their "
                             "dynamic (NARX) forms")
@@ -60,11 +62,17 @@ def _add_build(rom_sub: argparse._SubParsersAction) -> None:
     build.add_argument("--json", action="store_true",
                        help="print one JSON summary on stdout (full precision)")
     build.add_argument("--quiet", action="store_true", help="no progress bar")
+    fmu_commands.add_blackbox_build_arguments(build)
 
 
 def _build(args: argparse.Namespace) -> int:
     from hil.offline.roms import artifact_path, build_rom
 
+    if fmu_commands.is_blackbox_build(args):
+        return fmu_commands.run_blackbox_build(args)
+    if args.brake is None:
+        raise ConfigError("expected --brake front|rear, --fmu FILE or --python MODULE:CALLABLE",
+                          field="--brake")
     existing = artifact_path(args.out, args.brake, args.method)
     if existing.exists() and not args.rebuild:
         raise ConfigError(f"{existing} exists; pass --rebuild to overwrite it", field="--rebuild")
@@ -160,8 +168,11 @@ def _load(path: Path, **expect: str) -> Any:
 
 
 def _sobol(args: argparse.Namespace) -> int:
+    from hil.substructures.artifact import is_blackbox_rom
     from models.rom.pce import sobol_indices
 
+    if is_blackbox_rom(args.file):
+        return fmu_commands.run_blackbox_sobol(args)
     artifact = _load(args.file, expect_method="pce")
     est = artifact.estimator
     mean, variance, first, total = sobol_indices(est.coef_, est.multi_indices_)
@@ -216,4 +227,5 @@ SUBCOMMANDS: dict[str, tuple[Adder, Runner]] = {
     "convergence": (_add_convergence, _convergence),
     "sobol": (_add_sobol, _sobol),
     "trust": (_add_trust, _trust),
+    "export": (fmu_commands.add_export_parser, fmu_commands.run_export),
 }
