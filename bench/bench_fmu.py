@@ -211,13 +211,14 @@ def kernel(quick: bool) -> dict[str, Any]:
 
 
 def agreement(quick: bool) -> dict[str, Any]:
-    from hil.offline.blackbox import _fit_static, dead_zone_from_data
+    from hil.offline.blackbox import dead_zone_from_data
     from hil.offline.blackbox_design import BlackBox, InputBox, static_design
     from hil.offline.model_fmus import export_model
-    from hil.offline.roms import TEST_FRACTION, VAL_FRACTION, _fit, _subset, ensure_rom
+    from hil.offline.roms import ensure_rom, fit_design, fom_cutoff_force
     from hil.offline.simulate import simulate
     from models.parameters import PrototypeParameters
-    from models.rom.design import build_design, split_design
+    from models.rom.builder import fit_static_rom
+    from models.rom.design import build_design
     from models.rom.metrics import nrmse_pct
 
     native = build_design("front", n=200, seed=0, cache_dir=T.ROMS_DIR / "designs",
@@ -231,10 +232,9 @@ def agreement(quick: bool) -> dict[str, Any]:
                                n=200, seed=0, cache_dir=None, jobs=None, progress=False)
         design_s = time.perf_counter() - t0
     y, yn = design.Y[:, 0], native.y
-    train, val, _ = split_design(200, 0, VAL_FRACTION, TEST_FRACTION)
-    est_native, _ = _fit("pce", _subset(native, np.concatenate([train, val])), 0, TEST_FRACTION)
-    est_fmu, *_ = _fit_static("pce", design.X, y, b, 0, dead_zone_from_data(design.X, y))
-    est_same, *_ = _fit_static("pce", native.X, yn, b, 0, dead_zone_from_data(native.X, yn))
+    # both through the one static builder: the native build's recipe on the FMU's outputs
+    est_native = fit_design("pce", native, 0).estimator
+    est_fmu = fit_static_rom(design.X, y, method="pce", bounds=b, seed=0).estimator
     c_n = est_native.coef_
     dz = dead_zone_from_data(design.X, y)
     live = yn > 0
@@ -242,13 +242,11 @@ def agreement(quick: bool) -> dict[str, Any]:
         "design_s": round(design_s, 1), "same_points": bool(np.array_equal(design.X, native.X)),
         "design_max_rel_diff": float(np.max(np.abs(y - yn)[live] / yn[live])),
         "design_zeros": [int(np.sum(y == 0)), int(np.sum(yn == 0))],
-        "data_dead_zone_N": dz.cutoff, "native_cutoff_N": 1.5645520953479435,
+        "data_dead_zone_N": dz.cutoff, "fom_cutoff_N_grey_box_reference": fom_cutoff_force("front"),
         "same_basis": bool(np.array_equal(est_fmu.multi_indices_, est_native.multi_indices_)),
         "coef_max_rel_diff": float(np.max(np.abs(est_fmu.coef_ - c_n) / np.abs(c_n))),
         "coef_max_diff_rel_to_largest": float(np.max(np.abs(est_fmu.coef_ - c_n))
-                                              / np.max(np.abs(c_n))),
-        "coef_max_rel_diff_native_values_blackbox_recipe": float(
-            np.max(np.abs(est_same.coef_ - c_n) / np.abs(c_n)))}
+                                              / np.max(np.abs(c_n)))}
     print(f"agreement: {result}", flush=True)
     duration = 10.0 if quick else 45.0
     proto = PrototypeParameters.nominal()

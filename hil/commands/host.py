@@ -262,9 +262,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     # SIGTERM and SIGHUP end the run like Ctrl-C: outputs flushed and marked incomplete.
     _signals.install()
     try:
-        host = _build_host(args)
+        host = _build_host(args)  # may build a missing ROM first: long enough to be signalled
     except ConfigError as err:
         return _fail(args, 2, f"error: {in_flag_words(err)}{_bus_hint(err)}")
+    except KeyboardInterrupt as err:
+        return _fail(args, _signals.exit_code(err),
+                     f"{str(err) or 'interrupted'} while setting up; nothing was run")
     _say(f"bus {host.bus_spec}")
     try:
         with host:

@@ -4,10 +4,11 @@ The recipe is the brake ROMs' (:mod:`hil.offline.roms`) with nothing taken from 
 its interface:
 
 * static methods (``pce``, ``ffnn``): a static design (:func:`hil.offline.blackbox_design.
-  static_design`), the project's seeded split (training / validation / test), the PCE fitted on
-  training + validation, the FFNN selecting its size on validation, both tested on the test
-  points; the **output floor** and the **input dead zone** come from the data
-  (:func:`dead_zone_from_data`);
+  static_design`) fitted by the brake ROMs' own builder, :func:`models.rom.builder.
+  fit_static_rom` (seeded split, PCE on training + validation, FFNN sized on validation, both
+  tested on the test points); the **output floor** and the **input dead zone** come from the
+  data (:func:`dead_zone_from_data` picks the input whose low end holds the output at zero,
+  :mod:`models.rom.floor` learns the edge);
 * dynamic methods (``narx-pce``, ``narx-ffnn``): a dynamic design of ``DYNAMIC_DESIGN_S`` and
   an unseen test sequence (seed + 1000, ``DYNAMIC_TEST_S``), a black-box NARX
   (:mod:`models.rom.blackbox_narx`) free-run tested on it.
@@ -35,9 +36,8 @@ from hil.offline.blackbox_design import (
     static_design,
 )
 from hil.offline.roms import DYNAMIC_DESIGN_S, DYNAMIC_TEST_S, METHODS, NARX_METHODS
-from hil.offline.roms import TEST_FRACTION as _TEST
-from hil.offline.roms import VAL_FRACTION as _VAL
 from models._typing import FloatArray
+from models.rom.floor import learn_input_cutoff, learn_output_floor
 
 #: a dead zone needs at least this many design points inside it
 MIN_DEAD_ZONE_POINTS = 2
@@ -75,21 +75,17 @@ def dead_zone_from_data(X: FloatArray, y: FloatArray) -> DeadZone:
     0). Examples: the brake's torque is exactly 0 below the master cylinder's cut-off force, so
     its design shows a zero floor and a dead zone on the force; a smooth map shows neither.
     """
-    lo = float(np.min(y))
-    on_floor = y == lo
-    if int(np.count_nonzero(on_floor)) < max(MIN_DEAD_ZONE_POINTS, math.ceil(0.02 * y.size)):
+    lo = learn_output_floor(y)
+    if lo is None or np.count_nonzero(y == lo) < math.ceil(0.02 * y.size):
         return DeadZone(None, None, None, 0)
     best = DeadZone(lo, None, None, 0)
     if lo != 0.0:
         return best
     for i in range(X.shape[1]):
-        order = np.argsort(X[:, i], kind="stable")
-        flags = on_floor[order]
-        first_live = int(np.argmin(flags)) if not flags.all() else flags.size
-        if first_live >= MIN_DEAD_ZONE_POINTS and first_live < flags.size \
-                and first_live > best.points:
-            cut = 0.5 * (X[order[first_live - 1], i] + X[order[first_live], i])
-            best = DeadZone(lo, i, float(cut), first_live)
+        cut = learn_input_cutoff(X, y, column=i)
+        points = 0 if cut is None else int(np.count_nonzero(X[:, i] <= cut))
+        if points >= MIN_DEAD_ZONE_POINTS and points > best.points:
+            best = DeadZone(lo, i, cut, points)
     return best
 
 
@@ -141,33 +137,12 @@ def build_blackbox_rom(model: BlackBox, box: InputBox, outputs: list[str], metho
             "test_nrmse_pct": max(r["test_nrmse_pct"] for r in roms), "roms": roms}
 
 
-def _fit_static(method: str, X: FloatArray, y: FloatArray, bounds: FloatArray, seed: int,
-                dz: DeadZone) -> tuple[Any, dict[str, Any], int, int]:
-    from models.rom.design import split_design  # noqa: PLC0415  (chaospy/torch: ROM work only)
-    from models.rom.ffnn import BayesianFFNN  # noqa: PLC0415
-    from models.rom.pce import PolynomialChaos  # noqa: PLC0415
-
-    train, val, _ = split_design(len(y), seed, _VAL, _TEST)
-    if method == "pce":
-        fit_idx = np.concatenate([train, val])
-        est: Any = PolynomialChaos(bounds=bounds, output_floor=dz.floor, input_cutoff=dz.cutoff)
-        est.fit(X[fit_idx], y[fit_idx])
-        return est, {"degree": int(est.degree_), "loo_error": float(est.loo_error_),
-                     "n_terms": len(est.coef_)}, len(fit_idx), 0
-    est = BayesianFFNN(seed=seed, bounds=bounds, output_floor=dz.floor, input_cutoff=dz.cutoff,
-                       val_fraction=_VAL, test_fraction=_TEST)
-    est.fit(X, y)
-    return est, {"hidden": int(est.hidden_), "val_error_pct": float(est.val_error_)}, \
-        len(train), len(val)
-
-
 def _build_static(X: FloatArray, y: FloatArray, box: InputBox, output: str, method: str,
                   seed: int, source: dict[str, Any], path: Path,
                   design: dict[str, Any]) -> dict[str, Any]:
     from hil.substructures.artifact import save_blackbox_rom  # noqa: PLC0415
-    from models.rom.design import split_design  # noqa: PLC0415
+    from models.rom.builder import fit_static_rom  # noqa: PLC0415  (chaospy/torch: ROM work only)
     from models.rom.evaluator import time_evaluator_us  # noqa: PLC0415
-    from models.rom.metrics import nrmse_pct  # noqa: PLC0415
 
     dz = dead_zone_from_data(X, y)
     order = list(range(X.shape[1]))
@@ -175,25 +150,22 @@ def _build_static(X: FloatArray, y: FloatArray, box: InputBox, output: str, meth
         order = [dz.input_index] + [i for i in order if i != dz.input_index]
     Xo, bounds = X[:, order], box.array[order]
     import models.rom.ffnn  # noqa: F401, PLC0415  (torch's import is not part of the fit time)
-    t0 = time.perf_counter()
-    est, extra, n_train, n_val = _fit_static(method, Xo, y, bounds, seed, dz)
-    fit_s = time.perf_counter() - t0
-    _, _, test = split_design(len(y), seed, _VAL, _TEST)
+    fit = fit_static_rom(Xo, y, method=method, bounds=bounds, seed=seed)
+    est = fit.estimator
+    floor, cutoff = fit.summary.pop("output_floor"), fit.summary.pop("input_cutoff")
+    fit.summary.pop("dead_zone")
     packed = est.to_packed() if Xo.shape[1] == 2 else None
-    summary = {"output": output, "method": method, "n_train": int(n_train), "n_val": int(n_val),
-               "n_test": len(test), "test_nrmse_pct": float(nrmse_pct(y[test],
-                                                                       est.predict(Xo[test]))),
-               "fit_s": float(fit_s), **extra,
+    points = 0 if cutoff is None else int(np.count_nonzero(Xo[:, 0] <= cutoff))
+    summary = {"output": output, **fit.summary,
                "eval_us": None if packed is None else float(time_evaluator_us(packed)),
-               "floor": dz.floor, "dead_zone": None if dz.cutoff is None else {
-                   "input": box.names[order[0]], "cutoff": dz.cutoff, "points": dz.points},
+               "floor": floor, "dead_zone": None if cutoff is None else {
+                   "input": box.names[order[0]], "cutoff": cutoff, "points": points},
                "path": str(path)}
     inputs = [{"name": box.names[i], "lo": box.bounds[i][0], "hi": box.bounds[i][1]}
               for i in order]
     save_blackbox_rom(path, est, method=method, source=source, inputs=inputs,
-                      output={"name": output}, dead_zone={"floor": dz.floor,
-                                                          "cutoff": dz.cutoff,
-                                                          "points": dz.points},
+                      output={"name": output}, dead_zone={"floor": floor, "cutoff": cutoff,
+                                                          "points": points},
                       design=design, metrics=summary, packed=packed)
     return summary
 

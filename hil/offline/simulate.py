@@ -131,18 +131,7 @@ def simulate(prototype: PrototypeParameters, brakes: str, *,
          "host_step_s": HOST_STEP_S, **(attrs or {})},
         descriptions=SIGNAL_DESCRIPTIONS)
     chunks = _Chunks(recorder, _progress(n_steps, progress, f"simulate {brakes}"))
-    try:
-        chunks.start()
-        model.run(n_steps * exchange_period, record, chunk=CHUNK_S, on_chunk=chunks.on_chunk)
-        chunks.stop()
-        reason, done = chunks.write_error, model.k if chunks.write_error else n_steps + 1
-    except NumericalFault as err:  # every row before the fault kept; the recording says why
-        reason, done = f"NumericalFault: {err}", model.k
-    except BaseException as err:
-        chunks.abort(record, model.k, f"{type(err).__name__}: {err}")
-        raise
-    finally:
-        chunks.close_bar()
+    reason, done = _run_in_chunks(model, record, n_steps * exchange_period, chunks)
     compute_s, counters = chunks.compute_s, model.counter_dict()
     complete, reason = chunks.finish(record, done, reason, compute_s=compute_s, counters=counters)
     # profiled after the recording is closed: a signal while profiling leaves it as the run was
@@ -154,6 +143,26 @@ def simulate(prototype: PrototypeParameters, brakes: str, *,
                             steps=max(done - 1, 0), compute_s=compute_s, complete=complete,
                             reason=reason, counters=counters, substructure_us=substructure_us,
                             metadata=dict(attrs or {}))
+
+
+def _run_in_chunks(model: Any, record: np.ndarray, duration: float,
+                   chunks: _Chunks) -> tuple[str | None, int]:
+    """Run ``model`` for ``duration`` in the kernel's bounded chunks (a signal lands between
+    two of them); ``(reason or None, rows done)``. A numerical fault keeps every row before it;
+    any other exception flushes the rows done, marks the recording incomplete and is raised."""
+    n_rows = record.shape[0]
+    try:
+        chunks.start()
+        model.run(duration, record, chunk=CHUNK_S, on_chunk=chunks.on_chunk)
+        chunks.stop()
+        return chunks.write_error, model.k if chunks.write_error else n_rows
+    except NumericalFault as err:
+        return f"NumericalFault: {err}", model.k
+    except BaseException as err:
+        chunks.abort(record, model.k, f"{type(err).__name__}: {err}")
+        raise
+    finally:
+        chunks.close_bar()
 
 
 class _Chunks:

@@ -149,3 +149,30 @@ def test_a_signal_swallowed_by_a_finaliser_is_delivered_again():
                 time.sleep(0.001)
     finally:
         restore()
+
+
+@pytest.mark.timeout(120)
+def test_hil_host_signalled_while_building_a_missing_rom_exits_143_without_traceback(tmp_path):
+    """The ROMs a host needs are built before its bus opens (tens of seconds): a SIGTERM there
+    ends it like one in the loop, with a one-line reason, not a ``Terminated`` traceback."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.commands.host", "--brakes", "pce", "--roms",
+         str(tmp_path / "roms"), "--duration", "1", "--quiet"], env=env, cwd=tmp_path,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "roms").exists() and time.monotonic() < deadline \
+                and proc.poll() is None:
+            time.sleep(0.1)
+        time.sleep(1.0)  # inside the front brake's design (200 FOM settles)
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = err.decode()
+    assert proc.returncode == 143, text
+    assert "Traceback" not in text
+    assert "SIGTERM received while setting up; nothing was run" in text
