@@ -38,7 +38,7 @@ def test_import_contracts_hold() -> None:
 
 
 @pytest.mark.parametrize(("module", "statement", "contract"), [
-    ("vps_emulator/node.py", "import hil.host.loop", "the bench shares only the link layer"),
+    ("vps_emulator/node.py", "import hil.host.loop", "the bench shares only the link and substructure layers"),
     ("hil/link/bus.py", "import hil.host.loop", "hil is layered"),
     ("models/engine.py", "import h5py", "models is pure numerics"),
 ])

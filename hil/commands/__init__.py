@@ -1,4 +1,4 @@
 """Command-line front ends: argument parsing, printing and exit codes.
 
-The domain code they call lives in the layers below (offline, host, link).
+The domain code they call lives in the layers below (offline, host, substructures, link).
 """
