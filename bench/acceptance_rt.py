@@ -36,23 +36,12 @@ RESULTS = T.RESULTS_DIR
 ROOT = T.ROOT
 
 
-def _json_of(cmd: list[str], timeout: float) -> dict[str, Any]:
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT,
-                          timeout=timeout)
-    try:
-        out = json.loads(proc.stdout.strip().splitlines()[-1])
-    except (json.JSONDecodeError, IndexError):
-        out = {"complete": False, "reason": proc.stderr.strip()[-400:]}
-    out["exit_code"] = proc.returncode
-    return out
-
-
 def _host(*args: str, timeout: float = 300.0) -> dict[str, Any]:
-    return _json_of([*T.tool_command("hil-host"), *args, "--json", "--quiet"], timeout)
+    return T.tool_json([*T.tool_command("hil-host"), *args, "--json", "--quiet"], timeout)
 
 
 def platform() -> dict[str, Any]:
-    s = _json_of([*T.tool_command("hil"), "latency", "--duration", "5", "--json"], 60.0)
+    s = T.tool_json([*T.tool_command("hil"), "latency", "--duration", "5", "--json"], 60.0)
     return {"lateness_us": s.get("lateness_us"), "over_ms": s.get("over_ms"),
             "sched": s.get("sched")}
 
@@ -66,7 +55,7 @@ def loaded_run(work: Path) -> dict[str, Any]:
     finally:
         busy.send_signal(signal.SIGTERM)
         busy.wait(timeout=10)
-    offline = _json_of([*T.tool_command("hil"), "simulate", "--brakes", "mixed", "--out",
+    offline = T.tool_json([*T.tool_command("hil"), "simulate", "--brakes", "mixed", "--out",
                         str(work / "offline.h5"), "--overwrite", "--json", "--quiet"], 600.0)
     nrmse: dict[str, float | None] = {"v": None, "tau_vd": None}
     if (work / "loaded.h5").exists() and (work / "offline.h5").exists():

@@ -59,10 +59,11 @@ def _corner(packed: np.ndarray, w_hi: float) -> dict[str, float]:
 def _fit_variants(method: str) -> dict[str, dict[str, Any]]:
     from hil.offline.roms import fit_design, fom_cutoff_force
     from models.rom.design import build_design
+    from models.rom.layout import designs_dir
 
     out: dict[str, dict[str, Any]] = {v: {} for v in VARIANTS}
     for brake in ("front", "rear"):
-        design = build_design(brake, n=200, seed=0, cache_dir=T.ROMS_DIR / "designs",
+        design = build_design(brake, n=200, seed=0, cache_dir=designs_dir(T.ROMS_DIR),
                               progress=False)
         for name, (dead_zone, floor) in VARIANTS.items():
             fit = fit_design(method, design, 0, dead_zone=dead_zone, output_floor=floor)

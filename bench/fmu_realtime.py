@@ -36,21 +36,11 @@ import _timing as T  # noqa: N812  (puts the repository root on sys.path)
 SIGNALS = ("v", "tau_vd")
 
 
-def _json_of(cmd: list[str], timeout: float) -> dict[str, Any]:
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=T.ROOT,
-                          timeout=timeout)
-    try:
-        out = json.loads(proc.stdout.strip().splitlines()[-1])
-    except (json.JSONDecodeError, IndexError):
-        out = {"complete": False, "reason": proc.stderr.strip()[-400:]}
-    out["exit_code"] = proc.returncode
-    out["command"] = " ".join(cmd)
-    return out
-
-
 def _host(duration: float, *args: str) -> dict[str, Any]:
-    return _json_of([*T.tool_command("hil-host"), "--pacing", "realtime", "--duration",
-                     str(duration), *args, "--json", "--quiet"], timeout=duration * 4 + 120)
+    """A real-time host run's summary, with the command line (the report says what was run)."""
+    cmd = [*T.tool_command("hil-host"), "--pacing", "realtime", "--duration", str(duration),
+           *args, "--json", "--quiet"]
+    return {**T.tool_json(cmd, timeout=duration * 4 + 120), "command": " ".join(cmd)}
 
 
 def _nrmse(ref: Path, run: Path) -> dict[str, float | None]:

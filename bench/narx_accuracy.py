@@ -28,6 +28,7 @@ from models.brake import FRONT_BRAKE, REAR_BRAKE, steady_state_torque
 from models.hybrid import S_F_BR, S_TAU_FW, S_TAU_RW, S_W_FW, S_W_RW, HybridModel
 from models.parameters import PrototypeParameters
 from models.rom.dynamic_design import brake_preset, build_dynamic_design
+from models.rom.layout import designs_dir
 from models.rom.metrics import nrmse_pct
 from models.rom.narx import NarxFFNN, NarxPCE
 from models.rom.narx_evaluator import time_narx_us
@@ -60,7 +61,7 @@ def unseen_profile_csv(seed: int = UNSEEN_SEED) -> str:
 def fit_narx(brake: str, roms: Path) -> dict[str, object]:
     """Both NARX ROMs of one brake on its dynamic design; returns {method: (estimator, s)}."""
     _, bounds = brake_preset(brake)
-    design = build_dynamic_design(brake, DESIGN_S, 0, roms / "designs")
+    design = build_dynamic_design(brake, DESIGN_S, 0, designs_dir(roms))
     X = np.column_stack([design.force, design.omega])
     out = {}
     for name, est in (("narx-pce", NarxPCE(bounds)), ("narx-ffnn", NarxFFNN(bounds))):

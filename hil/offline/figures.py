@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,7 +16,14 @@ import numpy as np
 
 from hil.host.signals import SIGNAL_UNITS
 from hil.offline.labels import LABELS, ROM_ORDER, SIGNAL_LABELS, STYLES
-from hil.offline.roms import BRAKES, CONFIG_METHODS, METHODS, artifact_path, convergence_path
+from hil.offline.roms import BRAKES, CONFIG_METHODS, METHODS
+from models.rom.layout import (
+    artifact_path,
+    cached_design_points,
+    convergence_dir,
+    convergence_path,
+    designs_dir,
+)
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -200,24 +206,13 @@ def _load_artifacts(roms_dir: Path, used: set[tuple[str, str]] | None = None
 
 
 def _design_points(artifact: Any, roms_dir: Path) -> tuple[FloatArray, FloatArray] | None:
-    """(X, y) of the design an artifact was fitted on, read from the design cache only.
-
-    The cache file is ``ROMS/designs/<design_hash>.npz`` (models.rom.design); a missing or
-    unreadable cache gives None: the report never re-evaluates a design.
-    """
-
+    """(X, y) of the design an artifact was fitted on, read from the design cache only
+    (:func:`models.rom.layout.cached_design_points`): the report never re-evaluates a design."""
     meta = getattr(artifact, "metadata", {}) or {}
     digest = meta.get("design_hash")
     if not digest:
         return None
-    path = Path(roms_dir) / "designs" / f"{digest}.npz"
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            return np.asarray(npz["X"], dtype=np.float64), np.asarray(npz["y"], dtype=np.float64)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
-        return None
+    return cached_design_points(roms_dir, digest)
 
 
 def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] | None = None
@@ -247,7 +242,7 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
             ax.legend(loc="upper left", fontsize=7)
         else:
             notes.append(f"{brake} {method}: design points not shown (no design cache in "
-                         f"{roms_dir}/designs)")
+                         f"{designs_dir(roms_dir)})")
         ax.set_xlabel("F_br [N]", fontsize=8)
         ax.set_ylabel(r"$\omega$ [rad/s]", fontsize=8)
         ax.set_zlabel(r"$\tau$ [N m]", fontsize=8)
@@ -266,7 +261,7 @@ def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[st
              for b in BRAKES for m in METHODS if convergence_path(roms_dir, b, m).is_file()}
     if not found:
         return None, [f"convergence figure skipped: no `hil rom convergence` result under "
-                      f"{Path(roms_dir) / 'convergence'}"]
+                      f"{convergence_dir(roms_dir)}"]
     fig = _figure(8.4, 3.6)
     axes = np.atleast_1d(fig.subplots(1, len(BRAKES), sharey=True))
     for ax, brake in zip(axes, BRAKES, strict=True):

@@ -22,7 +22,10 @@ Packed layout (float64) for the compiled step :func:`blackbox_narx_step`::
     PCE: P rows (alpha_0..alpha_{n-1}, c) with c scaled for plain Legendre products, n = d(m+1)
     FFNN: W1 (H x n, row-major), b1 (H), W2 (H), b2
 Regressor order: input i occupies ``z[i(m+1)]`` (r_i) and ``z[i(m+1) + 1 + j]`` (e_ij).
-The state is ``blackbox_narx_state(packed)``: d m filter states, then scratch space.
+The state is ``blackbox_narx_state(packed)``: d m filter states, then scratch space. Filter
+bank, compiled map, packed map body, censored fit and tanh-layer fit are shared with the brake
+NARX ROMs (:mod:`models.rom.narx_common`); the box scaling, the ridge and the floor are these
+ROMs' own.
 """
 
 from __future__ import annotations
@@ -36,6 +39,23 @@ from numba import njit
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from models._typing import FloatArray, IntArray
+from models.rom.narx_common import (
+    MAX_NARX_DEGREE,
+    TABLE,
+    censored_fit,
+    ffnn_body,
+    ffnn_sum,
+    filter_poles,
+    filter_regressors,
+    filter_step,
+    fit_tanh_layer,
+    free_run,
+    legendre_sensitivity,
+    legendre_tables,
+    map_length,
+    pce_body,
+    pce_sum,
+)
 from models.rom.pce import check_fitted, design_matrix, multi_indices
 
 KIND_BB_NARX_PCE = 5
@@ -47,7 +67,6 @@ BB_HEADER = 12
 DEFAULT_TIME_CONSTANTS = (1.0e-3, 1.0e-2, 1.0e-1)
 #: the floor is the design minimum when at least this share of the samples sits exactly on it
 FLOOR_SHARE = 0.01
-MAX_DEGREE = 6
 
 
 def floor_from_data(y: FloatArray, share: float = FLOOR_SHARE) -> float | None:
@@ -58,28 +77,11 @@ def floor_from_data(y: FloatArray, share: float = FLOOR_SHARE) -> float | None:
     return lo if hits >= max(2, math.ceil(share * y.size)) else None
 
 
-@njit(cache=True)
-def _filter_regressors(poles, r):
-    """Regressors (n, d(m+1)) on [-1, 1] from scaled inputs r (n, d), zero initial filters."""
-    n, d = r.shape
-    m = poles.shape[0]
-    out = np.empty((n, d * (m + 1)))
-    e = np.zeros((d, m))
-    for k in range(n):
-        for i in range(d):
-            base = i * (m + 1)
-            out[k, base] = 2.0 * r[k, i] - 1.0
-            for j in range(m):
-                e[i, j] = poles[j] * e[i, j] + (1.0 - poles[j]) * r[k, i]
-                out[k, base + 1 + j] = 2.0 * e[i, j] - 1.0
-    return out
-
-
 def blackbox_narx_state(packed: FloatArray) -> FloatArray:
     """Zeroed state: d m filter states, then scratch (Legendre tables or regressors)."""
     d, m = int(packed[2]), int(packed[3])
     n_reg = d * (m + 1)
-    return np.zeros(d * m + n_reg * (MAX_DEGREE + 1))
+    return np.zeros(d * m + n_reg * TABLE)
 
 
 @njit(cache=True)
@@ -99,7 +101,6 @@ def blackbox_narx_step(packed, state, u):
     n_reg = d * (m + 1)
     poles = BB_HEADER + 2 * d
     scratch = d * m
-    deg = MAX_DEGREE + 1
     for i in range(d):
         lo = packed[BB_HEADER + 2 * i]
         hi = packed[BB_HEADER + 2 * i + 1]
@@ -110,58 +111,17 @@ def blackbox_narx_step(packed, state, u):
         elif r > 1.0:
             r = 1.0
             clamped = 1
-        state[scratch + (i * (m + 1)) * deg] = 2.0 * r - 1.0
-        for j in range(m):
-            a = packed[poles + j]
-            state[i * m + j] = a * state[i * m + j] + (1.0 - a) * r
-            state[scratch + (i * (m + 1) + 1 + j) * deg] = 2.0 * state[i * m + j] - 1.0
+        filter_step(packed, poles, m, r, state, i * m, state, scratch + i * (m + 1) * TABLE)
     base = poles + m
     if packed[0] == KIND_BB_NARX_PCE:
-        f = _pce_sum(packed, state, base, size, n_reg, scratch, int(packed[10]))
+        legendre_tables(state, scratch, n_reg, int(packed[10]))
+        f = pce_sum(packed, base, size, n_reg, state, scratch)
     else:
-        f = _ffnn_sum(packed, state, base, size, n_reg, scratch)
+        f = ffnn_sum(packed, base, size, n_reg, state, scratch)
     y = packed[8] + 0.5 * (f + 1.0) * (packed[9] - packed[8])
     if packed[6] != 0.0 and y < packed[7]:
         y = packed[7]
     return y, clamped
-
-
-@njit(cache=True)
-def _pce_sum(packed, state, base, size, n_reg, scratch, top):
-    """Sum of the plain-Legendre rows; tables P_0..P_top of every regressor in the scratch."""
-    deg = MAX_DEGREE + 1
-    for j in range(n_reg):
-        at = scratch + j * deg
-        z = state[at]
-        state[at] = 1.0
-        if top >= 1:
-            state[at + 1] = z
-        for n in range(1, top):
-            state[at + n + 1] = ((2 * n + 1) * z * state[at + n] - n * state[at + n - 1]) / (n + 1)
-    total = 0.0
-    for t in range(size):
-        row = base + t * (n_reg + 1)
-        prod = packed[row + n_reg]
-        for j in range(n_reg):
-            prod *= state[scratch + j * deg + int(packed[row + j])]
-        total += prod
-    return total
-
-
-@njit(cache=True)
-def _ffnn_sum(packed, state, base, size, n_reg, scratch):
-    """One-hidden-layer tanh network on the regressors (stored at stride MAX_DEGREE + 1)."""
-    deg = MAX_DEGREE + 1
-    w1 = base
-    b1 = w1 + size * n_reg
-    w2 = b1 + size
-    out = packed[w2 + size]
-    for h in range(size):
-        a = packed[b1 + h]
-        for j in range(n_reg):
-            a += packed[w1 + h * n_reg + j] * state[scratch + j * deg]
-        out += packed[w2 + h] * math.tanh(a)
-    return out
 
 
 @njit(cache=True)
@@ -180,8 +140,7 @@ def check_blackbox_narx_packed(packed: npt.ArrayLike) -> FloatArray:
                          f"{arr[:2].tolist() if arr.ndim == 1 else arr.shape}")
     d, m, size = int(arr[2]), int(arr[3]), int(arr[4])
     n_reg = d * (m + 1)
-    body = size * (n_reg + 1) if arr[0] == KIND_BB_NARX_PCE else size * (n_reg + 2) + 1
-    expected = BB_HEADER + 2 * d + m + body
+    expected = BB_HEADER + 2 * d + m + map_length(arr[0] == KIND_BB_NARX_PCE, size, n_reg)
     if arr[5] != arr.size or arr.size != expected or not np.isfinite(arr).all():
         raise ValueError(f"packed black-box NARX ROM: expected {expected} finite values "
                          f"(header says {float(arr[5]):g}), got {arr.size}")
@@ -196,10 +155,7 @@ def blackbox_narx_simulate(packed: npt.ArrayLike, U: npt.ArrayLike, return_clamp
     if u.ndim != 2 or u.shape[1] != int(arr[2]):
         raise ValueError(f"blackbox_narx_simulate: expected U of shape (n, {int(arr[2])}), got "
                          f"{u.shape}")
-    out = np.empty(u.shape[0])
-    flags = np.empty(u.shape[0], dtype=np.int64)
-    _simulate(arr, u, blackbox_narx_state(arr), out, flags)
-    return (out, flags) if return_clamped else out
+    return free_run(_simulate, arr, u, blackbox_narx_state(arr), return_clamped)
 
 
 class _BlackBoxNarx(BaseEstimator, RegressorMixin):
@@ -228,7 +184,7 @@ class _BlackBoxNarx(BaseEstimator, RegressorMixin):
     def _regressors(self, X: FloatArray) -> FloatArray:
         lo, hi = self.bounds_[:, 0], self.bounds_[:, 1]
         r = np.clip((X - lo) / (hi - lo), 0.0, 1.0)
-        z: FloatArray = _filter_regressors(self.poles_, np.ascontiguousarray(r))
+        z: FloatArray = filter_regressors(self.poles_, np.ascontiguousarray(r))
         return z
 
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> _BlackBoxNarx:
@@ -240,7 +196,7 @@ class _BlackBoxNarx(BaseEstimator, RegressorMixin):
             raise ValueError(f"{type(self).__name__}.fit: expected y finite of shape "
                              f"({x.shape[0]},), got {t.shape}")
         self.bounds_ = np.asarray(self.bounds, dtype=np.float64)
-        self.poles_ = np.exp(-self.step / np.asarray(self.time_constants, dtype=np.float64))
+        self.poles_ = filter_poles(self.step, self.time_constants)
         lo, hi = float(t.min()), float(t.max())
         self.y_range_ = np.array([lo, hi if hi > lo else lo + 1.0])
         self.floor_ = np.array([np.nan]) if (f := floor_from_data(t)) is None else np.array([f])
@@ -328,37 +284,22 @@ class BlackBoxNarxPCE(_BlackBoxNarx):
         self.stride = stride
 
     def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
-        if not (isinstance(self.degree, int) and 1 <= self.degree <= MAX_DEGREE):
-            raise ValueError(f"degree: expected an int in [1, {MAX_DEGREE}], got {self.degree!r}")
+        if not (isinstance(self.degree, int) and 1 <= self.degree <= MAX_NARX_DEGREE):
+            raise ValueError(f"degree: expected an int in [1, {MAX_NARX_DEGREE}], got "
+                             f"{self.degree!r}")
         self.alphas_ = multi_indices(Z.shape[1], self.degree)
-        psi = design_matrix(Z, self.alphas_)
-        use = np.ones(target.size, dtype=bool)
-        active = use if t_floor is None else target > t_floor
-        use = active.copy()
-        for _ in range(int(self.censor_iterations)):
-            coef = _ridge_solve(psi[use], target[use], float(self.ridge))
-            if t_floor is None:
-                break
-            new = active | (psi @ coef > t_floor)
-            if np.array_equal(new, use):
-                break
-            use = new
-        self.coef_ = coef
-        c2 = coef[1:] ** 2
-        nz = self.alphas_[1:] > 0
-        self.mean_ = float(coef[0])
-        self.variance_ = float(c2.sum())
-        only = nz & (nz.sum(axis=1, keepdims=True) == 1)
-        self.sobol_first_ = (c2[:, None] * only).sum(axis=0) / max(self.variance_, 1e-300)
-        self.sobol_total_ = (c2[:, None] * nz).sum(axis=0) / max(self.variance_, 1e-300)
+        ridge = float(self.ridge)
+        self.coef_ = censored_fit(design_matrix(Z, self.alphas_), target, t_floor,
+                                  int(self.censor_iterations),
+                                  lambda a, b: _ridge_solve(a, b, ridge))
+        self.mean_, self.variance_, self.sobol_first_, self.sobol_total_ = \
+            legendre_sensitivity(self.coef_, self.alphas_)
 
     def to_packed(self) -> FloatArray:
         """Packed array for :func:`blackbox_narx_step` (module docstring)."""
         check_fitted(self)
-        norm = np.prod(np.sqrt(2.0 * self.alphas_ + 1.0), axis=1)
-        rows = np.column_stack([self.alphas_.astype(np.float64), self.coef_ * norm])
         top = int(self.alphas_.sum(axis=1).max())
-        return self._pack(self.alphas_.shape[0], top, rows.ravel())
+        return self._pack(self.alphas_.shape[0], top, pce_body(self.alphas_, self.coef_))
 
 
 class BlackBoxNarxFFNN(_BlackBoxNarx):
@@ -394,41 +335,11 @@ class BlackBoxNarxFFNN(_BlackBoxNarx):
         self.stride = stride
 
     def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
-        import torch  # noqa: PLC0415  (training only)
-
-        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= 256):
-            raise ValueError(f"hidden: expected an int in [1, 256], got {self.hidden!r}")
-        torch.manual_seed(int(self.seed))
-        z = torch.as_tensor(Z, dtype=torch.float64)
-        t = torch.as_tensor(target, dtype=torch.float64)
-        n_reg = Z.shape[1]
-        w1 = torch.nn.Parameter(torch.randn(self.hidden, n_reg, dtype=torch.float64)
-                                / math.sqrt(n_reg))
-        b1 = torch.nn.Parameter(0.1 * torch.randn(self.hidden, dtype=torch.float64))
-        w2 = torch.nn.Parameter(torch.randn(self.hidden, dtype=torch.float64)
-                                / math.sqrt(self.hidden))
-        b2 = torch.nn.Parameter(torch.zeros(1, dtype=torch.float64))
-        opt = torch.optim.LBFGS([w1, b1, w2, b2], max_iter=int(self.max_iter),
-                                tolerance_grad=1e-10, tolerance_change=1e-14, history_size=50,
-                                line_search_fn="strong_wolfe")
-
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            out = torch.tanh(z @ w1.T + b1) @ w2 + b2
-            if t_floor is not None:
-                out = torch.clamp(out, min=t_floor)
-            loss = torch.mean((out - t) ** 2)
-            loss.backward()
-            return loss
-
-        opt.step(closure)
-        self.W1_ = w1.detach().numpy().copy()
-        self.b1_ = b1.detach().numpy().copy()
-        self.W2_ = w2.detach().numpy().copy()
-        self.b2_ = b2.detach().numpy().copy()
+        self.W1_, self.b1_, self.W2_, self.b2_ = fit_tanh_layer(
+            Z, target, self.hidden, self.max_iter, self.seed, t_floor)
 
     def to_packed(self) -> FloatArray:
         """Packed array for :func:`blackbox_narx_step` (module docstring)."""
         check_fitted(self)
-        data = np.concatenate([self.W1_.ravel(), self.b1_, self.W2_, self.b2_])
-        return self._pack(self.W1_.shape[0], 0, data)
+        return self._pack(self.W1_.shape[0], 0,
+                          ffnn_body(self.W1_, self.b1_, self.W2_, self.b2_))

@@ -15,7 +15,7 @@ from typing import Any
 _COMMON = ("models.rom.box", "models.rom.floor", "models.rom.metrics", "models.rom.validation")
 _STATIC = ("models.rom.builder", "models.rom.design", "models.rom.evaluator", "models.rom.pce")
 _NARX = ("models.rom.dynamic_design", "models.rom.evaluator", "models.rom.narx",
-         "models.rom.narx_evaluator", "models.rom.pce")
+         "models.rom.narx_common", "models.rom.narx_evaluator", "models.rom.pce")
 #: method -> the modules whose source defines how its artifacts are trained and packed
 TRAINING_MODULES: dict[str, tuple[str, ...]] = {
     "pce": (*_COMMON, *_STATIC),

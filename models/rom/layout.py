@@ -3,8 +3,8 @@
 ``<brake>-<method>.rom.npz`` (:func:`artifact_path`), the lock ``roms.lock.json``
 (:func:`lock_path`, written by :mod:`models.rom.store`), ``designs/<design hash>.npz``
 (:func:`designs_dir`, :func:`cached_design_points`) and ``convergence/<brake>-<method>.json``
-(:func:`convergence_path`). Light on purpose (numpy only), so that every layer can name a path
-without importing the estimators.
+(:func:`convergence_dir`, :func:`convergence_path`). Light on purpose (numpy only), so that
+every layer can name a path without importing the estimators.
 """
 
 from __future__ import annotations
@@ -31,9 +31,14 @@ def designs_dir(roms_dir: str | os.PathLike[str]) -> Path:
     return Path(roms_dir) / "designs"
 
 
+def convergence_dir(roms_dir: str | os.PathLike[str]) -> Path:
+    """The `hil rom convergence` results of a ROM directory (named where none is found)."""
+    return Path(roms_dir) / "convergence"
+
+
 def convergence_path(roms_dir: str | os.PathLike[str], brake: str, method: str) -> Path:
     """Where `hil rom convergence` stores its result (read by the study report)."""
-    return Path(roms_dir) / "convergence" / f"{brake}-{method}.json"
+    return convergence_dir(roms_dir) / f"{brake}-{method}.json"
 
 
 def cached_design_points(roms_dir: str | os.PathLike[str],

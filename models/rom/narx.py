@@ -35,25 +35,34 @@ force [N] and wheel speed [rad/s] held per ``step`` [s]; ``predict`` simulates i
 the released brake.
 
 Packed layout and the compiled step :func:`models.rom.narx_evaluator.narx_step`: see
-:mod:`models.rom.narx_evaluator`.
+:mod:`models.rom.narx_evaluator`. Filter bank, packed map body, censored fit and tanh-layer fit
+are shared with the black-box NARX ROMs (:mod:`models.rom.narx_common`); the force scaling, the
+clamp force and the friction curve are the brake's own.
 """
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from models._typing import FloatArray
 from models.rom.floor import output_limits
+from models.rom.narx_common import (
+    MAX_NARX_DEGREE,
+    censored_fit,
+    ffnn_body,
+    filter_poles,
+    filter_regressors,
+    fit_tanh_layer,
+    legendre_sensitivity,
+    pce_body,
+)
 from models.rom.narx_evaluator import (
     KIND_NARX_FFNN,
     KIND_NARX_PCE,
-    MAX_NARX_DEGREE,
     NARX_HEADER,
     NARX_VERSION,
     narx_simulate,
@@ -68,28 +77,13 @@ _FRICTION_FIT_FRACTION = 0.01
 
 
 # ---------------------------------------------------------------------------------------------
-# shared pieces: regressors, friction curve
+# the brake's own pieces: friction curve, input checks
 # ---------------------------------------------------------------------------------------------
 def friction_nodes(w_hi: float) -> FloatArray:
     """Speed nodes of the friction curve [rad/s]: 0, 25 log-spaced to 2 rad/s (Stribeck),
     20 linear to ``w_hi``."""
     return np.concatenate([[0.0], np.geomspace(1.0e-3, 2.0, 25),
                            np.linspace(2.5, w_hi, 20)])
-
-
-@njit(cache=True)
-def _filter_bank(poles, r0):
-    """Regressors (n, m + 1): r0 and its first-order filters, from zero initial states."""
-    n = r0.shape[0]
-    m = poles.shape[0]
-    out = np.empty((n, m + 1))
-    e = np.zeros(m)
-    for k in range(n):
-        out[k, 0] = r0[k]
-        for i in range(m):
-            e[i] = poles[i] * e[i] + (1.0 - poles[i]) * r0[k]
-            out[k, i + 1] = e[i]
-    return out
 
 
 def _hat_matrix(w: FloatArray, nodes: FloatArray) -> FloatArray:
@@ -117,6 +111,12 @@ def fit_friction_curve(omega: FloatArray, clamp: FloatArray, torque: FloatArray,
     idx = np.flatnonzero(seen)
     curve: FloatArray = np.interp(nodes, nodes[idx], values[idx])
     return curve
+
+
+def _lstsq(psi: FloatArray, target: FloatArray) -> FloatArray:
+    """Plain least squares for the brake's map (the black-box map solves with a ridge instead:
+    :class:`models.rom.blackbox_narx.BlackBoxNarxPCE`)."""
+    return np.asarray(np.linalg.lstsq(psi, target, rcond=None)[0], dtype=np.float64)
 
 
 def _check_sequence(X: npt.ArrayLike, owner: str) -> FloatArray:
@@ -151,7 +151,8 @@ class _NarxBase(BaseEstimator, RegressorMixin):
         """Scaled regressors on [-1, 1], shape (n, m + 1)."""
         lo, hi = self.bounds_[0]
         r0 = np.clip(force, lo, hi) / hi
-        scaled: FloatArray = 2.0 * _filter_bank(self.poles_, np.ascontiguousarray(r0)) - 1.0
+        scaled: FloatArray = filter_regressors(self.poles_,
+                                               np.ascontiguousarray(r0).reshape(-1, 1))
         return scaled
 
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike, *, clamp: npt.ArrayLike) -> _NarxBase:
@@ -173,7 +174,7 @@ class _NarxBase(BaseEstimator, RegressorMixin):
         if tau.shape != (x.shape[0],) or c.shape != (x.shape[0],):
             raise ValueError("fit: y and clamp must have one value per row of X")
         self.bounds_ = np.asarray(self.bounds, dtype=float)
-        self.poles_ = np.exp(-self.step / np.asarray(self.time_constants, dtype=float))
+        self.poles_ = filter_poles(self.step, self.time_constants)
         self.scale_ = float(c.max())
         self.output_range_ = np.array([float(tau.min()), float(tau.max())])
         self.nodes_ = friction_nodes(float(self.bounds_[1, 1]))
@@ -279,27 +280,11 @@ class NarxPCE(_NarxBase):
             raise ValueError(f"degree: expected an int in [1, {MAX_NARX_DEGREE}], got "
                              f"{self.degree!r}")
         self.alphas_ = multi_indices(R.shape[1], self.degree)
-        psi = design_matrix(R, self.alphas_)
-        active = target > 0.0
-        use = active.copy()
-        for _ in range(int(self.censor_iterations)):
-            coef, *_ = np.linalg.lstsq(psi[use], target[use], rcond=None)
-            new = active | (psi @ coef > 0.0)
-            if np.array_equal(new, use):
-                break
-            use = new
-        self.coef_ = coef
-        self._set_sensitivity()
-
-    def _set_sensitivity(self) -> None:
-        c2 = self.coef_[1:] ** 2
-        nz = self.alphas_[1:] > 0
-        self.mean_ = float(self.coef_[0])
-        self.variance_ = float(c2.sum())
-        var = max(self.variance_, 1e-300)
-        only = nz & (nz.sum(axis=1, keepdims=True) == 1)
-        self.sobol_first_ = (c2[:, None] * only).sum(axis=0) / var
-        self.sobol_total_ = (c2[:, None] * nz).sum(axis=0) / var
+        # the pad's contact: a released sample (target 0) is on the floor 0 of max(0, f)
+        self.coef_ = censored_fit(design_matrix(R, self.alphas_), target, 0.0,
+                                  int(self.censor_iterations), _lstsq)
+        self.mean_, self.variance_, self.sobol_first_, self.sobol_total_ = \
+            legendre_sensitivity(self.coef_, self.alphas_)
 
     def _map(self, R: FloatArray) -> FloatArray:
         return design_matrix(R, self.alphas_) @ self.coef_
@@ -307,9 +292,7 @@ class NarxPCE(_NarxBase):
     def to_packed(self) -> FloatArray:
         """Packed array for :func:`models.rom.narx_evaluator.narx_step`."""
         check_fitted(self)
-        norm = np.prod(np.sqrt(2.0 * self.alphas_ + 1.0), axis=1)
-        rows = np.column_stack([self.alphas_.astype(float), self.coef_ * norm])
-        return self._pack_head(self.alphas_.shape[0], rows.ravel())
+        return self._pack_head(self.alphas_.shape[0], pce_body(self.alphas_, self.coef_))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -354,35 +337,9 @@ class NarxFFNN(_NarxBase):
         self.stride = stride
 
     def _fit_map(self, R: FloatArray, target: FloatArray) -> None:
-        import torch  # noqa: PLC0415
-
-        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= 256):
-            raise ValueError(f"hidden: expected an int in [1, 256], got {self.hidden!r}")
-        torch.manual_seed(int(self.seed))
-        r = torch.as_tensor(R, dtype=torch.float64)
-        t = torch.as_tensor(target, dtype=torch.float64)
-        d = R.shape[1]
-        w1 = torch.nn.Parameter(torch.randn(self.hidden, d, dtype=torch.float64) / math.sqrt(d))
-        b1 = torch.nn.Parameter(0.1 * torch.randn(self.hidden, dtype=torch.float64))
-        w2 = torch.nn.Parameter(torch.randn(self.hidden, dtype=torch.float64)
-                                / math.sqrt(self.hidden))
-        b2 = torch.nn.Parameter(torch.zeros(1, dtype=torch.float64))
-        opt = torch.optim.LBFGS([w1, b1, w2, b2], max_iter=int(self.max_iter),
-                                tolerance_grad=1e-10, tolerance_change=1e-14,
-                                history_size=50, line_search_fn="strong_wolfe")
-
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            out = torch.tanh(r @ w1.T + b1) @ w2 + b2
-            loss = torch.mean((torch.clamp(out, min=0.0) - t) ** 2)
-            loss.backward()
-            return loss
-
-        opt.step(closure)
-        self.W1_ = w1.detach().numpy().copy()
-        self.b1_ = b1.detach().numpy().copy()
-        self.W2_ = w2.detach().numpy().copy()
-        self.b2_ = b2.detach().numpy().copy()
+        # censored at the pad's contact: the clamp force is max(0, f)
+        self.W1_, self.b1_, self.W2_, self.b2_ = fit_tanh_layer(
+            R, target, self.hidden, self.max_iter, self.seed, 0.0)
 
     def _map(self, R: FloatArray) -> FloatArray:
         mapped: FloatArray = np.tanh(R @ self.W1_.T + self.b1_) @ self.W2_ + self.b2_[0]
@@ -391,5 +348,4 @@ class NarxFFNN(_NarxBase):
     def to_packed(self) -> FloatArray:
         """Packed array for :func:`models.rom.narx_evaluator.narx_step`."""
         check_fitted(self)
-        data = np.concatenate([self.W1_.ravel(), self.b1_, self.W2_, self.b2_])
-        return self._pack_head(self.hidden, data)
+        return self._pack_head(self.hidden, ffnn_body(self.W1_, self.b1_, self.W2_, self.b2_))

@@ -13,7 +13,8 @@ Packed layout (float64; the estimators are :mod:`models.rom.narx`)::
           FFNN: W1 (H x (m+1) row-major), b1 (H), W2 (H), b2
 
 The state of one brake is :func:`narx_state`: the m filter states, the held friction level,
-then scratch space for the Legendre tables (degree <= :data:`MAX_NARX_DEGREE`).
+then the scratch of the map's regressors and Legendre tables (degree <= :data:`MAX_NARX_DEGREE`;
+filter bank and map shared with the black-box NARX ROMs: :mod:`models.rom.narx_common`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,17 @@ from models.rom.evaluator import (
     int_field,
     limit_output,
 )
+from models.rom.narx_common import (
+    MAX_NARX_DEGREE,
+    MAX_NARX_HIDDEN,
+    TABLE,
+    ffnn_sum,
+    filter_step,
+    free_run,
+    legendre_tables,
+    map_length,
+    pce_sum,
+)
 from models.rom.timing import median_call_us
 
 KIND_NARX_PCE = 3
@@ -41,11 +53,9 @@ KIND_NARX_FFNN = 4
 NARX_KIND_NAMES = {KIND_NARX_PCE: "narx-pce", KIND_NARX_FFNN: "narx-ffnn"}
 NARX_VERSION = 2
 NARX_HEADER = 15
-#: largest degree the compiled PCE step supports (scratch space in the state)
-MAX_NARX_DEGREE = 6
-#: largest filter bank, hidden layer and friction-curve node count of a packed NARX ROM
+#: largest filter bank and friction-curve node count of a packed NARX ROM (its largest degree
+#: and hidden layer: models.rom.narx_common)
 MAX_FILTERS = 16
-MAX_NARX_HIDDEN = 256
 MAX_FRICTION_NODES = 1024
 
 
@@ -112,12 +122,10 @@ def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
     n_reg = m + 1
     if kind == KIND_NARX_PCE:
         size = int_field(arr, 8, "terms", 1, math.comb(n_reg + MAX_NARX_DEGREE, n_reg), what)
-        model = size * (n_reg + 1)
     else:
         size = int_field(arr, 8, "hidden units", 1, MAX_NARX_HIDDEN, what)
-        model = size * (n_reg + 2) + 1
     k = int_field(arr, 11, "friction nodes", 2, MAX_FRICTION_NODES, what)
-    expected = NARX_HEADER + m + 2 * k + model
+    expected = NARX_HEADER + m + 2 * k + map_length(kind == KIND_NARX_PCE, size, n_reg)
     if arr[9] != arr.size or arr.size != expected:
         raise ValueError(f"{what}: expected length {expected} (header says "
                          f"{float(arr[9]):g}), got {arr.size}")
@@ -132,36 +140,7 @@ def narx_state(packed: FloatArray) -> FloatArray:
     """Zeroed state of one brake (the released brake at rest, never slid): m filter states,
     the held friction level (signed M of the last nonzero wheel speed [m]), scratch space."""
     m = int(packed[7])
-    return np.zeros(m + 1 + (m + 1) * (MAX_NARX_DEGREE + 1))
-
-
-@njit(cache=True)
-def _pce_map(packed, base, size, n_reg, state, m):
-    """PCE sum on the plain Legendre tables in the scratch space ``state[m:]``."""
-    deg = MAX_NARX_DEGREE + 1
-    total = 0.0
-    for t in range(size):
-        row = base + t * (n_reg + 1)
-        prod = packed[row + n_reg]
-        for j in range(n_reg):
-            prod *= state[m + j * deg + int(packed[row + j])]
-        total += prod
-    return total
-
-
-@njit(cache=True)
-def _ffnn_map(packed, base, size, n_reg, z):
-    """One-hidden-layer tanh network on the regressors ``z``."""
-    w1 = base
-    b1 = w1 + size * n_reg
-    w2 = b1 + size
-    out = packed[w2 + size]
-    for h in range(size):
-        a = packed[b1 + h]
-        for j in range(n_reg):
-            a += packed[w1 + h * n_reg + j] * z[j]
-        out += packed[w2 + h] * math.tanh(a)
-    return out
+    return np.zeros(m + 1 + (m + 1) * TABLE)
 
 
 @njit(cache=True)
@@ -186,44 +165,25 @@ def narx_step(packed, state, force, omega):
     size = int(packed[8])
     k = int(packed[11])
     n_reg = m + 1
-    r0 = force / f_hi
-    scratch = state[m + 1:]
-    for i in range(m):
-        state[i] = packed[NARX_HEADER + i] * state[i] + (1.0 - packed[NARX_HEADER + i]) * r0
+    scratch = m + 1
+    filter_step(packed, NARX_HEADER, m, force / f_hi, state, 0, state, scratch)
     base = NARX_HEADER + m + 2 * k
     if omega != 0.0:  # sliding: the friction level of this speed, kept for a later standstill
         nodes = packed[NARX_HEADER + m:NARX_HEADER + m + k]
         values = packed[NARX_HEADER + m + k:NARX_HEADER + m + 2 * k]
         state[m] = math.copysign(_friction(nodes, values, omega), omega)
     if packed[0] == KIND_NARX_FFNN:
-        scratch[0] = 2.0 * r0 - 1.0
-        for i in range(m):
-            scratch[i + 1] = 2.0 * state[i] - 1.0
-        y = _ffnn_map(packed, base, size, n_reg, scratch)
+        y = ffnn_sum(packed, base, size, n_reg, state, scratch)
     else:
         last = base + (size - 1) * (n_reg + 1)  # rows are graded: the last has the top degree
         top = 0
         for j in range(n_reg):
             top += int(packed[last + j])
-        _legendre_tables(scratch, state, m, r0, top)
-        y = _pce_map(packed, base, size, n_reg, scratch, 0)
+        legendre_tables(state, scratch, n_reg, top)
+        y = pce_sum(packed, base, size, n_reg, state, scratch)
     if y <= 0.0:
         return 0.0, clamped
     return limit_output(packed, 12, y * packed[10] * state[m], clamped)
-
-
-@njit(cache=True)
-def _legendre_tables(scratch, state, m, r0, top):
-    """Plain Legendre P_0..P_top of every regressor (r0, filter states) into ``scratch``."""
-    deg = MAX_NARX_DEGREE + 1
-    for j in range(m + 1):
-        u = 2.0 * (r0 if j == 0 else state[j - 1]) - 1.0
-        at = j * deg
-        scratch[at] = 1.0
-        scratch[at + 1] = u
-        for n in range(1, top):
-            scratch[at + n + 1] = ((2 * n + 1) * u * scratch[at + n]
-                                   - n * scratch[at + n - 1]) / (n + 1)
 
 
 @njit(cache=True)
@@ -237,10 +197,7 @@ def narx_simulate(packed: npt.ArrayLike, X: npt.ArrayLike,
     """Free-run torque [N m] over a sequence ``X`` (n, 2) [N, rad/s] from the released brake."""
     arr = check_narx_packed(packed)
     x = np.ascontiguousarray(X, dtype=np.float64)
-    out = np.empty(x.shape[0])
-    flags = np.empty(x.shape[0], dtype=np.int64)
-    _simulate(arr, x, narx_state(arr), out, flags)
-    return (out, flags) if return_clamped else out
+    return free_run(_simulate, arr, x, narx_state(arr), return_clamped)
 
 
 def time_narx_us(packed: npt.ArrayLike, *, n_calls: int = 100_000, repeats: int = 7,
