@@ -47,13 +47,13 @@ int main(int argc, char **argv) {
         F[r] = PACKED[3] + (PACKED[4] - PACKED[3]) * rand() / (double)RAND_MAX;
         W[r] = PACKED[5] + (PACKED[6] - PACKED[5]) * rand() / (double)RAND_MAX;
     }
-#if ROM_KIND == 3 || ROM_KIND == 4
+#if ROM_NARX
     static double state[N_STATE];
 #endif
     clock_gettime(CLOCK_MONOTONIC, &a);
     clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ca);
     for (i = 0; i < n; i++) {
-#if ROM_KIND == 1 || ROM_KIND == 2
+#if ROM_STATIC
         sink += rom_static(F[i & 1023], W[i & 1023], &clamped);
 #else
         sink += rom_narx(state, F[i & 1023], W[i & 1023], &clamped);
@@ -95,7 +95,8 @@ def _c_ns_per_call(fmu: Path, ident: str, n: int, work: Path) -> tuple[float, fl
 
 def c_eval(quick: bool) -> dict[str, Any]:
     from hil.offline.rom_fmu import export_rom_fmu
-    from models.rom.evaluator import time_evaluator_us, time_narx_us
+    from models.rom.evaluator import time_evaluator_us
+    from models.rom.narx_evaluator import time_narx_us
     from models.rom.store import load_rom
 
     out: dict[str, Any] = {}

@@ -1,8 +1,10 @@
 /* FMI 2.0 co-simulation wrapper of one ROM (the evaluator in the kernels above).
  * Real value references: inputs 0 .. N_INPUTS - 1, then the output (N_INPUTS).
- * Integer value reference 0: the clamp flag (0 inside the box, 1 clamped, -1 non-finite input).
+ * Integer value reference 0: the evaluator's flags (0; the bits CLAMPED_INPUT, an input clamped
+ * to the box, and CLAMPED_OUTPUT, the output clamped to its limits; -1 for a non-finite input).
  * Static ROMs (ROM_STEP == 0) are evaluated at the current inputs (direct feedthrough);
- * dynamic ROMs advance their state by round(h / ROM_STEP) steps per doStep, inputs held. */
+ * dynamic ROMs advance their state by round(h / ROM_STEP) steps per doStep, inputs held, and
+ * report the flags of those steps or-ed together (a clamp in any of them is seen). */
 
 typedef struct {
     double u[N_INPUTS];
@@ -28,7 +30,7 @@ static void rom_reset(Instance *c) {
 }
 
 static void rom_output(Instance *c) {
-#if ROM_KIND == 1 || ROM_KIND == 2
+#if ROM_STATIC
     c->y = rom_static(c->u[0], c->u[1], &c->clamped);
 #else
     (void)c;
@@ -36,20 +38,23 @@ static void rom_output(Instance *c) {
 }
 
 static int rom_advance(Instance *c, double h) {
-#if ROM_KIND == 1 || ROM_KIND == 2
+#if ROM_STATIC
     (void)h;
     rom_output(c);
     return 1;
 #else
     long n = (long)floor(h / ROM_STEP + 0.5), i;
+    int flags = 0, step_flags;
     if (n < 1 || fabs(h - n * ROM_STEP) > 1e-9 * h) return 0;
     for (i = 0; i < n; i++) {
-#if ROM_KIND == 3 || ROM_KIND == 4
-        c->y = rom_narx(c->state, c->u[0], c->u[1], &c->clamped);
+#if ROM_NARX
+        c->y = rom_narx(c->state, c->u[0], c->u[1], &step_flags);
 #else
-        c->y = rom_bb_narx(c->state, c->u, &c->clamped);
+        c->y = rom_bb_narx(c->state, c->u, &step_flags);
 #endif
+        flags |= step_flags; /* -1 (a held non-finite input: every step) stays -1 */
     }
+    c->clamped = flags;
     return 1;
 #endif
 }
