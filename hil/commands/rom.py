@@ -200,24 +200,34 @@ def _add_trust(rom_sub: argparse._SubParsersAction) -> None:
         "trust", help="record an artifact built elsewhere in its directory's lock file",
         description="Validates FILE completely, then records its sha256 in the lock file beside "
                     "it so that runs load it. Only trust a file whose origin you know.")
-    trust.add_argument("file", type=Path, help="a ROM artifact (*.rom.npz)")
+    trust.add_argument("file", type=Path,
+                       help="a ROM artifact (*.rom.npz), brake or black-box")
     trust.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
 
 
 def _trust(args: argparse.Namespace) -> int:
+    from hil.substructures.artifact import is_blackbox_rom, trust_blackbox_rom
     from models.errors import ArtifactError
     from models.rom.store import lock_path, trust_rom
 
     try:
-        artifact = trust_rom(args.file)
+        if is_blackbox_rom(args.file):
+            bb = trust_blackbox_rom(args.file)
+            summary = {"file": str(args.file), "method": bb.method, "brake": None,
+                       "output": bb.output_name}
+            what = f"black-box {bb.output_name} {bb.method}"
+        else:
+            artifact = trust_rom(args.file)
+            summary = {"file": str(args.file), "method": artifact.method,
+                       "brake": artifact.brake}
+            what = f"{artifact.brake} {artifact.method}"
     except ArtifactError as err:
         raise ConfigError(str(err), field="FILE") from err
-    summary = {"file": str(args.file), "method": artifact.method, "brake": artifact.brake,
-               "lock": str(lock_path(args.file))}
+    summary["lock"] = str(lock_path(args.file))
     if args.json:
         emit(summary)
     else:
-        print(f"trusted {args.file} ({artifact.brake} {artifact.method}) in {summary['lock']}")
+        print(f"trusted {args.file} ({what}) in {summary['lock']}")
     return 0
 
 

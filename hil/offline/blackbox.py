@@ -35,8 +35,6 @@ from hil.offline.blackbox_design import (
     static_design,
 )
 from hil.offline.roms import DYNAMIC_DESIGN_S, DYNAMIC_TEST_S, METHODS, NARX_METHODS
-from hil.offline.roms import TEST_FRACTION as _TEST
-from hil.offline.roms import VAL_FRACTION as _VAL
 from models._typing import FloatArray
 
 #: a dead zone needs at least this many design points inside it
@@ -143,6 +141,8 @@ def build_blackbox_rom(model: BlackBox, box: InputBox, outputs: list[str], metho
 
 def _fit_static(method: str, X: FloatArray, y: FloatArray, bounds: FloatArray, seed: int,
                 dz: DeadZone) -> tuple[Any, dict[str, Any], int, int]:
+    from models.rom.builder import TEST_FRACTION as _TEST  # noqa: PLC0415
+    from models.rom.builder import VAL_FRACTION as _VAL  # noqa: PLC0415
     from models.rom.design import split_design  # noqa: PLC0415  (chaospy/torch: ROM work only)
     from models.rom.ffnn import BayesianFFNN  # noqa: PLC0415
     from models.rom.pce import PolynomialChaos  # noqa: PLC0415
@@ -165,6 +165,8 @@ def _build_static(X: FloatArray, y: FloatArray, box: InputBox, output: str, meth
                   seed: int, source: dict[str, Any], path: Path,
                   design: dict[str, Any]) -> dict[str, Any]:
     from hil.substructures.artifact import save_blackbox_rom  # noqa: PLC0415
+    from models.rom.builder import TEST_FRACTION as _TEST  # noqa: PLC0415
+    from models.rom.builder import VAL_FRACTION as _VAL  # noqa: PLC0415
     from models.rom.design import split_design  # noqa: PLC0415
     from models.rom.evaluator import time_evaluator_us  # noqa: PLC0415
     from models.rom.metrics import nrmse_pct  # noqa: PLC0415

@@ -1,7 +1,14 @@
 """Black-box ROM artifacts: a ROM built from any model (FMU, Python callable), one ``.npz``.
 
-Same layout discipline as the brake ROMs (:mod:`models.rom.store`): no pickle, a UTF-8 JSON
-``__metadata__`` entry, the fitted attributes under ``state/<attr>`` and a SHA-256 of every array.
+The container is the brake ROMs' (:mod:`models.rom.archive`), with the same guarantees: no
+pickle, sizes capped before anything is decompressed, a SHA-256 of every array, and a file
+loads only when the lock beside it records it (written on save, extended by
+:func:`trust_blackbox_rom`, ``hil rom trust FILE``) and it validates completely: the packed
+evaluator array field by field (:func:`models.rom.evaluator.check_packed`,
+:func:`models.rom.blackbox_narx.check_blackbox_narx_packed`), its input box the metadata's, and
+the estimator rebuilt from its state packing to exactly it. Neither the compiled kernels nor
+the C exporter (:mod:`hil.offline.rom_fmu`) index with a field these checks did not bound.
+
 The metadata says what the ROM replaces without reading anything but the model's interface:
 
 * ``format`` ``"blackbox-rom"``, ``format_version``, ``method``;
@@ -12,22 +19,16 @@ The metadata says what the ROM replaces without reading anything but the model's
 * ``design``, ``metrics``, ``params`` (the estimator's ``get_params()``), ``package_versions``,
   ``created``, ``state_keys``, ``checksums``.
 
-A 2-input static ROM also stores ``packed``, the evaluator array of
-:mod:`models.rom.evaluator`, so it can run as a brake on the host.
+A 2-input static ROM and every dynamic ROM also store ``packed``, the evaluator array of
+:mod:`models.rom.evaluator` or :mod:`models.rom.blackbox_narx`, so they run on the host and
+export as FMUs.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
-import importlib
-import io
-import json
+import math
 import os
-import platform
-import zipfile
 from dataclasses import dataclass, field
-from importlib import metadata as _metadata
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,19 @@ import numpy as np
 
 from models._typing import FloatArray
 from models.errors import ArtifactError
+from models.rom.archive import (
+    BASE_PACKAGES,
+    check_state,
+    jsonable,
+    load_file,
+    parse_metadata,
+    read_arrays,
+    read_metadata,
+    rebuild_estimator,
+    state_arrays,
+    trust_file,
+    write_artifact,
+)
 
 FORMAT = "blackbox-rom"
 FORMAT_VERSION = 1
@@ -45,7 +59,14 @@ ESTIMATORS = {
     "narx-pce": ("models.rom.blackbox_narx", "BlackBoxNarxPCE"),
     "narx-ffnn": ("models.rom.blackbox_narx", "BlackBoxNarxFFNN"),
 }
-_PACKAGES = ("numpy", "scipy", "numba", "scikit-learn", "torch", "fmpy", "rths-motorcycle")
+DYNAMIC_METHODS = ("narx-pce", "narx-ffnn")
+_PACKAGES = (*BASE_PACKAGES, "fmpy")
+#: metadata keys a black-box ROM must have, and their types
+_KINDS = {"method": str, "source": dict, "inputs": list, "output": dict}
+
+__all__ = ["DYNAMIC_METHODS", "ESTIMATORS", "FORMAT", "FORMAT_VERSION", "BlackBoxRom",
+           "check_blackbox_packed", "is_blackbox_rom", "load_blackbox_rom", "read_metadata",
+           "save_blackbox_rom", "trust_blackbox_rom"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +82,7 @@ class BlackBoxRom:
     bounds : ndarray, shape (n_inputs, 2)
     output_name : str
     packed : ndarray or None
-        Evaluator array (2-input static ROMs and NARX ROMs).
+        Evaluator array (2-input static ROMs and NARX ROMs), validated and read-only.
     metadata : dict
     path : Path
     """
@@ -76,30 +97,30 @@ class BlackBoxRom:
     path: Path
 
 
-def _sha256(arr: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
+def check_blackbox_packed(method: str, packed: Any) -> FloatArray:
+    """The evaluator array of a ``method`` ROM, validated by its kind's checker; returned
+    contiguous.
 
+    Raises
+    ------
+    ValueError
+        Naming the field, what was expected and what was found (a kind of another method too).
+    """
+    # numba and sklearn load only where a packed array is checked, not where a file is sniffed
+    from models.rom.blackbox_narx import (  # noqa: PLC0415
+        BB_NARX_KIND_NAMES,
+        check_blackbox_narx_packed,
+    )
+    from models.rom.evaluator import KIND_NAMES, check_packed  # noqa: PLC0415
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, tuple | list):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    return value
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in _PACKAGES:
-        try:
-            out[pkg] = _metadata.version(pkg)
-        except _metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
+    if method in DYNAMIC_METHODS:
+        arr, names = check_blackbox_narx_packed(packed), BB_NARX_KIND_NAMES
+    else:
+        arr, names = check_packed(packed), KIND_NAMES
+    if names[int(arr[0])] != method:
+        raise ValueError(f"packed array: expected the kind of a {method} ROM, got one of a "
+                         f"{names[int(arr[0])]} ROM")
+    return arr
 
 
 def save_blackbox_rom(path: str | os.PathLike[str], estimator: Any, *, method: str,
@@ -107,115 +128,137 @@ def save_blackbox_rom(path: str | os.PathLike[str], estimator: Any, *, method: s
                       output: dict[str, Any], dead_zone: dict[str, Any],
                       design: dict[str, Any], metrics: dict[str, Any],
                       packed: FloatArray | None) -> Path:
-    """Write a fitted black-box ROM atomically (temp file + rename); see the module doc."""
+    """Write a fitted black-box ROM atomically and record it in the lock beside it (module doc).
+
+    Raises
+    ------
+    ValueError
+        Unknown method, a fitted attribute that is not numeric, a dynamic ROM without
+        ``packed``, or a ``packed`` that is invalid or not the estimator's own.
+    """
     if method not in ESTIMATORS:
         raise ValueError(f"save_blackbox_rom: unknown method {method!r}; expected one of "
                          f"{sorted(ESTIMATORS)}")
-    arrays: dict[str, np.ndarray] = {}
+    arrays = state_arrays(estimator, "save_blackbox_rom")
     if packed is not None:
-        arrays["packed"] = np.ascontiguousarray(packed, dtype=np.float64)
-    for key, value in vars(estimator).items():
-        if key.endswith("_") and not key.startswith("_"):
-            arr = np.asarray(value)
-            if arr.dtype.kind not in "fiub":
-                raise ValueError(f"save_blackbox_rom: fitted attribute {key} is not numeric")
-            arrays[f"state/{key}"] = arr
+        arr = check_blackbox_packed(method, packed)
+        if not np.array_equal(arr, np.asarray(estimator.to_packed(), dtype=np.float64)):
+            raise ValueError("save_blackbox_rom: packed: expected the estimator's own evaluator "
+                             "array (to_packed()), got another")
+        arrays = {"packed": arr, **arrays}
+    elif method in DYNAMIC_METHODS:
+        raise ValueError(f"save_blackbox_rom: a {method} ROM runs on its packed array; got "
+                         f"packed=None")
     meta = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "method": method,
-        "source": _jsonable(source), "inputs": _jsonable(inputs), "output": _jsonable(output),
-        "dead_zone": _jsonable(dead_zone), "design": _jsonable(design),
-        "metrics": _jsonable(metrics), "params": _jsonable(estimator.get_params(deep=False)),
-        "package_versions": _versions(),
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "state_keys": sorted(k.removeprefix("state/") for k in arrays if k.startswith("state/")),
-        "checksums": {k: _sha256(v) for k, v in arrays.items()},
+        "source": jsonable(source), "inputs": jsonable(inputs), "output": jsonable(output),
+        "dead_zone": jsonable(dead_zone), "design": jsonable(design),
+        "metrics": jsonable(metrics), "params": jsonable(estimator.get_params(deep=False)),
     }
-    blob = json.dumps(meta, sort_keys=True, allow_nan=True).encode("utf-8")
-    arrays["__metadata__"] = np.frombuffer(blob, dtype=np.uint8)
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(target.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)  # type: ignore[arg-type]
-    os.replace(tmp, target)
-    return target
-
-
-def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The JSON metadata of any ROM ``.npz`` (brake or black-box); ArtifactError if none."""
-    p = Path(path)
-    try:
-        with np.load(p, allow_pickle=False) as npz:
-            raw = npz["__metadata__"].tobytes()
-        meta = json.loads(raw.decode("utf-8"))
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
-        raise ArtifactError(f"ROM file {p}: expected a readable .npz ROM artifact, found "
-                            f"{type(err).__name__}: {err}") from err
-    if not isinstance(meta, dict):
-        raise ArtifactError(f"ROM file {p}: expected a JSON object as metadata")
-    return meta
+    return write_artifact(path, arrays, meta, _PACKAGES)
 
 
 def is_blackbox_rom(path: str | os.PathLike[str]) -> bool:
-    """True when ``path`` is a readable black-box ROM artifact."""
+    """True when ``path`` reads as a black-box ROM artifact (its metadata says so); it is
+    validated, and checked against the lock, only when loaded."""
     try:
         return read_metadata(path).get("format") == FORMAT
     except ArtifactError:
         return False
 
 
-def load_blackbox_rom(path: str | os.PathLike[str], *,
-                      expect_method: str | None = None) -> BlackBoxRom:
-    """Read and verify a black-box ROM (format, version, checksums, packed array).
+def load_blackbox_rom(path: str | os.PathLike[str], *, expect_method: str | None = None,
+                      require_lock: bool = True) -> BlackBoxRom:
+    """Read and validate a black-box ROM completely (module docstring).
+
+    Parameters
+    ----------
+    path : path-like
+    expect_method : str or None
+        When given, the file must be a ROM of this method.
+    require_lock : bool, default True
+        Refuse a file that is not recorded, with its current hash, in the lock beside it.
 
     Raises
     ------
     ArtifactError
-        Naming the file, what was expected and what was found.
+        Missing, oversized, corrupt, not in the lock, another format or version, another
+        method, a checksum mismatch, an invalid packed array, a state that does not rebuild or
+        pack to it. The message names the file, what was expected and what was found.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise ArtifactError(f"ROM file {p}: expected an existing file, found nothing")
-    try:
-        with np.load(io.BytesIO(p.read_bytes()), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-        meta = json.loads(arrays.pop("__metadata__").tobytes().decode("utf-8"))
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
-        raise ArtifactError(f"ROM file {p}: expected a readable black-box ROM, found "
-                            f"{type(err).__name__}: {err}") from err
-    for what, want, found in (("format", FORMAT, meta.get("format")),
-                              ("format_version", FORMAT_VERSION, meta.get("format_version"))):
-        if want != found:
-            raise ArtifactError(f"ROM file {p}: expected {what} {want!r}, found {found!r}")
-    method = meta.get("method")
+    return load_file(path, lambda p, raw: _validated(p, raw, expect_method), require_lock)
+
+
+def trust_blackbox_rom(path: str | os.PathLike[str]) -> BlackBoxRom:
+    """Validate a black-box artifact completely, then record its hash in the lock beside it.
+
+    Raises
+    ------
+    ArtifactError
+        The file is not a valid black-box artifact (it is then not trusted).
+    """
+    return trust_file(path, lambda p, raw: _validated(p, raw, None))
+
+
+def _validated(p: Path, raw: bytes, expect_method: str | None) -> BlackBoxRom:
+    """The black-box ROM in the bytes ``raw`` of ``p``, validated completely."""
+    arrays = read_arrays(p, raw)
+    meta = parse_metadata(p, arrays, exact={"format": FORMAT, "format_version": FORMAT_VERSION},
+                          kinds=_KINDS)
+    method = meta["method"]
     if method not in ESTIMATORS or (expect_method is not None and method != expect_method):
-        want_m = expect_method or sorted(ESTIMATORS)
-        raise ArtifactError(f"ROM file {p}: expected method {want_m!r}, found {method!r}")
-    expected = {f"state/{k}" for k in meta["state_keys"]} | (
-        {"packed"} if "packed" in meta["checksums"] else set())
-    if set(arrays) != expected:
-        raise ArtifactError(f"ROM file {p}: expected arrays {sorted(expected)}, found "
-                            f"{sorted(arrays)}")
-    for key, arr in arrays.items():
-        if meta["checksums"].get(key) != _sha256(arr):
-            raise ArtifactError(f"ROM file {p}: expected sha256 {meta['checksums'].get(key)} "
-                                f"of '{key}', found {_sha256(arr)}")
-    module, cls_name = ESTIMATORS[method]
-    params = dict(meta["params"])
-    if isinstance(params.get("hidden_range"), list):
-        params["hidden_range"] = tuple(params["hidden_range"])
-    if isinstance(params.get("time_constants"), list):
-        params["time_constants"] = tuple(params["time_constants"])
-    est = getattr(importlib.import_module(module), cls_name)(**params)
-    for key in meta["state_keys"]:
-        arr = arrays[f"state/{key}"]
-        setattr(est, key, arr.item() if arr.ndim == 0 else arr)
-    packed = arrays.get("packed")
+        want = expect_method or sorted(ESTIMATORS)
+        raise ArtifactError(f"ROM file {p}: expected method {want!r}, found {method!r}")
+    check_state(p, meta, arrays,
+                packed=method in DYNAMIC_METHODS or "packed" in meta["checksums"])
+    names, bounds, output = _interface(p, meta)
+    packed = _checked_packed(p, method, arrays.get("packed"), bounds)
+    est = rebuild_estimator(p, ESTIMATORS[method], meta, arrays, np.ascontiguousarray(bounds.T),
+                            packed)
     if packed is not None:
         packed.setflags(write=False)
+    return BlackBoxRom(method=method, estimator=est, input_names=names, bounds=bounds,
+                       output_name=output, packed=packed, metadata=meta, path=p)
+
+
+def _finite_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) \
+        and math.isfinite(value)
+
+
+def _interface(p: Path, meta: dict[str, Any]) -> tuple[tuple[str, ...], FloatArray, str]:
+    """Input names, box (n, 2) and output name from the metadata: distinct names, lo < hi."""
     inputs = meta["inputs"]
-    return BlackBoxRom(method=method, estimator=est,
-                       input_names=tuple(i["name"] for i in inputs),
-                       bounds=np.array([[i["lo"], i["hi"]] for i in inputs], dtype=np.float64),
-                       output_name=str(meta["output"]["name"]), packed=packed,
-                       metadata=meta, path=p)
+    valid = bool(inputs) and all(
+        isinstance(i, dict) and isinstance(i.get("name"), str) and _finite_number(i.get("lo"))
+        and _finite_number(i.get("hi")) and i["lo"] < i["hi"] for i in inputs)
+    names = tuple(i["name"] for i in inputs) if valid else ()
+    if not valid or len(set(names)) != len(names):
+        raise ArtifactError(f"ROM file {p}: expected inputs [{{name, lo, hi}}] with distinct "
+                            f"names and finite lo < hi, found {str(inputs)[:200]}")
+    output = meta["output"].get("name")
+    if not isinstance(output, str):
+        raise ArtifactError(f"ROM file {p}: expected an output name (str), found {output!r}")
+    bounds = np.array([[i["lo"], i["hi"]] for i in inputs], dtype=np.float64)
+    return names, bounds, output
+
+
+def _checked_packed(p: Path, method: str, stored: np.ndarray | None,
+                    bounds: FloatArray) -> FloatArray | None:
+    """The stored evaluator array, valid for ``method``, its input box the metadata's."""
+    if stored is None:
+        return None
+    try:
+        packed = check_blackbox_packed(method, stored)
+    except ValueError as err:
+        raise ArtifactError(f"ROM file {p}: invalid packed array: {err}") from err
+    if method in DYNAMIC_METHODS:
+        from models.rom.blackbox_narx import BB_HEADER  # noqa: PLC0415  (loaded above)
+
+        box = packed[BB_HEADER:BB_HEADER + 2 * int(packed[2])]
+    else:
+        box = packed[3:7]
+    if box.size != bounds.size or not np.array_equal(box, bounds.ravel()):
+        raise ArtifactError(f"ROM file {p}: expected the packed array's input box to be the "
+                            f"metadata's {bounds.tolist()}, found {box.tolist()}")
+    return packed

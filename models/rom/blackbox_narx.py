@@ -36,6 +36,7 @@ from numba import njit
 from sklearn.base import BaseEstimator, RegressorMixin
 
 from models._typing import FloatArray, IntArray
+from models.rom.evaluator import check_head, check_length, check_magnitudes, int_field, map_size
 from models.rom.pce import check_fitted, design_matrix, multi_indices
 
 KIND_BB_NARX_PCE = 5
@@ -48,6 +49,9 @@ DEFAULT_TIME_CONSTANTS = (1.0e-3, 1.0e-2, 1.0e-1)
 #: the floor is the design minimum when at least this share of the samples sits exactly on it
 FLOOR_SHARE = 0.01
 MAX_DEGREE = 6
+#: the most inputs, filters and hidden units a packed array may declare (the state, the
+#: scratch space and the exported C are sized by them)
+BB_MAX_INPUTS, BB_MAX_FILTERS, BB_MAX_HIDDEN = 64, 16, 256
 
 
 def floor_from_data(y: FloatArray, share: float = FLOOR_SHARE) -> float | None:
@@ -171,21 +175,66 @@ def _simulate(packed, U, state, out, flags):
 
 
 def check_blackbox_narx_packed(packed: npt.ArrayLike) -> FloatArray:
-    """Validate a packed black-box NARX array (kind, version, length, finite); return it."""
-    arr = np.ascontiguousarray(packed, dtype=np.float64)
-    if arr.ndim != 1 or arr.size < BB_HEADER or int(arr[0]) not in BB_NARX_KIND_NAMES \
-            or arr[1] != BB_NARX_VERSION:
-        raise ValueError(f"packed black-box NARX ROM: expected kind in "
-                         f"{sorted(BB_NARX_KIND_NAMES)} and version {BB_NARX_VERSION}, got "
-                         f"{arr[:2].tolist() if arr.ndim == 1 else arr.shape}")
-    d, m, size = int(arr[2]), int(arr[3]), int(arr[4])
+    """Validate a packed black-box NARX array completely; return it contiguous.
+
+    Neither the compiled step nor its C port checks an index, so every field they index with is
+    bounded here: kind, version, inputs <= :data:`BB_MAX_INPUTS`, filters <=
+    :data:`BB_MAX_FILTERS`, terms or hidden units, the length they imply, the PCE top degree
+    and multi-indices against :data:`MAX_DEGREE` (the state's scratch space); then the flags,
+    the box (lo < hi), the poles in [0, 1] (a stable filter) and every number finite and
+    bounded.
+
+    Raises
+    ------
+    ValueError
+        At the first field out of its range: its name, what was expected and what was found.
+    """
+    what = "packed black-box NARX ROM"
+    arr, kind = check_head(packed, what, BB_HEADER, BB_NARX_KIND_NAMES, BB_NARX_VERSION)
+    d = int_field(arr, 2, "inputs", 1, BB_MAX_INPUTS, what)
+    m = int_field(arr, 3, "filters", 1, BB_MAX_FILTERS, what)
     n_reg = d * (m + 1)
-    body = size * (n_reg + 1) if arr[0] == KIND_BB_NARX_PCE else size * (n_reg + 2) + 1
-    expected = BB_HEADER + 2 * d + m + body
-    if arr[5] != arr.size or arr.size != expected or not np.isfinite(arr).all():
-        raise ValueError(f"packed black-box NARX ROM: expected {expected} finite values "
-                         f"(header says {float(arr[5]):g}), got {arr.size}")
+    pce = kind == KIND_BB_NARX_PCE
+    size, body = map_size(arr, 4, pce, n_reg, MAX_DEGREE, BB_MAX_HIDDEN, what)
+    check_length(arr, 5, BB_HEADER + 2 * d + m + body, what)
+    top = int_field(arr, 10, "top degree", 0, MAX_DEGREE if pce else 0, what)
+    int_field(arr, 6, "has_floor", 0, 1, what)
+    int_field(arr, 11, "reserved", 0, 0, what)
+    check_magnitudes(arr[6:], "values from field [6]", what)
+    _check_blackbox_fields(arr, d, m, what)
+    if pce:
+        _check_blackbox_rows(arr, BB_HEADER + 2 * d + m, size, n_reg, top, what)
     return arr
+
+
+def _check_blackbox_fields(arr: FloatArray, d: int, m: int, what: str) -> None:
+    """Output scaling y_lo < y_hi, every input box lo < hi, every pole in [0, 1]."""
+    if not arr[9] > arr[8]:
+        raise ValueError(f"{what}: header fields [8:10] (output scaling): expected y_lo < y_hi, "
+                         f"got {arr[8:10].tolist()}")
+    box = arr[BB_HEADER:BB_HEADER + 2 * d].reshape(d, 2)
+    if not np.all(box[:, 1] > box[:, 0]):
+        raise ValueError(f"{what}: input box: expected lo < hi for every input, got "
+                         f"{box.tolist()}")
+    poles = arr[BB_HEADER + 2 * d:BB_HEADER + 2 * d + m]
+    if not np.all((poles >= 0.0) & (poles <= 1.0)):
+        raise ValueError(f"{what}: filter poles: expected values in [0, 1], got "
+                         f"{poles.tolist()}")
+
+
+def _check_blackbox_rows(arr: FloatArray, base: int, size: int, n_reg: int, top: int,
+                         what: str) -> None:
+    """PCE multi-indices: non-negative integers, total degree at most the top degree [10]
+    (which the largest one reaches), so every index stays inside the Legendre tables."""
+    alphas = arr[base:].reshape(size, n_reg + 1)[:, :n_reg]
+    degree = alphas.sum(axis=1)
+    if not (np.all(alphas == np.floor(alphas)) and np.all(alphas >= 0)
+            and np.all(degree <= top)):
+        raise ValueError(f"{what}: PCE multi-indices: expected non-negative integers of total "
+                         f"degree <= {top} (header field [10]), got rows outside that set")
+    if int(degree.max()) != top:
+        raise ValueError(f"{what}: header field [10] top degree {top}: expected the largest "
+                         f"total degree of the terms, got {int(degree.max())}")
 
 
 def blackbox_narx_simulate(packed: npt.ArrayLike, U: npt.ArrayLike, return_clamped: bool = False
@@ -211,16 +260,17 @@ class _BlackBoxNarx(BaseEstimator, RegressorMixin):
         x = np.asarray(X, dtype=np.float64)
         b = np.asarray(self.bounds, dtype=np.float64)
         if b.ndim != 2 or b.shape[1] != 2 or not (np.isfinite(b).all() and
-                                                  np.all(b[:, 1] > b[:, 0])):
-            raise ValueError(f"{owner}: bounds: expected rows [lo, hi] with lo < hi, got "
-                             f"{self.bounds!r}")
+                                                  np.all(b[:, 1] > b[:, 0])) \
+                or not 1 <= b.shape[0] <= BB_MAX_INPUTS:
+            raise ValueError(f"{owner}: bounds: expected 1 to {BB_MAX_INPUTS} rows [lo, hi] "
+                             f"with lo < hi, got {self.bounds!r}")
         if x.ndim != 2 or x.shape[1] != b.shape[0] or x.shape[0] < 2 or not np.isfinite(x).all():
             raise ValueError(f"{owner}: expected a finite sequence X of shape (n >= 2, "
                              f"{b.shape[0]}), got {x.shape}")
         T = np.asarray(self.time_constants, dtype=np.float64)
-        if T.ndim != 1 or T.size < 1 or not np.all(T > 0.0):
-            raise ValueError(f"{owner}: time_constants: expected positive seconds, got "
-                             f"{self.time_constants!r}")
+        if T.ndim != 1 or not 1 <= T.size <= BB_MAX_FILTERS or not np.all(T > 0.0):
+            raise ValueError(f"{owner}: time_constants: expected 1 to {BB_MAX_FILTERS} positive "
+                             f"seconds, got {self.time_constants!r}")
         if not (isinstance(self.step, float) and self.step > 0.0):
             raise ValueError(f"{owner}: step: expected a positive float [s], got {self.step!r}")
         return x
@@ -396,8 +446,9 @@ class BlackBoxNarxFFNN(_BlackBoxNarx):
     def _fit_map(self, Z: FloatArray, target: FloatArray, t_floor: float | None) -> None:
         import torch  # noqa: PLC0415  (training only)
 
-        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= 256):
-            raise ValueError(f"hidden: expected an int in [1, 256], got {self.hidden!r}")
+        if not (isinstance(self.hidden, int) and 1 <= self.hidden <= BB_MAX_HIDDEN):
+            raise ValueError(f"hidden: expected an int in [1, {BB_MAX_HIDDEN}], got "
+                             f"{self.hidden!r}")
         torch.manual_seed(int(self.seed))
         z = torch.as_tensor(Z, dtype=torch.float64)
         t = torch.as_tensor(target, dtype=torch.float64)

@@ -47,6 +47,7 @@ Out-of-box and fault conventions of :func:`evaluate_packed` (``flags``):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 import numpy.typing as npt
@@ -209,6 +210,42 @@ def int_field(arr: FloatArray, index: int, name: str, lo: int, hi: int, what: st
     return int(value)
 
 
+def check_head(packed: npt.ArrayLike, what: str, header: int, kinds: Mapping[int, str],
+               version: int) -> tuple[FloatArray, int]:
+    """``packed`` as a real 1-D array of at least ``header`` values whose field [0] is a kind
+    in the (contiguous) ``kinds`` and field [1] the layout ``version``: the checks every packed
+    format starts with. Returns the array and its kind."""
+    arr = as_real_array(packed, what)
+    if arr.size < header:
+        raise ValueError(f"{what}: expected a 1-D array of at least {header} values, got shape "
+                         f"{arr.shape}")
+    kind = int_field(arr, 0, "kind", min(kinds), max(kinds), what)
+    if arr[1] != version:
+        raise ValueError(f"{what}: expected layout version {version}, got {float(arr[1]):g}")
+    return arr, kind
+
+
+def check_length(arr: FloatArray, at: int, expected: int, what: str) -> None:
+    """Header field ``arr[at]`` states the array's length, which must be ``expected`` (the
+    length the other header fields imply)."""
+    if arr[at] != arr.size or arr.size != expected:
+        raise ValueError(f"{what}: expected length {expected} (header says {float(arr[at]):g}), "
+                         f"got {arr.size}")
+
+
+def map_size(arr: FloatArray, at: int, pce: bool, n_reg: int, max_degree: int, max_hidden: int,
+             what: str) -> tuple[int, int]:
+    """Header field ``arr[at]`` of a dynamic ROM's map of ``n_reg`` regressors: PCE terms (at
+    most the total-degree basis up to ``max_degree``) or hidden units (at most ``max_hidden``).
+    Returns it and the length of the map's data: rows (indices, coefficient), or W1, b1, W2, b2.
+    """
+    if pce:
+        size = int_field(arr, at, "terms", 1, math.comb(n_reg + max_degree, n_reg), what)
+        return size, size * (n_reg + 1)
+    size = int_field(arr, at, "hidden units", 1, max_hidden, what)
+    return size, size * (n_reg + 2) + 1
+
+
 def check_magnitudes(values: FloatArray, name: str, what: str) -> None:
     """Every value finite and at most :data:`MAX_MAGNITUDE` in magnitude."""
     bad = ~(np.abs(values) <= MAX_MAGNITUDE)
@@ -265,17 +302,8 @@ def check_packed(packed: npt.ArrayLike) -> FloatArray:
     ValueError
         Naming the header field, what was expected and what was found.
     """
-    arr = as_real_array(packed, "packed ROM")
-    if arr.size < HEADER:
-        raise ValueError(
-            f"packed ROM: expected a 1-D array of at least {HEADER} values, got shape {arr.shape}"
-        )
-    kind = int_field(arr, 0, "kind", min(KIND_NAMES), max(KIND_NAMES), "packed ROM")
+    arr, kind = check_head(packed, "packed ROM", HEADER, KIND_NAMES, PACKED_VERSION)
     what = f"packed ROM ({KIND_NAMES[kind]})"
-    if arr[1] != PACKED_VERSION:
-        raise ValueError(
-            f"packed ROM: expected layout version {PACKED_VERSION}, got {float(arr[1]):g}"
-        )
     int_field(arr, 2, "n_inputs", 2, 2, what)
     check_box(arr, what)
     if kind == KIND_PCE:
@@ -286,10 +314,7 @@ def check_packed(packed: npt.ArrayLike) -> FloatArray:
         size1 = int_field(arr, 7, "hidden units", 1, MAX_HIDDEN, what)
         int_field(arr, 8, "size2", 0, 0, what)
         expected = HEADER + 2 + 4 * size1 + 1
-    if arr[9] != arr.size or arr.size != expected:
-        raise ValueError(
-            f"{what}: expected length {expected} (header says {float(arr[9]):g}), got {arr.size}"
-        )
+    check_length(arr, 9, expected, what)
     int_field(arr, 10, "has_floor", 0, 1, what)
     int_field(arr, 12, "has_cutoff", 0, 1, what)
     check_magnitudes(arr[10:14], "header fields [10:14] (floor, cut-off)", what)

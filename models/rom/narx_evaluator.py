@@ -27,12 +27,14 @@ from numba import njit
 from models._typing import FloatArray, IntArray
 from models.rom.evaluator import (
     CLAMPED_INPUT,
-    as_real_array,
     check_box,
+    check_head,
+    check_length,
     check_limits,
     check_magnitudes,
     int_field,
     limit_output,
+    map_size,
 )
 from models.rom.timing import median_call_us
 
@@ -97,30 +99,17 @@ def check_narx_packed(packed: npt.ArrayLike) -> FloatArray:
         Naming the field, what was expected and what was found.
     """
     what = "packed NARX ROM"
-    arr = as_real_array(packed, what)
-    if arr.size < NARX_HEADER:
-        raise ValueError(f"{what}: expected a 1-D array of at least {NARX_HEADER} values, got "
-                         f"shape {arr.shape}")
-    kind = int_field(arr, 0, "kind", min(NARX_KIND_NAMES), max(NARX_KIND_NAMES), what)
-    if arr[1] != NARX_VERSION:
-        raise ValueError(f"{what}: expected version {NARX_VERSION}, got {float(arr[1])!r}")
+    arr, kind = check_head(packed, what, NARX_HEADER, NARX_KIND_NAMES, NARX_VERSION)
     int_field(arr, 2, "n_inputs", 2, 2, what)
     check_box(arr, what)
     if not arr[4] > 0.0:
         raise ValueError(f"{what}: header field [4] F_hi: expected > 0, got {float(arr[4])!r}")
     m = int_field(arr, 7, "filters", 1, MAX_FILTERS, what)
     n_reg = m + 1
-    if kind == KIND_NARX_PCE:
-        size = int_field(arr, 8, "terms", 1, math.comb(n_reg + MAX_NARX_DEGREE, n_reg), what)
-        model = size * (n_reg + 1)
-    else:
-        size = int_field(arr, 8, "hidden units", 1, MAX_NARX_HIDDEN, what)
-        model = size * (n_reg + 2) + 1
+    size, model = map_size(arr, 8, kind == KIND_NARX_PCE, n_reg, MAX_NARX_DEGREE,
+                           MAX_NARX_HIDDEN, what)
     k = int_field(arr, 11, "friction nodes", 2, MAX_FRICTION_NODES, what)
-    expected = NARX_HEADER + m + 2 * k + model
-    if arr[9] != arr.size or arr.size != expected:
-        raise ValueError(f"{what}: expected length {expected} (header says "
-                         f"{float(arr[9]):g}), got {arr.size}")
+    check_length(arr, 9, NARX_HEADER + m + 2 * k + model, what)
     check_magnitudes(arr[10:11], "header field [10] clamp scale", what)
     check_limits(arr, 12, what)
     check_magnitudes(arr[NARX_HEADER:], "data", what)

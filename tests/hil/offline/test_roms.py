@@ -12,6 +12,7 @@ from hil.link.errors import ConfigError
 from hil.offline.roms import artifact_path, brake_slots, build_rom, ensure_rom
 from models.errors import ArtifactError
 from models.rom.store import load_rom
+from tests.models.rom._rewrite import rewrite
 
 torch.set_num_threads(1)  # the fits are sequential; more threads only contend
 
@@ -119,22 +120,6 @@ def test_mixed_config_runs_ffnn_front_and_pce_rear(roms_dir) -> None:
         brake_slots("nonsense", roms_dir)
 
 
-def _rewrite(path, mutate) -> None:
-    """Rewrite an artifact with its checksums recomputed (what an editor of the file can do)."""
-    import numpy as np
-
-    from models.rom.store import _sha256
-
-    with np.load(path, allow_pickle=False) as npz:
-        arrays = {k: npz[k] for k in npz.files}
-    meta = json.loads(arrays.pop("__metadata__").tobytes())
-    mutate(arrays, meta)
-    meta["checksums"] = {k: _sha256(v) for k, v in arrays.items()}
-    arrays["__metadata__"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    with open(path, "wb") as fh:
-        np.savez(fh, **arrays)
-
-
 def test_sobol_is_computed_from_the_coefficients_and_untrusted_files_exit_2(
         roms_dir, tmp_path, capsys) -> None:
     import numpy as np
@@ -144,7 +129,7 @@ def test_sobol_is_computed_from_the_coefficients_and_untrusted_files_exit_2(
     built = build_rom("rear", "pce", points=POINTS, roms_dir=roms_dir, progress=False)
     copy = tmp_path / "rear-pce.rom.npz"
     copy.write_bytes(built.path.read_bytes())
-    _rewrite(copy, lambda a, m: a.update({"state/sobol_first_": np.array([0.5, 0.5])}))
+    rewrite(copy, lambda a, m: a.update({"state/sobol_first_": np.array([0.5, 0.5])}))
     capsys.readouterr()
     assert main(["rom", "sobol", str(copy)]) == 2  # not in any lock: refused, no traceback
     assert "hil rom trust" in capsys.readouterr().err
@@ -172,7 +157,7 @@ def test_ensure_rom_refuses_an_artifact_made_by_other_training_code(roms_dir, ca
 
     ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False, rebuild=True)
     path = artifact_path(roms_dir, "front", "pce")
-    _rewrite(path, lambda a, m: m["identity"].update(code_sha256="0" * 64))
+    rewrite(path, lambda a, m: m["identity"].update(code_sha256="0" * 64))
     trust_rom(path)  # trusted, but made by other code: still refused
     with pytest.raises(ConfigError, match=r"made by other code.*--rebuild"):
         ensure_rom("front", "pce", roms_dir, points=POINTS, progress=False)

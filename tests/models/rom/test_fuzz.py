@@ -16,16 +16,18 @@ import numpy as np
 import pytest
 import torch
 
+from models.rom.archive import array_sha256
 from models.rom.builder import fit_static_rom
 from models.rom.dynamic_design import build_dynamic_design
 from models.rom.narx import NarxFFNN, NarxPCE
-from models.rom.store import _sha256, save_rom
+from models.rom.store import save_rom
 from tests.models.rom._smooth import BOUNDS, smooth
 
 torch.set_num_threads(1)
 
-#: mutants per artifact kind (4 kinds)
+#: mutants per artifact kind (4 brake kinds, 2 black-box kinds)
 CASES_PER_KIND = 500
+BLACKBOX_CASES_PER_KIND = 300
 SEED = 20261218
 ROOT = Path(__file__).resolve().parents[3]
 #: the whole worker run; a case that hangs holds it up to here (a few seconds of work per 100
@@ -113,7 +115,7 @@ def _write_mutant(src: Path, dst: Path, rng: np.random.Generator) -> None:
     if roll >= 0.85 or rng.random() < 0.1:
         _mutate_meta(meta, rng)
     if isinstance(meta.get("checksums"), dict):  # recomputed: the file looks untouched
-        meta["checksums"] = {k: _sha256(v) for k, v in arrays.items()}
+        meta["checksums"] = {k: array_sha256(v) for k, v in arrays.items()}
     blob = json.dumps(meta, allow_nan=True).encode()
     arrays["__metadata__"] = np.frombuffer(blob, dtype=np.uint8)
     with open(dst, "wb") as fh:
@@ -145,6 +147,19 @@ def _run_worker(lines: list[str]) -> tuple[dict[int, str], int | None, int]:
     return outcomes, started, proc.returncode
 
 
+def _assert_promises_kept(lines: list[str], outcomes: dict[int, str], stopped: int | None,
+                          rc: int, worker_s: float) -> None:
+    assert stopped is None and rc == 0, (
+        f"worker died (rc {rc}) on case {stopped}: {lines[stopped] if stopped is not None else ''}")
+    assert len(outcomes) == len(lines)
+    broken = {lines[i]: o for i, o in outcomes.items() if o not in ("refused", "ok")}
+    assert not broken, f"{len(broken)} broken promises, e.g. {next(iter(broken.items()))}"
+    counts = {o: list(outcomes.values()).count(o) for o in ("refused", "ok")}
+    assert counts["refused"] > 0 and counts["ok"] > 0  # both paths exercised
+    print(f"fuzz: {len(outcomes)} cases, {counts['refused']} refused, {counts['ok']} evaluated, "
+          f"0 crashes ({worker_s:.1f} s in the worker)")
+
+
 @pytest.mark.timeout(900)
 def test_mutated_artifacts_are_refused_or_evaluated_correctly(originals, tmp_path) -> None:
     rng = np.random.default_rng(SEED)
@@ -157,13 +172,46 @@ def test_mutated_artifacts_are_refused_or_evaluated_correctly(originals, tmp_pat
             lines.append(f"{dst} {int(method == 'pce' and i % 10 == 0)}")
     t0 = time.perf_counter()
     outcomes, stopped, rc = _run_worker(lines)
-    worker_s = time.perf_counter() - t0
-    assert stopped is None and rc == 0, (
-        f"worker died (rc {rc}) on case {stopped}: {lines[stopped] if stopped is not None else ''}")
-    assert len(outcomes) == len(lines) == 4 * CASES_PER_KIND
-    broken = {lines[i]: o for i, o in outcomes.items() if o not in ("refused", "ok")}
-    assert not broken, f"{len(broken)} broken promises, e.g. {next(iter(broken.items()))}"
-    counts = {o: list(outcomes.values()).count(o) for o in ("refused", "ok")}
-    assert counts["refused"] > 0 and counts["ok"] > 0  # both paths exercised
-    print(f"fuzz: {len(outcomes)} cases, {counts['refused']} refused, {counts['ok']} evaluated, "
-          f"0 crashes ({worker_s:.1f} s in the worker)")
+    assert len(lines) == 4 * CASES_PER_KIND
+    _assert_promises_kept(lines, outcomes, stopped, rc, time.perf_counter() - t0)
+
+
+@pytest.fixture(scope="module")
+def blackbox_originals(tmp_path_factory) -> dict[str, Path]:
+    """A dynamic black-box ROM of each kind, saved as `hil rom build --fmu/--python` saves it."""
+    from hil.substructures.artifact import save_blackbox_rom
+    from models.rom.blackbox_narx import BlackBoxNarxFFNN, BlackBoxNarxPCE
+
+    out = tmp_path_factory.mktemp("fuzz-blackbox")
+    rng = np.random.default_rng(2)
+    U = np.column_stack([np.repeat(rng.uniform(0, 6, 40), 30),
+                         np.repeat(rng.uniform(0, 1, 40), 30)])
+    y = np.maximum(0.0, U[:, 0] - 1.0) * (1.0 + U[:, 1])  # a floor to learn
+    box = ((0.0, 6.0), (0.0, 1.0))
+    inputs = [{"name": "u", "lo": 0.0, "hi": 6.0}, {"name": "v", "lo": 0.0, "hi": 1.0}]
+    paths = {}
+    for method, est in (("narx-pce", BlackBoxNarxPCE(box, degree=2)),
+                        ("narx-ffnn", BlackBoxNarxFFNN(box, hidden=3, max_iter=20))):
+        est.fit(U, y)
+        paths[method] = save_blackbox_rom(
+            out / f"lag-y-{method}.rom.npz", est, method=method,
+            source={"kind": "python", "callable": "m:f"}, inputs=inputs, output={"name": "y"},
+            dead_zone={}, design={}, metrics={}, packed=est.to_packed())
+    return paths
+
+
+@pytest.mark.timeout(600)
+def test_mutated_blackbox_artifacts_are_refused_or_run(blackbox_originals, tmp_path) -> None:
+    """Neither the compiled step nor its C port checks an index: every mutant passing the
+    validation must run to a finite output above its floor, without a signal."""
+    rng = np.random.default_rng(SEED + 1)
+    lines = []
+    for method, src in blackbox_originals.items():
+        for i in range(BLACKBOX_CASES_PER_KIND):
+            dst = tmp_path / f"{method}-{i}.rom.npz"
+            with np.errstate(all="ignore"):
+                _write_mutant(src, dst, rng)
+            lines.append(f"{dst} bb{int(i % 10 == 0)}")
+    t0 = time.perf_counter()
+    outcomes, stopped, rc = _run_worker(lines)
+    _assert_promises_kept(lines, outcomes, stopped, rc, time.perf_counter() - t0)

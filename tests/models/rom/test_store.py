@@ -10,10 +10,11 @@ import pytest
 import torch
 
 from models.errors import ArtifactError
+from models.rom.archive import array_sha256
 from models.rom.ffnn import BayesianFFNN
 from models.rom.identity import params_hash, training_code_hash
 from models.rom.pce import PolynomialChaos
-from models.rom.store import FORMAT_VERSION, _sha256, load_rom, lock_path, save_rom, trust_rom
+from models.rom.store import FORMAT_VERSION, load_rom, lock_path, save_rom, trust_rom
 
 torch.set_num_threads(1)
 
@@ -160,7 +161,7 @@ def test_save_rejects_bad_input(tmp_path, data) -> None:
 
 
 def test_declared_sizes_are_capped_before_decompression(tmp_path) -> None:
-    from models.rom.store import MAX_MEMBER_BYTES
+    from models.rom.archive import MAX_MEMBER_BYTES
 
     bomb = tmp_path / "bomb.rom.npz"
     meta = np.frombuffer(json.dumps({"format_version": FORMAT_VERSION}).encode(), dtype=np.uint8)
@@ -187,7 +188,7 @@ def test_a_dunder_state_key_is_refused_with_a_message(saved) -> None:
     def mutate(arrays, meta):
         arrays["state/__class__"] = np.zeros(1)
         meta["state_keys"].append("__class__")
-        meta["checksums"]["state/__class__"] = _sha256(arrays["state/__class__"])
+        meta["checksums"]["state/__class__"] = array_sha256(arrays["state/__class__"])
 
     _rewrite(path, mutate)
     with pytest.raises(ArtifactError, match=r"state keys, found \['__class__'\]"):
@@ -200,7 +201,7 @@ def test_a_state_that_does_not_pack_to_the_stored_array_is_refused(saved) -> Non
 
     def mutate(arrays, meta):
         arrays[key] = arrays[key] * 100.0
-        meta["checksums"][key] = _sha256(arrays[key])
+        meta["checksums"][key] = array_sha256(arrays[key])
 
     _rewrite(path, mutate)
     with pytest.raises(ArtifactError, match="packs to another"):
