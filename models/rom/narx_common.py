@@ -127,11 +127,6 @@ def ffnn_sum(packed, base, size, n_reg, buf, at):
 # ---------------------------------------------------------------------------------------------
 # the map: packed body
 # ---------------------------------------------------------------------------------------------
-def map_length(pce: bool, size: int, n_reg: int) -> int:
-    """Values of the packed map body: P rows of ``n_reg + 1``, or a layer of ``size`` units."""
-    return size * (n_reg + 1) if pce else size * (n_reg + 2) + 1
-
-
 def pce_body(alphas: IntArray, coef: FloatArray) -> FloatArray:
     """Packed PCE rows: the orthonormal coefficients scaled so that :func:`pce_sum` multiplies
     plain Legendre values (cheaper in the step: no square roots)."""
