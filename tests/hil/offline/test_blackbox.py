@@ -100,6 +100,7 @@ def test_ffnn_from_a_python_model(tmp_path, capsys):
     assert summary["roms"][0]["test_nrmse_pct"] < 5.0
 
 
+@pytest.mark.slow  # a 60 s dynamic design driven through the model: ~25-50 s
 def test_narx_pce_from_a_python_model(tmp_path, capsys):
     summary = _build(capsys, "--python", f"{__name__}:PyLag", "--input", "u=0:6",
                      "--input", "v=0:1", "--output", "y", "--method", "narx-pce",

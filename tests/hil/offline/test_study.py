@@ -255,6 +255,7 @@ def test_bad_options_exit_2_naming_the_field(tmp_path, capsys, argv, field, text
     assert not list((tmp_path / "s" / "runs").glob("*.h5"))
 
 
+@pytest.mark.slow  # ~40-80 s; test_via_bus_cross_check_follows_the_study_scenario is the quick one
 @pytest.mark.timeout(300)
 def test_via_bus_cross_check_matches_offline(tmp_path, linear_rom_slots) -> None:
     """Two prototypes re-run through hil-host --sync lockstep and a bench process."""

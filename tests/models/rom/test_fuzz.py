@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -126,25 +127,47 @@ def _write_mutant(src: Path, dst: Path, rng: np.random.Generator) -> None:
         dst.write_bytes(bytes(raw[: int(rng.integers(len(raw) // 2, len(raw) + 1))]))
 
 
+#: worker processes sharing the cases (one per core of the machines the suite runs on)
+WORKERS = 2
+
+
 def _run_worker(lines: list[str]) -> tuple[dict[int, str], int | None, int]:
-    """Outcomes per case index, the case a crash or hang stopped at (None), the return code."""
-    with subprocess.Popen([sys.executable, "-m", "tests.models.rom._fuzz_worker"],
-                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                          stderr=subprocess.DEVNULL, text=True, cwd=ROOT) as proc:
+    """Outcomes per case index, the case a crash or hang stopped at (None), the return code
+    (the first nonzero one); the cases dealt round-robin to :data:`WORKERS` child processes."""
+    procs = [subprocess.Popen([sys.executable, "-m", "tests.models.rom._fuzz_worker"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.DEVNULL, text=True, cwd=ROOT)
+             for _ in range(WORKERS)]
+    outputs: list[str] = [""] * WORKERS
+    threads = [threading.Thread(target=_communicate, args=(proc, lines[w::WORKERS], outputs, w))
+               for w, proc in enumerate(procs)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    outcomes: dict[int, str] = {}
+    stopped: int | None = None
+    for w, out in enumerate(outputs):
+        started = None
+        for line in out.splitlines():
+            rec = json.loads(line)
+            if "start" in rec:
+                started = rec["start"] * WORKERS + w
+            else:
+                outcomes[rec["i"] * WORKERS + w] = rec["outcome"]
+                started = None
+        stopped = started if stopped is None else stopped
+    codes = [proc.returncode for proc in procs]
+    return outcomes, stopped, next((c for c in codes if c != 0), 0)
+
+
+def _communicate(proc: subprocess.Popen, lines: list[str], outputs: list[str], w: int) -> None:
+    with proc:
         try:
-            out, _ = proc.communicate("\n".join(lines) + "\n", timeout=WORKER_TIMEOUT_S)
+            outputs[w], _ = proc.communicate("\n".join(lines) + "\n", timeout=WORKER_TIMEOUT_S)
         except subprocess.TimeoutExpired:  # a hang: the case it started last is the culprit
             proc.kill()
-            out, _ = proc.communicate()
-    outcomes, started = {}, None
-    for line in out.splitlines():
-        rec = json.loads(line)
-        if "start" in rec:
-            started = rec["start"]
-        else:
-            outcomes[rec["i"]] = rec["outcome"]
-            started = None
-    return outcomes, started, proc.returncode
+            outputs[w], _ = proc.communicate()
 
 
 def _assert_promises_kept(lines: list[str], outcomes: dict[int, str], stopped: int | None,
