@@ -30,7 +30,8 @@ logger = logging.getLogger("vps_emulator")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vps-emulator", description=__doc__)
+    parser = argparse.ArgumentParser(prog="vps-emulator", description=__doc__,
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--bus", default="auto",
                         help="INTERFACE:CHANNEL[,key=value...] or auto (vcan0 if present, else "
                              "udp_multicast on the interface-local group ff01::7079:7468:6f6e; "

@@ -201,7 +201,20 @@ def _markdown_tail(result: StudyResult, report: dict[str, Any], figures: dict[st
               f"- machine: {m['platform']}, {m['cpu']}, {m['cpu_count']} logical CPUs, "
               f"{m.get('memory_gb', '?')} GB, Python {m['python']}",
               "- packages: " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()),
-              f"- command: `hil study --prototypes {cfg.prototypes} --seed {cfg.seed} --configs "
-              f"{','.join(cfg.configs)} --scenario {report['manoeuvre']['scenario']} "
-              f"--duration {cfg.duration:g} --out {cfg.out}`", ""]
+              f"- git revision: {report.get('git_revision') or 'unknown (not a git checkout)'}",
+              f"- command: `{_study_command(cfg, report['manoeuvre']['scenario'])}`", ""]
     return lines
+
+
+def _study_command(cfg: Any, scenario: str) -> str:
+    """The `hil study` command line that reproduces the study (every option that shapes it)."""
+    words = [f"hil study --prototypes {cfg.prototypes} --seed {cfg.seed}",
+             f"--configs {','.join(cfg.configs)} --scenario {scenario}",
+             f"--duration {cfg.duration:g}",
+             f"--executor {cfg.executor}"]
+    if cfg.jobs is not None:
+        words.append(f"--jobs {cfg.jobs}")
+    if cfg.scheduler:
+        words.append(f"--scheduler {cfg.scheduler}")
+    words.append(f"--out {cfg.out}")
+    return " ".join(words)

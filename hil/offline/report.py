@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hil.host.recording.metadata import git_revision
 from hil.offline import paper
 from hil.offline.figures import draw_figures
 from hil.offline.machine import machine_info, package_versions
@@ -59,6 +60,7 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
         "notes": notes, "manoeuvre": manoeuvre_table(result),
         "versions": package_versions(),
         "machine": machine_info(),
+        "git_revision": git_revision(),
     }
     json_path = out_dir / "report.json"
     json_path.write_text(json.dumps(json_safe(report), indent=2, allow_nan=False) + "\n",

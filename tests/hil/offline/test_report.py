@@ -67,6 +67,11 @@ def test_report_tables_json_and_figures(study) -> None:
     for name in ("fom_histories", "brake_torques", "speeds", "torques_v"):
         assert (out / report["figures"][name]).read_bytes()[:4] == b"\x89PNG"
     assert report["figures"]["sobol"] is None and report["figures"]["rom_surfaces"] is None
+    # the reproducibility section names the revision and the command with every shaping option
+    repro = md[md.index("## Reproducibility"):]
+    assert f"- git revision: {report['git_revision']}" in repro and report["git_revision"]
+    assert "--executor local" in repro and "--duration" in repro
+    assert "--jobs 1" in repro  # the study fixture runs with jobs=1
 
 
 def test_rom_figures_from_artifacts(study, monkeypatch) -> None:
