@@ -15,12 +15,13 @@ import can
 import numpy as np
 import pytest
 
-from hil.host.loop import BenchLostError, Host, HostConfig
+from hil.host.loop import BenchLostError, Host, HostConfig, HostResult
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
 from hil.link.contract import Reason, Request, State, load_contract
 from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
+from vps_emulator.node import EcvtNode
 
 pytestmark = pytest.mark.timeout(90)
 DURATION = 0.4
@@ -46,17 +47,24 @@ class _Recorder(can.Listener):
         self.frames.append(msg)
 
 
-def _run_with_a_third_node(channel: str, at: int, act, linear_rom_slots):
+def _run_with_a_third_node(channel: str, at: int, act, linear_rom_slots
+                           ) -> tuple[HostResult, EcvtNode, tuple[State, Reason]]:
     """One run against a bench on ``virtual:<channel>``; after exchange ``at``, ``act(host,
-    tap)`` sends from a third node on the bus. Returns the result and the bench node."""
+    tap)`` sends from a third node on the bus. Returns the result, the bench node, and the
+    bench's state and reason as the host left it (read before the bench thread is stopped:
+    stopping it is an operator stop, which the bench reports as reason ``operator_stop``)."""
     tap = open_bus(f"virtual:{channel}")
     try:
-        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
-            with after_exchange(host, at, lambda: act(host, tap)):
-                result = host.run()
+        with _bench(channel) as node:
+            with Host(_config(channel), linear_rom_slots) as host:
+                with after_exchange(host, at, lambda: act(host, tap)):
+                    result = host.run()
+            # the host's closing STOP is handled in the bench thread: let it arrive
+            wait_for(lambda: node.state != State.RUNNING, 5.0)
+            ended = (node.state, node.reason)
     finally:
         tap.shutdown()
-    return result, node
+    return result, node, ended
 
 
 #: the two runs' session identifiers, pinned: with random ones, 1 pair in 256 shares a frame's
@@ -143,7 +151,7 @@ def test_a_lone_ready_from_a_third_node_is_counted_and_not_taken_for_ours(linear
     """One READY in our session from another node: our bench counts a foreign frame of its
     own ID (one frame is no evidence of a second bench); the host does not stop with "left
     running" (the genuine bench's next status says RUNNING)."""
-    result, node = _run_with_a_third_node("e2e-late-ready", 100, _late_ready(1),
+    result, node, _ = _run_with_a_third_node("e2e-late-ready", 100, _late_ready(1),
                                           linear_rom_slots)
     assert result.complete, result.reason
     assert node.counters.checks.get("foreign_frame") == 1 and node.state == State.READY
@@ -153,7 +161,7 @@ def test_a_second_bench_s_ready_stream_is_a_second_bench(linear_rom_slots):
     """Enough frames of one sender in our session: our bench reports second_node; the host
     waits for that instead of stopping at once with "left running"."""
     threshold = load_contract().bench_receiver().evidence.rule.threshold
-    result, node = _run_with_a_third_node("e2e-late-readies", 100, _late_ready(threshold),
+    result, node, _ = _run_with_a_third_node("e2e-late-readies", 100, _late_ready(threshold),
                                           linear_rom_slots)
     assert not result.complete
     assert "second_node" in result.reason and "left running" not in result.reason, result.reason
@@ -223,7 +231,7 @@ def _intruder(frames: int):
 
 def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_slots):
     rule = load_contract().host_receiver().evidence.rule
-    result, _ = _run_with_a_third_node("e2e-same-session", 50, _intruder(rule.threshold),
+    result, _, _ = _run_with_a_third_node("e2e-same-session", 50, _intruder(rule.threshold),
                                        linear_rom_slots)
     assert not result.complete
     assert "another node sends host frames in this run's session" in result.reason
@@ -232,7 +240,7 @@ def test_host_frames_in_our_session_from_another_node_stop_the_run(linear_rom_sl
 def test_one_host_frame_in_our_session_is_counted_not_a_stop(linear_rom_slots):
     """One CRC-passing frame is what random bytes give once in 256: counted, not a second host
     (before the evidence rule it stopped the run)."""
-    result, _ = _run_with_a_third_node("e2e-one-frame", 50, _intruder(1), linear_rom_slots)
+    result, _, _ = _run_with_a_third_node("e2e-one-frame", 50, _intruder(1), linear_rom_slots)
     assert result.complete, result.reason
     assert result.bus["foreign_frames"] == {"0x710": 1}
     assert result.bus["checks"].get("foreign_frame") == 1
@@ -255,14 +263,14 @@ def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linea
     (second_node) at the first that passed."""
     contract = load_contract()
     ids = sorted(contract.by_id)
-    result, node = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
-                                          linear_rom_slots)
+    result, node, ended = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
+                                                 linear_rom_slots)
     assert result.complete, result.reason
     host_own = {f"0x{c.frame_id:03X}" for c in contract.frames.values() if c.sender == "Host"}
     assert set(result.bus["foreign_frames"]) == host_own
     assert sum(result.bus["foreign_frames"].values()) == 400 * len(host_own)
     assert result.bus["other_nodes"] == []
-    assert node.state == State.READY and node.reason == Reason.HOST_REQUEST
+    assert ended == (State.READY, Reason.HOST_REQUEST)
     assert node.counters.checks.get("bad_crc", 0) > 300
 
 

@@ -291,7 +291,8 @@ class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
     __slots__ = ("counts", "fallback", "flagged", "frames", "heads", "hits", "implied_run",
-                 "last", "last_failed", "last_implied", "next_id", "pending", "previous")
+                 "last", "last_failed", "last_implied", "next_id", "pending", "previous",
+                 "previous_fallback")
 
     def __init__(self) -> None:
         self.last: int | None = None
@@ -300,8 +301,11 @@ class _Stream:
         #: the counter of the last frame out of sequence: the reference moves there only when
         #: the next frame continues it (a sender that restarted), not on one stray frame
         self.pending: int | None = None
-        #: the reference before a frame whose values were refused (see E2EReceiver._sequence)
+        #: the counter of the last frame whose values were used, while the reference stands on
+        #: a frame whose values were refused (see E2EReceiver._sequence); None otherwise
         self.fallback: int | None = None
+        #: the fallback before the last frame (restored by E2EReceiver.revert with ``previous``)
+        self.previous_fallback: int | None = None
         #: CRC failures: implied start register of the last, its bytes, and the run of equal ones
         self.last_implied = -1
         self.last_failed = b""
@@ -559,7 +563,7 @@ class E2EReceiver:
         """
         stream = self._streams.get(frame_id)
         if stream is not None:
-            stream.last = stream.previous
+            stream.last, stream.fallback = stream.previous, stream.previous_fallback
 
     def _stream(self, frame_id: int) -> _Stream:
         stream = self._streams.get(frame_id)
@@ -592,10 +596,15 @@ class E2EReceiver:
         ``STALE_COUNTER`` for a repeat, None out of sequence (the reference stays).
 
         A frame whose values were refused (``OUT_OF_RANGE``, ``NAN_CODED``) moves the reference
-        but leaves the one before as a fallback: the next frame may continue either (a stray
-        frame that passed the CRC then costs no genuine frame)."""
+        but keeps the counter of the last frame whose values were used as a fallback: the next
+        frame may continue either, so a stray frame that passed the CRC (random bytes: its values
+        are refused, its counter is random) costs no genuine frame. The fallback is the last
+        *used* frame's, not a refused one's, and only a frame the reference moves to replaces
+        it: a second stray (refused, repeated or out of sequence) must not take the genuine
+        stream's place, or the genuine frame after it is refused and a lockstep run stalls
+        until a watchdog fires. A frame whose values are used ends it."""
         last = stream.previous = stream.last
-        fallback, stream.fallback = stream.fallback, None
+        fallback = stream.previous_fallback = stream.fallback
         if last is None:
             stream.last = alive
             return status
@@ -609,7 +618,9 @@ class E2EReceiver:
             return None
         stream.last, stream.pending = alive, None
         if status in (_OOR, _NANC):
-            stream.fallback = last
+            stream.fallback = last if fallback is None else fallback
+        else:
+            stream.fallback = None
         if delta == 1:
             return status
         self.lost += delta - 1

@@ -161,3 +161,61 @@ def test_a_stray_frame_with_refused_values_costs_no_genuine_frame(contract) -> N
     assert rx.check(fid, stray.pack(3, *wild))[0] == Check.OUT_OF_RANGE
     assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
     assert rx.check(fid, host.pack(4, 1.0, 2.0, 0.5))[0] == Check.OK
+
+
+def _wild_command(contract) -> list[float]:
+    """Command values the receiver refuses as out of range (a physical signal at its coding
+    maximum), as random bytes that passed the CRC mostly decode."""
+    layouts = contract.command.layouts
+    name = next(n for n in contract.command.signals
+                if layouts[n].is_physical and layouts[n].coding_max > layouts[n].maximum)
+    wild = [1.0, 2.0, 0.5]
+    wild[contract.command.signals.index(name) - 1] = layouts[name].coding_max
+    return wild
+
+
+@pytest.mark.parametrize(("first", "second", "second_check"), [
+    (6, 14, Check.STALE_COUNTER),  # then one out of sequence
+    (3, 11, Check.STALE_COUNTER),
+    (4, 8, Check.OUT_OF_RANGE),  # then one refused too, within max_delta of the first
+    (1, 11, Check.STALE_COUNTER),  # the first on the genuine next counter
+])
+def test_two_stray_frames_cost_no_genuine_frame(contract, first: int, second: int,
+                                                second_check: Check) -> None:
+    """Random frames that pass the 8-bit CRC come in pairs now and then (400 per ID: 1 pair
+    in 3 runs). A first stray with refused values takes the counter slot; the second must
+    not take the genuine stream's place (its fallback) too, or the genuine next command is
+    refused and a lockstep bench's watchdog fires. Offsets are from the genuine last counter."""
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    fid = contract.command.frame_id
+    for k in range(3):
+        rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))
+    last = (host.alive - 1) & 15
+    stray = contract.command.sender_state(SESSION)
+    wild = _wild_command(contract)
+    stray.alive = (last + first) & 15
+    assert rx.check(fid, stray.pack(3, *wild))[0] == Check.OUT_OF_RANGE
+    stray.alive = (last + second) & 15
+    assert rx.check(fid, stray.pack(3, *wild))[0] == second_check
+    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 6)]
+    assert verdicts == [Check.OK] * 3
+
+
+def test_a_refused_frame_reverted_keeps_the_genuine_reference(contract) -> None:
+    """A frame the application refuses (implausible: :meth:`E2EReceiver.revert`) right after a
+    stray with refused values: the revert restores the reference *and* its fallback, so the
+    genuine next frame is accepted."""
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    fid = contract.command.frame_id
+    for k in range(3):
+        rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))
+    stray = contract.command.sender_state(SESSION)
+    stray.alive = (host.alive + 5) & 15
+    assert rx.check(fid, stray.pack(3, *_wild_command(contract)))[0] == Check.OUT_OF_RANGE
+    forged = contract.command.sender_state(SESSION)
+    forged.alive = host.alive  # continues the fallback: accepted by E2E, refused by the node
+    assert rx.check(fid, forged.pack(3, 50.0, 2.0, 0.5))[0] == Check.OK
+    rx.revert(fid)
+    assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
