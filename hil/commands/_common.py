@@ -46,7 +46,7 @@ def brake_config(text: str) -> str:
     """An argparse type for ``--brakes``: a name of BRAKE_CONFIGS or ``fmu:FRONT.fmu,REAR.fmu``."""
     if text in BRAKE_CONFIGS or text.startswith("fmu:"):
         return text
-    raise argparse.ArgumentTypeError(f"--brakes: expected one of {list(BRAKE_CONFIGS)} or "
+    raise argparse.ArgumentTypeError(f"expected one of {list(BRAKE_CONFIGS)} or "
                                      f"fmu:FRONT.fmu,REAR.fmu, got {text!r}")
 
 

@@ -72,7 +72,7 @@ def test_hil_host_config_errors(argv, field, allowed, closed_port, capsys) -> No
     (["--duration", "0"], "--duration", "expected a value in (0, 45]"),
     (["--prototype", "x"], "--prototype", 'expected "nominal" or an index'),
     (["--out", _unwritable()], "--out", "not writable"),
-    (["--brakes", "rom"], "--brakes", "invalid choice"),
+    (["--brakes", "rom"], "--brakes", "expected one of ['fom', 'fom-reference'"),
 ])
 def test_hil_simulate_config_errors(argv, field, allowed, capsys) -> None:
     code, err = _run(cli.main, ["simulate", *argv, "--quiet"], capsys)

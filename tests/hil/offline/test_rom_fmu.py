@@ -343,20 +343,20 @@ def test_a_missing_compiler_is_named(static_artifacts, tmp_path, monkeypatch):
     assert not (tmp_path / "x.fmu").exists()
 
 
-def test_an_array_of_another_layout_is_refused(static_artifacts, tmp_path, capsys):
+def test_an_array_of_another_layout_is_refused(static_artifacts, tmp_path):
+    """An evaluator array of another layout version never becomes an artifact the exporter
+    could read: the saver refuses it (the loader does too: tests/hil/substructures)."""
     from hil.substructures.artifact import load_blackbox_rom, save_blackbox_rom
 
     bb = load_blackbox_rom(static_artifacts["bb-pce"])
     old = np.array(bb.packed)
     old[1] -= 1.0  # an older layout version
-    path = save_blackbox_rom(tmp_path / "old-y-pce.rom.npz", bb.estimator, method="pce",
-                             source=bb.metadata["source"], inputs=bb.metadata["inputs"],
-                             output=bb.metadata["output"], dead_zone={}, design={},
-                             metrics={}, packed=old)
-    assert main(["rom", "export", str(path), "--to", str(tmp_path / "old.fmu")]) == 2
-    err = capsys.readouterr().err
-    assert "ARTIFACT" in err and "layout version" in err
-    assert not (tmp_path / "old.fmu").exists()
+    with pytest.raises(ValueError, match="layout version"):
+        save_blackbox_rom(tmp_path / "old-y-pce.rom.npz", bb.estimator, method="pce",
+                          source=bb.metadata["source"], inputs=bb.metadata["inputs"],
+                          output=bb.metadata["output"], dead_zone={}, design={},
+                          metrics={}, packed=old)
+    assert not (tmp_path / "old-y-pce.rom.npz").exists()
 
 
 def test_bad_target_and_artifact(static_artifacts, tmp_path, capsys):

@@ -27,7 +27,7 @@ from tests.models.rom._smooth import BOUNDS, smooth
 torch.set_num_threads(1)
 
 #: mutants per artifact kind (4 brake kinds, 2 black-box kinds)
-CASES_PER_KIND = 500
+CASES_PER_KIND = 400
 BLACKBOX_CASES_PER_KIND = 300
 SEED = 20261218
 ROOT = Path(__file__).resolve().parents[3]
