@@ -18,7 +18,7 @@ import pytest
 from hil.host.loop import BenchLostError, Host, HostConfig, HostResult
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
-from hil.link.contract import Reason, Request, State, load_contract
+from hil.link.contract import Check, Reason, Request, State, load_contract
 from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
 from vps_emulator.node import EcvtNode
@@ -246,25 +246,57 @@ def test_one_host_frame_in_our_session_is_counted_not_a_stop(linear_rom_slots):
     assert result.bus["checks"].get("foreign_frame") == 1
 
 
-def _noise(frame_ids, per_id: int, seed: int):
+def _noise_frames(frame_ids, per_id: int, seed: int) -> list[tuple[int, bytes]]:
+    """The random frames, in the order they are sent (``per_id`` rounds over ``frame_ids``)."""
     rng = np.random.default_rng(seed)
+    return [(fid, rng.integers(0, 256, 8, np.uint8).tobytes())
+            for _ in range(per_id) for fid in frame_ids]
+
+
+def _noise(frame_ids, per_id: int, seed: int):
+    frames = _noise_frames(frame_ids, per_id, seed)
 
     def act(host: Host, other: can.BusABC) -> None:
-        for _ in range(per_id):
-            for fid in frame_ids:
-                other.send(can.Message(arbitration_id=fid, is_extended_id=False,
-                                       data=rng.integers(0, 256, 8, np.uint8).tobytes()))
+        for fid, data in frames:
+            other.send(can.Message(arbitration_id=fid, is_extended_id=False, data=data))
     return act
 
 
-def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots):
+#: the random-frames run's session identifiers (the host draws the first): ones for which no
+#: HostControl frame of the noise (seed 23, 400 per ID) passes the CRC as a STOP or RESET
+NOISE_SESSIONS = (0x5EED_1234, 0x0C0F_FEE5)
+
+
+def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots,
+                                                                           monkeypatch):
     """Random payloads on every host and bench frame ID (about 1 in 256 passes the CRC): before
     the evidence rule the host stopped ("another node sends host frames") or the bench faulted
-    (second_node) at the first that passed."""
+    (second_node) at the first that passed; later a stray that passed took the genuine stream's
+    counter slot (or its plausibility reference, or its stream head) and the next genuine
+    command or feedback was refused: in lockstep, "bench did not answer command k".
+
+    The sessions are pinned: with a random one, a HostControl frame of this noise passes the
+    CRC as a STOP or RESET for 15.6 % of sessions (3114 of 20 000 drawn by new_session_id),
+    and in about a third of those its counter is accepted too (3.5 to 6 % of runs stopped
+    the bench, replayed over 400 sessions): the residual risk of an 8-bit CRC in plain mode
+    (docs/security.md; --auth closes it), not a defect of the run. Which stray takes which
+    counter slot still varies from run to run (the noise thread interleaves with the
+    exchanges as it is scheduled)."""
     contract = load_contract()
     ids = sorted(contract.by_id)
+    control = contract.control
+    for session in NOISE_SESSIONS:  # the premise, checked on the noise itself
+        assert all(f.crc_start(session) != f.crc_start() for f in contract.frames.values())
+        passing = [control.decode(data, control.crc_start(session))
+                   for fid, data in _noise_frames(ids, 400, 23) if fid == control.frame_id]
+        requests = {int(values[0]) for status, _, values in passing
+                    if status < Check.BAD_CRC and values is not None}
+        assert not requests & {Request.STOP, Request.RESET}, hex(session)
+    sessions = iter(NOISE_SESSIONS)
+    monkeypatch.setattr("hil.host.loop.new_session_id", lambda *_: next(sessions))
     result, node, ended = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
                                                  linear_rom_slots)
+    assert node.link.session == NOISE_SESSIONS[0]
     assert result.complete, result.reason
     host_own = {f"0x{c.frame_id:03X}" for c in contract.frames.values() if c.sender == "Host"}
     assert set(result.bus["foreign_frames"]) == host_own

@@ -282,17 +282,23 @@ _EVIDENCE_WINDOW = 32
 #: continuations of a second counter stream (or same-counter, other-content frames) within the
 #: window that mean two senders
 SECOND_SENDER_EVIDENCE = 8
+#: hits of each of two heads within the other's span (_Stream._interleaved) before their
+#: counts are evidence of two senders at all
+_INTERLEAVED = 2
 #: CRC failures in a row with one implied start register that mean another session's frames
 WRONG_SESSION_RUN = 4
-_NO_HEAD, _TWIN, _REPEAT = -1, -2, -3
+_NO_HEAD, _TWIN, _REPEAT, _BACK = -1, -2, -3, -4
+#: frames whose values were used that a receiver still takes as where the genuine stream may
+#: stand (E2EReceiver._sequence): ANCHORS - 1 strays with used values in a row cost nothing
+ANCHORS = 3
 
 
 class _Stream:
     """What one receiver remembers of one frame ID: counter history and second-sender evidence."""
 
-    __slots__ = ("counts", "fallback", "flagged", "frames", "heads", "hits", "implied_run",
-                 "last", "last_failed", "last_implied", "next_id", "pending", "previous",
-                 "previous_fallback")
+    __slots__ = ("anchors", "counts", "flagged", "frames", "heads", "hits", "implied_run",
+                 "last", "last_data", "last_failed", "last_implied", "next_id", "pending",
+                 "previous", "previous_anchors", "previous_data")
 
     def __init__(self) -> None:
         self.last: int | None = None
@@ -301,16 +307,21 @@ class _Stream:
         #: the counter of the last frame out of sequence: the reference moves there only when
         #: the next frame continues it (a sender that restarted), not on one stray frame
         self.pending: int | None = None
-        #: the counter of the last frame whose values were used, while the reference stands on
-        #: a frame whose values were refused (see E2EReceiver._sequence); None otherwise
-        self.fallback: int | None = None
-        #: the fallback before the last frame (restored by E2EReceiver.revert with ``previous``)
-        self.previous_fallback: int | None = None
+        #: counters and bytes of the last ANCHORS frames whose values were used, oldest first:
+        #: where the genuine stream may stand when the reference frame was a stray (see
+        #: E2EReceiver._sequence)
+        self.anchors: tuple[tuple[int, bytes], ...] = ()
+        #: the reference frame's bytes (a repeat of it is stale, not another frame)
+        self.last_data = b""
+        #: anchors and bytes before the last frame (restored by E2EReceiver.revert)
+        self.previous_anchors: tuple[tuple[int, bytes], ...] = ()
+        self.previous_data = b""
         #: CRC failures: implied start register of the last, its bytes, and the run of equal ones
         self.last_implied = -1
         self.last_failed = b""
         self.implied_run = 0
-        #: stream heads, most recently continued first: [counter, head id, last data, frame no]
+        #: stream heads, most recently continued first: [counter, head id, last data, frame no
+        #: of its last continuation by one, counter before a skip ahead or None, frame no of it]
         self.heads: list[list[Any]] = []
         self.frames = 0
         self.hits: collections.deque[int] = collections.deque(maxlen=_EVIDENCE_WINDOW)
@@ -320,7 +331,7 @@ class _Stream:
         self.flagged = False
 
     def _continued_head(self, alive: int, data: bytes, max_delta: int) -> int:
-        """Index of the head this frame continues, or _TWIN / _REPEAT / _NO_HEAD."""
+        """Index of the head this frame continues, or _TWIN / _REPEAT / _BACK / _NO_HEAD."""
         self.frames += 1
         heads = self.heads
         if heads and (alive - heads[0][0]) & 15 == 1:  # the common case, first
@@ -335,8 +346,13 @@ class _Stream:
         for head in heads:
             if head[0] == alive:
                 return _TWIN if head[2] != data else _REPEAT
-        if heads and 2 <= (alive - heads[0][0]) & 15 <= max_delta:
-            return 0  # frames lost: only the current stream may skip ahead
+        if heads:
+            current = heads[0]
+            if 2 <= (alive - current[0]) & 15 <= max_delta:
+                return 0  # frames lost: only the current stream may skip ahead
+            if current[4] is not None and self.frames - current[5] <= _HEAD_TTL and \
+                    1 <= (alive - current[4]) & 15 <= max_delta:
+                return _BACK  # the skip was a stray's: the stream goes on from before it
         return _NO_HEAD
 
     def _expire(self) -> None:
@@ -352,8 +368,16 @@ class _Stream:
         head's last frame changes nothing; any other frame starts a new head, placed last (at
         most :data:`_HEADS`, least recently continued dropped). One sender
         continues one head; a reordered frame starts a head that dies at once; a restart moves
-        to a new head. Two senders each continue their own head all the time. Declared when
-        the second most continued head (or the same-counter, other-content "twin" frames) has
+        to a new head. A skip ahead on the current head keeps the counter it skipped from for
+        :data:`_HEAD_TTL` frames, and a frame that continues that one ("back") continues the
+        current head too; only a continuation by one keeps a head followed. A stray that passed
+        the CRC with a counter a few ahead (or a few of them) must not push the genuine stream
+        onto a new head while the old one stays followed: the genuine stream's own hits in the
+        window would then read as a second sender. A second sender whose counters run a few
+        ahead of ours goes "back" every other frame: back hits are evidence, as twins are.
+        Two senders each continue their own head all the time. Declared when the second most
+        continued head (its hits interleaved with the first's: :meth:`_interleaved`), the
+        same-counter, other-content "twin" frames or the "back" frames have
         :data:`SECOND_SENDER_EVIDENCE` hits in the last :data:`_EVIDENCE_WINDOW` frames; sticky
         until :meth:`E2EReceiver.reset`.
         """
@@ -365,23 +389,51 @@ class _Stream:
         heads = self.heads
         if index == 0:  # the common case: the current stream goes on
             head = heads[0]
-            head[0], head[2], head[3] = alive, data, self.frames
+            if (alive - head[0]) & 15 == 1:
+                head[3] = self.frames
+            elif head[4] is None:  # a skip ahead: kept followed by continuations only
+                head[4], head[5] = head[0], self.frames
+            head[0], head[2] = alive, data
             hit = head[1]
+        elif index == _BACK:
+            head = heads[0]
+            head[0], head[2], head[3], head[4] = alive, data, self.frames, None
+            hit = _BACK
         elif index >= 0:
             head = heads.pop(index)
-            head[0], head[2], head[3] = alive, data, self.frames
+            head[0], head[2], head[3], head[4] = alive, data, self.frames, None
             heads.insert(0, head)
             hit = head[1]
         elif index == _NO_HEAD:
             # a new head goes last: it becomes current only once something continues it
             if len(heads) == _HEADS:
                 heads.pop()
-            heads.append([alive, self.next_id, data, self.frames])
+            heads.append([alive, self.next_id, data, self.frames, None, 0])
             self.next_id += 1
             hit = _NO_HEAD
         else:
             hit = _TWIN
         return self._count_hit(hit)
+
+    def _interleaved(self, first: int, second: int) -> int:
+        """Hits of two heads in the window that fall within the other's span of hits (the
+        fewer of the two counts).
+
+        Two senders continue their heads side by side, so hits of each fall between the
+        other's first and last. One sender that moved to a new head (strays took its counter)
+        leaves the old head's hits before the new one's: none interleaved, however many each
+        has, even while a stray that continues the old head keeps it followed for a while (one,
+        when such a stray comes after the new head's first hit: :data:`_INTERLEAVED` is 2)."""
+        positions: dict[int, list[int]] = {first: [], second: []}
+        for index, hit in enumerate(self.hits):
+            if hit in positions:
+                positions[hit].append(index)
+        a, b = positions[first], positions[second]
+        if not a or not b:
+            return 0
+        within_b = sum(b[0] < i < b[-1] for i in a)
+        within_a = sum(a[0] < i < a[-1] for i in b)
+        return min(within_a, within_b)
 
     def _count_hit(self, hit: int) -> bool:
         """Slide the evidence window by one frame; True once two senders are evident."""
@@ -398,9 +450,11 @@ class _Stream:
         # only heads still followed: one sender that moved to a new head (a restart, or a stray
         # frame that took the old one's counter) leaves a dead head, not a second sender
         following = {head[1] for head in self.heads}
-        ranked = sorted(n for h, n in counts.items() if h in following)
-        second = ranked[-2] if len(ranked) > 1 else 0
-        self.flagged = max(second, counts.get(_TWIN, 0)) >= SECOND_SENDER_EVIDENCE
+        ranked = sorted(((n, h) for h, n in counts.items() if h in following), reverse=True)
+        second = ranked[1][0] if len(ranked) > 1 and \
+            self._interleaved(ranked[0][1], ranked[1][1]) >= _INTERLEAVED else 0
+        self.flagged = max(second, counts.get(_TWIN, 0),
+                           counts.get(_BACK, 0)) >= SECOND_SENDER_EVIDENCE
         return self.flagged
 
 
@@ -563,7 +617,8 @@ class E2EReceiver:
         """
         stream = self._streams.get(frame_id)
         if stream is not None:
-            stream.last, stream.fallback = stream.previous, stream.previous_fallback
+            stream.last, stream.anchors = stream.previous, stream.previous_anchors
+            stream.last_data = stream.previous_data
 
     def _stream(self, frame_id: int) -> _Stream:
         stream = self._streams.get(frame_id)
@@ -591,36 +646,47 @@ class E2EReceiver:
         stream.last_implied, stream.last_failed = implied, bytes(data)
         return _WRONG_SESSION if stream.implied_run >= WRONG_SESSION_RUN else _BAD_CRC
 
-    def _sequence(self, stream: _Stream, alive: int, status: Check) -> Check | None:
+    def _sequence(self, stream: _Stream, alive: int, status: Check, data: bytes) -> Check | None:
         """The counter policy: ``status`` as decoded, ``SKIPPED_COUNTER`` after a gap,
         ``STALE_COUNTER`` for a repeat, None out of sequence (the reference stays).
 
-        A frame whose values were refused (``OUT_OF_RANGE``, ``NAN_CODED``) moves the reference
-        but keeps the counter of the last frame whose values were used as a fallback: the next
-        frame may continue either, so a stray frame that passed the CRC (random bytes: its values
-        are refused, its counter is random) costs no genuine frame. The fallback is the last
-        *used* frame's, not a refused one's, and only a frame the reference moves to replaces
-        it: a second stray (refused, repeated or out of sequence) must not take the genuine
-        stream's place, or the genuine frame after it is refused and a lockstep run stalls
-        until a watchdog fires. A frame whose values are used ends it."""
+        Any frame that passes the CRC may be a stray (random bytes pass an 8-bit CRC once in
+        256, with a random counter and, a third of the time, values in range), and no single
+        stray may cost the genuine stream its next frame. A frame is checked against the
+        reference (the last frame accepted) and, when it does not continue that, against the
+        *anchors*: the last :data:`ANCHORS` frames whose values were used. The genuine stream
+        stands on one of them while the strays after it come and go: after a stray accepted with
+        a skip (the genuine next frame is then 10..15 behind it), after a stray on the genuine
+        next counter (the genuine frame then has the stray's counter and other bytes), after
+        strays whose values were refused (they move the reference, never an anchor), after up
+        to ``ANCHORS - 1`` strays whose values were used. A repeat of the reference's or an
+        anchor's bytes stays stale: another frame with a known counter may be the genuine one,
+        the same frame again is not. The price: a counter up to ``ANCHORS - 1`` behind the
+        reference is accepted too (a stray passes the counter check 9 times in 16, not 7)."""
         last = stream.previous = stream.last
-        fallback = stream.previous_fallback = stream.fallback
+        anchors = stream.previous_anchors = stream.anchors
+        stream.previous_data = stream.last_data
+        used = status not in (_OOR, _NANC)
         if last is None:
-            stream.last = alive
+            stream.last, stream.last_data = alive, data
+            stream.anchors = ((alive, data),) if used else ()
             return status
+        if data == stream.last_data or any(data == known for _, known in anchors):
+            return _STALE
+        max_delta = self.max_delta
         delta = (alive - last) & 15
-        if (delta == 0 or delta > self.max_delta) and fallback is not None and \
-                1 <= (alive - fallback) & 15 <= self.max_delta:
-            last, delta = fallback, (alive - fallback) & 15
+        if not 1 <= delta <= max_delta:
+            steps = [d for d in ((alive - anchor) & 15 for anchor, _ in anchors)
+                     if 1 <= d <= max_delta]
+            if steps:
+                delta = min(steps)
         if delta == 0:
             return _STALE
-        if delta > self.max_delta:
+        if delta > max_delta:
             return None
-        stream.last, stream.pending = alive, None
-        if status in (_OOR, _NANC):
-            stream.fallback = last if fallback is None else fallback
-        else:
-            stream.fallback = None
+        stream.last, stream.pending, stream.last_data = alive, None, data
+        if used:
+            stream.anchors = (*anchors[1 - ANCHORS:], (alive, data))
         if delta == 1:
             return status
         self.lost += delta - 1
@@ -629,15 +695,20 @@ class E2EReceiver:
         return status
 
     def _out_of_sequence(self, stream: _Stream, alive: int, status: Check, codec: FrameCodec,
-                         values: tuple[Any, ...] | None
+                         values: tuple[Any, ...] | None, data: bytes
                          ) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
         """A counter jump beyond ``max_delta``: ``STALE_COUNTER``, unless it continues the
-        previous out-of-sequence frame (the sender restarted: the reference moves there)."""
+        previous out-of-sequence frame (the sender restarted: the reference moves there).
+
+        Two strays with consecutive counters look like a restart too; the reference moves, but
+        the anchors stay (see :meth:`_sequence`), so the genuine next frame is still accepted."""
         pending, stream.pending = stream.pending, alive
         if pending is None or (alive - pending) & 15 != 1:
             self.counts[_STALE] += 1
             return _STALE, codec, values
-        stream.last, stream.pending = alive, None
+        stream.last, stream.pending, stream.last_data = alive, None, data
+        if status not in (_OOR, _NANC):
+            stream.anchors = (*stream.anchors[1 - ANCHORS:], (alive, data))
         self.counts[status] += 1
         return status, codec, values
 
@@ -669,12 +740,13 @@ class E2EReceiver:
             counts[status] += 1
             return status, codec, None
         stream = self._streams.get(frame_id) or self._stream(frame_id)
-        if stream.conflicts(alive, bytes(data), self.max_delta):
+        frame = bytes(data)
+        if stream.conflicts(alive, frame, self.max_delta):
             self.second_sender.add(frame_id)
             counts[_SECOND] += 1
             return _SECOND, codec, None
-        sequenced = self._sequence(stream, alive, status)
+        sequenced = self._sequence(stream, alive, status, frame)
         if sequenced is None:
-            return self._out_of_sequence(stream, alive, status, codec, values)
+            return self._out_of_sequence(stream, alive, status, codec, values, frame)
         counts[sequenced] += 1
         return sequenced, codec, values

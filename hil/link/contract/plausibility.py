@@ -141,24 +141,38 @@ class Plausibility:
         self._seq_index = frame.signals.index("seq")
         self._seq_mod = 1 << frame.layouts["seq"].length
         self._previous: Sequence[float] | None = None
+        #: the accepted values before ``_previous``: the reference if ``_previous`` was a stray
+        self._before: Sequence[float] | None = None
         self.refused: dict[str, int] = {}
 
     def reset(self) -> None:
         """New run: forget the previous values (the first frame is range-checked only)."""
-        self._previous = None
+        self._previous = self._before = None
+
+    def _rate(self, previous: Sequence[float], values: Sequence[float]) -> str | None:
+        """The rate check against one earlier accepted frame (see :func:`check_rate`)."""
+        steps = (int(values[self._seq_index]) - int(previous[self._seq_index])) % self._seq_mod
+        # a longer gap is genuine after a stall of the sender (a host catching up sends a
+        # burst, the bench answers the newest): allowed, but its allowance stays capped
+        steps = min(max(steps, 1), MAX_SEQ_GAP)
+        return check_rate(self.frame, previous, values, steps * self.period_s, self.limits)
 
     def check(self, values: Sequence[float]) -> tuple[Check, str | None]:
-        """``(OK, None)`` or ``(IMPLAUSIBLE, signal)``; accepted values become the reference."""
+        """``(OK, None)`` or ``(IMPLAUSIBLE, signal)``; accepted values become the reference.
+
+        A frame refused against the last accepted one but plausible against the one before it
+        is accepted: the last one was a stray (random bytes that passed E2E with values near
+        enough to pass, as a third of feedback frames do against a 16-period allowance), and
+        the genuine stream must not be refused from then on because a stray moved the
+        reference (in lockstep, every refused answer stalls the host)."""
         bad = check_range(self.frame, values)
-        previous = self._previous
+        previous, before = self._previous, self._before
         if bad is None and previous is not None:
-            steps = (int(values[self._seq_index]) - int(previous[self._seq_index])) % self._seq_mod
-            # a longer gap is genuine after a stall of the sender (a host catching up sends a
-            # burst, the bench answers the newest): allowed, but its allowance stays capped
-            steps = min(max(steps, 1), MAX_SEQ_GAP)
-            bad = check_rate(self.frame, previous, values, steps * self.period_s, self.limits)
+            bad = self._rate(previous, values)
+            if bad is not None and before is not None and self._rate(before, values) is None:
+                bad, previous = None, before
         if bad is not None:
             self.refused[bad] = self.refused.get(bad, 0) + 1
             return Check.IMPLAUSIBLE, bad
-        self._previous = tuple(values)
+        self._before, self._previous = previous, tuple(values)
         return Check.OK, None

@@ -219,3 +219,101 @@ def test_a_refused_frame_reverted_keeps_the_genuine_reference(contract) -> None:
     assert rx.check(fid, forged.pack(3, 50.0, 2.0, 0.5))[0] == Check.OK
     rx.revert(fid)
     assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
+
+
+def _genuine_then(contract, k: int = 3):
+    """A bench receiver in SESSION after ``k`` genuine commands; the host's sender, and the
+    counter of its last frame."""
+    rx = contract.bench_receiver(session=SESSION)
+    host = contract.command.sender_state(SESSION)
+    for j in range(k):
+        assert rx.check(contract.command.frame_id, host.pack(j, 1.0, 2.0, 0.5))[0] == Check.OK
+    return rx, host, (host.alive - 1) & 15
+
+
+def _stray(contract, alive: int, values=(3, 1.0, 2.0, 0.5)) -> bytes:
+    """A frame that passes this session's CRC with counter ``alive``: what random bytes give
+    once in 256."""
+    return contract.command.encode(*values, alive=alive, crc=contract.command.crc_start(SESSION))
+
+
+@pytest.mark.parametrize("ahead", range(2, 8))
+def test_a_stray_accepted_with_a_skip_costs_no_genuine_frame(contract, ahead: int) -> None:
+    """Values in range, counter 2..max_delta ahead: accepted (SKIPPED_COUNTER) and the
+    reference moved to it; the genuine next frame is then 10..15 behind the reference, and it
+    was refused (in lockstep: the host waited 5 s, "bench lost")."""
+    rx, host, last = _genuine_then(contract)
+    fid = contract.command.frame_id
+    assert rx.check(fid, _stray(contract, (last + ahead) & 15))[0] == Check.SKIPPED_COUNTER
+    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 40)]
+    assert set(verdicts) == {Check.OK}, verdicts
+    assert not rx.second_sender
+
+
+def test_a_stray_on_the_genuine_next_counter_costs_no_genuine_frame(contract) -> None:
+    """Values in range, the counter the genuine frame will carry: accepted; the genuine frame
+    then has the reference's counter (other bytes) and was refused as stale. A repeat of the
+    same frame still is stale."""
+    rx, host, last = _genuine_then(contract)
+    fid = contract.command.frame_id
+    stray = _stray(contract, (last + 1) & 15, (9, 5.0, 7.0, 0.25))
+    assert rx.check(fid, stray)[0] == Check.OK
+    genuine = host.pack(3, 1.0, 2.0, 0.5)
+    assert rx.check(fid, genuine)[0] == Check.OK
+    assert rx.check(fid, genuine)[0] == Check.STALE_COUNTER
+    assert rx.check(fid, host.pack(4, 1.0, 2.0, 0.5))[0] == Check.OK
+
+
+def test_a_used_stray_then_a_refused_one_cost_no_genuine_frame(contract) -> None:
+    """A stray accepted with a skip, then one with refused values continuing it (a HostControl
+    stream between START and STOP meets about 1.5 of them): the genuine frame after them
+    still continues the last genuine one (the run's closing STOP was refused: bench left
+    RUNNING)."""
+    rx, host, last = _genuine_then(contract)
+    fid = contract.command.frame_id
+    assert rx.check(fid, _stray(contract, (last + 3) & 15))[0] == Check.SKIPPED_COUNTER
+    wild = _stray(contract, (last + 4) & 15, (3, *_wild_command(contract)))
+    assert rx.check(fid, wild)[0] == Check.OUT_OF_RANGE
+    assert rx.check(fid, host.pack(3, 1.0, 2.0, 0.5))[0] == Check.OK
+    assert rx.check(fid, host.pack(4, 1.0, 2.0, 0.5))[0] == Check.OK
+
+
+def test_two_strays_with_consecutive_counters_cost_no_genuine_frame(contract) -> None:
+    """Two strays out of sequence with consecutive counters look like a sender that
+    restarted: the reference moves to them, and the genuine next frame was refused."""
+    rx, host, last = _genuine_then(contract)
+    fid = contract.command.frame_id
+    assert rx.check(fid, _stray(contract, (last + 9) & 15))[0] == Check.STALE_COUNTER
+    assert rx.check(fid, _stray(contract, (last + 10) & 15, (4, 1.0, 2.0, 0.5)))[0] == Check.OK
+    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 40)]
+    assert all(v <= Check.SKIPPED_COUNTER for v in verdicts), verdicts  # accepted, every one
+
+
+@pytest.mark.parametrize("strays", [(7, 8), (2, 3, 9), (7, 1, 10, 13, 14)])
+def test_strays_around_the_genuine_stream_are_no_second_sender(contract, strays) -> None:
+    """Strays that skip the current stream ahead and continue one another (offsets from the
+    genuine last counter, all before the genuine next frame): the genuine stream went on on a
+    new head while a stray kept the old one followed, and its own hits there read as a second
+    sender within 8 frames; every later frame was SECOND_SENDER (the bench faulted with
+    second_node, or the host refused every feedback)."""
+    rx, host, last = _genuine_then(contract, 20)
+    fid = contract.command.frame_id
+    for offset in strays:
+        rx.check(fid, _stray(contract, (last + offset) & 15, (3, *_wild_command(contract))))
+    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(20, 60)]
+    assert Check.SECOND_SENDER not in verdicts and not rx.second_sender, verdicts
+
+
+@pytest.mark.parametrize("ahead", [1, 3, 6])
+def test_a_second_sender_a_few_counters_ahead_is_still_found(contract, ahead: int) -> None:
+    """The other side of the fixes above: a second sender whose counters run a few ahead of
+    ours, interleaved with them, is still a second sender."""
+    rx, host, last = _genuine_then(contract)
+    fid = contract.command.frame_id
+    other = contract.command.sender_state(SESSION)
+    other.alive = (last + ahead) & 15
+    verdicts = []
+    for k in range(3, 40):
+        verdicts.append(rx.check(fid, other.pack(k, 5.0, 7.0, 0.25))[0])
+        verdicts.append(rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0])
+    assert rx.second_sender == {fid}
