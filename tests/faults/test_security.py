@@ -214,6 +214,18 @@ def test_feedback_jump_refused(contract):
     assert plaus.refused == {"w_en": 1}
 
 
+def test_a_stray_that_passed_plausibility_does_not_refuse_the_genuine_stream(contract):
+    """A random frame that passed E2E with values near enough (w_en within a 16-period
+    allowance: half of random feedback) became the reference, and the genuine frames after it
+    were refused against it: in lockstep the host waited for an answer it had refused."""
+    plaus = Plausibility(contract.feedback, 1e-3)
+    assert plaus.check((10, 167.0, 12.0)) == (Check.OK, None)
+    assert plaus.check((200, 486.0, 300.0)) == (Check.OK, None)  # the stray: 16 periods' worth
+    assert plaus.check((11, 165.5, 12.1)) == (Check.OK, None)  # against the frame before it
+    assert plaus.check((12, 165.0, 12.2)) == (Check.OK, None)
+    assert plaus.check((13, 900.0, 12.2)) == (Check.IMPLAUSIBLE, "w_en")  # a jump still is not
+
+
 def test_forged_command_refused(contract):
     """A forged command tau_en = 100 N m, thr = 1 is never applied."""
     plaus = Plausibility(contract.command, 1e-3)

@@ -283,24 +283,35 @@ def test_two_strays_with_consecutive_counters_cost_no_genuine_frame(contract) ->
     restarted: the reference moves to them, and the genuine next frame was refused."""
     rx, host, last = _genuine_then(contract)
     fid = contract.command.frame_id
-    assert rx.check(fid, _stray(contract, (last + 9) & 15))[0] == Check.STALE_COUNTER
-    assert rx.check(fid, _stray(contract, (last + 10) & 15, (4, 1.0, 2.0, 0.5)))[0] == Check.OK
+    assert rx.check(fid, _stray(contract, (last + 8) & 15))[0] == Check.STALE_COUNTER
+    assert rx.check(fid, _stray(contract, (last + 9) & 15, (4, 1.0, 2.0, 0.5)))[0] == Check.OK
     verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(3, 40)]
     assert all(v <= Check.SKIPPED_COUNTER for v in verdicts), verdicts  # accepted, every one
 
 
-@pytest.mark.parametrize("strays", [(7, 8), (2, 3, 9), (7, 1, 10, 13, 14)])
-def test_strays_around_the_genuine_stream_are_no_second_sender(contract, strays) -> None:
-    """Strays that skip the current stream ahead and continue one another (offsets from the
-    genuine last counter, all before the genuine next frame): the genuine stream went on on a
-    new head while a stray kept the old one followed, and its own hits there read as a second
-    sender within 8 frames; every later frame was SECOND_SENDER (the bench faulted with
-    second_node, or the host refused every feedback)."""
+G = None  # a genuine frame in a schedule below
+
+
+@pytest.mark.parametrize("schedule", [
+    (2, 3, G, 5),  # replayed: a skip, a stray continuing it, the genuine frame, another skip
+    (7, G, G, G, 4, G, 3, 8),
+])
+def test_strays_around_the_genuine_stream_are_no_second_sender(contract, schedule) -> None:
+    """Strays (offsets from the genuine last counter before them) that skip the current stream
+    ahead, interleaved with genuine frames as a noise thread sends them: the genuine stream
+    went on on a new head while a stray kept the old one followed, and its own hits there read
+    as a second sender within 8 frames; every later frame was SECOND_SENDER (the bench faulted
+    with second_node, or the host refused every feedback)."""
     rx, host, last = _genuine_then(contract, 20)
     fid = contract.command.frame_id
-    for offset in strays:
-        rx.check(fid, _stray(contract, (last + offset) & 15, (3, *_wild_command(contract))))
-    verdicts = [rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))[0] for k in range(20, 60)]
+    k = 20
+    for offset in schedule:
+        if offset is G:
+            rx.check(fid, host.pack(k, 1.0, 2.0, 0.5))
+            k += 1
+        else:
+            rx.check(fid, _stray(contract, (last + offset) & 15, (3, *_wild_command(contract))))
+    verdicts = [rx.check(fid, host.pack(j, 1.0, 2.0, 0.5))[0] for j in range(k, k + 40)]
     assert Check.SECOND_SENDER not in verdicts and not rx.second_sender, verdicts
 
 
