@@ -176,9 +176,14 @@ def _histogram(ax: Any, name: str, title: str, delays: dict[str, np.ndarray],
 def _histogram_title(name: str, title: str, count: int, exchanges: int) -> str:
     """The sample count; a round trip exists only for a command whose feedback echoed it."""
     if name == "rtt_us" and exchanges and count != exchanges:
-        return (f"{title}: {count} of {exchanges} commands answered\n(the others lost, or "
-                f"overtaken by a newer command before the bench's tick)")
+        return (f"{title}: {count} of {exchanges} commands answered\n(the others lost or "
+                f"overtaken by a\nnewer command before the bench's tick)")
     return f"{title} ({count} exchanges)"
+
+
+def _figure(value: float) -> str:
+    """A criterion's figure as a reader writes it: whole counts whole, others to 3 digits."""
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.3g}"
 
 
 def _verdict_box(fig: Any, attrs: dict[str, Any]) -> None:
@@ -190,7 +195,7 @@ def _verdict_box(fig: Any, attrs: dict[str, Any]) -> None:
 
     verdict = Verdict.from_dict(stored)
     colour = {VALID: "#1a7f37", INVALID: "#b42318"}.get(verdict.status, "#9a6700")
-    tripped = [f"{c.name} {c.figure:.3g} {c.unit} ({c.status})" for c in verdict.tripped()]
+    tripped = [f"{c.name} {_figure(c.figure)} {c.unit} ({c.status})" for c in verdict.tripped()]
     more = f", +{len(tripped) - 4} more" if len(tripped) > 4 else ""
     text = f"verdict: {verdict.status}" + (": " + ", ".join(tripped[:4]) + more
                                            if tripped else "")
