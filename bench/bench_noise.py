@@ -15,6 +15,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -51,12 +52,15 @@ def _noise(spec: str, kind: str, rate_hz: float, seed: int, stop: threading.Even
     return sent
 
 
-def _run(duration: float, noise: str | None, rate_hz: float, seed: int) -> dict:
+def _run(duration: float, noise: str | None, rate_hz: float, seed: int,
+         key: Path | None = None) -> dict:
     from hil.link.bus import private_spec
 
     spec = str(private_spec())
     cmd = [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--bus", spec,
            "--duration", str(duration), "--pacing", "realtime", "--json"]
+    if key is not None:  # both nodes authenticate every frame (the spawned bench gets the key)
+        cmd += ["--auth", str(key)]
     stop = threading.Event()
     counted: list[int] = []
     sender = None
@@ -87,26 +91,52 @@ def main() -> int:
     p.add_argument("--kind", choices=("random", "unknown", "length"), default="random",
                    help="random payloads on the contract's IDs, on unknown IDs, or 3-byte frames")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--auth", action="store_true",
+                   help="authenticated mode on both nodes (a fresh random key for the sitting)")
     args = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        key = _key_file(Path(tmp)) if args.auth else None
+        runs = _pairs(args, key)
+    clean = [r["deadline_misses"] for r in runs if r["noise"] is None]
+    noisy = [r["deadline_misses"] for r in runs if r["noise"] is not None]
+    result = {"duration_s": args.duration, "noise_hz_per_id": args.noise_hz, "kind": args.kind,
+              "auth": bool(args.auth), "runs": runs, "misses_clean": clean,
+              "misses_noise": noisy, "load_avg": os.getloadavg(), **_provenance()}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    name = "noise.auth.json" if args.auth else "noise.json"
+    (RESULTS / name).write_text(json.dumps(result, indent=1) + "\n")
+    print(f"misses clean {clean} noise {noisy} (load average {os.getloadavg()[0]:.2f})")
+    return 0
+
+
+def _key_file(folder: Path) -> Path:
+    key = folder / "bench.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    return key
+
+
+def _provenance() -> dict:
+    def git(*words: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), *words], capture_output=True, text=True,
+                              check=False).stdout.strip()
+    return {"git_revision": git("rev-parse", "HEAD"),
+            "git_dirty": bool(git("status", "--porcelain", "-uno")),
+            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _pairs(args: argparse.Namespace, key: Path | None) -> list[dict]:
     runs = []
     for i in range(args.pairs):
         order = (None, args.kind) if i % 2 == 0 else (args.kind, None)
         for noise in order:
-            r = _run(args.duration, noise, args.noise_hz, args.seed + i)
+            r = _run(args.duration, noise, args.noise_hz, args.seed + i, key)
             runs.append(r)
             print(f"pair {i + 1} {'noise ' + noise if noise else 'clean':<13} complete "
                   f"{r['complete']} misses {r['deadline_misses']} rejected "
                   f"{r['frames_rejected']} noise sent {r['noise_frames']} {r['reason']}",
                   flush=True)
-    clean = [r["deadline_misses"] for r in runs if r["noise"] is None]
-    noisy = [r["deadline_misses"] for r in runs if r["noise"] is not None]
-    result = {"duration_s": args.duration, "noise_hz_per_id": args.noise_hz, "kind": args.kind,
-              "runs": runs, "misses_clean": clean, "misses_noise": noisy,
-              "load_avg": os.getloadavg()}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "noise.json").write_text(json.dumps(result, indent=1) + "\n")
-    print(f"misses clean {clean} noise {noisy} (load average {os.getloadavg()[0]:.2f})")
-    return 0
+    return runs
 
 
 if __name__ == "__main__":

@@ -5,10 +5,11 @@
    fmu:front.fmu,rear.fmu --out`` run; target: complete, deadline misses <= 0.5 % of the
    exchanges; its NRMSE against the same ROMs as built-in brakes (``--brakes pce``, same
    command) on v and tau_vd, and the per-exchange brake cost (``substructure_us``) of both;
-2. the bench as an FMU: ``hil fmu export-model ecvt``, then a hand-started
-   ``vps-emulator --bus auto --mode free --fmu ecvt.fmu`` behind a 45 s ``hil-host --bus auto
-   --pacing realtime --out`` run, and the same with the built-in bench (``vps-emulator --bus
-   auto --mode free``); target: both complete, NRMSE of v and tau_vd <= 0.1 %.
+2. the bench as an FMU: ``hil fmu export-model ecvt``, then a hand-started ``vps-emulator
+   --bus auto --mode lockstep --fmu ecvt.fmu`` behind a 45 s ``hil-host --bus auto --sync
+   lockstep --pacing realtime --out`` run, and the same with the built-in bench; target: both
+   complete, NRMSE of v and tau_vd <= 0.1 %; the same pair in free sync is reported (two
+   free-sync runs differ by their exchanges' timing whatever the bench).
 
 Writes ``bench/results/fmu_realtime.json``; exit 0 when every check passed. Run it on a quiet
 machine (real time).
@@ -79,14 +80,15 @@ def rom_brakes(work: Path, duration: float, method: str) -> dict[str, Any]:
     return res
 
 
-def _bench_run(work: Path, duration: float, name: str, extra: list[str]) -> dict[str, Any]:
-    emu = subprocess.Popen([*T.tool_command("vps-emulator"), "--bus", "auto", "--mode", "free",
+def _bench_run(work: Path, duration: float, name: str, extra: list[str],
+               mode: str) -> dict[str, Any]:
+    emu = subprocess.Popen([*T.tool_command("vps-emulator"), "--bus", "auto", "--mode", mode,
                             *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            cwd=T.ROOT)
     try:
         time.sleep(5.0)  # imports and warm-up before it reports anything
-        run = _host(duration, "--bus", "auto", "--brakes", "pce", "--roms", str(T.ROMS_DIR),
-                    "--out", str(work / f"{name}.h5"))
+        run = _host(duration, "--bus", "auto", "--sync", mode, "--brakes", "pce", "--roms",
+                    str(T.ROMS_DIR), "--out", str(work / f"{name}.h5"))
     finally:
         if emu.poll() is None:
             emu.send_signal(signal.SIGTERM)
@@ -94,13 +96,22 @@ def _bench_run(work: Path, duration: float, name: str, extra: list[str]) -> dict
     return _summary(run)
 
 
-def ecvt_bench(work: Path, duration: float) -> dict[str, Any]:
+def ecvt_bench(work: Path, duration: float, mode: str) -> dict[str, Any]:
+    """The FMU bench against the built-in one, both real time, in one sync ``mode``. In lockstep
+    (bench and host) the exchanges are the same in both runs, so the NRMSE is the FMU's own
+    difference; in free sync two runs of the *same* bench already differ by the exchanges'
+    timing (~0.1 % on tau_vd, the coupling error), so that figure is reported, not checked."""
     from hil.offline.model_fmus import export_model
 
     fmu = export_model("ecvt", work / "ecvt.fmu")
-    res = {"fmu": _bench_run(work, duration, "fmu_bench", ["--fmu", str(fmu)]),
-           "builtin": _bench_run(work, duration, "builtin_bench", [])}
-    res["nrmse_pct"] = _nrmse(work / "builtin_bench.h5", work / "fmu_bench.h5")
+    res = {"mode": mode,
+           "fmu": _bench_run(work, duration, f"fmu_bench_{mode}", ["--fmu", str(fmu)], mode),
+           "builtin": _bench_run(work, duration, f"builtin_bench_{mode}", [], mode)}
+    res["nrmse_pct"] = _nrmse(work / f"builtin_bench_{mode}.h5", work / f"fmu_bench_{mode}.h5")
+    if mode == "free":
+        res["checks"] = {"both complete": bool(res["fmu"]["complete"] and
+                                               res["builtin"]["complete"])}
+        return res
     res["checks"] = {"both complete": bool(res["fmu"]["complete"] and
                                            res["builtin"]["complete"]),
                      **{f"{k} NRMSE <= 0.1 %": v is not None and v <= 0.1
@@ -118,7 +129,10 @@ def main() -> int:
     meta = T.run_meta()
     with tempfile.TemporaryDirectory(prefix="fmu-rt-") as tmp:
         report = {"rom_brakes": rom_brakes(Path(tmp), args.duration, args.brakes_rom),
-                  "ecvt_bench": ecvt_bench(Path(tmp), args.duration)}
+                  "ecvt_bench": ecvt_bench(Path(tmp), args.duration, "lockstep"),
+                  "ecvt_bench_free": ecvt_bench(Path(tmp), args.duration, "free")}
+        report = json.loads(json.dumps(report).replace(tmp, "$WORK")
+                            .replace(str(T.ROOT), "."))  # no machine paths in results
     T.write_result(args.out, meta, report)
     ok = all(all(section["checks"].values()) for section in report.values())
     print(json.dumps({k: v["checks"] for k, v in report.items()}, indent=1))
