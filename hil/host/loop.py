@@ -612,10 +612,11 @@ class Host:
 
     def _refuse_other_mode(self) -> None:
         """The bench answers in another mode (--auth on one side only, or other keys): said as
-        soon as :data:`MODE_EVIDENCE` of its genuine frames were refused for it, while it has
-        accepted nothing of ours (a bench in our mode answers at once)."""
+        soon as :data:`MODE_EVIDENCE` of its genuine frames in counter sequence were refused for
+        it (a stream, not frames whose CRC passed by chance), while it has accepted nothing of
+        ours (a bench in our mode answers at once)."""
         if self.bench_state == State.INIT and \
-                sum(self.link.modes.values()) >= MODE_EVIDENCE and self.link.mismatch():
+                self.link.mode_evidence >= MODE_EVIDENCE and self.link.mismatch():
             raise ConfigError(f"the bench on {self.bus_spec} runs another mode: "
                               f"{self.link.mismatch()}", field="auth")
 

@@ -78,6 +78,11 @@ class SessionLink:
         Frames of the contract's IDs refused because the other node runs another mode:
         ``"authenticated"`` (20-byte frames to a plain node), ``"plain"`` (8-byte frames to an
         authenticated node), ``"other_key"`` (authenticated frames whose MAC fails).
+    mode_evidence : int
+        The longest run of such frames of one ID whose alive counters follow each other (+1):
+        a node in another mode sends a counter stream; random frames whose CRC passes by chance
+        (2 in 256) carry random counters, so a run of 3 of them takes about 1 in 256 of those.
+        Decisions rest on this, not on the counts.
     """
 
     def __init__(self, receiver: E2EReceiver, senders: Iterable[E2ESender],
@@ -87,6 +92,9 @@ class SessionLink:
         self.auth = auth
         self.session = NO_SESSION
         self.modes = {"authenticated": 0, "plain": 0, "other_key": 0}
+        self.mode_evidence = 0
+        #: frame ID -> (last alive counter of a mode-refused frame, length of its run)
+        self._mode_runs: dict[int, tuple[int, int]] = {}
 
     def set_session(self, session: int) -> None:
         """Switch everything to ``session`` (counters and freshness restart)."""
@@ -141,6 +149,11 @@ class SessionLink:
         if codec is None or register not in (codec.crc_start(NO_SESSION),
                                              codec.crc_start(self.session)):
             return
+        alive = data[1] & 0x0F
+        last, run = self._mode_runs.get(frame_id, (-1, 0))
+        run = run + 1 if alive == (last + 1) % 16 else 1
+        self._mode_runs[frame_id] = (alive, run)
+        self.mode_evidence = max(self.mode_evidence, run)
         if verdict == Check.BAD_MAC:
             self.modes["other_key"] += 1
         elif len(data) == PDU_LENGTH:

@@ -70,3 +70,24 @@ def test_noise_is_never_taken_for_another_mode() -> None:
         plain.check(contract.feedback.frame_id, rng.integers(0, 256, 20, np.uint8).tobytes())
     # 2 registers in 256 pass as genuine: ~16 each; a mismatch is named on a handful
     assert keyed.modes["plain"] < 40 and plain.modes["authenticated"] < 40
+
+
+def test_the_mode_decision_needs_a_counter_stream_not_lucky_frames() -> None:
+    """Random 8-byte frames at an authenticated host pass the plain CRC now and then (about 16
+    of 2000 here) and are counted, but their alive counters are random: the evidence a decision
+    rests on stays below the host's threshold. A plain bench's status stream builds it at once."""
+    import numpy as np
+
+    from hil.host.loop import MODE_EVIDENCE
+
+    contract = load_contract()
+    rng = np.random.default_rng(6)
+    keyed = _host_link(Authenticator(KEY, contract))
+    for _ in range(2000):
+        keyed.check(contract.feedback.frame_id, rng.integers(0, 256, 8, np.uint8).tobytes())
+    assert keyed.modes["plain"] > 0 and keyed.mode_evidence < MODE_EVIDENCE
+    sender = contract.bench_status.sender_state()
+    stream = _host_link(Authenticator(KEY, contract))
+    for _ in range(MODE_EVIDENCE):
+        stream.check(contract.bench_status.frame_id, sender.pack(0, 1, 1, 0, 0, 0))
+    assert stream.mode_evidence == MODE_EVIDENCE and "--auth here, not there" in stream.mismatch()
