@@ -71,7 +71,9 @@ def test_host_rejects_bad_feedback(contract, linear_rom_slots, reference) -> Non
     assert "unknown_id" not in checks
     assert checks["bad_length"] == 1
     assert checks["bad_crc"] == 1
-    assert checks["stale_counter"] == 2  # a repeated counter and one 4 behind
+    # one 4 behind is stale; the repeated counter with other bytes passes the counter check (it
+    # may be the genuine frame after a stray took its counter) and plausibility refuses it
+    assert checks["stale_counter"] == 1 and checks["implausible"] == 1
     assert checks["out_of_range"] == 1
     assert checks["nan_coded"] == 2
     # accepted after a gap (contract policy, AUTOSAR "OK, some lost"): after "skip"; the "old"
@@ -131,7 +133,9 @@ def test_bench_rejects_bad_commands_and_control(contract, linear_rom_slots, refe
     assert c.checks["unknown_id"] == 1
     assert c.checks["bad_length"] == 2  # one command, one control
     assert c.checks["bad_crc"] == 2
-    assert c.checks["stale_counter"] == 3  # command repeat, command 4 behind, control replay
+    # command 4 behind and the control replay are stale; the command repeat with other bytes
+    # passes the counter check (see the host's test) and plausibility refuses it
+    assert c.checks["stale_counter"] == 2 and c.checks["implausible"] == 1
     assert c.checks["out_of_range"] == 1
     assert c.checks["nan_coded"] == 2
     assert c.commands_rejected == 7

@@ -313,7 +313,10 @@ def test_e2e_stale_counter_repeat_and_resync(contract, bench_rx):
     assert bench_rx.check(0x100, _cmd(contract, 4))[0] == Check.STALE_COUNTER  # repeated
     assert bench_rx.check(0x100, _cmd(contract, 5))[0] == Check.OK
     assert bench_rx.check(0x100, _cmd(contract, 3))[0] == Check.STALE_COUNTER  # old: resync
-    assert bench_rx.check(0x100, _cmd(contract, 4))[0] == Check.OK
+    # a restarted sender's next frame carries new values and is taken; the same bytes as a frame
+    # already used are a replay and stay stale
+    assert bench_rx.check(0x100, _cmd(contract, 4))[0] == Check.STALE_COUNTER
+    assert bench_rx.check(0x100, _cmd(contract, 4, seq=1))[0] == Check.OK
 
 
 def test_e2e_skipped_counter_accepted_and_counted(contract, bench_rx):
