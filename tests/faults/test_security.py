@@ -81,7 +81,7 @@ def test_replay_rejection_rate_over_random_sessions(contract):
         stop = _session_log(contract, old, n_commands=1)[-1][1]
         rx = _bench_rx_in(contract, new, n_commands=1)
         accepted += rx.check(stop_id, stop)[0] <= Check.SKIPPED_COUNTER
-    assert accepted <= 0.01 * trials  # expected 2000 / 585 = 3.4; without E2E: every one
+    assert accepted <= 0.01 * trials  # expected 2000 / 455 = 4.4; without E2E: every one
 
 
 def test_crc_start_differs_per_session_and_none(contract):
@@ -262,7 +262,7 @@ def test_genuine_fast_trajectory_passes(contract):
 
 def test_random_frames_rarely_pass_e2e_and_never_plausibility(contract):
     """Random 0x100 frames (without checks, 2 of 2000 were applied). E2E alone still lets about
-    1/585 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
+    1/455 through (CRC8 + 4-bit counter: the plain mode's limit); the rate check stops them."""
     rng = np.random.default_rng(5)
     rx = _bench_rx_in(contract, SESSION_A, n_commands=5)
     plaus = Plausibility(contract.command, 1e-3)

@@ -17,7 +17,7 @@ frame, a confused peer) passes E2E. Before a value is applied, the receiver chec
 
 This is no security measure (anyone who knows the DBC can send plausible values); it stops
 nonsense from a confused or naive node and makes a random frame that slipped through E2E
-(about 1 in 585) harmless. See docs/security.md.
+(about 1 in 455) harmless. See docs/security.md.
 
 Default rate limits (:class:`RateLimits`) are 20x the largest rate seen in the 45 s scenario over
 four prototypes (nominal, LHS 0, 7, 19; fom brakes; sampled at the 1 ms exchange):
