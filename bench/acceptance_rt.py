@@ -1,4 +1,4 @@
-"""The real-time bridge's acceptance checks (issue 9), each as a user types it, with its verdict.
+"""The real-time bridge's acceptance checks, each as a user types it, with its verdict.
 
 1. the platform: ``hil latency --duration 5 --json`` (what the machine alone does);
 2. a 45 s ``hil-host --spawn-vps --brakes mixed --pacing realtime --out`` run while an unrelated
@@ -126,7 +126,7 @@ def hand_started_bench() -> dict[str, Any]:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    lines = ["# Real-time acceptance (issue 9)", "", f"load before: {report['uptime_before']}  ",
+    lines = ["# Real-time acceptance", "", f"load before: {report['uptime_before']}  ",
              f"load after: {report['uptime_after']}", "",
              f"platform (`hil latency --duration 5`): {report['platform']}", ""]
     for name, part in report["parts"].items():

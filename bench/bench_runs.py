@@ -8,7 +8,7 @@ numba warm-up are outside it), with ``substructure_us`` (mean us per exchange of
 brakes, ecvt; a replay after the run, outside compute_s). The ROM slots are loaded once before
 timing. Every speedup is against the efficient FOM (``speedup_vs_fom``); the reference FOM is the
 second, labelled column (``speedup_vs_fom_reference``); per round (same load) as min / median.
-Target (issue 10): the efficient FOM at least 4x cheaper than the reference; the ROM gains are
+Target: the efficient FOM at least 4x cheaper than the reference; the ROM gains are
 reported as they come out. ``--quick`` simulates 10 s instead of 45 s.
 
     python bench/bench_runs.py [--quick]
@@ -27,7 +27,7 @@ import _timing as T  # noqa: N812
 CONFIGS = ("fom", "fom-reference", "pce", "ffnn", "mixed")
 REPEATS = 3
 DURATION_S = {"full": SCENARIO_DURATION_S, "quick": 10.0}
-#: the efficient FOM against the reference FOM (issue 10)
+#: the efficient FOM against the reference FOM
 TARGET_SPEEDUP = 4.0
 
 
