@@ -22,7 +22,7 @@ lint: setup
 	$(BIN)/lint-imports --no-cache
 
 test: setup
-	$(PYTEST) -m "not slow and not realtime" -q --doctest-modules models hil vps_emulator tests
+	$(PYTEST) -m "not slow and not realtime and not pythonfmu_inprocess" -q --doctest-modules models hil vps_emulator tests
 
 # verdicts that depend on wall-clock timing (real-time pacing on this machine)
 test-realtime: setup

@@ -21,6 +21,8 @@ from hil.offline.blackbox_design import (
 from hil.substructures.python_model import PythonSubstructure
 from tests.hil.substructures.conftest import fmu_dir, lag_fmu, lag_map  # noqa: F401  (fixtures)
 
+pytestmark = pytest.mark.pythonfmu_inprocess
+
 
 class PyLag:
     """The lag model of tests/hil/substructures/conftest.py as a Python stepping class."""

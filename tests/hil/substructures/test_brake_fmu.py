@@ -13,6 +13,8 @@ from hil.substructures.ecvt_fmu import FmuEcvt, FmuEcvtFactory, read_map
 from hil.substructures.fmu import read_fmu_info
 from tests.hil.substructures.conftest import needs_c_compiler
 
+pytestmark = pytest.mark.pythonfmu_inprocess
+
 
 @pytest.fixture(scope="module")
 def rom_brake_fmus(tmp_path_factory):

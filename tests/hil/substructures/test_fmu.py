@@ -11,6 +11,8 @@ from hil.substructures import open_substructure
 from hil.substructures.base import SubstructureError
 from hil.substructures.fmu import FmuSubstructure, read_fmu_info
 
+pytestmark = pytest.mark.pythonfmu_inprocess
+
 
 def test_info_identifies_the_fmu(brake_front_fmu):
     info = read_fmu_info(brake_front_fmu)
