@@ -495,7 +495,7 @@ class Host:
         verdict = self.link.weigh_own_id(msg.arbitration_id, bytes(msg.data),
                                          self._in_our_session(msg))
         if verdict == Check.SECOND_SENDER:
-            self.foreign_host_frames += 1  # a node that sends host frames in this session
+            self.foreign_host_frames += 1  # a node that sends host frames in the current session
         elif verdict != Check.FOREIGN_FRAME:
             self.other_session_frames += 1  # an old log replayed, or another host's run
 

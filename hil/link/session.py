@@ -129,7 +129,7 @@ class SessionLink:
 
     def weigh_own_id(self, frame_id: int, data: bytes, ours: bool) -> Check:
         """Count and weigh a frame with one of this node's own IDs that another node sent
-        (``ours``: it passes this session's checks, as the node decides; before a session any
+        (``ours``: it passes the current session's checks, as the node decides; before a session any
         frame is). See :meth:`~hil.link.contract.E2EReceiver.weigh_foreign`."""
         rx = self.receiver
         pdu = data[:PDU_LENGTH] if self.auth is not None else data
@@ -196,7 +196,7 @@ class SessionLink:
         state 4, reason 8).
         """
         rx = self.receiver
-        found = [f"a second sender of frame 0x{fid:03X} in this session"
+        found = [f"a second sender of frame 0x{fid:03X} in the current session"
                  for fid in sorted(rx.second_sender)]
         for fid, data in sorted(rx.outside_session.items()):
             codec = rx.codec(fid)
@@ -205,7 +205,7 @@ class SessionLink:
             check, _, values = codec.decode(data, codec.crc_start(NO_SESSION))
             if check < Check.BAD_CRC and values is not None and \
                     (int(values[0]), int(values[1])) == (State.INIT, Reason.POWER_ON):
-                found.append("a second bench that never joined this session (its power-on "
+                found.append("a second bench that never joined the current session (its power-on "
                              "BenchStatus)")
         return found
 

@@ -111,7 +111,7 @@ def test_bench_rejects_bad_commands_and_control(contract, linear_rom_slots, refe
 
     def rogue_control() -> None:
         # STOP requests that must not stop the bench: bad CRC, wrong length, and a replay of
-        # the host's last control frame (its counter, this session) carrying STOP
+        # the host's last control frame (its counter, the current session) carrying STOP
         host = host_ref[0]
         last_alive = (host._tx_ctl.alive - 1) & 15
         stop = ctl.encode(int(Request.STOP), 0.003, 1000, 3, contract.version, alive=last_alive,

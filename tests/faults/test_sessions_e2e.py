@@ -189,7 +189,7 @@ def test_idle_emulator_joining_mid_run_does_not_disturb_it(linear_rom_slots):
     assert result.complete, result.reason
     # it is named all the same (before: nothing said a second bench was there)
     assert result.bus["other_nodes"] == [
-        "a second bench that never joined this session (its power-on BenchStatus)"]
+        "a second bench that never joined the current session (its power-on BenchStatus)"]
     assert "never joined" in str(result.summary()["bus"])
 
 

@@ -47,14 +47,15 @@ class Check(IntEnum):
     Values 0..7 are ordered by severity; 8.. (contract 2) are verdicts about *who* sent the
     frame rather than how it arrived, each rejected:
 
-    * ``SECOND_SENDER``: another node sends this frame ID in this session, on evidence (one of
-      this node's own IDs, :class:`SenderEvidence`; or two alive-counter streams interleave);
+    * ``SECOND_SENDER``: another node sends this frame ID in the current session, on evidence
+      (one of this node's own IDs, :class:`SenderEvidence`; or two alive-counter streams
+      interleave);
     * ``WRONG_SESSION``: the CRC fails the same way repeatedly: consistent frames of another
       session (an old log replayed, a second host), not bit errors;
     * ``BAD_FRESHNESS`` / ``BAD_MAC``: authenticated mode only (:mod:`hil.link.auth`);
     * ``IMPLAUSIBLE``: valid frame, values fail a plausibility check
       (:mod:`hil.link.contract.plausibility`; set by the application, never by the receiver);
-    * ``FOREIGN_FRAME``: one of this node's own IDs from another node, valid in this session,
+    * ``FOREIGN_FRAME``: one of this node's own IDs from another node, valid in the current session,
       without the evidence of a second sender (random bytes pass an 8-bit CRC once in 256):
       counted and refused, nothing more.
     """
@@ -480,10 +481,10 @@ class E2EReceiver:
 
     * one of ``own`` IDs (this node sends them; no bus hands a node its own frames back,
       :class:`hil.link.multicast.OwnFrameFilterBus` sees to that on ``udp_multicast``) is weighed by
-      :class:`SenderEvidence` (``evidence``): ``SECOND_SENDER`` once confirmed in this session,
-      ``WRONG_SESSION`` once confirmed in another (a replay, a node of another run); below the
-      evidence ``FOREIGN_FRAME`` when its CRC is right for this session (noise that passed by
-      chance, or the first frames of a second node), else ``BAD_CRC``;
+      :class:`SenderEvidence` (``evidence``): ``SECOND_SENDER`` once confirmed in the current
+      session, ``WRONG_SESSION`` once confirmed in another (a replay, a node of another run);
+      below the evidence ``FOREIGN_FRAME`` when its CRC is right for the current session (noise
+      that passed by chance, or the first frames of a second node), else ``BAD_CRC``;
     * ``SECOND_SENDER`` also for an accepted frame ID whose counters show two counter streams
       going on (see :meth:`_Stream.conflicts`); from then on every frame of that ID is
       ``SECOND_SENDER`` until :meth:`reset`;
@@ -590,9 +591,9 @@ class E2EReceiver:
 
     def weigh_foreign(self, frame_id: int, register: int, ours: bool) -> Check:
         """The verdict on a frame of an own ID from another node that implies ``register``;
-        ``ours``: it passes this session's checks (CRC, and MAC in authenticated mode).
+        ``ours``: it passes the current session's checks (CRC, and MAC in authenticated mode).
 
-        ``SECOND_SENDER`` once the evidence confirms a sender in this session (sticky until
+        ``SECOND_SENDER`` once the evidence confirms a sender in the current session (sticky until
         :meth:`reset`), ``WRONG_SESSION`` once it confirms one of another session,
         ``FOREIGN_FRAME`` for a frame of ours below the evidence, else ``BAD_CRC``.
         """

@@ -232,7 +232,7 @@ def _genuine_then(contract, k: int = 3):
 
 
 def _stray(contract, alive: int, values=(3, 1.0, 2.0, 0.5)) -> bytes:
-    """A frame that passes this session's CRC with counter ``alive``: what random bytes give
+    """A frame that passes the current session's CRC with counter ``alive``: what random bytes give
     once in 256."""
     return contract.command.encode(*values, alive=alive, crc=contract.command.crc_start(SESSION))
 

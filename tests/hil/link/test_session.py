@@ -23,7 +23,7 @@ def test_a_bench_that_never_joined_is_named() -> None:
     link.check(contract.bench_status.frame_id, late.pack(0, 1, 1, 0, 0, 0))  # INIT, POWER_ON
     report = link.bus_report()
     assert report["other_nodes"] == [
-        "a second bench that never joined this session (its power-on BenchStatus)"]
+        "a second bench that never joined the current session (its power-on BenchStatus)"]
     assert report["checks"] == {"bad_crc": 1}
 
 
@@ -34,7 +34,7 @@ def test_a_second_host_in_the_session_is_named() -> None:
     for k in range(8):
         link.check(contract.command.frame_id, other.pack(k, 0.0, 0.0, 0.0))
     report = link.bus_report()
-    assert report["other_nodes"] == ["a second sender of frame 0x100 in this session"]
+    assert report["other_nodes"] == ["a second sender of frame 0x100 in the current session"]
     assert report["foreign_frames"] == {"0x100": 8}
 
 
