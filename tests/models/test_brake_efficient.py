@@ -110,7 +110,7 @@ def test_scheme_is_checked() -> None:
 @needs_jit
 @pytest.mark.slow
 def test_nominal_run_efficient_equals_reference() -> None:
-    """Issue 10's acceptance: the nominal 45 s coupled run with the efficient FOM is within
+    """The efficient FOM's acceptance: the nominal 45 s coupled run with the efficient FOM is within
     0.01 % NRMSE of the 1 us reference FOM on tau_fw, tau_rw, v, w_fw and w_rw (measured:
     <= 9.2e-5 %). The cost ratio is a benchmark figure (bench/), not asserted here."""
     from models.hybrid import SIGNALS, HybridModel
