@@ -35,7 +35,9 @@ import can
 
 from hil.link.auth import Authenticator
 from hil.link.contract import Check, Reason, Request, State, load_contract
+from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
+from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
 from hil.link.faults import FaultInjectingBus
 from hil.link.session import SessionLink, offer_is_fresh
 from models.ecvt import Ecvt, EcvtParameters
@@ -47,8 +49,6 @@ FRAME_LOGGING_LEVEL = 9
 
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
-#: BenchStatus frames sent back to back on every state change
-STATE_CHANGE_REPEATS = 3
 
 
 @dataclass
@@ -141,6 +141,8 @@ class EcvtNode:
         self._plausible = Plausibility(self.contract.command, 1e-3)
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._cmd_id = self.contract.command.frame_id
+        #: a control request is acted on when two of its repeated frames agree
+        self._requests = Agreement(REQUEST_REPEATS)
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes) -> None:
@@ -162,9 +164,8 @@ class EcvtNode:
         if state != self.state or reason != self.reason:
             logger.info("bench: %s -> %s (%s)", self.state.name, state.name, reason.name)
             self.state, self.reason = state, reason
-            # a change is told in STATE_CHANGE_REPEATS frames in a row (the event-repetition of
-            # CAN signal specs): one lost frame, or one the host's E2E check refuses because a
-            # second sender moved its counter reference (then the next is OK), loses nothing
+            # told in STATE_CHANGE_REPEATS frames in a row: the host believes a change when two
+            # agree (hil.link.contract.repetition), so one lost or refused frame loses nothing
             for _ in range(STATE_CHANGE_REPEATS):
                 self.send_status()
 
@@ -190,7 +191,8 @@ class EcvtNode:
         elif codec is self.contract.command:
             self._on_command(values)
         elif codec is self.contract.control:
-            self._on_control(values)
+            if self._requests.agrees(alive_counter(msg.data), tuple(values)):
+                self._on_control(values)
         # HostStatus: informative (the host's own view); nothing to apply.
 
     def _on_rejected(self, frame_id: int, check: Check, is_command: bool) -> None:
@@ -238,6 +240,7 @@ class EcvtNode:
             self._refuse_session(int(session))
             return
         self.link.set_session(int(session))
+        self._requests.reset()
         logger.info("bench: session %08x", int(session))
 
     def _refuse_session(self, session: int) -> None:
@@ -247,11 +250,13 @@ class EcvtNode:
         self.counters.offers_refused += 1
         if self.link.auth is not None:
             return
-        data = self.contract.bench_status.sender_state(session).pack(
-            int(self.state), int(Reason.SESSION_INVALID), self._heartbeat, 0, 0, 0)
-        self._raw_bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id,
-                                       data=data, is_extended_id=False))
-        self.counters.sent += 1
+        sender = self.contract.bench_status.sender_state(session)
+        for _ in range(STATE_CHANGE_REPEATS):  # believed when two agree, as any state change
+            data = sender.pack(int(self.state), int(Reason.SESSION_INVALID), self._heartbeat,
+                               0, 0, 0)
+            self._raw_bus.send(can.Message(arbitration_id=self.contract.bench_status.frame_id,
+                                           data=data, is_extended_id=False))
+            self.counters.sent += 1
 
     def _on_control(self, values) -> None:
         request, inertia, period_us, watchdog_periods, version = values

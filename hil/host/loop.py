@@ -64,7 +64,9 @@ from hil.link.contract import (
     load_contract,
     new_session_id,
 )
+from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
+from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.session import SessionLink, offer_stamp
@@ -96,9 +98,12 @@ OUTPUT_CHECK_EVERY = 50
 LEFT_RUNNING_CONFIRM_NS = 20_000_000
 #: how long the host listens for another host's frames before it configures the bench [s]
 BUSY_LISTEN_S = 0.1
-#: genuine bench frames refused for their mode (authenticated or not, another key) that name a
-#: mode mismatch during the handshake (the bench answers every refused offer with its status)
-MODE_EVIDENCE = 3
+#: genuine bench frames in alive-counter sequence refused for their mode (authenticated or not,
+#: another key) that name a mode mismatch during the handshake (the bench answers a refused offer
+#: with its status, every 0.2 s: named after ~1.2 s). Random frames pass the 8-bit CRC 2 times in
+#: 256 with random counters: a run of 6 of n such frames takes ~n * 16**-5, 1e-5 for the ~16 of
+#: 2000 random frames on one ID
+MODE_EVIDENCE = 6
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
 
@@ -248,6 +253,8 @@ class Host:
         self.fb_refaulted = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
+        #: the bench's state and reason are believed when two of its status frames agree
+        self._status_agreement = Agreement(STATE_CHANGE_REPEATS)
         #: when the bench was last seen leaving RUNNING [perf_counter_ns]
         self._left_running_ns = 0
         #: host frames the bench found missing (counter gaps; unwrapped from its BenchStatus)
@@ -437,9 +444,10 @@ class Host:
             self._offered = True
             offer = self._tx_offer.pack(self.link.session, offer_stamp())
             self._send(self.contract.session_offer.frame_id, offer, 0.0)
-        data = self._tx_ctl.pack(int(request), cfg.prototype.J, round(cfg.period_s * 1e6),
-                                 cfg.bench_watchdog_periods, self.contract.version)
-        self._send(self.contract.control.frame_id, data, 0.0)
+        for _ in range(REQUEST_REPEATS):  # the bench acts on a request when two frames agree
+            data = self._tx_ctl.pack(int(request), cfg.prototype.J, round(cfg.period_s * 1e6),
+                                     cfg.bench_watchdog_periods, self.contract.version)
+            self._send(self.contract.control.frame_id, data, 0.0)
 
     def _send_status(self, k: int) -> None:
         """HostStatus (0x710): the host's heartbeat, as the DBC promises every 10 exchanges."""
@@ -486,7 +494,7 @@ class Host:
         if codec is self.contract.feedback:
             return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
-            self._on_bench_status(values, now)
+            self._on_bench_status(values, alive_counter(msg.data), now)
         return OTHER
 
     def _count_host_frame(self, msg: can.Message) -> None:
@@ -499,12 +507,17 @@ class Host:
         elif verdict != Check.FOREIGN_FRAME:
             self.other_session_frames += 1  # an old log replayed, or another host's run
 
-    def _on_bench_status(self, values: tuple[Any, ...], now: int) -> None:
-        state = State(int(values[0]))
+    def _on_bench_status(self, values: tuple[Any, ...], alive: int, now: int) -> None:
+        """The bench's state as it reports it: believed when two status frames in a row agree
+        (it repeats every change, :mod:`hil.link.contract.repetition`), so a random frame that
+        passes the checks never moves it."""
+        state, reason = State(int(values[0])), Reason(int(values[1]))
+        if not self._status_agreement.agrees(alive, (state, reason)):
+            return
         if state != State.RUNNING and self.bench_state == State.RUNNING:
             self._left_running_ns = now
         self.bench_state = state
-        self.bench_reason = Reason(int(values[1]))
+        self.bench_reason = reason
         raw = int(values[5])  # the bench's lost count, modulo 256, every 10 periods
         self.bench_reported_lost += (raw - self._bench_lost_raw) & 0xFF
         self._bench_lost_raw = raw

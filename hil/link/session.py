@@ -28,6 +28,7 @@ from hil.link.contract import (
     State,
     implied_crc_register,
 )
+from hil.link.contract.codec import alive_counter
 from hil.link.contract.e2e import FrameCodec
 
 __all__ = ["OFFER_WINDOW_S", "SessionLink", "offer_is_fresh", "offer_stamp"]
@@ -81,7 +82,7 @@ class SessionLink:
     mode_evidence : int
         The longest run of such frames of one ID whose alive counters follow each other (+1):
         a node in another mode sends a counter stream; random frames whose CRC passes by chance
-        (2 in 256) carry random counters, so a run of 3 of them takes about 1 in 256 of those.
+        (2 in 256) carry random counters, so a run of m of them takes about 16**-(m-1) of those.
         Decisions rest on this, not on the counts.
     """
 
@@ -149,7 +150,7 @@ class SessionLink:
         if codec is None or register not in (codec.crc_start(NO_SESSION),
                                              codec.crc_start(self.session)):
             return
-        alive = data[1] & 0x0F
+        alive = alive_counter(data)
         last, run = self._mode_runs.get(frame_id, (-1, 0))
         run = run + 1 if alive == (last + 1) % 16 else 1
         self._mode_runs[frame_id] = (alive, run)

@@ -133,13 +133,15 @@ def test_bench_rejects_bad_commands_and_control(contract, linear_rom_slots, refe
     assert c.checks["unknown_id"] == 1
     assert c.checks["bad_length"] == 2  # one command, one control
     assert c.checks["bad_crc"] == 2
-    # command 4 behind and the control replay are stale; the command repeat with other bytes
-    # passes the counter check (see the host's test) and plausibility refuses it
-    assert c.checks["stale_counter"] == 2 and c.checks["implausible"] == 1
+    # command 4 behind is stale; the command repeat with other bytes passes the counter check
+    # (see the host's test) and plausibility refuses it. The control replay passes it too (its
+    # counter is an anchor's, with other bytes), but a lone request is never acted on
+    # (hil.link.contract.repetition): the run completed
+    assert c.checks["stale_counter"] == 1 and c.checks["implausible"] == 1
     assert c.checks["out_of_range"] == 1
     assert c.checks["nan_coded"] == 2
     assert c.commands_rejected == 7
-    assert c.rejected == 11
+    assert c.rejected == 10
     # never applied: one step per genuine command, the same trajectory as the clean run
     n = round(DURATION * 1000)
     assert c.applied == ref_node.counters.applied == n

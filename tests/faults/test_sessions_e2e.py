@@ -18,7 +18,8 @@ import pytest
 from hil.host.loop import BenchLostError, Host, HostConfig, HostResult
 from hil.link.auth import Authenticator, load_key
 from hil.link.bus import open_bus
-from hil.link.contract import Check, Reason, Request, State, load_contract
+from hil.link.contract import Reason, Request, State, load_contract
+from hil.link.contract.repetition import REQUEST_REPEATS
 from tests.faults.conftest import Tamper, after_exchange, wait_for
 from tests.hil.conftest import bench_in_thread
 from vps_emulator.node import EcvtNode
@@ -262,41 +263,21 @@ def _noise(frame_ids, per_id: int, seed: int):
     return act
 
 
-#: the random-frames run's session identifiers (the host draws the first): ones for which no
-#: HostControl frame of the noise (seed 23, 400 per ID) passes the CRC as a STOP or RESET
-NOISE_SESSIONS = (0x5EED_1234, 0x0C0F_FEE5)
-
-
-def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots,
-                                                                           monkeypatch):
+def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linear_rom_slots):
     """Random payloads on every host and bench frame ID (about 1 in 256 passes the CRC): before
     the evidence rule the host stopped ("another node sends host frames") or the bench faulted
     (second_node) at the first that passed; later a stray that passed took the genuine stream's
     counter slot (or its plausibility reference, or its stream head) and the next genuine
-    command or feedback was refused: in lockstep, "bench did not answer command k".
-
-    The sessions are pinned: with a random one, a HostControl frame of this noise passes the
-    CRC as a STOP or RESET for 15.6 % of sessions (3114 of 20 000 drawn by new_session_id),
-    and in about a third of those its counter is accepted too (3.5 to 6 % of runs stopped
-    the bench, replayed over 400 sessions): the residual risk of an 8-bit CRC in plain mode
-    (docs/security.md; --auth closes it), not a defect of the run. Which stray takes which
-    counter slot still varies from run to run (the noise thread interleaves with the
-    exchanges as it is scheduled)."""
+    command or feedback was refused: in lockstep, "bench did not answer command k". Then a
+    HostControl frame of the noise that passed the CRC as a STOP or RESET was acted on (15.6 %
+    of sessions let one of this noise through; the sessions had to be pinned): a request is now
+    acted on only when two of its repeated frames agree (hil.link.contract.repetition), so the
+    session is the host's own random one. Which stray takes which counter slot varies from run
+    to run (the noise thread interleaves with the exchanges as it is scheduled)."""
     contract = load_contract()
     ids = sorted(contract.by_id)
-    control = contract.control
-    for session in NOISE_SESSIONS:  # the premise, checked on the noise itself
-        assert all(f.crc_start(session) != f.crc_start() for f in contract.frames.values())
-        passing = [control.decode(data, control.crc_start(session))
-                   for fid, data in _noise_frames(ids, 400, 23) if fid == control.frame_id]
-        requests = {int(values[0]) for status, _, values in passing
-                    if status < Check.BAD_CRC and values is not None}
-        assert not requests & {Request.STOP, Request.RESET}, hex(session)
-    sessions = iter(NOISE_SESSIONS)
-    monkeypatch.setattr("hil.host.loop.new_session_id", lambda *_: next(sessions))
     result, node, ended = _run_with_a_third_node("e2e-noise", 50, _noise(ids, 400, 23),
                                                  linear_rom_slots)
-    assert node.link.session == NOISE_SESSIONS[0]
     assert result.complete, result.reason
     host_own = {f"0x{c.frame_id:03X}" for c in contract.frames.values() if c.sender == "Host"}
     assert set(result.bus["foreign_frames"]) == host_own
@@ -306,19 +287,41 @@ def test_random_frames_on_every_frame_id_are_counted_and_the_run_completes(linea
     assert node.counters.checks.get("bad_crc", 0) > 300
 
 
+def test_a_lone_fault_status_in_the_session_is_not_believed(linear_rom_slots):
+    """BenchStatus frames that pass every check of the session and say FAULT, each alone (their
+    counters never one or two apart): what random frames that pass the CRC look like. Before, the
+    host believed the first it accepted ("bench entered fault ... at exchange 100"); a state
+    change is now believed when two status frames in a row agree, as the bench repeats it."""
+    contract = load_contract()
+    status = contract.bench_status
+
+    def lone_faults(host: Host, other: can.BusABC) -> None:
+        for alive in (0, 8, 3, 11, 6):  # consecutive ones 5 or 8 apart: no two agree
+            data = status.encode(int(State.FAULT), int(Reason.CONFIG_INVALID), 1, 0, 0, 0,
+                                 alive=alive, crc=status.crc_start(host.link.session))
+            other.send(can.Message(arbitration_id=status.frame_id, data=data,
+                                   is_extended_id=False))
+
+    result, node, _ = _run_with_a_third_node("e2e-lone-fault", 100, lone_faults,
+                                             linear_rom_slots)
+    assert result.complete, result.reason
+    assert node.counters.applied == round(DURATION * 1000)
+
+
 def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
     """A STOP the host did not send (from a node that knows the session): not 'bench lost'."""
     contract = load_contract()
     channel = "e2e-left-running"
     ref: list[Host] = []
 
-    def stop_from_inside() -> None:
+    def stop_from_inside() -> None:  # repeated as a host repeats it: the bench acts on it
         host = ref[0]
-        data = contract.control.encode(int(Request.STOP), 0.003, 1000, 3, contract.version,
-                                       alive=host._tx_ctl.alive,
-                                       crc=contract.control.crc_start(host.link.session))
-        host.bus.send(can.Message(arbitration_id=contract.control.frame_id, data=data,
-                                  is_extended_id=False))
+        for k in range(REQUEST_REPEATS):
+            data = contract.control.encode(int(Request.STOP), 0.003, 1000, 3, contract.version,
+                                           alive=host._tx_ctl.alive + k,
+                                           crc=contract.control.crc_start(host.link.session))
+            host.bus.send(can.Message(arbitration_id=contract.control.frame_id, data=data,
+                                      is_extended_id=False))
 
     with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
         ref.append(host)

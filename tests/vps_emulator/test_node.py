@@ -8,6 +8,7 @@ import pytest
 
 from hil.link.bus import open_bus
 from hil.link.contract import Request, State, load_contract
+from hil.link.contract.repetition import REQUEST_REPEATS
 from vps_emulator.node import EcvtNode
 
 
@@ -51,9 +52,10 @@ def _started(c, node, watchdog_periods, session=0):
     """CONFIGURE (1 kHz) and START; returns a function that sends command ``seq``."""
     ctl, cmd = c.control.sender_state(session), c.command.sender_state(session)
     for request in (Request.CONFIGURE, Request.START):
-        node.on_message(can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
-                                    data=ctl.pack(int(request), 0.003, 1000, watchdog_periods,
-                                                  c.version)))
+        for _ in range(REQUEST_REPEATS):
+            node.on_message(can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
+                                        data=ctl.pack(int(request), 0.003, 1000,
+                                                      watchdog_periods, c.version)))
     node.ecvt.advance = lambda *a: (150.0, 40.0)  # a loaded driveline: 40 N m out
     node.ecvt.outputs = lambda: (150.0, 40.0)
 
@@ -174,3 +176,60 @@ def test_an_offer_refused_while_running_is_answered_in_the_offering_session(wire
     assert check == Check.OK
     assert (State(values[0]), Reason(values[1])) == (State.RUNNING, Reason.SESSION_INVALID)
     assert node.counters.offers_refused == 1
+
+
+def _control(c, ctl, request, version=None):
+    return can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
+                       data=ctl.pack(int(request), 0.003, 1000, 3,
+                                     c.version if version is None else version))
+
+
+def test_a_lone_control_frame_changes_nothing(wired) -> None:
+    """One CONFIGURE of another contract version, then one STOP and one RESET, each passing every
+    check but alone: what a random frame that passes the 8-bit CRC is. Before, the first faulted
+    the bench (contract_mismatch) and a STOP ended a --exit-on-stop bench; now a request is
+    acted on when two of its repeated frames agree (hil.link.contract.repetition)."""
+    c, node, _ = wired
+    ctl = c.control.sender_state()
+    node.on_message(_control(c, ctl, Request.CONFIGURE, version=c.version + 1))
+    node.on_message(_control(c, ctl, Request.STOP))
+    node.on_message(_control(c, ctl, Request.RESET))
+    assert node.state == State.INIT and not node.stop_requested
+    assert node.counters.checks == {"ok": 3}
+
+
+def test_a_repeated_request_is_acted_on_with_one_frame_lost(wired) -> None:
+    c, node, _ = wired
+    ctl = c.control.sender_state()
+    first = _control(c, ctl, Request.CONFIGURE)
+    _lost = _control(c, ctl, Request.CONFIGURE)
+    node.on_message(first)
+    assert node.state == State.INIT
+    node.on_message(_control(c, ctl, Request.CONFIGURE))  # two apart: the same repetition
+    assert node.state == State.READY
+
+
+def test_random_frames_on_the_control_id_never_change_the_bench(wired) -> None:
+    """20 000 random HostControl payloads (about 78 pass the CRC of no session, a dozen pass every
+    check): the bench stays in INIT; then, configured by its host, stays READY under 20 000
+    more, stopped by none. Before, the first accepted CONFIGURE faulted it (another version)."""
+    import numpy as np
+
+    c, node, _ = wired
+    rng = np.random.default_rng(11)
+
+    def noise() -> None:
+        for _ in range(20_000):
+            node.on_message(can.Message(arbitration_id=c.control.frame_id, is_extended_id=False,
+                                        data=rng.integers(0, 256, 8, np.uint8).tobytes()))
+    def accepted() -> int:
+        return sum(node.counters.checks.get(name, 0) for name in ("ok", "skipped_counter"))
+    noise()
+    assert node.state == State.INIT and accepted() >= 5
+    ctl = c.control.sender_state()
+    for _ in range(REQUEST_REPEATS):
+        node.on_message(_control(c, ctl, Request.CONFIGURE))
+    assert node.state == State.READY
+    before = accepted()
+    noise()
+    assert node.state == State.READY and not node.stop_requested and accepted() - before >= 5

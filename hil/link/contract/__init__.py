@@ -2,7 +2,8 @@
 
 ``crc`` (CRC8 SAE-J1850 and its registers), ``codec`` (a frame's generated encode/decode),
 ``e2e`` (alive counters, receiver checks, second-sender evidence), ``dbc`` (the database loaded
-and validated), ``plausibility`` (value range and rate checks).
+and validated), ``plausibility`` (value range and rate checks), ``repetition`` (state-changing
+events repeated by their sender and believed in agreement).
 """
 
 from hil.link.contract.codec import FrameCodec, SignalLayout

@@ -11,7 +11,7 @@ from hil.link.contract.crc import CRC8_TABLE, CRC8_XOROUT, NO_SESSION, SESSION_B
 from hil.link.contract.e2e import Check, E2ESender
 from hil.link.errors import ContractError
 
-__all__ = ["ALIVE_MODULUS", "FRAME_LENGTH", "FrameCodec", "SignalLayout"]
+__all__ = ["ALIVE_MODULUS", "FRAME_LENGTH", "FrameCodec", "SignalLayout", "alive_counter"]
 
 #: every frame: CRC in byte 0, alive counter in the low nibble of byte 1
 CRC_SIGNAL = "crc"
@@ -21,6 +21,11 @@ ALIVE_MODULUS = 16
 SNA_NAME = "SNA"
 #: classic CAN only: every frame is exactly this long
 FRAME_LENGTH = 8
+
+
+def alive_counter(pdu: bytes) -> int:
+    """The alive counter of a frame's 8-byte PDU (read without checking the frame)."""
+    return pdu[1] & (ALIVE_MODULUS - 1)
 
 
 @dataclass(frozen=True)

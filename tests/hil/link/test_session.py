@@ -9,11 +9,26 @@ from hil.link.session import SessionLink
 KEY = bytes(range(32))
 
 
-def _host_link(auth=None) -> SessionLink:
+def _host_link(auth=None, session: int | None = None) -> SessionLink:
     contract = load_contract()
     link = SessionLink(contract.host_receiver(), (), auth)
-    link.set_session(new_session_id(contract.frames.values()))
+    link.set_session(new_session_id(contract.frames.values()) if session is None else session)
     return link
+
+
+def _valid_sessions(count: int) -> list[int]:
+    """The first ``count`` session identifiers :func:`new_session_id` could draw: tests over
+    random frames are reproducible only with the session fixed (it sets the CRC start)."""
+    from hil.link.contract import NO_SESSION
+
+    frames = load_contract().frames.values()
+    found: list[int] = []
+    session = 0
+    while len(found) < count:
+        session += 1
+        if all(f.crc_start(session) != f.crc_start(NO_SESSION) for f in frames):
+            found.append(session)
+    return found
 
 
 def test_a_bench_that_never_joined_is_named() -> None:
@@ -64,7 +79,8 @@ def test_noise_is_never_taken_for_another_mode() -> None:
 
     contract = load_contract()
     rng = np.random.default_rng(6)
-    keyed, plain = _host_link(Authenticator(KEY, contract)), _host_link()
+    session = _valid_sessions(1)[0]
+    keyed, plain = _host_link(Authenticator(KEY, contract), session), _host_link(session=session)
     for _ in range(2000):
         keyed.check(contract.feedback.frame_id, rng.integers(0, 256, 8, np.uint8).tobytes())
         plain.check(contract.feedback.frame_id, rng.integers(0, 256, 20, np.uint8).tobytes())
@@ -74,18 +90,23 @@ def test_noise_is_never_taken_for_another_mode() -> None:
 
 def test_the_mode_decision_needs_a_counter_stream_not_lucky_frames() -> None:
     """Random 8-byte frames at an authenticated host pass the plain CRC now and then (about 16
-    of 2000 here) and are counted, but their alive counters are random: the evidence a decision
-    rests on stays below the host's threshold. A plain bench's status stream builds it at once."""
+    of 2000 on one ID) and are counted, but their alive counters are random: the evidence a
+    decision rests on stays below the host's threshold, in each of 50 sessions (a run of
+    MODE_EVIDENCE takes ~1e-5 per session). A plain bench's status stream builds it at once."""
     import numpy as np
 
     from hil.host.loop import MODE_EVIDENCE
 
     contract = load_contract()
     rng = np.random.default_rng(6)
-    keyed = _host_link(Authenticator(KEY, contract))
-    for _ in range(2000):
-        keyed.check(contract.feedback.frame_id, rng.integers(0, 256, 8, np.uint8).tobytes())
-    assert keyed.modes["plain"] > 0 and keyed.mode_evidence < MODE_EVIDENCE
+    counted, strongest = 0, 0
+    for session in _valid_sessions(50):
+        keyed = _host_link(Authenticator(KEY, contract), session)
+        for _ in range(2000):
+            keyed.check(contract.feedback.frame_id, rng.integers(0, 256, 8, np.uint8).tobytes())
+        counted += keyed.modes["plain"]
+        strongest = max(strongest, keyed.mode_evidence)
+    assert counted > 50 * 8 and 2 <= strongest < MODE_EVIDENCE
     sender = contract.bench_status.sender_state()
     stream = _host_link(Authenticator(KEY, contract))
     for _ in range(MODE_EVIDENCE):
