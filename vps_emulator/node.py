@@ -49,6 +49,19 @@ FRAME_LOGGING_LEVEL = 9
 
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
+#: commands a run may start on (more lost at the start of a run and the bench waits for the
+#: sequence number to wrap, 256 periods)
+OPENING_COMMANDS = 16
+
+
+def _opens_a_run(values: tuple, alive: int) -> bool:
+    """Whether a command can be one of the host's first of a run: command k carries seq k and
+    alive counter k mod 16 from its fresh sender, so the first :data:`OPENING_COMMANDS` have
+    alive == seq. A stray that passed E2E while the bench waits for its host (the handshake's
+    last tens of ms) reads so 1 time in 256; applied, it would end the start grace and let the
+    watchdog stop the bench before the host's first command."""
+    seq = int(values[0])
+    return seq < OPENING_COMMANDS and alive == seq
 
 
 @dataclass
@@ -174,10 +187,13 @@ class EcvtNode:
         self.counters.received += 1
         check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
         if codec is self.contract.command and check <= Check.SKIPPED_COUNTER \
-                and self.state == State.RUNNING \
-                and self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
-            check = Check.IMPLAUSIBLE
-            self.rx.revert(self._cmd_id)  # the genuine command keeps its counter slot
+                and self.state == State.RUNNING:
+            if self._latest is None and not _opens_a_run(values, alive_counter(msg.data)):
+                check = Check.IMPLAUSIBLE
+                self.rx.forget(self._cmd_id)  # the host's first command starts the stream
+            elif self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
+                check = Check.IMPLAUSIBLE
+                self.rx.revert(self._cmd_id)  # the genuine command keeps its counter slot
         name = check.name.lower()
         self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
         is_command = msg.arbitration_id == self._cmd_id

@@ -253,6 +253,8 @@ class Host:
         self.fb_refaulted = 0
         self.bench_state = State.INIT
         self.bench_reason = Reason.NONE
+        #: the bench's answer to command -1 arrived (feedback before it is not the bench's)
+        self._feedback_started = False
         #: the bench's state and reason are believed when two of its status frames agree
         self._status_agreement = Agreement(STATE_CHANGE_REPEATS)
         #: when the bench was last seen leaving RUNNING [perf_counter_ns]
@@ -490,8 +492,12 @@ class Host:
         self.fb_received += is_feedback
         if check > Check.SKIPPED_COUNTER:
             self.fb_rejected += is_feedback
+            if is_feedback and not self._feedback_started:
+                self._forget_feedback()
             return OTHER
         if codec is self.contract.feedback:
+            if not self._feedback_started:
+                return self._initial_feedback(values, now, k_now)
             return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
             self._on_bench_status(values, alive_counter(msg.data), now)
@@ -556,6 +562,22 @@ class Host:
                 return False
             data = pdu
         return codec.decode(data, codec.crc_start(self.link.session))[0] < Check.BAD_CRC
+
+    def _initial_feedback(self, values: tuple[Any, ...], now: int, k_now: int) -> Intake:
+        """Before the run's first feedback only the bench's answer to command -1 (sent once, on
+        START) is the bench's: any other frame of the feedback ID is a stray, and the counter and
+        plausibility references start again at the genuine frame (a stray first would have the
+        genuine answer refused as stale or implausible, and a free-sync bench sends no other
+        until it is commanded)."""
+        if int(values[0]) != self._seq_mod - 1:
+            self._forget_feedback()
+            return OTHER
+        self._feedback_started = True
+        return self._accept_feedback(values, now, k_now)
+
+    def _forget_feedback(self) -> None:
+        self.rx.forget(self._fb_id)
+        self._plausible.reset()
 
     def _accept_feedback(self, values: tuple[Any, ...], now: int, k_now: int) -> Intake:
         self.fb_accepted += 1

@@ -308,6 +308,30 @@ def test_a_lone_fault_status_in_the_session_is_not_believed(linear_rom_slots):
     assert node.counters.applied == round(DURATION * 1000)
 
 
+def test_a_stray_feedback_before_the_bench_answers_costs_nothing(linear_rom_slots, monkeypatch):
+    """A frame of the feedback ID in the run's session reaches the host before the bench's
+    answer to command -1 (what a random frame that passes the CRC is, on a bus with another
+    sender): its alive counter 5 made the genuine answer's 0 'stale' and the lockstep host
+    waited out its start timeout ("bench did not reach running"). Feedback before the bench's
+    first answer is not the bench's: the receiver starts its stream at the genuine frame."""
+    contract = load_contract()
+    session = PINNED_SESSIONS[1]
+    monkeypatch.setattr("hil.host.loop.new_session_id", lambda *_: session)
+    feedback = contract.feedback
+    stray = feedback.encode(100, 1500.0, 10.0, alive=5, crc=feedback.crc_start(session))
+    channel = "e2e-stray-feedback"
+    tap = open_bus(f"virtual:{channel}")
+    try:
+        with _bench(channel) as node, Host(_config(channel), linear_rom_slots) as host:
+            tap.send(can.Message(arbitration_id=feedback.frame_id, data=stray,
+                                 is_extended_id=False))
+            result = host.run()
+    finally:
+        tap.shutdown()
+    assert result.complete, result.reason
+    assert node.counters.applied == round(DURATION * 1000)
+
+
 def test_bench_leaving_running_is_reported_as_what_it_did(linear_rom_slots):
     """A STOP the host did not send (from a node that knows the session): not 'bench lost'."""
     contract = load_contract()

@@ -233,3 +233,18 @@ def test_random_frames_on_the_control_id_never_change_the_bench(wired) -> None:
     before = accepted()
     noise()
     assert node.state == State.READY and not node.stop_requested and accepted() - before >= 5
+
+
+def test_a_stray_command_before_the_host_s_first_is_not_applied(wired) -> None:
+    """A command that passes E2E and the range check while a started bench waits for its host
+    (seq 142, alive 8: a random frame that passed the CRC). Applied, it ended the start grace
+    and the watchdog stopped the bench 3 ms later, before the host's first command; a run
+    starts on one of the host's first commands (seq k, alive k)."""
+    c, node, _ = wired
+    command = _started(c, node, 3)
+    stray = c.command.encode(142, 10.0, 50.0, 0.2, alive=8)
+    node.on_message(can.Message(arbitration_id=c.command.frame_id, is_extended_id=False,
+                                data=stray))
+    assert node.counters.applied == 0 and node.awaiting_first_command
+    command(0)
+    assert node.counters.applied == 1

@@ -610,6 +610,11 @@ class E2EReceiver:
         """The codec of a frame ID this receiver knows (accepted or own), else None."""
         return self._decoders.get(frame_id) or self._own.get(frame_id)
 
+    def forget(self, frame_id: int) -> None:
+        """Forget the counter history of ``frame_id``: its next frame starts the stream (the
+        frames before a sender's known first one were not its own)."""
+        self._streams.pop(frame_id, None)
+
     def revert(self, frame_id: int) -> None:
         """Undo the counter step of the last frame of ``frame_id``: the application refused it.
 
