@@ -46,6 +46,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="replace the runs and report of a study of another configuration "
                             "(seed, prototypes, duration, manoeuvre) in --out; without it such a "
                             "directory is refused and kept")
+    study.add_argument("--exchange-periods", default=None, metavar="T1,T2,...",
+                       help="instead of the study: the exchange-period sensitivity of the "
+                            "nominal prototype, each of --configs run at every period [s] and "
+                            "compared with its run at the smallest (sensitivity.md and .json "
+                            "in --out)")
     study.add_argument("--quiet", action="store_true", help="no progress")
 
 
@@ -81,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     configs = _validate(args)
     scenario, duration = scenario_and_duration(args)
+    if args.exchange_periods is not None:
+        return _sensitivity(args, configs, scenario, duration)
     out = Path(args.out)
     for name in ("report.md", "report.json", "study.json"):  # replaced by every study
         check_outputs({"--out": out / name}, overwrite=True, inputs=run_inputs(args))
@@ -93,6 +100,42 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(f"hil: --overwrite: removed {len(store.removed)} run(s) of the "
                              f"other study in {out / 'runs'}\n")
         return _run_locked(args, cfg)
+
+
+def _sensitivity(args: argparse.Namespace, configs: tuple[str, ...], scenario,
+                 duration: float) -> int:
+    """`hil study --exchange-periods`: the table of docs/study.md, from the project."""
+    from hil.host.recording.metadata import git_revision
+    from hil.offline.roms import brake_slots
+    from hil.offline.sensitivity import (
+        SensitivityConfig,
+        exchange_period_sensitivity,
+        parse_periods,
+        sensitivity_markdown,
+        write_sensitivity,
+    )
+
+    periods = parse_periods(args.exchange_periods)
+    out = Path(args.out)
+    for name in ("sensitivity.md", "sensitivity.json"):
+        check_outputs({"--out": out / name}, overwrite=True, inputs=run_inputs(args))
+    cfg = SensitivityConfig(periods=periods, configs=configs, duration=duration,
+                            scenario=scenario, progress=not args.quiet)
+    result = exchange_period_sensitivity(
+        cfg, lambda config: brake_slots(config, args.roms, progress=not args.quiet,
+                                        rebuild=args.rebuild))
+    periods_text = ",".join(f"{p:g}" for p in periods)
+    result["git_revision"] = git_revision()
+    result["command"] = (f"hil study --exchange-periods {periods_text} --configs "
+                         f"{','.join(configs)} --scenario {result['scenario']} "
+                         f"--duration {duration:g}")
+    paths = write_sensitivity(result, out)
+    if args.json:
+        emit({**result, "report": {k: str(v) for k, v in paths.items()}})
+    else:
+        sys.stdout.write(sensitivity_markdown(result))
+        sys.stdout.write(f"hil: written {paths['markdown']} and {paths['json']}\n")
+    return 0 if result["complete"] else 1
 
 
 def _run_locked(args: argparse.Namespace, cfg) -> int:

@@ -64,13 +64,14 @@ def _nrmse_table(result: StudyResult, signals: tuple[str, ...], source: dict[str
     return lines
 
 
-def _variants_table(result: StudyResult) -> list[str]:
-    """Table 3 read both ways, whole run and braking window (the ROMs as run: with the floor)."""
+def _variants_table(result: StudyResult, signals: tuple[str, ...]) -> list[str]:
+    """A table read both ways (mean of per-run NRMSE; NRMSE of the mean histories), whole run
+    and braking window (the ROMs as run)."""
     head = ["model", "signal", "mean of runs, whole", "mean of runs, braking",
             "of mean histories, whole", "of mean histories, braking"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for c in ROM_ORDER:
-        for s in TABLE3_SIGNALS:
+        for s in signals:
             v = result.nrmse_variants.get(c, {}).get(s)
             if v is None:
                 continue
@@ -150,24 +151,32 @@ def _via_bus_section(vb: dict[str, Any]) -> list[str]:
 def _markdown_tables(result: StudyResult, report: dict[str, Any]) -> list[str]:
     """Tables 3 (both readings) and 4 of the report, or a line saying there are none."""
     lines: list[str] = []
+    duration = f"{result.config.duration:g} s"
     if result.nrmse_pct:
         counts = ", ".join(f"{LABELS[c]} n = {report['nrmse_counts'][c]}"
                            for c in result.nrmse_pct)
         lines += ["## Table 3: NRMSE [%] of the brake torques", "", f"Prototypes compared: "
                   f"{counts}; the source's values are means over 30.", ""]
         lines += _nrmse_table(result, TABLE3_SIGNALS, SOURCE_TABLE3)
-        lines += ["", "Variant shown above: mean over prototypes of each run's NRMSE, whole "
-                  "45 s run, ROMs with the output floor and the brake's cut-off force as an exact "
-                  "input dead zone (torque exactly 0 when released; docs/rom.md).", "",
+        lines += ["", f"Variant shown above: mean over prototypes of each run's NRMSE, whole "
+                  f"{duration} run, ROMs as run: output floor and input dead zone learned from "
+                  f"the design data (black box; docs/rom.md).", "",
                   "### Table 3 read both ways", "",
                   "The source's 'mean values of the 30 HS evaluations' can be the mean of the "
                   "per-run NRMSE or the NRMSE of the mean histories; the 28 s without braking "
                   "(both signals exactly 0) dilute the whole-run figure, so the braking window "
-                  "(F_br > 0) is given too. ROMs as run (floor and cut-off); the nominal run "
-                  "without them is in docs/rom.md.", ""]
-        lines += _variants_table(result)
+                  "(F_br > 0) is given too. ROMs as run; the nominal run without floor and dead "
+                  "zone is in docs/rom.md.", ""]
+        lines += _variants_table(result, TABLE3_SIGNALS)
         lines += ["", "## Table 4: NRMSE [%] of the coupled responses", ""]
         lines += _nrmse_table(result, TABLE4_SIGNALS, SOURCE_TABLE4)
+        lines += ["", f"Variant shown above: mean over prototypes of each run's NRMSE, whole "
+                  f"{duration} run. The source's Table 4 is the NRMSE of the mean histories "
+                  f"(the mean over the prototypes of each signal's history, FOM against ROM): "
+                  f"that reading, the source's, is the column 'of mean histories, whole' "
+                  f"below.", "",
+                  "### Table 4 read both ways", ""]
+        lines += _variants_table(result, TABLE4_SIGNALS)
         lines.append("")
     else:
         lines += ["No ROM configuration was run: no NRMSE tables.", ""]

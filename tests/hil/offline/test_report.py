@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 import hil.offline.simulate
+from hil.offline.labels import LABELS
+from hil.offline.markdown import _fmt
 from hil.offline.paper import NRMSE_DEFINITION, SOURCE_COMPUTE_S, SOURCE_TABLE3, SOURCE_TABLE4
 from hil.offline.report import json_safe, write_report
 from hil.offline.roms import artifact_path
@@ -51,6 +53,14 @@ def test_report_tables_json_and_figures(study) -> None:
     assert "| 2.75 |" in table3 and "| 6.54 |" in table3
     assert "| 1.47 |" in md[md.index("## Table 4"):]
     assert "### Table 3 read both ways" in table3 and "Variant shown above" in table3
+    # Table 4 as the source defines it (NRMSE of the mean histories) and as the mean of runs
+    table4 = md[md.index("## Table 4"):md.index("## Timing")]
+    assert "### Table 4 read both ways" in table4 and "The source's Table 4 is the NRMSE of the " \
+        "mean histories" in table4
+    variants = _strict(paths["json"])["nrmse_variants"]
+    for config in ("pce", "ffnn"):
+        reading = variants[config]["v"]["of_mean_histories"]["whole"]
+        assert f"| {LABELS[config]} | v | " in table4 and f" | {_fmt(reading)} | " in table4
     # the source constants reach the report as they are
     report_source = _strict(paths["json"])["source"]
     assert report_source["table3"] == SOURCE_TABLE3 and report_source["table4"] == SOURCE_TABLE4
