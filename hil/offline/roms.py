@@ -12,6 +12,7 @@ asked for.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -253,9 +254,12 @@ def convergence(brake: str, method: str, points: list[int], seeds: int, *,
                 nrmse_pct(test.y, fit.estimator.predict(test.X))), **estimate})
     medians = {str(n): float(np.median([r["test_nrmse_pct"] for r in records if r["points"] == n]))
                for n in points}
+    from hil.host.recording.metadata import git_revision  # noqa: PLC0415  (git: only here)
+
     result = {"brake": brake, "method": method, "test_points": CONVERGENCE_TEST_POINTS,
               "test_seed": CONVERGENCE_TEST_SEED, "records": records,
-              "median_test_nrmse_pct": medians}
+              "median_test_nrmse_pct": medians, "git_revision": git_revision(),
+              "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_avg": list(os.getloadavg())}
     path = convergence_path(roms_dir, brake, method)  # the study report draws it from here
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
