@@ -252,8 +252,10 @@ def figure_rom_surfaces(roms_dir: Path, path: Path, used: set[tuple[str, str]] |
     return _save(fig, path), notes
 
 
-def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[str]]:
-    """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs)."""
+def figure_convergence(roms_dir: Path, path: Path, stamp: str = ""
+                       ) -> tuple[Path | None, list[str]]:
+    """Test NRMSE against the design size per brake and method (`hil rom convergence` JSONs);
+    ``stamp``: a line under the figure (where it came from)."""
     import matplotlib.ticker  # noqa: PLC0415  matplotlib 0.8 s, only plotting needs it
 
 
@@ -288,6 +290,8 @@ def figure_convergence(roms_dir: Path, path: Path) -> tuple[Path | None, list[st
             ax.legend(fontsize=7)
     axes[0].set_ylabel(f"test NRMSE [%] ({next(iter(found.values()))['test_points']} points)")
     fig.suptitle("ROM convergence in the design size (independent test design)", fontsize=10)
+    if stamp:
+        fig.text(0.01, 0.01, stamp, fontsize=6, color="0.4")
     return _save(fig, path), []
 
 
