@@ -290,8 +290,9 @@ def figure_convergence(roms_dir: Path, path: Path, stamp: str = ""
             ax.legend(fontsize=7)
     axes[0].set_ylabel(f"test NRMSE [%] ({next(iter(found.values()))['test_points']} points)")
     fig.suptitle("ROM convergence in the design size (independent test design)", fontsize=10)
-    if stamp:
-        fig.text(0.01, 0.01, stamp, fontsize=6, color="0.4")
+    if stamp:  # in a strip the constrained layout leaves free at the bottom
+        fig.get_layout_engine().set(rect=(0.0, 0.04, 1.0, 0.96))
+        fig.text(0.01, 0.005, stamp, fontsize=6, color="0.4")
     return _save(fig, path), []
 
 
