@@ -4,7 +4,9 @@ again from its committed JSON and must appear in the document as it is."""
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -12,8 +14,51 @@ from hil.offline.sensitivity import sensitivity_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 
+
+def _convergence_rows(result: dict[str, Any]) -> str:
+    """docs/rom.md's FFNN rows: test NRMSE per seed, the median and the hidden units chosen."""
+    by_size: dict[int, dict[int, dict[str, Any]]] = {}
+    for record in result["records"]:
+        by_size.setdefault(record["points"], {})[record["seed"]] = record
+    lines = []
+    for points, seeds in sorted(by_size.items()):
+        runs = [seeds[s] for s in sorted(seeds)]
+        errors = [r["test_nrmse_pct"] for r in runs]
+        lines.append(f"| {result['brake']} | {points} | "
+                     + " | ".join(f"{e:.2f}" for e in errors)
+                     + f" | {statistics.median(errors):.2f} | "
+                     + ", ".join(str(r["hidden"]) for r in runs) + " |")
+    return "\n".join(lines)
+
+
+def _timing_rows(result: dict[str, Any]) -> str:
+    """README's offline timing rows: median compute and the cost of each substructure."""
+    labels = {"fom": "fom (efficient)"}
+    lines = []
+    for config in ("fom", "pce", "ffnn", "mixed", "fom-reference"):
+        row = result["results"]["configs"][config]
+        compute = row["compute_s_median"]
+        us = row["substructure_us_median"]
+        brakes = f"{us['brakes']:.0f}" if us["brakes"] >= 100 else f"{us['brakes']:.2f}"
+        lines.append(f"| {labels.get(config, config)} | "
+                     + (f"{compute:.1f} s" if compute >= 10 else f"{compute:.3f} s")
+                     + f" | {brakes} | {us['engine']:.2f} | {us['body']:.2f} | "
+                       f"{us['ecvt']:.2f} |")
+    return "\n".join(lines)
+
+
+def _revision(result: dict[str, Any]) -> tuple[str, bool]:
+    """The git revision a result was made at, and whether its tree was dirty."""
+    meta = result.get("meta", result)
+    revision = meta.get("git_revision") or meta.get("git_commit") or ""
+    return revision, bool(meta.get("git_dirty")) or revision.endswith("-dirty")
+
+
 QUOTED = [
     ("docs/study.md", "bench/results/exchange_periods.json", sensitivity_markdown),
+    ("docs/rom.md", "bench/results/convergence/front-ffnn.json", _convergence_rows),
+    ("docs/rom.md", "bench/results/convergence/rear-ffnn.json", _convergence_rows),
+    ("README.md", "bench/results/runs.json", _timing_rows),
 ]
 
 
@@ -21,6 +66,7 @@ QUOTED = [
                          ids=[f"{d}<-{s}" for d, s, _ in QUOTED])
 def test_a_quoted_table_is_its_json(document, source, render) -> None:
     result = json.loads((ROOT / source).read_text())
-    assert not result["git_revision"].endswith("-dirty"), f"{source} was made from a dirty tree"
+    revision, dirty = _revision(result)
+    assert revision and not dirty, f"{source} was made from a dirty tree or names no revision"
     assert render(result) in (ROOT / document).read_text(), \
         f"{document} quotes another table than {source} gives"
