@@ -9,6 +9,7 @@ run of the same brakes at the smallest period, sampled on the coarser grid (``t 
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ import numpy as np
 
 from hil.link.errors import ConfigError
 from hil.offline.labels import LABELS
+from hil.offline.report import json_safe
 from hil.offline.simulate import check_exchange_period, simulate
 from models.parameters import PrototypeParameters
 from models.scenario import SCENARIO_DURATION_S
@@ -139,10 +141,6 @@ def sensitivity_markdown(result: dict[str, Any]) -> str:
 
 def write_sensitivity(result: dict[str, Any], out_dir: Path) -> dict[str, Path]:
     """``sensitivity.json`` and ``sensitivity.md`` under ``out_dir``."""
-    import json  # noqa: PLC0415
-
-    from hil.offline.report import json_safe  # noqa: PLC0415
-
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"json": out_dir / "sensitivity.json", "markdown": out_dir / "sensitivity.md"}
     paths["json"].write_text(json.dumps(json_safe(result), indent=1) + "\n")
