@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
-.PHONY: setup lint test test-all test-realtime demo bench soak clean
+.PHONY: setup lint test test-all test-realtime demo bench results soak clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,11 @@ demo: setup
 
 bench: setup
 	$(BIN)/python bench/run_all.py
+
+# every figure README.md and docs/ quote: the scripts behind them (offline first, real time
+# last; run it on a quiet machine and a clean tree), then the tables between their markers
+results: setup
+	$(BIN)/python bench/run_all.py --results
 
 soak: setup
 	$(BIN)/python bench/soak.py

@@ -1,11 +1,12 @@
 """Shared helpers of the bench scripts: run metadata, load sampling, percentiles, JSON output.
 
 Every script in ``bench/`` is standalone (``python bench/bench_X.py [--quick]``) and writes
-``bench/results/X.json`` (``X.quick.json`` with ``--quick``, so that a short run never replaces
-the full figures). Each JSON holds a ``meta`` block (command, date, git commit, Python / numba /
-numpy versions, CPU count, load average at start and end) and, next to every figure, the
-``os.getloadavg()`` sampled when that figure was measured: the machine is shared, the numbers
-are only comparable to ones measured in the same run.
+``bench/results/X.json`` (``results/bench-quick/X.json`` with ``--quick``, outside the committed
+results, so that a short run never replaces the full figures). Each JSON holds a ``meta`` block
+(command, date, git commit and whether the code was dirty, Python / numba / numpy versions, CPU
+count, load average at start and end) and, next to every figure, the ``os.getloadavg()`` sampled
+when that figure was measured: the machine is shared, the numbers are only comparable to ones
+measured in the same run.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 #: where the JSON results go
 RESULTS_DIR = ROOT / "bench" / "results"
+#: where short (``--quick``) variants go: outside the committed results, never over them
+QUICK_DIR = ROOT / "results" / "bench-quick"
 #: the ROM artifacts the benches use (the CLI default, relative to the repository root)
 ROMS_DIR = ROOT / "results" / "roms"
 #: percentiles reported for distributions
@@ -104,7 +107,9 @@ def run_meta(argv: Sequence[str] | None = None) -> dict[str, Any]:
         script_txt = str(script.resolve().relative_to(ROOT))
     except ValueError:
         script_txt = str(script)
-    status = _git("status", "--porcelain", "--", "bench", "models", "hil", "vps_emulator")
+    # the code a figure was made with: results and documents written by the run do not count
+    status = _git("status", "--porcelain", "--", "bench", "models", "hil", "vps_emulator",
+                  ":(exclude)bench/results", ":(exclude)*.md")
     return {
         "command": " ".join(["python", script_txt, *argv[1:]]),
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -198,8 +203,8 @@ def parser(description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--quick", action="store_true", help="shorter variant (fewer samples)")
     p.add_argument("--out", type=Path, default=None,
-                   help="JSON output (default bench/results/<name>.json, <name>.quick.json "
-                        "with --quick)")
+                   help="JSON output (default bench/results/<name>.json; with --quick "
+                        "results/bench-quick/<name>.json)")
     return p
 
 
@@ -207,7 +212,7 @@ def result_path(name: str, quick: bool, out: Path | None = None) -> Path:
     """Default output file of a bench."""
     if out is not None:
         return Path(out)
-    return RESULTS_DIR / (f"{name}.quick.json" if quick else f"{name}.json")
+    return (QUICK_DIR if quick else RESULTS_DIR) / f"{name}.json"
 
 
 def write_result(path: Path, meta: dict[str, Any], results: dict[str, Any]) -> Path:

@@ -149,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--skip-loaded", action="store_true", help="leave out the 45 s loaded run")
     args = p.parse_args(argv)
+    meta = T.run_meta()
     report: dict[str, Any] = {"uptime_before": _uptime(), "platform": platform(), "parts": {}}
     parts = report["parts"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -163,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {parts[name]['checks']}", file=sys.stderr, flush=True)
     report["uptime_after"] = _uptime()
     report["all_passed"] = all(all(p["checks"].values()) for p in parts.values())
+    report["meta"] = T.finish_meta(meta)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "acceptance_rt.json").write_text(json.dumps(report, indent=1) + "\n")
     (RESULTS / "acceptance_rt.md").write_text(markdown(report))

@@ -14,7 +14,8 @@ j + 1 + d) and each
   so the figure is the exchange's own error, not the ROM's.
 
 NRMSE = RMSE / (max - min of the reference) x 100 on the 1 ms grid, for v and tau_vd (and w_en).
-Writes ``bench/results/compensation[.quick].json`` and ``.md``. ``--quick``: 10 s scenario.
+Writes ``bench/results/compensation[.MODE].json`` and ``.md`` (the duration recorded inside).
+``--quick``: 10 s scenario.
 
     python bench/bench_compensation.py [--quick] [--duration S]
 """
@@ -45,6 +46,8 @@ from models.parameters import PrototypeParameters
 from models.rom.metrics import nrmse_pct
 from vps_emulator.node import EcvtNode
 from vps_emulator.serve import StopFlag, serve
+
+import _timing as T  # noqa: N812  (the bench scripts' run metadata)
 
 DELAYS_MS = (0, 1, 2, 5)
 COMPENSATIONS = ("none", "linear", "quadratic")
@@ -123,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--modes", default="lockstep,realtime")
     args = p.parse_args(argv)
     duration = args.duration or (10.0 if args.quick else 45.0)
+    run_meta = T.run_meta()
     load = subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip()
     rows = []
     for mode in args.modes.split(","):
@@ -135,10 +139,11 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(one_run(mode, delay_ms, compensate, duration, reference))
                 print(f"{mode} d={delay_ms} ms {compensate}: {rows[-1]['nrmse_pct']} "
                       f"({time.monotonic() - started:.0f} s)", flush=True)
-    suffix = (".quick" if args.quick else "") + (
-        "" if set(args.modes.split(",")) == set(MODES) else f".{args.modes}")
+    # one file per mode, whatever the duration (recorded inside): the docs quote both modes
+    suffix = "" if set(args.modes.split(",")) == set(MODES) else f".{args.modes}"
     RESULTS.mkdir(parents=True, exist_ok=True)
-    meta = {"duration_s": duration, "uptime": load, "command": " ".join(sys.argv)}
+    meta = {"meta": T.finish_meta(run_meta), "duration_s": duration, "uptime": load,
+            "command": " ".join(sys.argv)}
     (RESULTS / f"compensation{suffix}.json").write_text(json.dumps({**meta, "rows": rows},
                                                                    indent=1) + "\n")
     (RESULTS / f"compensation{suffix}.md").write_text(

@@ -14,7 +14,7 @@
   (tau_fw NRMSE [%] of the nominal coupled run against the FOM run, rear brake native PCE).
   ``--quick``: 10 s runs.
 
-Writes ``bench/results/fmu.json`` (``fmu.quick.json`` with ``--quick``).
+Writes ``bench/results/fmu.json`` (``results/bench-quick/fmu.json`` with ``--quick``).
 """
 
 from __future__ import annotations

@@ -25,6 +25,8 @@ from typing import Any
 
 from bench_realtime import host_command
 
+import _timing as T  # noqa: N812  (puts the repository root on sys.path)
+
 RESULTS = Path(__file__).resolve().parent / "results"
 #: the runs start where a user would: the repository root (ROMs in results/roms)
 ROOT = RESULTS.parent.parent
@@ -96,16 +98,17 @@ def platform() -> dict[str, Any] | None:
 def _write(args: argparse.Namespace, before: str, runs: list[dict[str, Any]],
            platform_before: Any, platform_after: Any = None) -> int:
     complete = sum(r["complete"] for r in runs)
-    meta = {"platform_before": platform_before, "platform_after": platform_after,
+    meta = {"meta": T.finish_meta(dict(args.meta)), "platform_before": platform_before,
+            "platform_after": platform_after,
             "runs": len(runs), "planned": args.runs, "duration_s": args.duration,
             "brakes": args.brakes, "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
             "uptime_before": before, "uptime_after": _uptime(), "complete": complete,
             "false_stops": len(runs) - complete}
-    suffix = ".quick" if args.quick else ""
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"campaign{suffix}.json").write_text(json.dumps({**meta, "results": runs},
+    out = T.QUICK_DIR if args.quick else RESULTS
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "campaign.json").write_text(json.dumps({**meta, "results": runs},
                                                                indent=1) + "\n")
-    (RESULTS / f"campaign{suffix}.md").write_text(markdown(meta, runs))
+    (out / "campaign.md").write_text(markdown(meta, runs))
     return complete
 
 
@@ -114,8 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--duration", type=float, default=45.0)
     p.add_argument("--brakes", default="mixed")
-    p.add_argument("--quick", action="store_true", help="results as campaign.quick.*")
+    p.add_argument("--quick", action="store_true",
+                   help="results in results/bench-quick/, never over the full figures")
     args = p.parse_args(argv)
+    args.meta = T.run_meta()
     before = _uptime()
     probe = platform()
     runs: list[dict[str, Any]] = []

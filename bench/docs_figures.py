@@ -21,8 +21,7 @@ def main() -> int:
     out = ROOT / "docs" / "figures" / "rom_convergence.png"
     revision = git_revision()
     path, notes = figure_convergence(
-        results, out, stamp=f"git {revision}; bench/results/convergence/*.json; "
-                            f"python bench/docs_figures.py")
+        results, out, stamp="bench/results/convergence/*.json; python bench/docs_figures.py")
     for note in notes:
         print(note, file=sys.stderr)
     if path is None:

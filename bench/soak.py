@@ -49,6 +49,8 @@ from hil.link.bus import private_spec
 from hil.link.threads import BackgroundLoop
 from hil.offline.roms import brake_slots
 
+import _timing as T  # noqa: N812  (the bench scripts' run metadata)
+
 SAMPLE_S = 10.0
 #: the deadline-miss trend is tested on counts per this many seconds, one-sided at DRIFT_P
 DRIFT_INTERVAL_S = 10.0
@@ -123,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--watchdog-ms", type=float, default=WATCHDOG_MS)
     p.add_argument("--out", type=Path, default=ROOT / "bench" / "results")
     args = p.parse_args(argv)
+    meta = T.run_meta()
     duration = round(args.minutes * 60.0, 3)
     slots = brake_slots("pce", ROOT / "results" / "roms", progress=sys.stderr.isatty())
     args.out.mkdir(parents=True, exist_ok=True)
@@ -157,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         bench_log.close()
     bench = json.loads([ln for ln in bench_out.splitlines() if ln.startswith("{")][-1])
     report = _report(args, result, host, bench, sampler.samples, spec)
+    report["meta"] = T.finish_meta(meta)
     (args.out / "soak.json").write_text(json.dumps(report, indent=2) + "\n")
     (args.out / "soak.md").write_text(_markdown(report))
     print(_markdown(report))

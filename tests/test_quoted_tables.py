@@ -1,72 +1,106 @@
-"""The numeric tables the docs quote are what the project's commands wrote: each is rendered
-again from its committed JSON and must appear in the document as it is."""
+"""The numeric tables the documents quote are what the project's scripts wrote: each is rendered
+again from its committed JSON (bench/tables.py, the one renderer) and must be what the document
+holds between its markers; every result names the clean revision it was made at; no committed
+file names a path of the machine it was made on; every link of a document resolves."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
-import statistics
+import re
+import subprocess
+import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
 
-from hil.offline.sensitivity import sensitivity_markdown
-
 ROOT = Path(__file__).resolve().parent.parent
+DOCUMENTS = ["README.md", "bench/README.md", *sorted(str(p.relative_to(ROOT))
+                                                     for p in (ROOT / "docs").glob("*.md"))]
 
 
-def _convergence_rows(result: dict[str, Any]) -> str:
-    """docs/rom.md's FFNN rows: test NRMSE per seed, the median and the hidden units chosen."""
-    by_size: dict[int, dict[int, dict[str, Any]]] = {}
-    for record in result["records"]:
-        by_size.setdefault(record["points"], {})[record["seed"]] = record
-    lines = []
-    for points, seeds in sorted(by_size.items()):
-        runs = [seeds[s] for s in sorted(seeds)]
-        errors = [r["test_nrmse_pct"] for r in runs]
-        lines.append(f"| {result['brake']} | {points} | "
-                     + " | ".join(f"{e:.2f}" for e in errors)
-                     + f" | {statistics.median(errors):.2f} | "
-                     + ", ".join(str(r["hidden"]) for r in runs) + " |")
-    return "\n".join(lines)
+def _tables():
+    spec = importlib.util.spec_from_file_location("bench_tables", ROOT / "bench" / "tables.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_tables"] = module
+    spec.loader.exec_module(module)
+    return module
 
 
-def _timing_rows(result: dict[str, Any]) -> str:
-    """README's offline timing rows: median compute and the cost of each substructure."""
-    labels = {"fom": "fom (efficient)"}
-    lines = []
-    for config in ("fom", "pce", "ffnn", "mixed", "fom-reference"):
-        row = result["results"]["configs"][config]
-        compute = row["compute_s_median"]
-        us = row["substructure_us_median"]
-        brakes = f"{us['brakes']:.0f}" if us["brakes"] >= 100 else f"{us['brakes']:.2f}"
-        lines.append(f"| {labels.get(config, config)} | "
-                     + (f"{compute:.1f} s" if compute >= 10 else f"{compute:.3f} s")
-                     + f" | {brakes} | {us['engine']:.2f} | {us['body']:.2f} | "
-                       f"{us['ecvt']:.2f} |")
-    return "\n".join(lines)
+tables = _tables()
+QUOTED = [(t, d) for t in tables.TABLES for d in t.documents]
 
 
-def _revision(result: dict[str, Any]) -> tuple[str, bool]:
-    """The git revision a result was made at, and whether its tree was dirty."""
-    meta = result.get("meta", result)
-    revision = meta.get("git_revision") or meta.get("git_commit") or ""
-    return revision, bool(meta.get("git_dirty")) or revision.endswith("-dirty")
+@pytest.mark.parametrize(("table", "document"), QUOTED,
+                         ids=[f"{d}:{t.name}" for t, d in QUOTED])
+def test_a_quoted_table_is_its_json(table, document) -> None:
+    held = tables.quoted((ROOT / document).read_text(), table.name)
+    assert held is not None, f"{document} has no markers for {table.name}"
+    assert held == tables.render(table), \
+        f"{document} quotes another {table.name} than {', '.join(table.sources)} give " \
+        f"(python bench/tables.py writes it)"
 
 
-QUOTED = [
-    ("docs/study.md", "bench/results/exchange_periods.json", sensitivity_markdown),
-    ("docs/rom.md", "bench/results/convergence/front-ffnn.json", _convergence_rows),
-    ("docs/rom.md", "bench/results/convergence/rear-ffnn.json", _convergence_rows),
-    ("README.md", "bench/results/runs.json", _timing_rows),
-]
+def test_every_marker_in_a_document_has_its_table() -> None:
+    names = {t.name for t in tables.TABLES}
+    for document in DOCUMENTS:
+        found = re.findall(r"<!-- bench:([\w-]+):start -->", (ROOT / document).read_text())
+        assert set(found) <= names, f"{document}: markers without a table: {set(found) - names}"
 
 
-@pytest.mark.parametrize(("document", "source", "render"), QUOTED,
-                         ids=[f"{d}<-{s}" for d, s, _ in QUOTED])
-def test_a_quoted_table_is_its_json(document, source, render) -> None:
-    result = json.loads((ROOT / source).read_text())
-    revision, dirty = _revision(result)
-    assert revision and not dirty, f"{source} was made from a dirty tree or names no revision"
-    assert render(result) in (ROOT / document).read_text(), \
-        f"{document} quotes another table than {source} gives"
+RESULT_FILES = sorted(str(p.relative_to(ROOT))
+                      for p in (ROOT / "bench" / "results").rglob("*.json"))
+
+
+@pytest.mark.parametrize("source", RESULT_FILES)
+def test_every_result_names_the_clean_revision_it_was_made_at(source) -> None:
+    commit, dirty = tables.revision(json.loads((ROOT / source).read_text()))
+    assert re.fullmatch(r"[0-9a-f]{40}", commit), f"{source} names no git revision"
+    assert not dirty, f"{source} was made from a dirty tree"
+
+
+def test_the_renderer_sees_a_dirty_or_missing_revision() -> None:
+    assert tables.revision({"meta": {"git_commit": "a" * 40, "git_dirty": True}})[1]
+    assert tables.revision({"git_revision": "b" * 40 + "-dirty"}) == ("b" * 40, True)
+    assert tables.revision({"rows": []}) == ("", False)
+
+
+def _committed_text_files() -> list[Path]:
+    listed = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                            check=False).stdout.split()
+    if not listed:
+        pytest.skip("not a git checkout")
+    out = []
+    for name in listed:
+        path = ROOT / name
+        if path.is_file() and path.suffix not in {".png", ".npz", ".fmu", ".lock"}:
+            out.append(path)
+    return out
+
+
+def test_no_committed_file_names_a_path_of_the_machine_it_was_made_on() -> None:
+    machine = re.compile(r"(?<![\w.])/(tmp|home|root|work|var/folders)/")
+    offenders = []
+    for path in _committed_text_files():
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        offenders += [f"{path.relative_to(ROOT)}:{i}" for i, line in
+                      enumerate(text.splitlines(), 1) if machine.search(line)]
+    assert not offenders, f"machine-specific paths in {offenders[:10]}"
+
+
+@pytest.mark.parametrize("document", [*DOCUMENTS, "bench/results/study-30/report.md"])
+def test_every_link_of_a_document_resolves(document) -> None:
+    path = ROOT / document
+    if not path.exists():
+        pytest.skip(f"{document} not written yet")
+    missing = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", path.read_text()):
+        if re.match(r"[a-z]+:", target) or target.startswith("#"):
+            continue
+        if not (path.parent / target.split("#")[0]).exists():
+            missing.append(target)
+    assert not missing, f"{document} links to missing files: {missing}"

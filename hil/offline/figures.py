@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hil.host.recording.metadata import git_revision
 from hil.host.signals import SIGNAL_UNITS
 from hil.offline.labels import LABELS, ROM_ORDER, SIGNAL_LABELS, STYLES
 from hil.offline.roms import BRAKES, CONFIG_METHODS, METHODS
@@ -49,7 +50,14 @@ def _figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path, stamp: str = "") -> Path:
+    """Write the figure with a line under it naming the git revision it was drawn at (and
+    ``stamp``: what it was drawn from), so that a figure in a document can be traced."""
+    revision = git_revision()
+    line = "; ".join(part for part in (f"git {revision}" if revision else "", stamp) if part)
+    if line:  # in a strip the constrained layout leaves free at the bottom
+        fig.get_layout_engine().set(rect=(0.0, 0.03, 1.0, 0.97))
+        fig.text(0.01, 0.005, line, fontsize=6, color="0.4")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
@@ -290,10 +298,7 @@ def figure_convergence(roms_dir: Path, path: Path, stamp: str = ""
             ax.legend(fontsize=7)
     axes[0].set_ylabel(f"test NRMSE [%] ({next(iter(found.values()))['test_points']} points)")
     fig.suptitle("ROM convergence in the design size (independent test design)", fontsize=10)
-    if stamp:  # in a strip the constrained layout leaves free at the bottom
-        fig.get_layout_engine().set(rect=(0.0, 0.04, 1.0, 0.96))
-        fig.text(0.01, 0.005, stamp, fontsize=6, color="0.4")
-    return _save(fig, path), []
+    return _save(fig, path, stamp), []
 
 
 def figure_sobol(roms_dir: Path, path: Path, used: set[tuple[str, str]] | None = None

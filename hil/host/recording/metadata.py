@@ -113,7 +113,9 @@ def git_revision() -> str:
     try:
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
                              text=True, timeout=2.0, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uno"],
+        # the code's state: results and documents a bench run writes do not make it dirty
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uno", "--",
+                                ".", ":(exclude)bench/results", ":(exclude)*.md"],
                                capture_output=True, text=True, timeout=2.0,
                                check=False).stdout.strip()
     except (OSError, subprocess.SubprocessError):

@@ -1,0 +1,689 @@
+"""Every numeric table README.md, docs/ and bench/README.md quote, rendered from its JSON in
+bench/results (one home per table: the documents hold what these functions return).
+
+    python bench/tables.py            # write every table between its markers
+    python bench/tables.py --check    # exit 1 naming each table that differs from its JSON
+
+A table sits in a document between ``<!-- bench:NAME:start -->`` and ``<!-- bench:NAME:end -->``;
+``make results`` runs the scripts that write the JSONs and then this module.
+``tests/test_quoted_tables.py`` fails when a quoted table is not what its JSON gives.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS_DIR = ROOT / "bench" / "results"
+
+if str(ROOT) not in sys.path:  # `python bench/tables.py` without an installed package
+    sys.path.insert(0, str(ROOT))
+
+from hil.offline.sensitivity import sensitivity_markdown
+
+
+# --------------------------------------------------------------------------- formatting
+def _f(v: Any, digits: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "**no**"
+    if isinstance(v, (int,)):
+        return str(v)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if x != x:  # NaN
+        return "-"
+    if abs(x) >= 1000:
+        return f"{x:,.0f}"
+    return f"{x:.{digits}f}"
+
+
+def _load(v: list[float] | None) -> str:
+    return "-" if not v else f"{v[0]:.2f}"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _meta_line(meta: dict[str, Any]) -> str:
+    commit = (meta.get("git_commit") or "?")[:10] + (" (dirty tree)" if meta.get("git_dirty")
+                                                     else "")
+    v = meta.get("versions", {})
+    return (f"`{meta.get('command')}` - {meta.get('date')} - commit {commit} - "
+            f"Python {v.get('python', '?')}, numba {v.get('numba', '?')}, numpy "
+            f"{v.get('numpy', '?')} - {meta.get('cpu_count')} CPUs - load average "
+            f"{meta.get('loadavg_start')} at start, {meta.get('loadavg_end')} at end "
+            f"(1/5/15 min) - wall {meta.get('wall_s')} s")
+
+
+# --------------------------------------------------------------------------- tables
+def table_kernels(d: dict[str, Any]) -> str:
+    r = d["results"]
+    rows = []
+    for name, k in r["kernels"].items():
+        s = k["us"]
+        rows.append([f"`{name}`", k["what"], _f(s["p50"], 3), _f(s["p99"], 3),
+                     f"{k['batches']} x {k['per_batch']}", _load(k["loadavg"])])
+    t1 = _table(["kernel", "what", "median [us/call]", "p99 [us/call]", "batches x calls",
+                 "load 1 min"], rows)
+    h = r["advance_host"]
+    rows = []
+    for c, f in h["configs"].items():
+        s = f["us"]
+        rows.append([c, _f(s["p50"], 1), _f(s["p99"], 1), _f(s["p99.9"], 1), _f(s["max"], 0),
+                     f"{100 * f['budget_fraction_p99']:.1f} %", str(f["over_budget"]),
+                     str(f["over_20pct_budget"]), _f(f["host_command_us"]["p50"], 2)])
+    t2 = _table(["brakes", "median [us]", "p99 [us]", "p99.9 [us]", "max [us]",
+                 "p99 / 1 ms budget", "calls > 1 ms", "calls > 200 us",
+                 "host_command median [us]"], rows)
+    return (f"Kernels, batch-averaged (per-call = time of a batch of compiled calls / calls per "
+            f"batch; distribution over batches):\n\n{t1}\n\n"
+            f"One host exchange, `HybridModel.advance_host` over 1 ms, every call timed "
+            f"(perf_counter_ns, {h['exchanges']} exchanges = the {h['duration_s']:g} s scenario "
+            f"against the offline eCVT, the four configurations interleaved call by call; load "
+            f"{h['loadavg_start'][0]:.2f} -> {h['loadavg_end'][0]:.2f}):\n\n{t2}\n\n"
+            f"{_meta_line(d['meta'])}")
+
+
+def table_rom_eval(d: dict[str, Any]) -> str:
+    rows = []
+    labels = {"numba_loop": "numba `evaluate_packed`, compiled loop (batch-avg)",
+              "numba_py": "numba `evaluate_packed`, called from Python",
+              "chaospy": "chaospy/numpoly polynomial call",
+              "torch_eager": "torch eager (`to_torch`), 1 thread",
+              "predict": "estimator `predict` (numpy + sklearn checks)"}
+    for rom, v in d["results"]["roms"].items():
+        base = v["numba_loop"]["us"]["p50"]
+        for m, label in labels.items():
+            if m not in v:
+                continue
+            s = v[m]["us"]
+            rows.append([f"{rom} ({v['size']})", label, _f(s["p50"], 3), _f(s["p99"], 3),
+                         f"{s['p50'] / base:,.0f}x", str(s["n"]),
+                         _f(v[m].get("max_abs_diff_Nm"), 1) if m == "numba_loop"
+                         else f"{v[m].get('max_abs_diff_Nm', 0):.1e}",
+                         _load(v[m]["loadavg"])])
+    t = _table(["ROM (terms / hidden)", "evaluator", "median [us]", "p99 [us]",
+                "vs compiled loop", "samples", "max diff [N m]", "load 1 min"], rows)
+    return (f"Single-sample cost on the fitted artifacts (`results/roms`); single-call rows timed "
+            f"call by call, interleaved in rounds; max diff = largest |difference| to "
+            f"`evaluate_packed` on the same points:\n\n{t}\n\n{_meta_line(d['meta'])}")
+
+
+def table_runs(d: dict[str, Any]) -> str:
+    r = d["results"]
+    rows = []
+    for c, e in r["configs"].items():
+        sub = e.get("substructure_us_median", {})
+        rows.append([c, _f(e["compute_s_median"], 3),
+                     f"{_f(e['compute_s_min'], 3)} - {_f(e['compute_s_max'], 3)}",
+                     _f(e["realtime_factor_median"], 4),
+                     _f(e.get("speedup_vs_fom"), 2), _f(e.get("speedup_vs_fom_reference"), 1),
+                     " / ".join(_f(sub.get(k), 2) for k in ("engine", "body", "brakes", "ecvt")),
+                     _f(e["complete"]),
+                     f"{e['loadavg_range'][0]:.2f} - {e['loadavg_range'][1]:.2f}"])
+    t = _table(["brakes", "compute_s median [s]", "min - max [s]", "realtime factor",
+                "speedup vs efficient FOM", "speedup vs reference FOM (1 us)",
+                "us per exchange: engine / body / brakes / ecvt", "complete", "load 1 min"], rows)
+    return (f"`hil.offline.simulate.simulate` of the {r['duration_s']:g} s nominal run, "
+            f"{r['repeats']} repeats per configuration interleaved round by round, median "
+            f"reported (realtime factor = compute_s / simulated time); every speedup against the "
+            f"efficient FOM (`--brakes fom`), the 1 us reference FOM as a second, labelled column; "
+            f"efficient FOM >= {r['target_speedup']:g}x cheaper than the reference: "
+            f"{_f(r.get('efficient_fom_meets_target'))}:\n\n{t}\n\n{_meta_line(d['meta'])}")
+
+
+def table_bus(d: dict[str, Any]) -> str:
+    r = d["results"]
+    rows = []
+    for name in ("loopback", "virtual"):
+        e = r[name]
+        s = e["rtt"]["us"]
+        j = e["jitter_us"]
+        rows.append([name, _f(s["p50"]), _f(s["p99"]), _f(s["p99.9"]), _f(s["max"]),
+                     _f(j.get("p99_minus_p50")), str(e["over_period"]), str(e["lost"]),
+                     _f(e["lateness_us"]["p99"]), _f(e["lateness_us"]["max"]),
+                     e["sched"], _load(e["rtt"]["loadavg"])])
+    t1 = _table(["transport", "rtt p50 [us]", "p99", "p99.9", "max", "jitter p99-p50",
+                 "rtt > 1 ms", "lost", "tick lateness p99 [us]", "lateness max", "sched",
+                 "load 1 min"], rows)
+    rows = []
+    for case, impls in r["codec"].items():
+        if not isinstance(impls, dict):
+            continue
+        ours = impls["contract"]["us"]
+        ct = impls.get("cantools", {}).get("us")
+        rows.append([case, _f(ours["p50"], 2), _f(ours["p99"], 2),
+                     _f(ct["p50"], 2) if ct else "-", _f(ct["p99"], 2) if ct else "-",
+                     f"{ct['p50'] / ours['p50']:.1f}x" if ct else "-",
+                     _load(impls["contract"]["loadavg"])])
+    t2 = _table(["frame operation", "contract codec median [us]", "p99", "cantools median [us]",
+                 "p99", "cantools / contract", "load 1 min"], rows)
+    e = r["loopback"]
+    return (f"Ping-pong at 1 kHz on `hil.link.clock.RealtimeClock`, {e['pings']} pings (after "
+            f"{r['warmup']} warm-up), echo timeout {r['timeout_s'] * 1e3:g} ms; loopback = "
+            f"python-can-remote server child + echo process, virtual = echo thread:\n\n{t1}\n\n"
+            f"Codec per frame, batch-averaged ({r['codec']['notes']}):\n\n{t2}\n\n"
+            f"{_meta_line(d['meta'])}")
+
+
+def table_realtime(d: dict[str, Any]) -> str:
+    r = d["results"]
+    rows = []
+    for c, e in r["runs"].items():
+        comp = e.get("compute_us") or {}
+        late = e.get("lateness_us") or {}
+        rtt = e.get("rtt_us") or {}
+        age = e.get("feedback_age_periods") or {}
+        steps = f"{e.get('steps')}/{e.get('expected_steps', '?')}"
+        rows.append([c, str(e["exit_code"]), steps, _f(e.get("deadline_misses")),
+                     f"{_f(comp.get('p50'))} / {_f(comp.get('p99'))} / {_f(comp.get('max'))}",
+                     "-" if e.get("compute_p99_fraction_of_period") is None
+                     else f"{100 * e['compute_p99_fraction_of_period']:.1f} %",
+                     f"{_f(late.get('p99'))} / {_f(late.get('max'))}",
+                     f"{_f(rtt.get('p50'))} / {_f(rtt.get('p99'))} / {_f(rtt.get('max'))}",
+                     f"{_f(age.get('p50'), 0)} / {_f(age.get('max'), 0)}",
+                     f"{_f(e.get('frames_lost'))} / {_f(e.get('frames_rejected'))} / "
+                     f"{_f(e.get('frames_late'))}",
+                     "-" if c == "fom" else (_f(e.get("meets_targets"))
+                                             + (" (diagnostic)" if e.get("diagnostic") else "")),
+                     f"{e['loadavg_start'][0]:.2f} -> {e['loadavg_end'][0]:.2f}"])
+    t = _table(["brakes", "exit", "exchanges done", "deadline misses",
+                "compute p50 / p99 / max [us]", "p99 / period", "lateness p99 / max [us]",
+                "rtt p50 / p99 / max [us]", "feedback age p50 / max", "lost / rejected / late",
+                "targets met", "load 1 min"], rows)
+    reasons = [f"- **{c}** (`{e['command']}`): exit {e['exit_code']}, "
+               + (f"ended early: {e['reason']}" if e.get("reason") else "complete")
+               + (f" ({e.get('sched')})" if e.get("sched") else "")
+               for c, e in r["runs"].items()]
+    cmd = next(iter(r["runs"].values()))["command"]
+    return (f"`{cmd.replace('--brakes mixed', '--brakes X')}`, {r['duration_s']:g} s at 1 kHz "
+            f"(ROM targets: zero deadline misses, compute p99 < "
+            f"{r['compute_p99_target_us']:g} us = 20 % of the period, complete run):\n\n{t}\n\n"
+            + "\n".join(reasons) + f"\n\n{_meta_line(d['meta'])}")
+
+
+# --------------------------------------------------------------------------- README and docs
+def _pct(x: float | None, digits: int = 3) -> str:
+    """An NRMSE [%] with ``digits`` significant figures (at least two decimals below 10)."""
+    if x is None:
+        return "-"
+    return f"{x:.{digits}g}" if x < 0.1 else f"{x:.{max(2, digits - 1)}f}" if x < 10 \
+        else f"{x:.1f}"
+
+
+def revision(d: dict[str, Any]) -> tuple[str, bool]:
+    """The git revision a result names (its ``meta`` block or its own keys; the commands write
+    ``git_revision`` with a ``-dirty`` suffix, the bench scripts ``git_commit`` and
+    ``git_dirty``) and whether the code was dirty; ("", False) when it names none."""
+    meta = d.get("meta", d)
+    text = meta.get("git_commit") or meta.get("git_revision") or ""
+    return text.removesuffix("-dirty"), bool(meta.get("git_dirty")) or text.endswith("-dirty")
+
+
+def _made_at(d: dict[str, Any]) -> str:
+    """``clean tree 84dff66, load 1.05-1.10``: where a result was made."""
+    commit, dirty = revision(d)
+    meta = d.get("meta", d)
+    state = "dirty tree" if dirty else "clean tree"
+    load = [x for x in (meta.get("loadavg_start"), meta.get("loadavg_end"), meta.get("load_avg"))
+            if x]
+    span = f", load {min(v[0] for v in load):.2f}-{max(v[0] for v in load):.2f}" if load else ""
+    return f"{state} {(commit or '?')[:7]}{span}"
+
+
+def readme_timing(d: dict[str, Any]) -> str:
+    """README's offline timing table: median compute and the cost of each substructure."""
+    labels = {"fom": "fom (efficient)"}
+    r = d["results"]
+    lines = [f"| {r['duration_s']:g} s nominal run (`python bench/bench_runs.py`, "
+             f"`bench/results/runs.json`, {_made_at(d['meta'])}; median of {r['repeats']}, "
+             f"interleaved) | compute_s | brakes [µs / exchange] | engine | body | ecvt |",
+             "|---|---|---|---|---|---|"]
+    for config in ("fom", "pce", "ffnn", "mixed", "fom-reference"):
+        row = r["configs"][config]
+        compute = row["compute_s_median"]
+        us = row["substructure_us_median"]
+        brakes = f"{us['brakes']:.0f}" if us["brakes"] >= 100 else f"{us['brakes']:.2f}"
+        lines.append(f"| {labels.get(config, config)} | "
+                     + (f"{compute:.1f} s" if compute >= 10 else f"{compute:.3f} s")
+                     + f" | {brakes} | {us['engine']:.2f} | {us['body']:.2f} | "
+                       f"{us['ecvt']:.2f} |")
+    return "\n".join(lines)
+
+
+#: the dead-zone study's variants, in the order and with the labels the tables give them
+DEAD_ZONE_VARIANTS: dict[str, str] = {
+    "pce black-box": "PCE, black box (learned floor + dead zone)",
+    "ffnn black-box": "FFNN, black box (learned floor + dead zone)",
+    "pce plain": "PCE, no floor, no dead zone",
+    "pce floor": "PCE, learned floor only",
+    "ffnn plain": "FFNN, no floor, no dead zone",
+    "ffnn floor": "FFNN, learned floor only",
+    "pce grey-box fom-cutoff": "PCE, grey-box (FOM cut-off)",
+    "ffnn grey-box fom-cutoff": "FFNN, grey-box (FOM cut-off)",
+}
+
+
+def table3_nominal(d: dict[str, Any]) -> str:
+    """README's Table 3 of the nominal run: each variant, whole run and braking window."""
+    variants = d["results"]["variants"]
+    lines = [f"Nominal run (`python bench/bench_dead_zone.py`, `bench/results/dead_zone.json`, "
+             f"{_made_at(d['meta'])}); NRMSE [%] against the efficient FOM:", "",
+             "| ROM (200-point design) | tau_fw whole run / braking window | "
+             "tau_rw whole run / braking window | released-brake cut-off learned front / rear "
+             "[N] |", "|---|---|---|---|"]
+    for key, label in DEAD_ZONE_VARIANTS.items():
+        if key not in variants:
+            continue
+        v = variants[key]
+        n, rom = v["nrmse_pct"], v["rom"]
+        cut = " / ".join("-" if rom[b]["input_cutoff_n"] is None
+                         else f"{rom[b]['input_cutoff_n']:.3f}" for b in ("front", "rear"))
+        lines.append(f"| {label} | {_pct(n['tau_fw']['whole'])} / {_pct(n['tau_fw']['braking'])}"
+                     f" % | {_pct(n['tau_rw']['whole'])} / {_pct(n['tau_rw']['braking'])} % | "
+                     f"{cut} |")
+    fom = variants["ffnn grey-box fom-cutoff"]["rom"]
+    lines += ["", f"The FOM's own cut-off (read from its parameters, grey-box rows only): "
+                  f"{fom['front']['fom_cutoff_n']:.3f} N front, "
+                  f"{fom['rear']['fom_cutoff_n']:.3f} N rear."]
+    return "\n".join(lines)
+
+
+def table3_variants(d: dict[str, Any]) -> str:
+    """docs/rom.md's full dead-zone table: NRMSE of the coupled signals, the released-brake
+    corner, the torque at F = 1 N and the test error of each variant."""
+    variants = d["results"]["variants"]
+    lines = [f"`python bench/bench_dead_zone.py`, `bench/results/dead_zone.json`, "
+             f"{_made_at(d['meta'])}; NRMSE [%]:", "",
+             "| ROM, variant | tau_fw whole | tau_fw braking | tau_rw whole | tau_rw braking "
+             "| v whole | w_fw whole | corner front / rear [N m] | F = 1 N front / rear [N m] "
+             "| test NRMSE front / rear |", "|---|---|---|---|---|---|---|---|---|---|"]
+    clamps = 0
+    for key, label in DEAD_ZONE_VARIANTS.items():
+        if key not in variants:
+            continue
+        v = variants[key]
+        n, rom = v["nrmse_pct"], v["rom"]
+        clamps += sum(v["counters"].get(k, 0) for k in ("rom_clamps_front", "rom_clamps_rear",
+                                                       "rom_excursions_front",
+                                                       "rom_excursions_rear"))
+        corner = " / ".join(_nm(rom[b]["f0_w_le_1_nm"]) for b in ("front", "rear"))
+        one_newton = " / ".join(_nm(rom[b]["f1_any_w_nm"]) for b in ("front", "rear"))
+        test = " / ".join(f"{rom[b]['test_nrmse_pct']:.2f}" for b in ("front", "rear"))
+        lines.append(f"| {label} | {n['tau_fw']['whole']:.3f} | {n['tau_fw']['braking']:.3f} | "
+                     f"{n['tau_rw']['whole']:.3f} | {n['tau_rw']['braking']:.3f} | "
+                     f"{n['v']['whole']:.3f} | {n['w_fw']['whole']:.3f} | {corner} | "
+                     f"{one_newton} | {test} |")
+    lines += ["", f"Input clamps and ROM excursions over every variant's run: {clamps}."]
+    return "\n".join(lines)
+
+
+def _nm(x: float) -> str:
+    return "0" if abs(x) < 5e-3 else f"{x:.2f}"
+
+
+def convergence(*results: dict[str, Any]) -> str:
+    """docs/rom.md's convergence rows: test NRMSE per seed, the median, the size chosen."""
+    method = results[0]["method"]
+    chosen = {"pce": ("degree", "degrees chosen"), "ffnn": ("hidden", "hidden units chosen")}
+    key, title = chosen[method]
+    seeds = sorted({r["seed"] for res in results for r in res["records"]})
+    lines = ["| brake | points | " + " | ".join(f"seed {s}" for s in seeds)
+             + f" | median test NRMSE [%] | {title} |",
+             "|---|---|" + "---|" * len(seeds) + "---|---|"]
+    for result in results:
+        by_size: dict[int, dict[int, dict[str, Any]]] = {}
+        for record in result["records"]:
+            by_size.setdefault(record["points"], {})[record["seed"]] = record
+        for points, by_seed in sorted(by_size.items()):
+            runs = [by_seed[s] for s in sorted(by_seed)]
+            errors = [r["test_nrmse_pct"] for r in runs]
+            lines.append(f"| {result['brake']} | {points} | "
+                         + " | ".join(f"{e:.2f}" for e in errors)
+                         + f" | {statistics.median(errors):.2f} | "
+                         + ", ".join(str(r[key]) for r in runs) + " |")
+    made = sorted({_made_at(r) for r in results})
+    points = ",".join(str(n) for n in sorted({r["points"] for r in results[0]["records"]}))
+    lines += ["", f"`hil rom convergence --brake front|rear --method {method} --points {points} "
+                  f"--seeds {len(seeds)}`, {', '.join(made)}; test design "
+                  f"{results[0]['test_points']} points, seed {results[0]['test_seed']}."]
+    return "\n".join(lines)
+
+
+def exchange_periods(d: dict[str, Any]) -> str:
+    return sensitivity_markdown(d)
+
+
+#: the source's Table 3 (means over its 30 prototypes) [%]
+SOURCE_TABLE3 = {"pce": {"tau_fw": 6.54, "tau_rw": 2.04}, "ffnn": {"tau_fw": 6.1, "tau_rw": 2.75}}
+
+
+def study_table3(d: dict[str, Any]) -> str:
+    """README's 30-prototype Table 3: both readings of the source's mean, whole run and braking
+    window, beside the source's figures."""
+    variants = d["nrmse_variants"]
+    lines = [f"{d['prototypes']} prototypes (`python bench/study_30.py` = `hil study --prototypes "
+             f"{d['prototypes']} --jobs 2`, `bench/results/study-30/report.json`, "
+             f"{_made_at(d)}); NRMSE [%] against the efficient FOM of the same prototype:",
+             "", "| ROM | signal | mean of per-run NRMSE, whole run / braking window | "
+                 "NRMSE of the mean histories, whole run / braking window | source (mean of "
+                 "30) |", "|---|---|---|---|---|"]
+    for method, label in (("pce", "PCE, black box"), ("ffnn", "FFNN, black box"),
+                          ("mixed", "mixed (FFNN front, PCE rear), black box")):
+        if method not in variants:
+            continue
+        for signal in ("tau_fw", "tau_rw"):
+            v = variants[method][signal]
+            runs, mean_h = v["mean_of_runs"], v["of_mean_histories"]
+            source = SOURCE_TABLE3.get(method, {}).get(signal)
+            lines.append(f"| {label} | {signal} | {_pct(runs['whole'])} / "
+                         f"{_pct(runs['braking'])} | {_pct(mean_h['whole'])} / "
+                         f"{_pct(mean_h['braking'])} | "
+                         + ("-" if source is None else f"{source:g}") + " |")
+    return "\n".join(lines)
+
+
+def compensation(d: dict[str, Any]) -> str:
+    """docs/architecture.md's compensation table of one mode: v / tau_vd NRMSE per injected
+    delay and scheme."""
+    rows = d["rows"]
+    delays = sorted({r["delay_ms"] for r in rows})
+    schemes = ("none", "linear", "quadratic")
+    cell = {(r["delay_ms"], r["compensate"]): r for r in rows}
+    lines = ["| delay [ms] | none: v / tau_vd NRMSE [%] | linear | quadratic |",
+             "|---|---|---|---|"]
+    for delay in delays:
+        cells = []
+        for scheme in schemes:
+            r = cell.get((delay, scheme))
+            cells.append("-" if r is None else
+                         f"{r['nrmse_pct']['v']:.4f} / {r['nrmse_pct']['tau_vd']:.4f}"
+                         if r["complete"] else f"incomplete: {r['reason']}")
+        lines.append(f"| {delay:g} | " + " | ".join(cells) + " |")
+    lines += ["", f"`{d['meta']['command']}`, {d['duration_s']:g} s, {_made_at(d['meta'])}."]
+    return "\n".join(lines)
+
+
+def auth_cost(d: dict[str, Any]) -> str:
+    """docs/security.md's cost per frame, plain and authenticated (p50 of batch averages)."""
+    r = d["results"]
+    tx, rx = r["plain_protect"]["us"]["p50"], r["plain_check"]["us"]["p50"]
+    atx, arx = r["auth_protect"]["us"]["p50"], r["auth_verify"]["us"]["p50"]
+    return "\n".join([
+        f"`python bench/bench_auth.py` ({r['frame']}, batch-averaged over {r['per_batch']} "
+        f"frames, {r['n_batches']} batches, p50; {_made_at(d['meta'])}):", "",
+        "| | protect (tx) | check (rx) |", "|---|---|---|",
+        f"| plain (session CRC, second-sender detector) | {tx:.2f} us | {rx:.2f} us |",
+        f"| authenticated, added | {atx:.2f} us | {arx:.2f} us |",
+        f"| authenticated, total | {tx + atx:.2f} us | {rx + arx:.2f} us |", "",
+        f"Frame data bytes: {r['frame_bytes']['plain']} plain, {r['frame_bytes']['auth']} "
+        f"authenticated."])
+
+
+def realtime_runs(acceptance: dict[str, Any], campaign: dict[str, Any]) -> str:
+    """README's real-time table: the acceptance script's parts and the healthy-bench campaign,
+    each with the platform probe of the same minutes."""
+    parts = acceptance["parts"]
+    main = parts["45 s mixed run, one core busy"]
+    probe = acceptance["platform"]
+    rows = [
+        ("45 s `hil-host --spawn-vps --brakes mixed --out`, one core kept busy "
+         "(`python bench/acceptance_rt.py`)",
+         f"{'complete' if main['complete'] else 'incomplete: ' + main['reason']}; feedback age "
+         f"p50 {main['feedback_age_periods']['p50']:g} (max "
+         f"{main['feedback_age_periods']['max']:g}); deadline misses {main['deadline_misses']} "
+         f"({main['misses_pct']:.2f} %); frames lost {main['frames_lost']}; commands unanswered "
+         f"{main['commands_unanswered']}; round trip p50 / p99 {main['rtt_us']['p50']:.0f} / "
+         f"{main['rtt_us']['p99']:.0f} µs; compute p50 / p99 {main['compute_us']['p50']:.0f} / "
+         f"{main['compute_us']['p99']:.0f} µs; NRMSE against `hil simulate --brakes mixed` v "
+         f"{main['nrmse_pct']['v']:.4f} %, tau_vd {main['nrmse_pct']['tau_vd']:.3f} %; checks "
+         f"failed: {_failed(main['checks'])}"),
+    ]
+    pce = parts["ten 2 s pce runs"]["runs"]
+    rows.append(("ten 2 s `hil-host --spawn-vps --brakes pce --pacing realtime`",
+                 f"{sum(r['complete'] for r in pce)} of {len(pce)} complete, frames lost "
+                 f"{sum(r['frames_lost'] for r in pce)}"))
+    lock = parts["lockstep transport"]
+    rows.append(("10 s `--sync lockstep --pacing realtime`",
+                 f"round trip p50 {lock['rtt_us']['p50']:.0f} µs, p99 "
+                 f"{lock['rtt_us']['p99']:.0f} µs, frames lost {lock['frames_lost']}"))
+    hand = parts["hand-started bench, two sessions"]
+    rows.append(("hand-started `vps-emulator --bus auto`, two `hil-host --bus auto` sessions",
+                 f"{sum(s['complete'] for s in hand['sessions'])} of {len(hand['sessions'])} "
+                 f"complete, the bench "
+                 + ("still running" if hand["bench_alive_after"] else "gone")))
+    rows.append(("`hil latency --duration 5`, the same minutes", _probe(probe)))
+    runs = campaign["results"]
+    misses = [r["deadline_misses"] for r in runs]
+    p99 = [r["compute_us"]["p99"] for r in runs if r.get("compute_us")]
+    rtt = [r["rtt_us"]["p50"] for r in runs if r.get("rtt_us")]
+    rows.append((f"healthy-bench campaign, {campaign['planned']} x {campaign['duration_s']:g} s "
+                 f"`hil-host --spawn-vps --brakes {campaign['brakes']}` (`python bench/"
+                 f"{campaign['command']}`)",
+                 f"{campaign['complete']} of {campaign['planned']} complete, "
+                 f"{campaign['false_stops']} false stops; frames lost "
+                 f"{sum(r['frames_lost'] for r in runs)}; deadline misses {min(misses)}-"
+                 f"{max(misses)} per run (median {statistics.median(misses):g}); feedback age "
+                 f"p50 {_span([r['feedback_age_periods']['p50'] for r in runs])}; round trip p50 "
+                 f"{_span(rtt)} µs; compute p99 {_span(p99)} µs (median "
+                 f"{statistics.median(p99):.0f}); probe before: "
+                 f"{_probe(campaign['platform_before'])}; after: "
+                 f"{_probe(campaign['platform_after'])}"))
+    lines = ["| what | result |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+    lines += ["", f"Acceptance: {_made_at(acceptance['meta'])}; campaign: "
+                  f"{_made_at(campaign['meta'])}."]
+    return "\n".join(lines)
+
+
+def _failed(checks: dict[str, bool]) -> str:
+    failed = [k for k, ok in checks.items() if not ok]
+    return ", ".join(failed) if failed else "none"
+
+
+def _span(values: list[float]) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f}"
+
+
+def _probe(p: dict[str, Any]) -> str:
+    late, over = p["lateness_us"], p["over_ms"]
+    return (f"wake-up lateness p99 {late['p99']:.0f} µs, max {late['max'] / 1e3:.1f} ms; "
+            f"{over['1']} > 1 ms, {over['3']} > 3 ms, {over['10']} > 10 ms")
+
+
+#: narx_accuracy's columns: label (and what the ROM knows)
+NARX_COLUMNS: dict[str, str] = {
+    "perfect-static": "perfect static map",
+    "narx-pce": "narx-pce (grey-box)",
+    "narx-ffnn": "narx-ffnn (grey-box)",
+    "blackbox-narx-pce": "narx-pce, black box",
+    "blackbox-narx-ffnn": "narx-ffnn, black box",
+    "pce": "static PCE, black box",
+    "ffnn": "static FFNN, black box",
+}
+
+
+def narx_accuracy(d: dict[str, Any]) -> str:
+    """README's and docs/rom.md's dynamic-ROM table: brake-torque NRMSE front / rear per
+    manoeuvre and ROM."""
+    table = d["nrmse_pct"]
+    columns = [c for c in NARX_COLUMNS if c in next(iter(table.values()))]
+    columns += [c for c in next(iter(table.values())) if c not in columns]
+    lines = ["| manoeuvre (test) | " + " | ".join(NARX_COLUMNS.get(c, c) for c in columns)
+             + " |", "|---|" + "---|" * len(columns)]
+    for scenario, row in table.items():
+        lines.append(f"| {scenario} | " + " | ".join(
+            f"{row[c][0]:.2f} / {row[c][1]:.2f}" if c in row else "-" for c in columns) + " |")
+    lines += ["", f"`python bench/narx_accuracy.py`, `bench/results/narx_accuracy.json`, "
+                  f"{_made_at(d)}; NRMSE [%] front / rear against the coupled FOM run."]
+    return "\n".join(lines)
+
+
+def demo_runs(d: dict[str, Any]) -> str:
+    """README's demo table: each `make demo` of one fresh clone, its verdict and error split."""
+    signals = ("v", "tau_vd", "tau_fw", "tau_rw")
+    lines = ["| run | exit | complete (rows) | verdict | deadline misses | warnings | "
+             + " | ".join(f"{s} total = coupling + ROM [%]" for s in signals) + " |",
+             "|---|---|---|---|---|---|" + "---|" * len(signals)]
+    for i, run in enumerate(d["runs"], 1):
+        criteria = {c["name"]: c for c in (run.get("verdict") or {}).get("criteria", [])}
+        misses = criteria.get("deadline_miss_rate", {}).get("figure")
+        warned = ", ".join(n for n, c in criteria.items() if c["status"] != "ok") or "none"
+        split = run.get("split") or {}
+        nrmse = {part: {s["name"]: s["nrmse_pct"] for s in split[part]["signals"]}
+                 for part in ("total", "coupling", "rom") if part in split}
+        cells = [f"{nrmse['total'][s]:.3f} = {nrmse['coupling'][s]:.3f} + {nrmse['rom'][s]:.3f}"
+                 if len(nrmse) == 3 and s in nrmse["total"] else "-" for s in signals]
+        lines.append(f"| {i} | {run['exit_code']} | "
+                     + (f"yes ({run['rows']})" if run["complete"] else
+                        f"**no**: {run.get('reason', '')}")
+                     + f" | {run.get('verdict_status') or '-'} | "
+                     + ("-" if misses is None else f"{misses:.2f} %")
+                     + f" | {warned} | " + " | ".join(cells) + " |")
+    done = sum(r["exit_code"] == 0 and r["complete"] for r in d["runs"])
+    lines += ["", f"{done} of {len(d['runs'])} completed; `python bench/demo_runs.py --runs "
+                  f"{len(d['runs'])}`, {_made_at(d)}."]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- the registry
+@dataclass(frozen=True)
+class Table:
+    """One quoted table: the JSONs it is made from, its renderer, the documents quoting it."""
+
+    name: str
+    sources: tuple[str, ...]
+    render: Callable[..., str]
+    documents: tuple[str, ...]
+
+
+def _bench(name: str, render: Callable[[dict[str, Any]], str]) -> Table:
+    return Table(name, (f"bench/results/{name}.json",), render, ("bench/README.md",))
+
+
+TABLES: tuple[Table, ...] = (
+    _bench("kernels", table_kernels),
+    _bench("rom_eval", table_rom_eval),
+    _bench("runs", table_runs),
+    _bench("bus", table_bus),
+    _bench("realtime", table_realtime),
+    Table("readme-timing", ("bench/results/runs.json",), readme_timing, ("README.md",)),
+    Table("table3-nominal", ("bench/results/dead_zone.json",), table3_nominal, ("README.md",)),
+    Table("table3-variants", ("bench/results/dead_zone.json",), table3_variants,
+          ("docs/rom.md",)),
+    Table("study-table3", ("bench/results/study-30/report.json",), study_table3,
+          ("README.md",)),
+    Table("convergence-pce", ("bench/results/convergence/front-pce.json",
+                              "bench/results/convergence/rear-pce.json"), convergence,
+          ("docs/rom.md",)),
+    Table("convergence-ffnn", ("bench/results/convergence/front-ffnn.json",
+                               "bench/results/convergence/rear-ffnn.json"), convergence,
+          ("docs/rom.md",)),
+    Table("exchange-periods", ("bench/results/exchange_periods.json",), exchange_periods,
+          ("docs/study.md",)),
+    Table("compensation-lockstep", ("bench/results/compensation.lockstep.json",), compensation,
+          ("docs/architecture.md",)),
+    Table("compensation-realtime", ("bench/results/compensation.realtime.json",), compensation,
+          ("docs/architecture.md",)),
+    Table("auth-cost", ("bench/results/auth.json",), auth_cost, ("docs/security.md",)),
+    Table("narx", ("bench/results/narx_accuracy.json",), narx_accuracy,
+          ("README.md", "docs/rom.md")),
+    Table("demo-runs", ("bench/results/demo_runs.json",), demo_runs, ("README.md",)),
+    Table("realtime-runs", ("bench/results/acceptance_rt.json", "bench/results/campaign.json"),
+          realtime_runs, ("README.md",)),
+)
+
+
+def markers(name: str) -> tuple[str, str]:
+    return f"<!-- bench:{name}:start -->", f"<!-- bench:{name}:end -->"
+
+
+def render(table: Table, root: Path = ROOT) -> str:
+    """The table from its JSONs; a missing source says which command writes it."""
+    docs = []
+    for source in table.sources:
+        path = root / source
+        if not path.exists():
+            return f"_no results yet: `{source}` is written by `make results`_"
+        docs.append(json.loads(path.read_text()))
+    try:
+        return table.render(*docs)
+    except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError) as err:
+        return (f"_could not render {', '.join(table.sources)} ({type(err).__name__}: {err}): "
+                f"written by an older script; `make results` writes it anew_")
+
+
+def quoted(text: str, name: str) -> str | None:
+    """What a document holds between the table's markers (None: no markers)."""
+    start, end = markers(name)
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        return None
+    return text[i + len(start):j].strip("\n")
+
+
+def replace(text: str, name: str, body: str) -> str:
+    start, end = markers(name)
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        raise SystemExit(f"tables: the document has no {start} ... {end} pair")
+    return text[:i + len(start)] + "\n" + body + "\n" + text[j:]
+
+
+def write_all(root: Path = ROOT, tables: tuple[Table, ...] = TABLES) -> list[str]:
+    """Write every table into its documents; the ``document: table`` pairs that changed."""
+    changed = []
+    for table in tables:
+        body = render(table, root)
+        for document in table.documents:
+            path = root / document
+            text = path.read_text()
+            new = replace(text, table.name, body)
+            if new != text:
+                path.write_text(new)
+                changed.append(f"{document}: {table.name}")
+    return changed
+
+
+def differing(root: Path = ROOT, tables: tuple[Table, ...] = TABLES) -> list[str]:
+    """The ``document: table`` pairs whose quoted table is not what its JSON gives."""
+    out = []
+    for table in tables:
+        body = render(table, root)
+        for document in table.documents:
+            if quoted((root / document).read_text(), table.name) != body:
+                out.append(f"{document}: {table.name}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true",
+                   help="change nothing; exit 1 naming every table that differs from its JSON")
+    args = p.parse_args(argv)
+    if args.check:
+        stale = differing()
+        for item in stale:
+            print(f"differs from its JSON: {item}", file=sys.stderr)
+        return 1 if stale else 0
+    for item in write_all():
+        print(f"written {item}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
