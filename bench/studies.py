@@ -32,29 +32,38 @@ STUDY_PROTOTYPES = 30
 EXCHANGE_PERIODS = "0.001,0.002,0.005,0.01"
 
 
-def _run(argv: list[str], capture: bool = False) -> str:
-    """One project command from the repository root; its stdout when ``capture``. A failure
-    ends this script with the command's exit code (its stderr passes through)."""
+def _run(argv: list[str]) -> None:
+    """One project command from the repository root. A failure ends this script with the
+    command's exit code (its stderr passes through)."""
     print(f"studies: {' '.join(argv)}", file=sys.stderr, flush=True)
     started = time.monotonic()
-    proc = subprocess.run(argv, cwd=T.ROOT, check=False, text=True,
-                          stdout=subprocess.PIPE if capture else None)
-    print(f"studies: exit {proc.returncode} after {time.monotonic() - started:.0f} s",
-          file=sys.stderr, flush=True)
-    if proc.returncode != 0:
-        raise SystemExit(proc.returncode)
-    return proc.stdout or ""
+    code = subprocess.call(argv, cwd=T.ROOT)
+    print(f"studies: exit {code} after {time.monotonic() - started:.0f} s", file=sys.stderr,
+          flush=True)
+    if code != 0:
+        raise SystemExit(code)
 
 
 def convergence() -> None:
+    """The brakes' convergence commands two at a time (one per core: the figures are test
+    errors of seeded fits, not timings), each one's JSON written as it ends."""
     out = T.RESULTS_DIR / "convergence"
     out.mkdir(parents=True, exist_ok=True)
     for method in METHODS:
+        running = {}
         for brake in BRAKES:
             argv = ["rom", "convergence", "--brake", brake, "--method", method, "--points",
                     CONVERGENCE_POINTS, "--seeds", str(CONVERGENCE_SEEDS), "--json"]
-            result = json.loads(_run([*T.tool_command("hil"), *argv], capture=True)
-                                .strip().splitlines()[-1])
+            print(f"studies: hil {' '.join(argv)}", file=sys.stderr, flush=True)
+            running[brake] = (argv, time.monotonic(), subprocess.Popen(
+                [*T.tool_command("hil"), *argv], cwd=T.ROOT, stdout=subprocess.PIPE, text=True))
+        for brake, (argv, started, proc) in running.items():
+            stdout, _ = proc.communicate()
+            print(f"studies: {brake} {method} exit {proc.returncode} after "
+                  f"{time.monotonic() - started:.0f} s", file=sys.stderr, flush=True)
+            if proc.returncode != 0:
+                raise SystemExit(proc.returncode)
+            result = json.loads(stdout.strip().splitlines()[-1])
             result["command"] = " ".join(["hil", *argv])
             (out / f"{brake}-{method}.json").write_text(json.dumps(result, indent=1) + "\n")
 

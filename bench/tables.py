@@ -217,12 +217,11 @@ def table_realtime(d: dict[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- README and docs
-def _pct(x: float | None, digits: int = 3) -> str:
-    """An NRMSE [%] with ``digits`` significant figures (at least two decimals below 10)."""
+def _pct(x: float | None) -> str:
+    """An NRMSE [%]: three decimals below 10 % (what the source's tables resolve), one above."""
     if x is None:
         return "-"
-    return f"{x:.{digits}g}" if x < 0.1 else f"{x:.{max(2, digits - 1)}f}" if x < 10 \
-        else f"{x:.1f}"
+    return f"{x:.3f}" if x < 10 else f"{x:.1f}"
 
 
 def revision(d: dict[str, Any]) -> tuple[str, bool]:
@@ -376,9 +375,10 @@ def study_table3(d: dict[str, Any]) -> str:
     """README's 30-prototype Table 3: both readings of the source's mean, whole run and braking
     window, beside the source's figures."""
     variants = d["nrmse_variants"]
-    lines = [f"{d['prototypes']} prototypes (`python bench/study_30.py` = `hil study --prototypes "
-             f"{d['prototypes']} --jobs 2`, `bench/results/study-30/report.json`, "
-             f"{_made_at(d)}); NRMSE [%] against the efficient FOM of the same prototype:",
+    lines = [f"{d['prototypes']} prototypes (`python bench/studies.py --only study-30` = `hil "
+             f"study --prototypes {d['prototypes']} --jobs 2`, "
+             f"`bench/results/study-30/report.json`, {_made_at(d)}); NRMSE [%] against the "
+             f"efficient FOM of the same prototype:",
              "", "| ROM | signal | mean of per-run NRMSE, whole run / braking window | "
                  "NRMSE of the mean histories, whole run / braking window | source (mean of "
                  "30) |", "|---|---|---|---|---|"]
@@ -394,6 +394,17 @@ def study_table3(d: dict[str, Any]) -> str:
                          f"{_pct(runs['braking'])} | {_pct(mean_h['whole'])} / "
                          f"{_pct(mean_h['braking'])} | "
                          + ("-" if source is None else f"{source:g}") + " |")
+    head = []
+    for method, name in (("ffnn", "FFNN"), ("pce", "PCE")):
+        v = variants[method]
+        head.append(f"{name} tau_fw {_pct(v['tau_fw']['mean_of_runs']['whole'])} % whole run / "
+                    f"{_pct(v['tau_fw']['mean_of_runs']['braking'])} % braking window, tau_rw "
+                    f"{_pct(v['tau_rw']['mean_of_runs']['whole'])} % / "
+                    f"{_pct(v['tau_rw']['mean_of_runs']['braking'])} %")
+    lines += ["", f"Headline, black box, mean over the {d['prototypes']} prototypes: "
+                  + "; ".join(head) + f" (the source: FFNN {SOURCE_TABLE3['ffnn']['tau_fw']:g} / "
+                  f"{SOURCE_TABLE3['ffnn']['tau_rw']:g} %, PCE {SOURCE_TABLE3['pce']['tau_fw']:g}"
+                  f" / {SOURCE_TABLE3['pce']['tau_rw']:g} % for tau_fw / tau_rw)."]
     return "\n".join(lines)
 
 
