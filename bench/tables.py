@@ -218,10 +218,11 @@ def table_realtime(d: dict[str, Any]) -> str:
 
 # --------------------------------------------------------------------------- README and docs
 def _pct(x: float | None) -> str:
-    """An NRMSE [%]: three decimals below 10 % (what the source's tables resolve), one above."""
+    """An NRMSE [%]: three decimals below 10 %, one above; two significant figures below
+    0.01 % (so that a small error still shows its size)."""
     if x is None:
         return "-"
-    return f"{x:.3f}" if x < 10 else f"{x:.1f}"
+    return f"{x:.2g}" if x < 0.01 else f"{x:.3f}" if x < 10 else f"{x:.1f}"
 
 
 def revision(d: dict[str, Any]) -> tuple[str, bool]:
@@ -367,14 +368,11 @@ def exchange_periods(d: dict[str, Any]) -> str:
     return sensitivity_markdown(d)
 
 
-#: the source's Table 3 (means over its 30 prototypes) [%]
-SOURCE_TABLE3 = {"pce": {"tau_fw": 6.54, "tau_rw": 2.04}, "ffnn": {"tau_fw": 6.1, "tau_rw": 2.75}}
-
-
 def study_table3(d: dict[str, Any]) -> str:
     """README's 30-prototype Table 3: both readings of the source's mean, whole run and braking
     window, beside the source's figures."""
     variants = d["nrmse_variants"]
+    source_table3 = d["source"]["table3"]  # the report carries the source's values
     lines = [f"{d['prototypes']} prototypes (`python bench/studies.py --only study-30` = `hil "
              f"study --prototypes {d['prototypes']} --jobs 2`, "
              f"`bench/results/study-30/report.json`, {_made_at(d)}); NRMSE [%] against the "
@@ -389,7 +387,7 @@ def study_table3(d: dict[str, Any]) -> str:
         for signal in ("tau_fw", "tau_rw"):
             v = variants[method][signal]
             runs, mean_h = v["mean_of_runs"], v["of_mean_histories"]
-            source = SOURCE_TABLE3.get(method, {}).get(signal)
+            source = source_table3.get(method, {}).get(signal)
             lines.append(f"| {label} | {signal} | {_pct(runs['whole'])} / "
                          f"{_pct(runs['braking'])} | {_pct(mean_h['whole'])} / "
                          f"{_pct(mean_h['braking'])} | "
@@ -402,9 +400,31 @@ def study_table3(d: dict[str, Any]) -> str:
                     f"{_pct(v['tau_rw']['mean_of_runs']['whole'])} % / "
                     f"{_pct(v['tau_rw']['mean_of_runs']['braking'])} %")
     lines += ["", f"Headline, black box, mean over the {d['prototypes']} prototypes: "
-                  + "; ".join(head) + f" (the source: FFNN {SOURCE_TABLE3['ffnn']['tau_fw']:g} / "
-                  f"{SOURCE_TABLE3['ffnn']['tau_rw']:g} %, PCE {SOURCE_TABLE3['pce']['tau_fw']:g}"
-                  f" / {SOURCE_TABLE3['pce']['tau_rw']:g} % for tau_fw / tau_rw)."]
+                  + "; ".join(head) + f" (the source: FFNN {source_table3['ffnn']['tau_fw']:g} / "
+                  f"{source_table3['ffnn']['tau_rw']:g} %, PCE {source_table3['pce']['tau_fw']:g}"
+                  f" / {source_table3['pce']['tau_rw']:g} % for tau_fw / tau_rw)."]
+    return "\n".join(lines)
+
+
+def study_table4(d: dict[str, Any]) -> str:
+    """README's 30-prototype Table 4: the coupled responses, the NRMSE of the mean histories
+    (the source's definition) and the mean of per-run NRMSE, whole run, beside the source."""
+    variants, source = d["nrmse_variants"], d["source"]["table4"]
+    methods = [m for m in ("pce", "ffnn", "mixed") if m in variants]
+    lines = ["| signal | " + " | ".join(f"{m.upper() if m != 'mixed' else 'mixed'}: of mean "
+                                        f"histories / mean of runs | source" for m in methods)
+             + " |", "|---|" + "---|---|" * len(methods)]
+    for signal in ("v", "w_fw", "w_rw", "w_en", "w_vd", "tau_en", "tau_vd"):
+        cells = []
+        for m in methods:
+            v = variants[m][signal]
+            cells.append(f"{_pct(v['of_mean_histories']['whole'])} / "
+                         f"{_pct(v['mean_of_runs']['whole'])} | "
+                         + (f"{source[m][signal]:g}" if signal in source.get(m, {}) else "-"))
+        lines.append(f"| {signal} | " + " | ".join(cells) + " |")
+    lines += ["", f"NRMSE [%] over the whole {d['duration_s']:g} s run, {d['prototypes']} "
+                  f"prototypes, ROMs black box (`bench/results/study-30/report.json`, "
+                  f"{_made_at(d)})."]
     return "\n".join(lines)
 
 
@@ -597,6 +617,8 @@ TABLES: tuple[Table, ...] = (
     Table("table3-variants", ("bench/results/dead_zone.json",), table3_variants,
           ("docs/rom.md",)),
     Table("study-table3", ("bench/results/study-30/report.json",), study_table3,
+          ("README.md",)),
+    Table("study-table4", ("bench/results/study-30/report.json",), study_table4,
           ("README.md",)),
     Table("convergence-pce", ("bench/results/convergence/front-pce.json",
                               "bench/results/convergence/rear-pce.json"), convergence,
