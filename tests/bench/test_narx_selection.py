@@ -1,0 +1,84 @@
+"""bench/narx_selection.py: the pick rule, seeds disjoint from everything reported, and a
+selection run that never touches the manoeuvres."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+BENCH = ROOT / "bench"
+
+
+@pytest.fixture(scope="module")
+def sel():
+    # bench scripts are standalone (not a package): imported as their own directory would
+    sys.path.insert(0, str(BENCH))
+    try:
+        import narx_selection
+        yield narx_selection
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def _cand(mean: float, cost: int, tag: str) -> dict:
+    return {"mean_nrmse_pct": mean, "cost": cost, "params": {"tag": tag}}
+
+
+def test_pick_takes_the_lowest_validation_error(sel) -> None:
+    scored = [_cand(2.5, 1, "a"), _cand(1.2, 9, "b"), _cand(1.9, 3, "c")]
+    assert sel.pick(scored)["params"]["tag"] == "b"
+
+
+def test_pick_breaks_a_tie_by_cost_and_skips_non_finite(sel) -> None:
+    scored = [_cand(1.205, 9, "big"), _cand(1.2, 9, "same"), _cand(1.209, 3, "small"),
+              _cand(math.nan, 1, "diverged")]
+    assert sel.pick(scored)["params"]["tag"] == "small"
+    with pytest.raises(ValueError, match="finite"):
+        sel.pick([_cand(math.nan, 1, "x")])
+
+
+def test_grids_are_ordered_by_cost_and_hold_the_current_defaults(sel) -> None:
+    grids = sel.candidates()
+    assert set(grids) == {"narx-pce", "narx-ffnn", "blackbox-narx-pce", "blackbox-narx-ffnn"}
+    assert {"degree": 3} in [c["params"] for c in grids["narx-pce"]]
+    assert {"hidden": 16, "max_iter": 400} in [c["params"] for c in grids["narx-ffnn"]]
+    for cands in grids.values():
+        costs = [c["cost"] for c in cands]
+        assert costs == sorted(costs)
+
+
+def test_validation_seeds_are_disjoint_from_training_and_every_test(sel) -> None:
+    import narx_accuracy
+
+    from hil.offline.roms import CONVERGENCE_TEST_SEED
+
+    reported = {sel.TRAIN_SEED, sel.TRAIN_SEED + 1000, CONVERGENCE_TEST_SEED,
+                narx_accuracy.UNSEEN_SEED}
+    assert set(sel.VALIDATION_SEEDS).isdisjoint(reported)
+    assert narx_accuracy.TRAIN_SEED == sel.TRAIN_SEED and narx_accuracy.DESIGN_S == sel.DESIGN_S
+
+
+def test_scoring_never_loads_a_scenario() -> None:
+    # a fresh interpreter: the scoring path must not import the manoeuvres or the coupled model
+    code = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(BENCH)!r})
+        import narx_selection as s
+        from models.rom.dynamic_design import build_dynamic_design
+        designs = {{b: build_dynamic_design(b, 3.0, 7) for b in s.BRAKES}}
+        val = {{b: {{11: build_dynamic_design(b, 1.0, 11)}} for b in s.BRAKES}}
+        for fam, params in (("narx-pce", {{"degree": 2}}), ("blackbox-narx-pce", {{"degree": 1}})):
+            out = s.score(fam, params, designs, val, lambda m: None)
+            assert set(out["nrmse_pct"]) == set(s.BRAKES), out
+        bad = [m for m in ("models.scenario", "models.hybrid") if m in sys.modules]
+        assert not bad, bad
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr[-2000:]
