@@ -17,7 +17,10 @@ coupled FOM run is the reference. Every ROM setting comes from ``bench/results/n
   every host step and the recorded wheel speed, linearly interpolated between exchanges (the
   columns are labelled so);
 * the "perfect static map" is the FOM's exact settled torque (closed form) fed with the FOM
-  run's own inputs.
+  run's own inputs;
+* a second table: every NARX ROM in free run on the brake FOM alone over the test sequence
+  ``hil rom build`` reports (:data:`DESIGN_TEST_S` s of the dynamic-design distribution, seed
+  :data:`DESIGN_TEST_SEED`), far harsher than any manoeuvre.
 
 Writes ``bench/results/narx_accuracy.json`` (with the run's ``meta``) and ``.md``; FOM runs are
 cached in ``--roms``.
@@ -54,6 +57,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 UNSEEN_CSV = RESULTS / "unseen_brake_profile.csv"
 SELECTION_JSON = RESULTS / "narx_selection.json"
 UNSEEN_SEED = 20261216
+#: the dynamic-design test sequence of ``hil rom build`` (hil.offline.roms: seed + 1000, 10 s)
+DESIGN_TEST_SEED = TRAIN_SEED + 1000
+DESIGN_TEST_S = 10.0
 #: configuration name -> selection family; the black-box ones run open loop (module docstring)
 GREY = {"narx-pce": "narx-pce", "narx-ffnn": "narx-ffnn"}
 BLACK_BOX = {"black-box narx-pce, on the FOM run's inputs": "blackbox-narx-pce",
@@ -125,6 +131,18 @@ def fit_narx(brake: str, roms: Path, selected: dict) -> dict[str, tuple]:
         else:
             est.fit(X, design.torque, clamp=design.clamp)
         out[name] = (est, time.perf_counter() - t0)
+    return out
+
+
+def design_test(fits: dict, roms: Path) -> dict[str, list[float]]:
+    """Free-run NRMSE [%] front / rear of every NARX ROM on the dynamic-design test sequence
+    through the brake FOM alone."""
+    out: dict[str, list[float]] = {}
+    for brake in ("front", "rear"):
+        test = build_dynamic_design(brake, DESIGN_TEST_S, DESIGN_TEST_SEED, designs_dir(roms))
+        X = np.column_stack([test.force, test.omega])
+        for name, (est, _) in fits[brake].items():
+            out.setdefault(name, []).append(nrmse_pct(test.torque, est.predict(X)))
     return out
 
 
@@ -233,15 +251,20 @@ def main(argv: list[str] | None = None) -> int:
             bf, br = open_loop(fits["front"][name][0], fits["rear"][name][0], sc, ref, fom)
             row[name] = [nrmse_pct(ref[:, S_TAU_FW], bf), nrmse_pct(ref[:, S_TAU_RW], br)]
         table[sc.name] = row
-    write_results(table, rom_info, selection, meta)
+    write_results(table, design_test(fits, args.roms), rom_info, selection, meta)
     return 0
 
 
-def write_results(table: dict, rom_info: dict, selection: dict, meta: dict) -> None:
+def write_results(table: dict, dyn_test: dict, rom_info: dict, selection: dict, meta: dict
+                  ) -> None:
     """JSON and Markdown tables: NRMSE [%] front / rear per scenario and configuration (every
-    row a test: the settings were selected on validation sequences only)."""
+    row a test: the settings were selected on validation sequences only), and per NARX ROM on
+    the dynamic-design test sequence."""
     (RESULTS / "narx_accuracy.json").write_text(json.dumps(
-        {"meta": T.finish_meta(meta), "nrmse_pct": table, "roms": rom_info,
+        {"meta": T.finish_meta(meta), "nrmse_pct": table,
+         "design_test": {"seed": DESIGN_TEST_SEED, "duration_s": DESIGN_TEST_S,
+                         "nrmse_pct": dyn_test},
+         "roms": rom_info,
          "design_s": DESIGN_S, "train_seed": TRAIN_SEED, "selection": selection},
         indent=1) + "\n")
     names = list(next(iter(table.values())))
@@ -249,6 +272,8 @@ def write_results(table: dict, rom_info: dict, selection: dict, meta: dict) -> N
     for sc, row in table.items():
         lines.append(f"| {sc} | " + " | ".join(f"{row[n][0]:.2f} / {row[n][1]:.2f}"
                                                for n in names) + " |")
+    dyn_lines = ["| ROM | NRMSE [%] |", "|---|---|"]
+    dyn_lines += [f"| {n} | {v[0]:.2f} / {v[1]:.2f} |" for n, v in dyn_test.items()]
     settings = "; ".join(f"{f}: " + ", ".join(f"{k}={v}" for k, v in p.items())
                          for f, p in selection["selected"].items())
     (RESULTS / "narx_accuracy.md").write_text(
@@ -256,8 +281,11 @@ def write_results(table: dict, rom_info: dict, selection: dict, meta: dict) -> N
         "coupled model; black-box columns open loop on the FOM run's inputs; perfect-static: "
         "exact settled map at the FOM run's inputs). Every row is a test: the NARX settings "
         f"were selected on held-out validation sequences (bench/narx_selection.py): {settings}."
-        "\n\n" + "\n".join(lines) + "\n")
-    print("\n".join(lines))
+        "\n\n" + "\n".join(lines) + "\n\n"
+        f"Free run on the brake FOM alone, dynamic-design test sequence ({DESIGN_TEST_S:g} s, "
+        f"seed {DESIGN_TEST_SEED}, the one `hil rom build` reports), front / rear:\n\n"
+        + "\n".join(dyn_lines) + "\n")
+    print("\n".join([*lines, "", *dyn_lines]))
 
 
 if __name__ == "__main__":

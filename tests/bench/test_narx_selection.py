@@ -56,12 +56,15 @@ def test_grids_are_ordered_by_cost_and_hold_the_current_defaults(sel) -> None:
 def test_validation_seeds_are_disjoint_from_training_and_every_test(sel) -> None:
     import narx_accuracy
 
-    from hil.offline.roms import CONVERGENCE_TEST_SEED
+    from hil.offline.roms import CONVERGENCE_TEST_SEED, DYNAMIC_DESIGN_S, DYNAMIC_TEST_S
 
-    reported = {sel.TRAIN_SEED, sel.TRAIN_SEED + 1000, CONVERGENCE_TEST_SEED,
-                narx_accuracy.UNSEEN_SEED}
+    # hil rom build tests a design of seed s on seed s + 1000
+    reported = {sel.TRAIN_SEED, sel.TRAIN_SEED + 1000, narx_accuracy.DESIGN_TEST_SEED,
+                CONVERGENCE_TEST_SEED, narx_accuracy.UNSEEN_SEED}
     assert set(sel.VALIDATION_SEEDS).isdisjoint(reported)
-    assert narx_accuracy.TRAIN_SEED == sel.TRAIN_SEED and narx_accuracy.DESIGN_S == sel.DESIGN_S
+    assert narx_accuracy.TRAIN_SEED == sel.TRAIN_SEED
+    assert narx_accuracy.DESIGN_S == sel.DESIGN_S == DYNAMIC_DESIGN_S
+    assert narx_accuracy.DESIGN_TEST_S == DYNAMIC_TEST_S
 
 
 def test_scoring_never_loads_a_scenario() -> None:
