@@ -300,7 +300,10 @@ class BlackBoxNarxPCE(_BlackBoxNarx):
         Total degree (1..6). 2 with ``ridge`` 1e-4: the filtered histories of one input are
         strongly correlated, and an unregularised degree-3 fit that is fine on its design can
         explode on an unseen sequence (measured on a first-order lag: 4.5 % NRMSE on the design,
-        2e5 % on the test sequence; degree 2 with ridge 1e-4: 5.9 % and 6.4 %).
+        2e5 % on the test sequence; degree 2 with ridge 1e-4: 5.9 % and 6.4 %). These defaults
+        are for any box; for the brake torque ``bench/narx_selection.py`` chose degree 3 on the
+        grey-box filter bank (5 filters, 0.3-30 ms) on held-out validation sequences (mean
+        free-run NRMSE 3.46 %, these defaults 5.34 %), and ``bench/narx_accuracy.py`` uses that.
     ridge : float, default 1e-4
         Tikhonov weight relative to the mean diagonal of the normal matrix.
     time_constants : tuple of float, [s]
@@ -361,7 +364,9 @@ class BlackBoxNarxFFNN(_BlackBoxNarx):
         As :class:`BlackBoxNarxPCE`.
     hidden : int, default 16
     max_iter : int, default 400
-        L-BFGS iterations on the (censored) squared error.
+        L-BFGS iterations on the (censored) squared error. For the brake torque these defaults
+        are also the held-out choice of ``bench/narx_selection.py`` (hidden 8, 16 x iterations
+        200, 400 on validation sequences: mean free-run NRMSE 4.53 %, the grid's best).
     seed : int, default 0
 
     Attributes

@@ -235,9 +235,10 @@ class NarxPCE(_NarxBase):
     bounds : array_like, shape (2, 2)
         ``[[F_lo, F_hi], [w_lo, w_hi]]`` [N], [rad/s].
     degree : int
-        Total degree of the expansion (1..6). 3 (84 terms in 6 regressors): degree 2 leaves the
-        clamp force ~5 % low at light forces (front ``creep-stop`` 3.5 % NRMSE, degree 3 1.2 %;
-        docs/rom.md).
+        Total degree of the expansion (1..6). 3 (84 terms in 6 regressors), chosen on held-out
+        validation sequences by ``bench/narx_selection.py`` (free-run torque NRMSE on dynamic
+        sequences of seeds 101-103, disjoint from every reported manoeuvre and test sequence;
+        mean over both brakes 2.70 %, degree 2 3.05 %, degree 4 2.73 % at 2.9x the fit time).
     time_constants : tuple of float
         Filter time constants [s].
     step : float
@@ -306,10 +307,12 @@ class NarxFFNN(_NarxBase):
     bounds, time_constants, step :
         As :class:`NarxPCE`.
     hidden : int
-        Hidden tanh units. 16 with ``max_iter`` 400: 12 units and 200 iterations left the clamp
-        force low at light forces (front ``creep-stop`` 4.8 % NRMSE; 16 / 400: 1.6 %).
+        Hidden tanh units. 8 with ``max_iter`` 400, chosen on held-out validation sequences by
+        ``bench/narx_selection.py`` (as :class:`NarxPCE`: mean free-run torque NRMSE 2.83 %;
+        16 units / 400 iterations 2.87 % at 1.7x the fit time, 200 iterations 3.05 % (8 units)
+        and 3.10 % (16)).
     max_iter : int
-        L-BFGS iterations on the censored squared error.
+        L-BFGS iterations on the censored squared error (400: see ``hidden``).
     seed : int
         Initial weights.
     stride : int
@@ -325,7 +328,7 @@ class NarxFFNN(_NarxBase):
 
     _kind = KIND_NARX_FFNN
 
-    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), hidden: int = 16,
+    def __init__(self, bounds: npt.ArrayLike = ((0.0, 50.0), (0.0, 51.3)), hidden: int = 8,
                  time_constants: tuple[float, ...] = DEFAULT_TIME_CONSTANTS, step: float = 1e-4,
                  max_iter: int = 400, seed: int = 0, stride: int = 4) -> None:
         self.bounds = bounds

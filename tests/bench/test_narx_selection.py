@@ -3,6 +3,7 @@ selection run that never touches the manoeuvres."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -43,14 +44,34 @@ def test_pick_breaks_a_tie_by_cost_and_skips_non_finite(sel) -> None:
         sel.pick([_cand(math.nan, 1, "x")])
 
 
-def test_grids_are_ordered_by_cost_and_hold_the_current_defaults(sel) -> None:
+def test_grids_are_ordered_by_cost_and_hold_the_defaults(sel) -> None:
+    from models.rom.narx import NarxFFNN, NarxPCE
+
     grids = sel.candidates()
     assert set(grids) == {"narx-pce", "narx-ffnn", "blackbox-narx-pce", "blackbox-narx-ffnn"}
-    assert {"degree": 3} in [c["params"] for c in grids["narx-pce"]]
-    assert {"hidden": 16, "max_iter": 400} in [c["params"] for c in grids["narx-ffnn"]]
+    assert {"degree": NarxPCE().degree} in [c["params"] for c in grids["narx-pce"]]
+    ffnn = NarxFFNN()
+    assert {"hidden": ffnn.hidden, "max_iter": ffnn.max_iter} in [
+        c["params"] for c in grids["narx-ffnn"]]
     for cands in grids.values():
         costs = [c["cost"] for c in cands]
         assert costs == sorted(costs)
+
+
+def test_committed_selection_is_the_pick_and_the_grey_box_defaults(sel) -> None:
+    from models.rom.narx import NarxFFNN, NarxPCE
+
+    doc = json.loads((BENCH / "results" / "narx_selection.json").read_text())
+    assert {"git_commit", "git_dirty"} <= set(doc["meta"])
+    families = doc["results"]["families"]
+    for family, result in families.items():
+        assert sel.pick(result["candidates"])["params"] == result["selected"], family
+        assert set(result["candidates"][0]["nrmse_pct"]["front"]) == {
+            str(s) for s in sel.VALIDATION_SEEDS}
+    # the shipped defaults (what hil rom build trains) are the held-out choice
+    for family, cls in (("narx-pce", NarxPCE), ("narx-ffnn", NarxFFNN)):
+        chosen = families[family]["selected"]
+        assert {k: v for k, v in cls().get_params().items() if k in chosen} == chosen
 
 
 def test_validation_seeds_are_disjoint_from_training_and_every_test(sel) -> None:
