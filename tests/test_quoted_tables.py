@@ -47,6 +47,25 @@ def _timing_rows(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _selection_rows(result: dict[str, Any]) -> str:
+    """docs/rom.md's held-out NARX selection: validation NRMSE per brake and seed, the mean,
+    the fit seconds and the choice, per candidate."""
+    lines = []
+    for family, res in result["results"]["families"].items():
+        for c in res["candidates"]:
+            setting = ", ".join(f"{k} {v}" for k, v in c["params"].items()
+                                if k != "time_constants")
+            if "bank" in c:
+                setting += f", {c['bank']}"
+            errs = [" ".join(f"{e:.2f}" for e in c["nrmse_pct"][b].values())
+                    for b in ("front", "rear")]
+            chosen = "**chosen**" if c["params"] == res["selected"] else ""
+            lines.append(f"| {family} | {setting} | {errs[0]} | {errs[1]} | "
+                         f"{c['mean_nrmse_pct']:.2f} | {c['fit_s']['front']:.1f} / "
+                         f"{c['fit_s']['rear']:.1f} | {chosen} |")
+    return "\n".join(lines)
+
+
 def _revision(result: dict[str, Any]) -> tuple[str, bool]:
     """The git revision a result was made at, and whether its tree was dirty."""
     meta = result.get("meta", result)
@@ -59,6 +78,7 @@ QUOTED = [
     ("docs/rom.md", "bench/results/convergence/front-ffnn.json", _convergence_rows),
     ("docs/rom.md", "bench/results/convergence/rear-ffnn.json", _convergence_rows),
     ("README.md", "bench/results/runs.json", _timing_rows),
+    ("docs/rom.md", "bench/results/narx_selection.json", _selection_rows),
 ]
 
 
