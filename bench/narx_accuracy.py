@@ -136,13 +136,15 @@ def fit_narx(brake: str, roms: Path, selected: dict) -> dict[str, tuple]:
 
 def design_test(fits: dict, roms: Path) -> dict[str, list[float]]:
     """Free-run NRMSE [%] front / rear of every NARX ROM on the dynamic-design test sequence
-    through the brake FOM alone."""
+    through the brake FOM alone (every ROM on the sequence's own inputs, so the black-box
+    labels lose their open-loop note)."""
     out: dict[str, list[float]] = {}
     for brake in ("front", "rear"):
         test = build_dynamic_design(brake, DESIGN_TEST_S, DESIGN_TEST_SEED, designs_dir(roms))
         X = np.column_stack([test.force, test.omega])
         for name, (est, _) in fits[brake].items():
-            out.setdefault(name, []).append(nrmse_pct(test.torque, est.predict(X)))
+            label = name.split(",")[0]
+            out.setdefault(label, []).append(nrmse_pct(test.torque, est.predict(X)))
     return out
 
 
