@@ -66,6 +66,20 @@ def _selection_rows(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _narx_accuracy_rows(result: dict[str, Any]) -> str:
+    """The NARX accuracy rows of docs/rom.md and README: NRMSE front / rear per scenario, the
+    configurations in the JSON's order."""
+    return "\n".join(f"| {scenario} | " + " | ".join(f"{f:.2f} / {r:.2f}"
+                                                     for f, r in row.values()) + " |"
+                     for scenario, row in result["nrmse_pct"].items())
+
+
+def _narx_design_test_rows(result: dict[str, Any]) -> str:
+    """docs/rom.md's rows of every NARX ROM on the dynamic-design test sequence."""
+    return "\n".join(f"| {name} | {f:.2f} / {r:.2f} |"
+                     for name, (f, r) in result["design_test"]["nrmse_pct"].items())
+
+
 def _revision(result: dict[str, Any]) -> tuple[str, bool]:
     """The git revision a result was made at, and whether its tree was dirty."""
     meta = result.get("meta", result)
@@ -79,6 +93,9 @@ QUOTED = [
     ("docs/rom.md", "bench/results/convergence/rear-ffnn.json", _convergence_rows),
     ("README.md", "bench/results/runs.json", _timing_rows),
     ("docs/rom.md", "bench/results/narx_selection.json", _selection_rows),
+    ("docs/rom.md", "bench/results/narx_accuracy.json", _narx_accuracy_rows),
+    ("docs/rom.md", "bench/results/narx_accuracy.json", _narx_design_test_rows),
+    ("README.md", "bench/results/narx_accuracy.json", _narx_accuracy_rows),
 ]
 
 
