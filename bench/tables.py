@@ -541,10 +541,10 @@ NARX_COLUMNS: dict[str, str] = {
     "perfect-static": "perfect static map",
     "narx-pce": "narx-pce (grey-box)",
     "narx-ffnn": "narx-ffnn (grey-box)",
-    "blackbox-narx-pce": "narx-pce, black box",
-    "blackbox-narx-ffnn": "narx-ffnn, black box",
     "pce": "static PCE, black box",
     "ffnn": "static FFNN, black box",
+    "black-box narx-pce, on the FOM run's inputs": "narx-pce, black box `*`",
+    "black-box narx-ffnn, on the FOM run's inputs": "narx-ffnn, black box `*`",
 }
 
 
@@ -561,6 +561,40 @@ def narx_accuracy(d: dict[str, Any]) -> str:
             f"{row[c][0]:.2f} / {row[c][1]:.2f}" if c in row else "-" for c in columns) + " |")
     lines += ["", f"`python bench/narx_accuracy.py`, `bench/results/narx_accuracy.json`, "
                   f"{_made_at(d)}; NRMSE [%] front / rear against the coupled FOM run."]
+    return "\n".join(lines)
+
+
+def narx_selection(d: dict[str, Any]) -> str:
+    """docs/rom.md's held-out NARX selection: validation NRMSE per brake and seed, the mean,
+    the fit seconds and the choice, per candidate."""
+    r = d["results"]
+    seeds = " ".join(str(s) for s in r["validation"]["seeds"])
+    lines = [f"| family | setting | front NRMSE [%], seeds {seeds} | rear | mean | fit front / "
+             f"rear [s] | |", "|---|---|---|---|---|---|---|"]
+    for family, res in r["families"].items():
+        for c in res["candidates"]:
+            setting = ", ".join(f"{k} {v}" for k, v in c["params"].items()
+                                if k != "time_constants")
+            if "bank" in c:
+                setting += f", {c['bank']}"
+            errs = [" ".join(f"{e:.2f}" for e in c["nrmse_pct"][b].values())
+                    for b in ("front", "rear")]
+            chosen = "**chosen**" if c["params"] == res["selected"] else ""
+            lines.append(f"| {family} | {setting} | {errs[0]} | {errs[1]} | "
+                         f"{c['mean_nrmse_pct']:.2f} | {c['fit_s']['front']:.1f} / "
+                         f"{c['fit_s']['rear']:.1f} | {chosen} |")
+    lines += ["", f"`python bench/narx_selection.py`, `bench/results/narx_selection.json`, "
+                  f"{_made_at(d)}."]
+    return "\n".join(lines)
+
+
+def narx_design_test(d: dict[str, Any]) -> str:
+    """docs/rom.md's rows of every NARX ROM on the dynamic-design test sequence."""
+    test = d["design_test"]
+    lines = ["| ROM | NRMSE [%] front / rear |", "|---|---|"]
+    lines += [f"| {name} | {f:.2f} / {r:.2f} |" for name, (f, r) in test["nrmse_pct"].items()]
+    lines += ["", f"Test sequence: {test['duration_s']:g} s, seed {test['seed']} "
+                  f"(`bench/results/narx_accuracy.json`, {_made_at(d)})."]
     return "\n".join(lines)
 
 
@@ -635,6 +669,10 @@ TABLES: tuple[Table, ...] = (
     Table("auth-cost", ("bench/results/auth.json",), auth_cost, ("docs/security.md",)),
     Table("narx", ("bench/results/narx_accuracy.json",), narx_accuracy,
           ("README.md", "docs/rom.md")),
+    Table("narx-selection", ("bench/results/narx_selection.json",), narx_selection,
+          ("docs/rom.md",)),
+    Table("narx-design-test", ("bench/results/narx_accuracy.json",), narx_design_test,
+          ("docs/rom.md",)),
     Table("demo-runs", ("bench/results/demo_runs.json",), demo_runs, ("README.md",)),
     Table("realtime-runs", ("bench/results/acceptance_rt.json", "bench/results/campaign.json"),
           realtime_runs, ("README.md",)),
