@@ -692,7 +692,7 @@ def render(table: Table, root: Path = ROOT) -> str:
             return f"_no results yet: `{source}` is written by `make results`_"
         docs.append(json.loads(path.read_text()))
     try:
-        return table.render(*docs)
+        return table.render(*docs).strip("\n")
     except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError) as err:
         return (f"_could not render {', '.join(table.sources)} ({type(err).__name__}: {err}): "
                 f"written by an older script; `make results` writes it anew_")

@@ -53,7 +53,7 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     figures, notes, sobol = draw_figures(result, out_dir)
     report = {
         **result.summary(),
-        **_study_facts(result),
+        **_study_facts(result, out_dir),
         "sobol": sobol,
         "figures": {k: (None if v is None else str(v.relative_to(out_dir)))
                     for k, v in figures.items()},
@@ -70,9 +70,17 @@ def write_report(result: StudyResult, out_dir: Path) -> dict[str, Path]:
     return {"markdown": md_path, "json": json_path, "figures": fig_dir}
 
 
-def _study_facts(result: StudyResult) -> dict[str, Any]:
+def _relative(path: Path, out_dir: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(out_dir.resolve()))
+    except ValueError:  # a run store outside the study directory: its own name only
+        return Path(path).name
+
+
+def _study_facts(result: StudyResult, out_dir: Path) -> dict[str, Any]:
     """What the study measured and how: NRMSE, the source's values, timing conditions, seeds,
-    prototypes and every run."""
+    prototypes and every run (its recording relative to the report, so the report moves with
+    its directory and names no path of the machine it was made on)."""
     cfg = result.config
     return {
         "nrmse_definition": paper.NRMSE_DEFINITION,
@@ -86,7 +94,7 @@ def _study_facts(result: StudyResult) -> dict[str, Any]:
         "seeds": {"prototypes_lhs": cfg.seed,
                   "rom_design": "hil.offline.roms defaults (200 LHS points per brake, seed 0)"},
         "prototype_parameters": result.prototypes,
-        "run_list": [{"prototype": r.index, "config": r.config, "path": str(r.path),
+        "run_list": [{"prototype": r.index, "config": r.config, "path": _relative(r.path, out_dir),
                       "complete": r.complete, "reason": r.reason, "compute_s": r.compute_s,
                       "reused": r.reused, "executor": r.executor, "jobs": r.jobs,
                       "measured_at": r.measured_at} for r in result.runs],

@@ -159,3 +159,12 @@ def test_convergence_figure_reads_the_convergence_json(tmp_path) -> None:
     path.write_text(_json.dumps(doc))
     png, notes = figure_convergence(tmp_path, tmp_path / "c.png")
     assert png is not None and png.stat().st_size > 1000 and notes == []
+
+
+def test_the_report_names_its_runs_relative_to_itself(study) -> None:
+    """A report copied elsewhere still finds its runs, and names no path of the machine."""
+    out = study.config.out
+    text = write_report(study, out)["json"].read_text()
+    assert str(out) not in text and str(out.resolve()) not in text
+    for run in _strict(out / "report.json")["run_list"]:
+        assert not run["path"].startswith("/") and (out / run["path"]).exists()
