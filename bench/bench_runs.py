@@ -43,11 +43,13 @@ def main() -> int:
     simulate(proto, "mixed", duration=0.01, slots=slots["mixed"])  # warm every kernel once
     simulate(proto, "fom", duration=0.01, slots=slots["fom"])
     runs: dict[str, list[dict[str, Any]]] = {c: [] for c in CONFIGS}
+    signals: dict[str, dict[str, np.ndarray]] = {}  # the last run of each configuration
     for r in range(REPEATS):
         order = list(CONFIGS[r % len(CONFIGS):] + CONFIGS[:r % len(CONFIGS)])
         for c in order:
             load = T.loadavg()
             res = simulate(proto, c, duration=duration, slots=slots[c])
+            signals[c] = res.signals
             runs[c].append({"round": r, "compute_s": round(res.compute_s, 4),
                             "realtime_factor": round(res.realtime_factor, 5),
                             "complete": res.complete, "steps": res.steps,
@@ -84,6 +86,12 @@ def main() -> int:
               f"FOM {entry['speedup_vs_fom_reference']:6.1f}x; brakes "
               f"{entry['substructure_us_median']['brakes']:.2f} us/exchange")
         results["configs"][c] = entry
+    from models.rom.metrics import nrmse_pct
+
+    # the efficient FOM's accuracy beside its speed: the same run against the 1 us reference
+    results["fom_vs_reference_nrmse_pct"] = {
+        name: float(nrmse_pct(signals["fom-reference"][name], signals["fom"][name]))
+        for name in ("tau_fw", "tau_rw", "v", "w_fw", "w_rw", "w_en", "tau_vd")}
     results["efficient_fom_meets_target"] = bool(
         results["configs"]["fom"]["speedup_vs_fom_reference_per_round_min"] >= TARGET_SPEEDUP)
     T.write_result(T.result_path("runs", args.quick, args.out), meta, results)

@@ -241,7 +241,8 @@ def _made_at(d: dict[str, Any]) -> str:
     state = "dirty tree" if dirty else "clean tree"
     load = [x for x in (meta.get("loadavg_start"), meta.get("loadavg_end"), meta.get("load_avg"))
             if x]
-    span = f", load {min(v[0] for v in load):.2f}-{max(v[0] for v in load):.2f}" if load else ""
+    lo, hi = (min(v[0] for v in load), max(v[0] for v in load)) if load else (0.0, 0.0)
+    span = "" if not load else f", load {lo:.2f}" if lo == hi else f", load {lo:.2f}-{hi:.2f}"
     return f"{state} {(commit or '?')[:7]}{span}"
 
 
@@ -262,6 +263,10 @@ def readme_timing(d: dict[str, Any]) -> str:
                      + (f"{compute:.1f} s" if compute >= 10 else f"{compute:.3f} s")
                      + f" | {brakes} | {us['engine']:.2f} | {us['body']:.2f} | "
                        f"{us['ecvt']:.2f} |")
+    accuracy = r.get("fom_vs_reference_nrmse_pct")
+    if accuracy:
+        lines += ["", "The efficient FOM against the reference FOM, the same runs, NRMSE: "
+                      + ", ".join(f"{name} {x:.1e} %" for name, x in accuracy.items()) + "."]
     return "\n".join(lines)
 
 
@@ -598,6 +603,103 @@ def narx_design_test(d: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def soak(d: dict[str, Any]) -> str:
+    """docs/faults.md's soak result: one long faulted run's checks and counters."""
+    stream, drift = d["feedback_stream"], d["miss_drift"]
+    rows = [("verdict", "**OK**" if d["ok"] else "**FAILED**"),
+            ("run", f"{d['minutes']:g} min at {d['rate_hz']:g} Hz, `--inject {d['inject']}` on "
+                    f"both nodes; {'complete' if d['complete'] else 'ended: ' + d['reason']}, "
+                    f"{d['steps']} exchanges"),
+            ("deadline misses", f"{d['deadline_misses']} "
+                                f"({100 * d['deadline_misses'] / max(d['steps'], 1):.2f} %); "
+                                f"drift: Kendall tau {drift['kendall_tau']:.3f}, p "
+                                f"{drift['p_value']:.2f} ({'none' if drift['ok'] else 'DRIFT'})"),
+            ("memory after warm-up", f"host {d['rss_growth_mb']['host']:+.2f} MB, bench "
+                                     f"{d['rss_growth_mb']['bench']:+.2f} MB"),
+            ("missing feedback", f"runs of >= 3 periods {d['gaps_ge_3_periods']}, >= 5 "
+                                 f"{d['gaps_ge_5_periods']}, all bridged; feedback age p50 "
+                                 f"{d['feedback_age_periods']['p50']:g}, max "
+                                 f"{d['feedback_age_periods']['max']:g}"),
+            ("feedback stream", f"produced {stream['produced_by_bench']}, accepted "
+                                f"{stream['accepted']}, rejected {stream['rejected']}, dropped "
+                                f"{stream['dropped_by_bench']} + {stream['dropped_by_host']}, "
+                                f"unread at the end {stream['unread_at_end']}; accounting "
+                                + ("adds up" if all(d["consistency"].values()) else
+                                   "**does not add up**"))]
+    lines = ["| soak | result |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows]
+    lines += ["", f"`python bench/soak.py`, `bench/results/soak.json`, {_made_at(d)}."]
+    return "\n".join(lines)
+
+
+def noise(*results: dict[str, Any]) -> str:
+    """docs/faults.md's random-frame pairs: each mode's noisy runs against the clean runs of the
+    same pairs."""
+    lines = ["| mode | noisy runs complete | random frames refused per run | deadline misses "
+             "noisy | clean | measured at |", "|---|---|---|---|---|---|"]
+    for d in results:
+        noisy = [r for r in d["runs"] if r["noise"]]
+        refused = [r["frames_rejected"] for r in noisy]
+        lines.append(f"| {'authenticated' if d['auth'] else 'plain'} | "
+                     f"{sum(r['complete'] for r in noisy)} of {len(noisy)} | "
+                     f"{min(refused)}-{max(refused)} | "
+                     + ", ".join(str(m) for m in d["misses_noise"]) + " | "
+                     + ", ".join(str(m) for m in d["misses_clean"]) + f" | {_made_at(d)} |")
+    first = results[0]
+    lines += ["", f"Random frames at {first['noise_hz_per_id']:g} Hz on every host and bench ID "
+                  f"from the first frame on, {first['duration_s']:g} s runs `hil-host "
+                  f"--spawn-vps`, each noisy run paired with a clean one, order alternating "
+                  f"(`python bench/bench_noise.py --pairs N [--auth]`)."]
+    return "\n".join(lines)
+
+
+def fmu_agreement(d: dict[str, Any]) -> str:
+    """docs/fmi.md's FMU-built against native front-brake PCE."""
+    a = d["results"]["agreement"]
+    t3 = a["table3_tau_fw_nrmse_pct"]
+    rows = [("design points", f"{'the same' if a['same_points'] else '**not the same**'}; "
+                              f"zeros in the dead zone {a['design_zeros'][0]} native, "
+                              f"{a['design_zeros'][1]} FMU; settled torques at most "
+                              f"{a['design_max_rel_diff']:.2g} apart (relative)"),
+            ("basis and coefficients",
+             ("the same basis" if a["same_basis"] else "**another basis**")
+             + f"; coefficients at most {a['coef_max_rel_diff']:.2g} apart relative "
+               f"({a['coef_max_diff_rel_to_largest']:.2g} of the largest); the black-box recipe "
+               f"on the native design's values: "
+               f"{a['coef_max_rel_diff_native_values_blackbox_recipe']:.2g}"),
+            ("dead zone", f"learned from the data {a['data_dead_zone_N']:.3f} N; the brake's "
+                          f"cut-off force {a['native_cutoff_N']:.3f} N"),
+            ("Table 3, tau_fw", f"{t3['native']:.6f} % native, {t3['fmu']:.6f} % through the "
+                                f"FMU ({a['table3_diff_points']:.2g} points apart)")]
+    lines = ["| | FMU-built against native |", "|---|---|"] + [f"| {x} | {y} |" for x, y in rows]
+    lines += ["", f"`python bench/bench_fmu.py`, section `agreement` of `bench/results/fmu.json`, "
+                  f"{_made_at(d)}; the FMU design took {a['design_s']:.0f} s."]
+    return "\n".join(lines)
+
+
+def fmu_costs(d: dict[str, Any]) -> str:
+    """docs/fmi.md's costs: the exported C evaluators, one co-simulation step, the kernel."""
+    r = d["results"]
+    lines = ["| exported C evaluator, per call | C wall [ns] | C CPU [ns] | numba [ns] |",
+             "|---|---|---|---|"]
+    for name, c in r["c_eval"].items():
+        lines.append(f"| {name} | {c['c_ns_per_call']:.0f} | {c['c_cpu_ns_per_call']:.0f} | "
+                     f"{1e3 * c['numba_us_per_call']:.0f} |")
+    lines += ["", "| one co-simulation step (set, doStep, get) | FMPy API [µs CPU] | adapter | "
+                  "raw library calls |", "|---|---|---|---|"]
+    for name, c in r["fmu_step"].items():
+        lines.append(f"| {name} | {c['fmpy_cpu_us']:.1f} | {c['adapter_cpu_us']:.1f} | "
+                     f"{c['raw_cpu_us']:.1f} |")
+    k = r["kernel"]
+    lines += ["", "| brakes inside the host kernel | µs per exchange |", "|---|---|"]
+    lines += [f"| {name} | {v['brakes_us_per_exchange']:.1f} |" for name, v in k.items()
+              if isinstance(v, dict)]
+    lines += ["", f"FMU run equal to the native run bit for bit: "
+                  f"{'yes' if k['fmu_equals_native_bit_for_bit'] else '**no**'} "
+                  f"({k['duration_s']:g} s run). `python bench/bench_fmu.py`, "
+                  f"`bench/results/fmu.json`, {_made_at(d)}."]
+    return "\n".join(lines)
+
+
 def demo_runs(d: dict[str, Any]) -> str:
     """README's demo table: each `make demo` of one fresh clone, its verdict and error split."""
     signals = ("v", "tau_vd", "tau_fw", "tau_rw")
@@ -673,6 +775,11 @@ TABLES: tuple[Table, ...] = (
           ("docs/rom.md",)),
     Table("narx-design-test", ("bench/results/narx_accuracy.json",), narx_design_test,
           ("docs/rom.md",)),
+    Table("soak", ("bench/results/soak.json",), soak, ("docs/faults.md",)),
+    Table("noise", ("bench/results/noise.json", "bench/results/noise.auth.json"), noise,
+          ("docs/faults.md",)),
+    Table("fmu-agreement", ("bench/results/fmu.json",), fmu_agreement, ("docs/fmi.md",)),
+    Table("fmu-costs", ("bench/results/fmu.json",), fmu_costs, ("docs/fmi.md",)),
     Table("demo-runs", ("bench/results/demo_runs.json",), demo_runs, ("README.md",)),
     Table("realtime-runs", ("bench/results/acceptance_rt.json", "bench/results/campaign.json"),
           realtime_runs, ("README.md",)),
