@@ -22,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
+import _timing as T  # noqa: N812  (the bench scripts' run metadata)
+
+ROOT = T.ROOT
+RESULTS = T.RESULTS_DIR
 
 
 def _noise(spec: str, kind: str, rate_hz: float, seed: int, stop: threading.Event) -> int:
@@ -94,6 +96,7 @@ def main() -> int:
     p.add_argument("--auth", action="store_true",
                    help="authenticated mode on both nodes (a fresh random key for the sitting)")
     args = p.parse_args()
+    meta = T.run_meta()
     with tempfile.TemporaryDirectory() as tmp:
         key = _key_file(Path(tmp)) if args.auth else None
         runs = _pairs(args, key)
@@ -101,7 +104,7 @@ def main() -> int:
     noisy = [r["deadline_misses"] for r in runs if r["noise"] is not None]
     result = {"duration_s": args.duration, "noise_hz_per_id": args.noise_hz, "kind": args.kind,
               "auth": bool(args.auth), "runs": runs, "misses_clean": clean,
-              "misses_noise": noisy, "load_avg": os.getloadavg(), **_provenance()}
+              "misses_noise": noisy, "meta": T.finish_meta(meta)}
     RESULTS.mkdir(parents=True, exist_ok=True)
     name = "noise.auth.json" if args.auth else "noise.json"
     (RESULTS / name).write_text(json.dumps(result, indent=1) + "\n")
@@ -114,15 +117,6 @@ def _key_file(folder: Path) -> Path:
     key.write_bytes(os.urandom(32))
     key.chmod(0o600)
     return key
-
-
-def _provenance() -> dict:
-    def git(*words: str) -> str:
-        return subprocess.run(["git", "-C", str(ROOT), *words], capture_output=True, text=True,
-                              check=False).stdout.strip()
-    return {"git_revision": git("rev-parse", "HEAD"),
-            "git_dirty": bool(git("status", "--porcelain", "-uno")),
-            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def _pairs(args: argparse.Namespace, key: Path | None) -> list[dict]:
