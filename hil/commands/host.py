@@ -13,6 +13,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from hil.commands import _signals
 from hil.commands._common import (
@@ -218,7 +219,8 @@ def _report(args: argparse.Namespace, host: Host, result: HostResult, code: int)
     if args.out is not None and getattr(args, "run_config", None):
         amend_recording(args.out, config=args.run_config)
     if args.json:
-        emit({**s, "verdict": verdict.to_dict(), "exit_code": code})
+        emit({**s, "bus_load": _bus_load(host), "verdict": verdict.to_dict(),
+              "exit_code": code})
         return
     if args.quiet:
         return
@@ -226,6 +228,16 @@ def _report(args: argparse.Namespace, host: Host, result: HostResult, code: int)
           f"rtt p50/p99 {s['rtt_us']['p50']}/{s['rtt_us']['p99']} us, "
           f"compute p99 {s['compute_us']['p99']} us")
     print(verdict_lines(verdict))
+
+
+def _bus_load(host: Host) -> dict[str, Any] | None:
+    """The contract's load on the run's bus (hil.link.busload), for the start line and the
+    summary: on a simulated bus, what a real CAN bus would carry."""
+    found = host.config.bus_budget()
+    if found is None:
+        return None
+    load, real = found
+    return {"load": load.load, "kind": load.kind, "real_can": real, "verdict": load.verdict()}
 
 
 def _rerun_decimate(rate_hz: float, rerun_rate_hz: float) -> int:
@@ -269,6 +281,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(args, _signals.exit_code(err),
                      f"{str(err) or 'interrupted'} while setting up; nothing was run")
     _say(f"bus {host.bus_spec}")
+    load = _bus_load(host)
+    if load is not None:
+        _say(load["verdict"] + ("" if load["real_can"] else
+                                " (on a real CAN bus; this one is simulated)"))
     try:
         with host:
             result = host.run()

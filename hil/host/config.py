@@ -17,6 +17,8 @@ from hil.host.compensation import COMPENSATION_ORDERS
 from hil.host.recording.frames import check_frame_log_suffix
 from hil.host.recording.outputs import output_path_problems, recorder_for
 from hil.link.auth import AuthKeyError, load_key
+from hil.link.bus import AUTO, auto_spec, parse_bus_spec
+from hil.link.busload import BusBudget, bus_budget, is_real_can
 from hil.link.contract import load_contract
 from hil.link.errors import ConfigError
 from hil.link.faults import FaultInjector
@@ -146,8 +148,31 @@ class HostConfig:
         names = names or {}
         problems = [*self._run_problems(), *self._supervision_problems(),
                     *self._injection_problems(), *_output_problems(self, names),
-                    *self._auth_problems()]
+                    *self._auth_problems(), *self._bus_load_problems()]
         return [(names.get(name, name), message) for name, message in problems]
+
+    def bus_budget(self) -> tuple[BusBudget, bool] | None:
+        """The contract's load on this run's bus at its exchange rate, and whether that bus is
+        a real CAN bus (a simulated one is told what a real bus would carry); None when the
+        bus spec or the rate is not valid (their own problems name them)."""
+        try:
+            spec = parse_bus_spec(self.bus)
+            if spec.interface == AUTO:
+                spec = auto_spec()
+            return (bus_budget(load_contract(), self.rate_hz, spec.options,
+                               auth=self.auth is not None), is_real_can(spec.interface))
+        except (ValueError, TypeError):
+            return None
+
+    def _bus_load_problems(self) -> list[Problem]:
+        if self._rate_problems():
+            return []
+        found = self.bus_budget()
+        if found is None or not found[1] or found[0].load <= 1.0:
+            return []
+        load = found[0]
+        return [("rate_hz", f"{load.verdict()}; lower the exchange rate, raise the bit rate or "
+                            f"use CAN FD (bus options bitrate=, fd=true, data_bitrate=)")]
 
     def _run_problems(self) -> list[Problem]:
         problems = []

@@ -19,18 +19,28 @@ exchange, 10: every tenth; 0: sent on events only, left out of the budget).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+from hil.link.auth import AUTH_FRAME_LENGTH
 
 if TYPE_CHECKING:
     from hil.link.contract import Contract
 
-__all__ = ["FD_LENGTHS", "BusBudget", "FrameLoad", "budget", "classic_bits", "fd_bits"]
+__all__ = ["FD_LENGTHS", "SIMULATED_INTERFACES", "BusBudget", "FrameLoad", "budget",
+           "bus_budget", "classic_bits", "fd_bits", "is_real_can"]
 
 #: the data lengths a CAN FD frame can have [bytes]
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 #: load above which a configuration is warned about [fraction of the bit rate]
 WARN_LOAD = 0.7
+#: python-can interfaces with no bit timing: what a real bus would carry is told, not enforced
+SIMULATED_INTERFACES = frozenset({"virtual", "udp_multicast", "remote", "hil-remote",
+                                  "hil-udp-multicast"})
+#: the CAN FD data-phase bit rate assumed when a bus spec says ``fd=true`` and no
+#: ``data_bitrate`` [bit/s]
+DEFAULT_DATA_BITRATE = 5e6
 
 
 def classic_bits(n_bytes: int) -> int:
@@ -134,6 +144,24 @@ class BusBudget:
         if self.load > WARN_LOAD:
             return f"{line}: above {WARN_LOAD * 100:.0f} %, little margin for retries and others"
         return line
+
+
+def is_real_can(interface: str) -> bool:
+    """True for an interface whose frames occupy a CAN bus with a bit rate (socketcan, vcan
+    standing for one, and the hardware interfaces); False for the simulated buses."""
+    return interface not in SIMULATED_INTERFACES
+
+
+def bus_budget(contract: Contract, rate_hz: float, options: Mapping[str, Any], *,
+               auth: bool = False) -> BusBudget:
+    """The budget on the bus a spec's options describe: ``bitrate`` (default 1 Mbit/s),
+    ``fd`` and ``data_bitrate`` (CAN FD, default 5 Mbit/s) as python-can names them;
+    authenticated mode's 20-byte frames need CAN FD."""
+    bitrate = float(options.get("bitrate", 1e6))
+    fd = bool(options.get("fd", False)) or auth or "data_bitrate" in options
+    data_bitrate = float(options.get("data_bitrate", DEFAULT_DATA_BITRATE)) if fd else None
+    return budget(contract, rate_hz, bitrate=bitrate, data_bitrate=data_bitrate,
+                  n_bytes=AUTH_FRAME_LENGTH if auth else None)
 
 
 def budget(contract: Contract, rate_hz: float, *, bitrate: float = 1e6,

@@ -35,6 +35,12 @@ def test_one_bench_serves_two_sessions_and_keeps_running() -> None:
             proc = _host(spec)
             assert proc.returncode == 0, f"session {session}: {proc.stderr}"
             assert json.loads(proc.stdout)["complete"] is True
+        # the contract's load said at the start and in the summary: a simulated bus is told
+        # what a real CAN bus would carry
+        assert ("bus load 30 % of 1 Mbit/s classic CAN at 1000 Hz (on a real CAN bus; this one "
+                "is simulated)") in proc.stderr
+        load = json.loads(proc.stdout)["bus_load"]
+        assert load["kind"] == "1 Mbit/s classic CAN" and load["real_can"] is False
         assert bench.poll() is None, "the bench exited after serving"
     finally:
         bench.terminate()

@@ -63,3 +63,23 @@ def test_every_field_with_a_flag_is_mapped() -> None:
 
     names = {f.name for f in fields(HostConfig)}
     assert set(FLAGS) <= names
+
+
+def test_a_real_can_bus_that_cannot_carry_the_rate_is_refused() -> None:
+    """Two 8-byte frames per exchange at 5 kHz need 1.48x a classic 1 Mbit/s bus."""
+    with pytest.raises(HostConfigError) as err:
+        HostConfig(bus="socketcan:can0", rate_hz=5000.0).validate(names=FLAGS)
+    assert err.value.field == "--exchange-rate"
+    assert "1 Mbit/s classic CAN" in str(err.value) and "cannot carry" in str(err.value)
+    HostConfig(bus="socketcan:can0", rate_hz=1000.0).validate()  # 30 %: accepted
+    HostConfig(bus="socketcan:can0,fd=true", rate_hz=5000.0).validate()  # CAN FD carries it
+
+
+def test_a_simulated_bus_is_told_what_a_real_one_would_carry() -> None:
+    config = HostConfig(bus="udp_multicast:ff01::7079:7468:6f6e,port=47100", rate_hz=5000.0)
+    config.validate()  # no bit timing: not refused
+    load, real = config.bus_budget()
+    assert not real and load.load > 1.0 and "cannot carry" in load.verdict()
+    load, real = HostConfig(bus="socketcan:can0,bitrate=500000", rate_hz=1250.0).bus_budget()
+    assert real and load.kind == "0.5 Mbit/s classic CAN" and 0.7 < load.load <= 1.0
+    assert "little margin" in load.verdict()
