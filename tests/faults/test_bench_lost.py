@@ -109,7 +109,8 @@ def test_cli_bench_crash_exit_code_and_outputs(tmp_path) -> None:
     assert lines[0].startswith("hil-host: bus udp_multicast:ff01::")  # the resolved bus
     assert lines[-1].startswith("hil-host: run incomplete: no valid feedback")
     # in between only the start-up lines of both sides (the child shares stderr)
-    assert all(line.startswith(("hil-host: waiting for the bench on", "vps-emulator: bus"))
+    assert all(line.startswith(("hil-host: bus load", "hil-host: waiting for the bench on",
+                                "vps-emulator: bus"))
                for line in lines[1:-1]), lines
     summary = json.loads(proc.stdout)
     detection = summary["detection_periods"]
