@@ -20,10 +20,13 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import _timing as T  # noqa: N812  (puts the repository root on sys.path)
 
-WORK = T.ROOT / "results"
+#: the commands' working directories, relative to the repository root (the commands run there):
+#: the reports name them as given, and a committed report names no path of this machine
+WORK = Path("results")
 BRAKES = ("front", "rear")
 METHODS = ("pce", "ffnn")
 CONVERGENCE_POINTS = "50,100,200,400"
@@ -76,8 +79,8 @@ def study_30() -> None:
     shutil.rmtree(out, ignore_errors=True)
     (out / "figures").mkdir(parents=True)
     for name in ("report.md", "report.json"):
-        shutil.copy2(work / name, out / name)
-    for figure in sorted((work / "figures").glob("*.png")):
+        shutil.copy2(T.ROOT / work / name, out / name)
+    for figure in sorted((T.ROOT / work / "figures").glob("*.png")):
         shutil.copy2(figure, out / "figures" / figure.name)
 
 
@@ -85,7 +88,7 @@ def exchange_periods() -> None:
     work = WORK / "exchange-periods"
     _run([*T.tool_command("hil"), "study", "--exchange-periods", EXCHANGE_PERIODS, "--configs",
           "fom,pce", "--scenario", "paper", "--out", str(work), "--overwrite"])
-    shutil.copy2(work / "sensitivity.json", T.RESULTS_DIR / "exchange_periods.json")
+    shutil.copy2(T.ROOT / work / "sensitivity.json", T.RESULTS_DIR / "exchange_periods.json")
 
 
 PARTS = {"convergence": convergence, "study-30": study_30, "exchange-periods": exchange_periods}
