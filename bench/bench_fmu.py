@@ -1,6 +1,7 @@
 """FMI figures: C evaluation cost of exported ROMs, FMU step cost per exchange, FMU-built vs native.
 
-    python bench/bench_fmu.py [--quick] [--sections c_eval,fmu_step,agreement]
+    python bench/bench_fmu.py [--quick] [--sections c_eval,fmu_step,kernel]
+    python bench/bench_fmu.py --sections agreement --out bench/results/fmu.agreement.json
 
 * ``c_eval``: the C evaluator of `hil rom export` (the FMU's own source, compiled with its
   flags), ns per call in a tight C loop over 1024 random box points (PCE, FFNN) and per NARX
@@ -15,6 +16,9 @@
   ``--quick``: 10 s runs.
 
 Writes ``bench/results/fmu.json`` (``results/bench-quick/fmu.json`` with ``--quick``).
+``agreement`` runs in a process of its own: after ``fmu_step`` has loaded the pythonfmu FOM
+into this Python, building another pythonfmu FMU in it can fail (docs/fmi.md, the known
+defect), so it is not among the default sections and refused beside them.
 """
 
 from __future__ import annotations
@@ -267,14 +271,17 @@ def agreement(quick: bool) -> dict[str, Any]:
 
 def main() -> int:
     p = T.parser(__doc__.splitlines()[0])
-    p.add_argument("--sections", default=",".join(SECTIONS),
-                   help=f"comma-separated subset of {','.join(SECTIONS)}")
+    p.add_argument("--sections", default=",".join(s for s in SECTIONS if s != "agreement"),
+                   help=f"comma-separated subset of {','.join(SECTIONS)} (agreement alone)")
     args = p.parse_args()
     meta = T.run_meta()
     chosen = [s for s in args.sections.split(",") if s]
     unknown = sorted(set(chosen) - set(SECTIONS))
     if unknown:
         p.error(f"--sections: unknown {unknown}; expected some of {list(SECTIONS)}")
+    if "agreement" in chosen and len(chosen) > 1:
+        p.error("--sections: agreement runs alone (a pythonfmu FMU loaded by another section "
+                "leaves this Python unfit to build one)")
     results = {name: globals()[name](args.quick) for name in chosen}
     T.write_result(T.result_path("fmu", args.quick, args.out), meta, results)
     return 0

@@ -211,7 +211,15 @@ def fit_tanh_layer(Z: FloatArray, target: FloatArray, hidden: int, max_iter: int
         loss.backward()
         return loss
 
-    opt.step(closure)
+    # One intra-op thread: a reduction split over threads rounds differently from run to run,
+    # and L-BFGS carries a last-bit difference into another network (held-out selections of
+    # the same seed disagreed); one thread gives the same weights for the same seed.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        opt.step(closure)
+    finally:
+        torch.set_num_threads(threads)
     return (w1.detach().numpy().copy(), b1.detach().numpy().copy(),
             w2.detach().numpy().copy(), b2.detach().numpy().copy())
 

@@ -174,3 +174,25 @@ def test_pce_moments_and_sobol(rom) -> None:
 def test_friction_nodes_start_at_standstill() -> None:
     nodes = friction_nodes(51.3)
     assert nodes[0] == 0.0 and nodes[-1] == 51.3 and np.all(np.diff(nodes) > 0)
+
+
+def test_the_tanh_layer_fit_is_the_same_for_the_same_seed_on_any_thread_count() -> None:
+    """The fit runs on one intra-op thread whatever torch was set to, and gives its seed's
+    weights back bit for bit (a threaded reduction had two fits of one seed disagree)."""
+    import torch
+
+    from models.rom.narx_common import fit_tanh_layer
+
+    rng = np.random.default_rng(3)
+    Z = rng.uniform(-1.0, 1.0, (150_000, 6))  # a design's size: reductions split over threads
+    target = np.tanh(Z @ rng.normal(size=6)) + 0.1 * Z[:, 0] ** 2
+    before = torch.get_num_threads()
+    fits = []
+    for threads in (2, 1, 2):
+        torch.set_num_threads(threads)
+        fits.append(fit_tanh_layer(Z, target, hidden=6, max_iter=60, seed=5, floor=None))
+        assert torch.get_num_threads() == threads  # restored
+    torch.set_num_threads(before)
+    for other in fits[1:]:
+        for a, b in zip(fits[0], other, strict=True):
+            assert np.array_equal(a, b)
