@@ -710,7 +710,8 @@ def demo_runs(d: dict[str, Any]) -> str:
     for i, run in enumerate(d["runs"], 1):
         criteria = {c["name"]: c for c in (run.get("verdict") or {}).get("criteria", [])}
         misses = criteria.get("deadline_miss_rate", {}).get("figure")
-        warned = ", ".join(n for n, c in criteria.items() if c["status"] != "ok") or "none"
+        warned = ", ".join(f"{n} {c['figure']:g}" + (f" {c['unit']}" if c["unit"] else "")
+                           for n, c in criteria.items() if c["status"] != "ok") or "none"
         split = run.get("split") or {}
         nrmse = {part: {s["name"]: s["nrmse_pct"] for s in split[part]["signals"]}
                  for part in ("total", "coupling", "rom") if part in split}
