@@ -1,7 +1,6 @@
 """FMI figures: C evaluation cost of exported ROMs, FMU step cost per exchange, FMU-built vs native.
 
-    python bench/bench_fmu.py [--quick] [--sections c_eval,fmu_step,kernel]
-    python bench/bench_fmu.py --sections agreement --out bench/results/fmu.agreement.json
+    python bench/bench_fmu.py [--quick] [--sections c_eval,fmu_step,kernel,agreement]
 
 * ``c_eval``: the C evaluator of `hil rom export` (the FMU's own source, compiled with its
   flags), ns per call in a tight C loop over 1024 random box points (PCE, FFNN) and per NARX
@@ -16,14 +15,16 @@
   ``--quick``: 10 s runs.
 
 Writes ``bench/results/fmu.json`` (``results/bench-quick/fmu.json`` with ``--quick``).
-``agreement`` runs in a process of its own: after ``fmu_step`` has loaded the pythonfmu FOM
-into this Python, building another pythonfmu FMU in it can fail (docs/fmi.md, the known
-defect), so it is not among the default sections and refused beside them.
+Every section runs in a Python process of its own and writes its figures before that process
+ends: a pythonfmu FMU loaded into a running Python (``fmu_step``'s FOM, ``agreement``'s design)
+can crash it later or break the next build (docs/fmi.md, the known defect).
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
+import sys
 import tempfile
 import time
 import zipfile
@@ -269,22 +270,37 @@ def agreement(quick: bool) -> dict[str, Any]:
     return result
 
 
+def _section_in_child(name: str, quick: bool, folder: Path) -> dict[str, Any]:
+    """One section in a Python of its own: its figures, or the reason it gave none."""
+    out = folder / f"{name}.json"
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--sections", name, "--out", str(out),
+           *(["--quick"] if quick else [])]
+    code = subprocess.call(cmd, cwd=T.ROOT)
+    if out.exists():  # written before the process ended, whatever ended it
+        return json.loads(out.read_text())["results"][name]
+    return {"error": f"the section's process ended with {code} before writing its figures"}
+
+
 def main() -> int:
     p = T.parser(__doc__.splitlines()[0])
-    p.add_argument("--sections", default=",".join(s for s in SECTIONS if s != "agreement"),
-                   help=f"comma-separated subset of {','.join(SECTIONS)} (agreement alone)")
+    p.add_argument("--sections", default=",".join(SECTIONS),
+                   help=f"comma-separated subset of {','.join(SECTIONS)}")
     args = p.parse_args()
     meta = T.run_meta()
     chosen = [s for s in args.sections.split(",") if s]
     unknown = sorted(set(chosen) - set(SECTIONS))
     if unknown:
         p.error(f"--sections: unknown {unknown}; expected some of {list(SECTIONS)}")
-    if "agreement" in chosen and len(chosen) > 1:
-        p.error("--sections: agreement runs alone (a pythonfmu FMU loaded by another section "
-                "leaves this Python unfit to build one)")
-    results = {name: globals()[name](args.quick) for name in chosen}
+    if len(chosen) == 1:
+        results = {chosen[0]: globals()[chosen[0]](args.quick)}
+    else:  # each section in its own process: see the module's docstring
+        with tempfile.TemporaryDirectory() as tmp:
+            results = {name: _section_in_child(name, args.quick, Path(tmp)) for name in chosen}
     T.write_result(T.result_path("fmu", args.quick, args.out), meta, results)
-    return 0
+    failed = [name for name, r in results.items() if "error" in r]
+    for name in failed:
+        print(f"bench_fmu: {name}: {results[name]['error']}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -49,11 +49,7 @@ RESULTS: dict[str, list[str]] = {
     "studies": ["studies.py"],
     "narx_selection": ["narx_selection.py"],
     "narx_accuracy": ["narx_accuracy.py"],
-    # two processes: the pythonfmu FMU that fmu_step loads into its Python leaves that
-    # interpreter unfit to build another (docs/fmi.md, the known defect)
-    "fmu": ["bench_fmu.py", "--sections", "c_eval,fmu_step,kernel"],
-    "fmu_agreement": ["bench_fmu.py", "--sections", "agreement", "--out",
-                      "bench/results/fmu.agreement.json"],
+    "fmu": ["bench_fmu.py"],
     "auth": ["bench_auth.py"],
     "docs_figures": ["docs_figures.py"],
     "demo_runs": ["demo_runs.py", "--runs", "3"],

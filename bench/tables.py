@@ -671,8 +671,8 @@ def fmu_agreement(d: dict[str, Any]) -> str:
             ("Table 3, tau_fw", f"{t3['native']:.6f} % native, {t3['fmu']:.6f} % through the "
                                 f"FMU ({a['table3_diff_points']:.2g} points apart)")]
     lines = ["| | FMU-built against native |", "|---|---|"] + [f"| {x} | {y} |" for x, y in rows]
-    lines += ["", f"`python bench/bench_fmu.py --sections agreement --out "
-                  f"bench/results/fmu.agreement.json`, {_made_at(d)}; the FMU design took "
+    lines += ["", f"`python bench/bench_fmu.py`, section `agreement` of "
+                  f"`bench/results/fmu.json`, {_made_at(d)}; the FMU design took "
                   f"{a['design_s']:.0f} s."]
     return "\n".join(lines)
 
@@ -780,8 +780,7 @@ TABLES: tuple[Table, ...] = (
     Table("soak", ("bench/results/soak.json",), soak, ("docs/faults.md",)),
     Table("noise", ("bench/results/noise.json", "bench/results/noise.auth.json"), noise,
           ("docs/faults.md",)),
-    Table("fmu-agreement", ("bench/results/fmu.agreement.json",), fmu_agreement,
-          ("docs/fmi.md",)),
+    Table("fmu-agreement", ("bench/results/fmu.json",), fmu_agreement, ("docs/fmi.md",)),
     Table("fmu-costs", ("bench/results/fmu.json",), fmu_costs, ("docs/fmi.md",)),
     Table("demo-runs", ("bench/results/demo_runs.json",), demo_runs, ("README.md",)),
     Table("realtime-runs", ("bench/results/acceptance_rt.json", "bench/results/campaign.json"),
