@@ -663,11 +663,10 @@ def fmu_agreement(d: dict[str, Any]) -> str:
             ("basis and coefficients",
              ("the same basis" if a["same_basis"] else "**another basis**")
              + f"; coefficients at most {a['coef_max_rel_diff']:.2g} apart relative "
-               f"({a['coef_max_diff_rel_to_largest']:.2g} of the largest); the black-box recipe "
-               f"on the native design's values: "
-               f"{a['coef_max_rel_diff_native_values_blackbox_recipe']:.2g}"),
-            ("dead zone", f"learned from the data {a['data_dead_zone_N']:.3f} N; the brake's "
-                          f"cut-off force {a['native_cutoff_N']:.3f} N"),
+               f"({a['coef_max_diff_rel_to_largest']:.2g} of the largest)"),
+            ("dead zone", f"learned from the data {a['data_dead_zone_N']:.3f} N; the FOM's own "
+                          f"cut-off force (grey-box, for reference) "
+                          f"{a['fom_cutoff_N_grey_box_reference']:.3f} N"),
             ("Table 3, tau_fw", f"{t3['native']:.6f} % native, {t3['fmu']:.6f} % through the "
                                 f"FMU ({a['table3_diff_points']:.2g} points apart)")]
     lines = ["| | FMU-built against native |", "|---|---|"] + [f"| {x} | {y} |" for x, y in rows]
