@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     suffix = "" if set(args.modes.split(",")) == set(MODES) else f".{args.modes}"
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {"meta": T.finish_meta(run_meta), "duration_s": duration, "uptime": load,
-            "command": " ".join(sys.argv)}
+            "command": run_meta["command"]}  # from the repository root, no path of the machine
     (RESULTS / f"compensation{suffix}.json").write_text(json.dumps({**meta, "rows": rows},
                                                                    indent=1) + "\n")
     (RESULTS / f"compensation{suffix}.md").write_text(
