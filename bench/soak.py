@@ -77,7 +77,7 @@ class Sampler:
         self._loop = BackgroundLoop("soak-sampler", self._sample, SAMPLE_S)
 
     def _sample(self) -> None:
-        k = getattr(self.host, "_rows_done", 0)
+        k = self.host.rows_done
         self.samples.append({"t_s": round(time.monotonic() - self._t0, 1), "exchange": k,
                              "host_rss_mb": _rss_mb(os.getpid()),
                              "bench_rss_mb": _rss_mb(self.bench_pid)})

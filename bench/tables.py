@@ -263,6 +263,16 @@ def readme_timing(d: dict[str, Any]) -> str:
                      + (f"{compute:.1f} s" if compute >= 10 else f"{compute:.3f} s")
                      + f" | {brakes} | {us['engine']:.2f} | {us['body']:.2f} | "
                        f"{us['ecvt']:.2f} |")
+    roms = [r["configs"][c] for c in ("pce", "ffnn", "mixed")]
+    fom, ref = r["configs"]["fom"], r["configs"]["fom-reference"]
+    brakes = [fom["substructure_us_median"]["brakes"] / c["substructure_us_median"]["brakes"]
+              for c in roms]
+    whole = [fom["compute_s_median"] / c["compute_s_median"] for c in roms]
+    versus_ref = [ref["compute_s_median"] / c["compute_s_median"] for c in roms]
+    lines += ["", f"A ROM makes the brake substructure {min(brakes):.1f}-{max(brakes):.1f}x "
+                  f"cheaper per exchange than the efficient FOM and the whole run "
+                  f"{min(whole):.2f}-{max(whole):.2f}x; against the reference FOM the whole run "
+                  f"would be {min(versus_ref):.0f}-{max(versus_ref):.0f}x cheaper."]
     accuracy = r.get("fom_vs_reference_nrmse_pct")
     if accuracy:
         lines += ["", "The efficient FOM against the reference FOM, the same runs, NRMSE: "
@@ -537,7 +547,8 @@ def _span(values: list[float]) -> str:
 
 def _probe(p: dict[str, Any]) -> str:
     late, over = p["lateness_us"], p["over_ms"]
-    return (f"wake-up lateness p99 {late['p99']:.0f} µs, max {late['max'] / 1e3:.1f} ms; "
+    p99 = f"{late['p99']:.2g}" if late["p99"] < 10 else f"{late['p99']:.0f}"
+    return (f"wake-up lateness p99 {p99} µs, max {late['max'] / 1e3:.1f} ms; "
             f"{over['1']} > 1 ms, {over['3']} > 3 ms, {over['10']} > 10 ms")
 
 
