@@ -77,7 +77,8 @@ def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, 
         "torque_scale": node.output_torque_scale,
         "feedback_sent": c.feedback_sent, "commands_received": c.commands_received,
         "commands_rejected": c.commands_rejected,
-        "lost": node.rx.lost, "checks": c.checks}
+        "lost": node.rx.lost, "checks": c.checks,
+        "phases_us": node.phases.summary()}
     if injector is not None:
         out["faults"] = injector.summary()
     return out

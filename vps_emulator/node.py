@@ -39,6 +39,7 @@ from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
 from hil.link.faults import FaultInjectingBus
+from hil.link.phases import PhaseTimes
 from hil.link.session import SessionLink, offer_is_fresh
 from models.ecvt import Ecvt, EcvtParameters
 from vps_emulator.watchdog import START_GRACE_S, Watchdog
@@ -49,6 +50,11 @@ FRAME_LOGGING_LEVEL = 9
 
 #: the feedback sent on start answers "command -1" (seq = modulus - 1)
 INITIAL_SEQ = -1
+#: the phases of one free-mode period that steps (:class:`~hil.link.phases.PhaseTimes`): the
+#: received frames checked and applied, the eCVT advanced, the feedback (and status) sent
+BENCH_PHASES = ("receive", "model", "send")
+#: periods whose phases are kept (the latest: 52 s at 5 kHz)
+PHASE_CAPACITY = 1 << 18
 #: commands a run may start on (more lost at the start of a run and the bench waits for the
 #: sequence number to wrap, 256 periods)
 OPENING_COMMANDS = 16
@@ -138,6 +144,10 @@ class EcvtNode:
         self._ramp_ticks = 0
         self.stop_requested = False
         self.safe_stop_ns = 0
+        #: where the free-mode periods' time went (the serving loop marks them)
+        self.phases = PhaseTimes(BENCH_PHASES, PHASE_CAPACITY)
+        #: when the last :meth:`step` had advanced the eCVT [perf_counter_ns] (0: no step)
+        self.model_done_ns = 0
         #: verdicts already told in the log (the first refusal of each kind is)
         self._told: set[Check] = set()
         self._mode_told = ""
@@ -351,6 +361,7 @@ class EcvtNode:
             return
         seq, tau_en, w_vd, thr = self._latest
         w_en, tau_vd = self.ecvt.advance(tau_en, w_vd, min(max(thr, 0.0), 1.0), self.period_s)
+        self.model_done_ns = time.perf_counter_ns()
         self.counters.steps += 1
         self._periods += 1
         self._send_feedback(seq, w_en, tau_vd)

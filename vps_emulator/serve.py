@@ -124,6 +124,7 @@ class _Serving:
                                                    or time.perf_counter_ns()))
         due = self.clock.due_ns
         self.clock.wait()
+        woke = time.perf_counter_ns()
         msg = node.bus.recv(0.0)
         while msg is not None:
             self.take(msg, due)
@@ -131,7 +132,15 @@ class _Serving:
         shift = self.phase.correction() if self.phase is not None else 0
         if shift:
             self.clock.shift(shift)
+        received = time.perf_counter_ns()
+        node.model_done_ns = 0
         node.free_tick()
+        if node.model_done_ns:  # it stepped: the period's phases
+            times = node.phases
+            m = times.row(times.periods)
+            marks = times.marks
+            marks[m], marks[m + 1], marks[m + 2] = woke, received, node.model_done_ns
+            marks[m + 3] = time.perf_counter_ns()
 
     def bus_wait(self) -> None:
         """Idle states and lockstep: wait on the bus; in SAFE_STOP ramp once per period."""

@@ -3,6 +3,7 @@ with it."""
 
 from __future__ import annotations
 
+import json
 import logging
 import subprocess
 import sys
@@ -22,7 +23,7 @@ class BenchProcess:
     """``vps-emulator`` running as a child on ``bus_spec`` (a context manager).
 
     It exits by itself on the host's STOP (``--exit-on-stop``); :meth:`close` waits for that,
-    then terminates, then kills it.
+    then terminates, then kills it, and keeps the bench's ``--json`` summary (:attr:`summary`).
 
     Parameters
     ----------
@@ -40,15 +41,19 @@ class BenchProcess:
         self.command = [sys.executable, "-m", "vps_emulator", "--bus", bus_spec,
                         "--mode", "lockstep" if sync == "lockstep" else "free",
                         "--exit-on-stop", "--idle-timeout", f"{IDLE_TIMEOUT_S:g}",
-                        "--lockstep-timeout", str(lockstep_timeout)]
+                        "--lockstep-timeout", str(lockstep_timeout), "--json"]
         if pacing == "fast":
             self.command += ["--pacing", "fast"]
         if inject:
             self.command += ["--inject", inject, "--seed", str(seed)]
         if auth is not None:
             self.command += ["--auth", str(auth)]
-        self._process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL)
+        # its stdout carries one line, the summary, at exit: a pipe never fills
+        self._process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL,
+                                         stdout=subprocess.PIPE, text=True)
         self._closed = False
+        #: the bench's ``--json`` summary once it exited (empty if it printed none)
+        self.summary: dict = {}
         logger.info("spawned vps-emulator pid %d on %s", self._process.pid, bus_spec)
 
     @property
@@ -67,15 +72,25 @@ class BenchProcess:
         self._closed = True
         process = self._process
         try:
-            process.wait(timeout=EXIT_WAIT_S)
+            self._keep_summary(process.communicate(timeout=EXIT_WAIT_S)[0])
             return
         except subprocess.TimeoutExpired:
             process.terminate()
         try:
-            process.wait(timeout=TERMINATE_WAIT_S)
+            self._keep_summary(process.communicate(timeout=TERMINATE_WAIT_S)[0])
         except subprocess.TimeoutExpired:
             process.kill()
-            process.wait()
+            self._keep_summary(process.communicate()[0])
+
+    def _keep_summary(self, stdout: str | None) -> None:
+        for line in reversed((stdout or "").strip().splitlines()):
+            try:
+                found = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(found, dict):
+                self.summary = found
+                return
 
     def __enter__(self) -> BenchProcess:
         return self

@@ -69,6 +69,7 @@ from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
+from hil.link.phases import PhaseTimes
 from hil.link.session import SessionLink, offer_stamp
 from models.errors import NumericalFault
 from models.progress import progress_bar
@@ -106,6 +107,11 @@ BUSY_LISTEN_S = 0.1
 MODE_EVIDENCE = 6
 #: GIL hand-over interval while the loop runs [s] (Python's default is 5 ms)
 GIL_SWITCH_INTERVAL_S = 1e-4
+#: the phases of one exchange, in the order they run (:class:`~hil.link.phases.PhaseTimes`):
+#: received frames checked, supervision, the host's command computed, command (and status)
+#: packed and sent, the lockstep reply awaited (0 in free sync), the host substructures
+#: advanced over the period, the statistics and the recorders' watermarks
+HOST_PHASES = ("drain", "supervise", "command", "send", "reply_wait", "model", "bookkeeping")
 
 
 class Intake(NamedTuple):
@@ -293,6 +299,7 @@ class Host:
         self.signals = SIGNALS
         self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
         self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
+        self.phases = PhaseTimes(HOST_PHASES, max(self.n, 1))
         #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
         #: any stall of the host itself since (see Host._excuse_own_stall)
         self._wait_from_ns = np.full(self.n, 0, dtype=np.int64)  # np.full: pages touched now
@@ -719,6 +726,8 @@ class Host:
         """Exchange after exchange until the end or a stop reason (``loop.reason``)."""
         free = self.config.sync_mode == "free"
         quiet = self.quiet
+        marks, row = self.phases.marks, self.phases.row
+        now = time.perf_counter_ns
         for k in range(self.n):
             loop.k = k
             if quiet is not None:  # the recorders' threads may hold the GIL until the tick
@@ -728,17 +737,23 @@ class Host:
             clock.wait()
             if quiet is not None:
                 quiet.busy()
-            t_start = time.perf_counter_ns()
+            t_start = now()
+            m = row(k)
+            marks[m] = t_start
             self._excuse_own_stall(loop, k, t_start)
             self._drain(loop, k)
+            marks[m + 1] = now()
             loop.reason = self._supervise(loop, k, clock.lateness_ns)
             if loop.reason:
                 return
-            wait_ns = self._step(loop, k)
+            marks[m + 2] = now()
+            wait_ns = self._step(loop, k, m)
             if loop.reason:
                 return
-            self._bookkeeping(loop, k, clock.lateness_ns,
-                              time.perf_counter_ns() - t_start - wait_ns)
+            t_model = now()
+            marks[m + 6] = t_model
+            self._bookkeeping(loop, k, clock.lateness_ns, t_model - t_start - wait_ns)
+            marks[m + 7] = now()
             if bar is not None and k % 500 == 0:
                 bar.update(k - bar.n)
         loop.k = self.n
@@ -849,19 +864,24 @@ class Host:
         return (f"bench left running at exchange {k}: it reports {state} ({reason}); this "
                 f"host sent no stop (a STOP/CONFIGURE/RESET from another node?)")
 
-    def _step(self, loop: _LoopState, k: int) -> int:
-        """Command k out, the host substructures over [t_k, t_k+1]; returns the lockstep wait."""
+    def _step(self, loop: _LoopState, k: int, m: int) -> int:
+        """Command k out, the host substructures over [t_k, t_k+1]; returns the lockstep wait.
+        ``m``: this exchange's first phase mark (the command, send and reply marks are set
+        here)."""
         cfg = self.config
+        marks = self.phases.marks
         w_en, tau_vd = self._predictor.predict(k) if self._compensating else (loop.w_en,
                                                                              loop.tau_vd)
         tau_en, w_vd, thr = self.model.host_command(w_en)
         t_send = time.perf_counter_ns()
+        marks[m + 3] = t_send
         self._send(self._cmd_id, self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr),
                    k * self._period_s)
         self.stats.on_send(k, t_send)
         self._wait_from_ns[k] = t_send
         if k % STATUS_EVERY == 0:
             self._send_status(k)
+        marks[m + 4] = time.perf_counter_ns()
         wait_ns = 0
         reply = NOTHING
         if cfg.sync_mode == "lockstep":
@@ -876,6 +896,7 @@ class Host:
                     f"bench lost")
                 loop.detection = 1
                 return wait_ns
+        marks[m + 5] = time.perf_counter_ns()
         loop.age = k - loop.fb_j
         self.record[k] = self.model.advance_host(w_en, tau_vd, k)
         if reply.arrived:
@@ -928,6 +949,8 @@ class Host:
                          "bench_watchdog_periods": cfg.bench_watchdog_periods,
                          "compensate": cfg.compensate},
             substructure_us=self.model.substructure_us(self.record[:rows]),
+            phases_us=self.phases.summary(),
+            bench_summary=self.bench.summary if self.bench is not None else {},
             metadata=self.metadata, bus=self.link.bus_report())
 
     def _await_reply(self, k: int, timeout: float) -> Intake:

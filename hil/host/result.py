@@ -52,6 +52,11 @@ class HostResult:
     supervision: dict[str, Any] = field(default_factory=dict)
     #: mean cost per exchange of each host substructure [us] (HybridModel.substructure_us)
     substructure_us: dict[str, float] = field(default_factory=dict)
+    #: where an exchange's time went: p50/p99 of each phase of the loop [us]
+    #: (hil.host.loop.HOST_PHASES; ``total``: wake-up to the end of the bookkeeping)
+    phases_us: dict[str, Any] = field(default_factory=dict)
+    #: the spawned bench's own ``--json`` summary (its phases included); empty otherwise
+    bench_summary: dict[str, Any] = field(default_factory=dict)
     #: what made the run (hil.host.recording.metadata), the same as in every recording
     metadata: dict[str, Any] = field(default_factory=dict)
     #: the bus as the host's checks saw it (hil.link.session.SessionLink.bus_report): verdict
@@ -82,6 +87,8 @@ class HostResult:
             "lateness_us": d["lateness_us"],
             "counters": self.counters,
             "substructure_us": self.substructure_us,
+            "phases_us": self.phases_us,
+            **({"bench_summary": self.bench_summary} if self.bench_summary else {}),
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,
             "detection_ms": self.detection_ms,

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from hil.host.loop import Host, HostConfig
+from hil.host.loop import HOST_PHASES, Host, HostConfig
 from hil.host.recording.hdf5 import read_recording
 from hil.host.signals import TABLE4_SIGNALS
 from hil.link.bus import AUTO_GROUP, AUTO_PORT
@@ -74,6 +74,16 @@ def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
     # the bench's power-on status (sent before it joins our session) is an announcement, not a
     # rejected frame; nothing else fails its checks on a clean bus
     assert summary["frames_rejected"] == 0 and set(summary["checks"]) == {"ok"}, summary
+    # where the exchanges' time went, phase by phase; lockstep waits for each reply
+    phases = summary["phases_us"]
+    assert list(phases) == [*HOST_PHASES, "total"]
+    assert all(p["p50"] >= 0 and p["p99"] >= p["p50"] for p in phases.values()), phases
+    assert phases["reply_wait"]["p50"] > 0
+    assert phases["total"]["p50"] >= phases["model"]["p50"] + phases["reply_wait"]["p50"]
+    # the spawned bench's own summary: it stepped once per command and stopped on our STOP
+    bench = summary["bench_summary"]
+    assert bench["steps"] == round(LAUNCH_S * 1000) and bench["state"] == "ready", bench
+    assert bench["exit_code"] == 0
     data, attrs = read_recording(out)
     assert attrs["complete"] is True and attrs["source"] == "hil-host"
     assert attrs["bus"].startswith(f"udp_multicast:{AUTO_GROUP},port=")
@@ -96,11 +106,15 @@ def test_realtime_free_run_summary(virtual_channel, tmp_path, linear_rom_slots) 
                         pacing="realtime", sync="free", max_feedback_loss=50,
                         watchdog_periods=50,
                         rerun_file=tmp_path / "run.rrd", log_frames=tmp_path / "frames.blf")
-    with bench_in_thread(virtual_channel, mode="free", pacing="realtime"), \
+    with bench_in_thread(virtual_channel, mode="free", pacing="realtime") as bench, \
             Host(config, linear_rom_slots) as host:
         result = host.run()
     s = result.summary()
     assert result.complete, result.reason
+    # the free-running bench's periods that stepped, phase by phase
+    bench_phases = bench.phases.summary()
+    assert list(bench_phases) == ["receive", "model", "send", "total"]
+    assert bench.phases.periods >= 900 and bench_phases["model"]["p50"] > 0, bench_phases
     assert s["steps"] == 1001
     assert s["frames_sent"] >= 1000
     # every command is either answered, still in flight, or counted as unanswered
