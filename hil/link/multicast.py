@@ -4,7 +4,13 @@ group, without the looped-back copies of a node's own frames, filtering before i
 udp_multicast loops every frame back to its own sender as well (python-can 4.6 cannot turn that
 off: ``receive_own_messages=True`` is not implemented and ``False`` does not stop the kernel's
 loopback copy), so :class:`OwnFrameFilterBus` drops the copies of the frames it sent itself: a
-node never takes its own frames for the other node's. Frame filters (``can_filters``) are
+node never takes its own frames for the other node's. On Linux the kernel drops them: the node
+sends from a socket of its own (its own source port) and a socket filter (classic BPF, as
+SocketCAN filters frames in the kernel) on the receiving socket refuses datagrams from that
+port, so an own copy never wakes the node, costs no system call and no comparison (on the
+loop's path that was the largest single cost of a received frame here: ~29 µs with the caches
+cold after a sleep, against 12 µs for a ``sendto``). Where no socket filter can be attached,
+the copies are recognised in user space, byte for byte. Frame filters (``can_filters``) are
 applied to the frame ID read straight from the datagram, before anything is unpacked: a frame
 nobody asked for costs a comparison, not a ``can.Message`` (python-can's ``udp_multicast`` has
 no kernel filter: every datagram to the group reaches every member).
@@ -16,7 +22,9 @@ Registered under the ``can.interface`` entry point; ``udp_multicast:`` bus specs
 from __future__ import annotations
 
 import collections
+import ctypes
 import ipaddress
+import logging
 import socket
 import struct
 from pathlib import Path
@@ -31,6 +39,8 @@ from hil.link.errors import BusConfigError
 
 __all__ = ["OwnFrameFilterBus", "multicast_ifindex", "peek_arbitration_id"]
 
+logger = logging.getLogger(__name__)
+
 #: UDP port python-can's udp_multicast uses by default (the project's ``auto`` port)
 DEFAULT_PORT = 47100
 #: own frames sent but not yet seen looped back; beyond it the oldest are forgotten
@@ -42,6 +52,32 @@ _IPV6_ROUTES = Path("/proc/net/ipv6_route")
 _PACKED_PREFIX = b"\x8b\xa9timestamp\xcb"
 _ID_KEY = b"\xaearbitration_id"
 _ID_AT = 35
+#: Linux SO_ATTACH_FILTER and the classic BPF instructions the filters use (linux/filter.h)
+SO_ATTACH_FILTER = 26
+_BPF_LD_H_ABS = 0x28  # A = the 16-bit word at offset k (a UDP socket's filter sees the UDP header)
+_BPF_JEQ_K = 0x15  # if A == k skip jt instructions, else skip jf
+_BPF_RET_K = 0x06  # accept k bytes (0: drop)
+_BPF_ACCEPT = 0xFFFFFFFF
+
+
+def _bpf_program(*instructions: tuple[int, int, int, int]) -> tuple[bytes, ctypes.Array]:
+    """``struct sock_fprog`` for ``instructions`` (code, jt, jf, k) and the buffer it points to
+    (kept alive until the filter is attached: the kernel copies it)."""
+    code = ctypes.create_string_buffer(b"".join(struct.pack("HBBI", *i) for i in instructions))
+    return struct.pack("HL", len(instructions), ctypes.addressof(code)), code
+
+
+def refuse_source_port(sock: socket.socket, port: int) -> None:
+    """Attach a socket filter that drops every UDP datagram whose source port is ``port``."""
+    program, _code = _bpf_program((_BPF_LD_H_ABS, 0, 0, 0), (_BPF_JEQ_K, 0, 1, port),
+                                  (_BPF_RET_K, 0, 0, 0), (_BPF_RET_K, 0, 0, _BPF_ACCEPT))
+    sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, program)
+
+
+def refuse_all(sock: socket.socket) -> None:
+    """Attach a socket filter that drops every datagram (a socket that only sends)."""
+    program, _code = _bpf_program((_BPF_RET_K, 0, 0, 0))
+    sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, program)
 
 
 def peek_arbitration_id(data: bytes) -> int | None:
@@ -88,7 +124,16 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
     only datagrams addressed to the group, so a unicast datagram from the network to the port
     is never read as a frame (python-can binds every interface). IPv6 groups are pinned to the
     interface of :func:`multicast_ifindex` (bind scope, sending and membership alike).
+
+    Frames leave from a second socket (an ephemeral source port of this node's own, refusing
+    everything it could receive) and the receiving socket refuses that port in the kernel
+    (:attr:`kernel_own_filter`; False where no socket filter can be attached: then both go
+    through the one socket, as in python-can, and the bus recognises its copies itself).
     """
+
+    #: set by _create_socket
+    _tx: socket.socket | None = None
+    kernel_own_filter = False
 
     def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
         sock = socket.socket(address_family, socket.SOCK_DGRAM)
@@ -103,6 +148,7 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
                 sock.bind((self.group, self.port))
                 sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
                                 group + struct.pack("@I", socket.INADDR_ANY))
+                self._open_sender(sock, address_family, ("0.0.0.0", 0))
                 return sock
             index = multicast_ifindex(self.group)
             sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, self.hop_limit)
@@ -110,17 +156,59 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
             sock.bind((self.group, self.port, 0, index))
             sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_JOIN_GROUP,
                             group + struct.pack("@I", index))
+            self._open_sender(sock, address_family, ("::", 0, 0, 0), index)
             return sock
         except OSError:
             sock.close()
             raise
+
+    def _open_sender(self, receiver: socket.socket, family: socket.AddressFamily,
+                     address: tuple, index: int = 0) -> None:
+        """The sending socket, and the receiver's filter against its port (or neither)."""
+        tx = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            if family == socket.AF_INET:
+                tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, self.hop_limit)
+            else:
+                tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, self.hop_limit)
+                tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_IF, index)
+            refuse_all(tx)  # before bind: nothing sent to its port is ever queued
+            tx.bind(address)
+            refuse_source_port(receiver, tx.getsockname()[1])
+        except (OSError, AttributeError, ValueError) as err:  # no socket filters here
+            tx.close()
+            logger.debug("udp_multicast: no kernel filter for own frames (%s)", err)
+            return
+        self._tx = tx
+        self.kernel_own_filter = True
+
+    def send(self, data: bytes, timeout: float | None = None) -> None:
+        if self._tx is None:
+            super().send(data, timeout)
+            return
+        if timeout != self._last_send_timeout:
+            self._last_send_timeout = timeout
+            self._tx.settimeout(timeout)
+        try:
+            if self._tx.sendto(data, self._send_destination) < len(data):
+                raise can.CanTimeoutError()
+        except TimeoutError:
+            raise can.CanTimeoutError() from None
+        except OSError as error:
+            raise can.CanOperationError("failed to send via socket") from error
+
+    def shutdown(self) -> None:
+        if self._tx is not None:
+            self._tx.close()
+        super().shutdown()
 
 
 class OwnFrameFilterBus(UdpMulticastBus):
     """python-can ``udp_multicast`` bound to its group (:class:`_GroupBoundMulticast`) that does
     not hand a node the frames it sent itself.
 
-    The kernel loops every datagram back to the sending socket, in send order. Each sent
+    With the kernel's filter (:attr:`kernel_own_filter`) the copies never arrive. Without it:
+    the kernel loops every datagram back to the sending socket, in send order. Each sent
     datagram (the packed frame, its send timestamp included) is remembered until its copy comes
     back; a received datagram equal to a remembered one is that copy and is dropped unread (a
     peer's datagram never equals a pending own one: it carries the peer's timestamp, an alive
@@ -137,11 +225,17 @@ class OwnFrameFilterBus(UdpMulticastBus):
         self.filtered = 0
         # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
         can.BusABC.__init__(self, channel, **kwargs)
-        self._multicast = _GroupBoundMulticast(channel, port, hop_limit)
+        self._group_bound = _GroupBoundMulticast(channel, port, hop_limit)
+        self._multicast = self._group_bound
         self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
         self._own: collections.deque[bytes] = collections.deque(maxlen=OWN_FRAME_MEMORY)
-        #: looped-back copies of own frames dropped on receive
+        #: looped-back copies of own frames dropped on receive (in user space)
         self.own_dropped = 0
+
+    @property
+    def kernel_own_filter(self) -> bool:
+        """True if the kernel drops this node's own frames before they reach it."""
+        return self._group_bound.kernel_own_filter
 
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         # python-can's hook: kept as (id, mask) pairs for the check before unpacking
@@ -151,7 +245,8 @@ class OwnFrameFilterBus(UdpMulticastBus):
         if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
         data = pack_message(msg)
-        self._own.append(data)
+        if not self.kernel_own_filter:
+            self._own.append(data)
         self._multicast.send(data, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:

@@ -324,7 +324,9 @@ def test_two_auto_opens_meet_and_never_see_their_own_frames(monkeypatch):
         assert [bytes(m.data)[0] for m in got_bench] == list(range(20))
         assert [m.arbitration_id for m in got_host] == [0x101] * 20
         assert host.recv(0.2) is None and bench.recv(0.0) is None  # own copies all dropped
-        assert host.own_dropped == 20 and bench.own_dropped == 20
+        # ... by the kernel (Linux socket filters): none reached either node
+        assert host.kernel_own_filter and bench.kernel_own_filter
+        assert host.own_dropped == 0 and bench.own_dropped == 0
 
 
 def _host_addresses() -> list[str]:

@@ -41,3 +41,66 @@ def test_filtered_frames_never_reach_the_receiver_and_are_counted() -> None:
 
 def test_the_interfaces_are_python_can_plugins() -> None:
     assert {"hil-remote", "hil-udp-multicast"} <= set(can.VALID_INTERFACES)
+
+
+def _private_multicast():
+    spec = private_spec()
+    if spec.interface != "udp_multicast":
+        pytest.skip("private bus is not udp_multicast here")
+    return spec
+
+
+def _exchange(a: OwnFrameFilterBus, b: OwnFrameFilterBus) -> tuple[list, list]:
+    """Each bus sends one frame; what each receives."""
+    a.send(can.Message(arbitration_id=0x101, data=b"\x0a" * 8, is_extended_id=False))
+    b.send(can.Message(arbitration_id=0x202, data=b"\x0b" * 8, is_extended_id=False))
+    seen: tuple[list, list] = ([], [])
+    for bus, got in zip((a, b), seen, strict=True):
+        msg = bus.recv(2.0)
+        while msg is not None:
+            got.append(msg.arbitration_id)
+            msg = bus.recv(0.2)
+    return seen
+
+
+@pytest.mark.timeout(30)
+def test_the_kernel_drops_a_nodes_own_frames() -> None:
+    spec = _private_multicast()
+    with open_bus(spec) as a, open_bus(spec) as b:
+        assert a.kernel_own_filter and b.kernel_own_filter
+        seen_by_a, seen_by_b = _exchange(a, b)
+        assert seen_by_a == [0x202] and seen_by_b == [0x101]
+        # the copies never reached user space: nothing was recognised there
+        assert a.own_dropped == 0 and b.own_dropped == 0
+
+
+@pytest.mark.timeout(30)
+def test_without_socket_filters_the_copies_are_dropped_in_user_space(monkeypatch) -> None:
+    from hil.link import multicast
+
+    def no_filters(sock, port):
+        raise OSError("socket filters not supported")
+
+    monkeypatch.setattr(multicast, "refuse_source_port", no_filters)
+    spec = _private_multicast()
+    with open_bus(spec) as a, open_bus(spec) as b:
+        assert not a.kernel_own_filter
+        seen_by_a, seen_by_b = _exchange(a, b)
+        assert seen_by_a == [0x202] and seen_by_b == [0x101]
+        assert a.own_dropped == 1 and b.own_dropped == 1
+
+
+@pytest.mark.timeout(30)
+def test_a_node_with_the_kernel_filter_meets_one_without_it(monkeypatch) -> None:
+    """The filter changes the sending port, nothing else: a python-can ``udp_multicast`` peer
+    (one socket, its own copies looped back) and a filtered node see each other's frames."""
+    from hil.link import multicast
+
+    spec = _private_multicast()
+    with open_bus(spec) as filtered:
+        monkeypatch.setattr(multicast, "refuse_source_port",
+                            lambda sock, port: (_ for _ in ()).throw(OSError("none")))
+        with open_bus(spec) as plain:
+            assert filtered.kernel_own_filter and not plain.kernel_own_filter
+            seen_by_filtered, seen_by_plain = _exchange(filtered, plain)
+    assert seen_by_filtered == [0x202] and seen_by_plain == [0x101]
