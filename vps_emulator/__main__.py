@@ -13,6 +13,7 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hil.link.affinity import allowed_cpus, pin_process
 from hil.link.auth import Authenticator, AuthKeyError, load_key
 from hil.link.bus import auto_spec, open_bus, parse_bus_spec
 from hil.link.clock import realtime_io
@@ -59,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "tau_vd out, matched by name; docs/fmi.md)")
     parser.add_argument("--map", type=Path, default=None, metavar="FILE",
                         help="JSON object renaming contract signals to the FMU's variables")
+    parser.add_argument("--cpus", default=None, metavar="LIST",
+                        help="run on these CPUs only, e.g. 0 or 0,2 (off the host loop's core "
+                             "on a shared machine; hil-host --cpu auto passes it)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on exit")
     parser.add_argument("--verbose", "-v", action="count", default=0)
     return parser
@@ -98,6 +102,22 @@ def _validate(args: argparse.Namespace) -> list[str]:
     return problems
 
 
+def _cpus(args: argparse.Namespace, problems: list[str]) -> frozenset[int]:
+    """The CPUs of ``--cpus`` (empty: not given, or a problem noted)."""
+    if args.cpus is None:
+        return frozenset()
+    allowed = allowed_cpus()
+    try:
+        cpus = frozenset(int(c) for c in args.cpus.split(","))
+    except ValueError:
+        cpus = frozenset({-1})
+    if not cpus or not cpus <= allowed:
+        problems.append(f"--cpus: expected a comma-separated list of the CPUs this process may "
+                        f"use ({','.join(map(str, sorted(allowed)))}), got {args.cpus!r}")
+        return frozenset()
+    return cpus
+
+
 def _authenticator(args: argparse.Namespace, problems: list[str]) -> Authenticator | None:
     """The authenticated mode's verifier/signer from ``--auth KEYFILE`` (or None)."""
     if args.auth is None:
@@ -116,11 +136,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING - 10 * args.verbose, stream=sys.stderr,
                         format="%(asctime)s vps-emulator %(levelname)s %(message)s")
     problems = _validate(args)
+    cpus = _cpus(args, problems)
     auth = _authenticator(args, problems)
     injector = _injector(args, problems)
     factory = _ecvt_factory(args, problems)
     if problems:
         return _refuse(args, "; ".join(problems), "; ".join(problems))
+    placement = pin_process(cpus) if cpus else "not pinned"
     stop = StopFlag()
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
@@ -144,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = 128 + stop.signum
         if args.json:
             extra = {"phase_lock": phase[-1].summary()} if phase else {}
-            _emit({**summary(node, injector), **extra, "exit_code": code})
+            _emit({**summary(node, injector), **extra, "cpu": placement, "exit_code": code})
     return code
 
 

@@ -53,6 +53,7 @@ FLAGS: dict[str, str] = {
     "watchdog_ms": "--watchdog-ms", "watchdog_periods": "--watchdog-periods",
     "compensate": "--compensate", "lockstep_timeout": "--lockstep-timeout",
     "inject": "--inject", "inject_bench": "--inject-vps", "seed": "--seed", "auth": "--auth",
+    "cpu": "--cpu",
 }
 
 _AUTH_HELP = ("authenticated mode (SecOC-like MAC + freshness on CAN FD frames; docs/security.md):"
@@ -79,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: free with realtime pacing, lockstep with fast")
     p.add_argument("--spawn-vps", action="store_true",
                    help="start vps-emulator as a child process on the same bus")
+    p.add_argument("--cpu", default="none",
+                   help="real-time pacing: auto puts the loop thread on the highest CPU and "
+                        "every other thread, and a spawned bench, on the others; N: the loop's "
+                        "CPU; none: the scheduler places them")
     _add_output_arguments(p)
     p.add_argument("--feedback-timeout-ms", type=float, default=FEEDBACK_TIMEOUT_MS,
                    help="the run stops when the oldest unanswered command has waited longer "
@@ -166,7 +171,7 @@ def _config(args: argparse.Namespace) -> HostConfig:
         max_feedback_loss=args.max_feedback_loss, watchdog_ms=args.watchdog_ms,
         watchdog_periods=args.watchdog_periods, compensate=args.compensate,
         lockstep_timeout=args.lockstep_timeout, inject=args.inject,
-        inject_bench=args.inject_vps, seed=args.seed, auth=args.auth,
+        inject_bench=args.inject_vps, seed=args.seed, auth=args.auth, cpu=args.cpu,
         progress=not args.quiet and sys.stderr.isatty())
     config.validate(names=FLAGS)
     check_exchanges(config.duration, config.period_s)

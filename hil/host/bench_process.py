@@ -33,10 +33,12 @@ class BenchProcess:
     lockstep_timeout : the bench's lockstep watchdog [s].
     inject : the bench side's fault injection spec ("" none), seeded by ``seed``.
     auth : the key file of the authenticated mode (None: plain).
+    cpus : the CPUs the bench runs on (None: any).
     """
 
     def __init__(self, bus_spec: str, *, sync: str, pacing: str, lockstep_timeout: float,
-                 inject: str = "", seed: int = 0, auth: Path | None = None) -> None:
+                 inject: str = "", seed: int = 0, auth: Path | None = None,
+                 cpus: frozenset[int] | None = None) -> None:
         #: the command line the bench was started with
         self.command = [sys.executable, "-m", "vps_emulator", "--bus", bus_spec,
                         "--mode", "lockstep" if sync == "lockstep" else "free",
@@ -48,6 +50,8 @@ class BenchProcess:
             self.command += ["--inject", inject, "--seed", str(seed)]
         if auth is not None:
             self.command += ["--auth", str(auth)]
+        if cpus:
+            self.command += ["--cpus", ",".join(map(str, sorted(cpus)))]
         # its stdout carries one line, the summary, at exit: a pipe never fills
         self._process = subprocess.Popen(self.command, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.PIPE, text=True)

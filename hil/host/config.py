@@ -104,6 +104,21 @@ class HostConfig:
     duration_limit: float = 45.0
     #: driving inputs (models.scenario.Scenario); None: the paper scenario
     scenario: Any = None
+    #: CPU placement (hil.link.affinity): "auto" puts the loop thread on the highest allowed
+    #: CPU and every other thread (recorders, a spawned bench) on the rest; "none" leaves the
+    #: scheduler to it; a number is the loop's CPU
+    cpu: str = "none"
+
+    def loop_cpus(self) -> tuple[int, frozenset[int]] | None:
+        """The loop's CPU and the other threads' CPUs (None: not pinned)."""
+        from hil.link.affinity import allowed_cpus, pick_cpus  # noqa: PLC0415
+
+        if self.cpu == "none" or self.pacing != "realtime":
+            return None
+        if self.cpu == "auto":
+            return pick_cpus()
+        loop = int(self.cpu)
+        return loop, allowed_cpus() - {loop}
 
     @property
     def period_s(self) -> float:
@@ -133,6 +148,17 @@ class HostConfig:
             return self.sync
         return "free" if self.pacing == "realtime" else "lockstep"
 
+    def _cpu_problems(self) -> list[tuple[str, str]]:
+        from hil.link.affinity import allowed_cpus  # noqa: PLC0415
+
+        if self.cpu in ("auto", "none"):
+            return []
+        allowed = sorted(allowed_cpus())
+        if not self.cpu.isdigit() or int(self.cpu) not in allowed or len(allowed) < 2:
+            return [("cpu", f"expected auto|none or one of the CPUs this process may use, with "
+                            f"another left for the rest ({allowed}), got {self.cpu!r}")]
+        return []
+
     def validate(self, names: Mapping[str, str] | None = None) -> None:
         """Check every field; raise one :class:`HostConfigError` listing all problems.
 
@@ -148,7 +174,8 @@ class HostConfig:
         names = names or {}
         problems = [*self._run_problems(), *self._supervision_problems(),
                     *self._injection_problems(), *_output_problems(self, names),
-                    *self._auth_problems(), *self._bus_load_problems()]
+                    *self._auth_problems(), *self._bus_load_problems(),
+                    *self._cpu_problems()]
         return [(names.get(name, name), message) for name, message in problems]
 
     def bus_budget(self) -> tuple[BusBudget, bool] | None:

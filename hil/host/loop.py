@@ -53,6 +53,7 @@ from hil.host.quiet import QuietWindow
 from hil.host.recording.metadata import run_metadata
 from hil.host.recording.outputs import OutputPaths, OutputSet
 from hil.host.result import HostResult
+from hil.link.affinity import LoopCore
 from hil.link.auth import Authenticator, load_key
 from hil.link.clock import RealtimeClock, realtime_io
 from hil.link.contract import (
@@ -218,6 +219,8 @@ class Host:
         self._init_model(config, slots)
         #: rows of ``record`` written by the loop (n + 1 once complete: the final row)
         self.rows_done = 0
+        #: where the loop ran (hil.link.affinity.LoopCore.placement), once it ran
+        self.cpu_placement = "not pinned"
         self._stop_sent = False
         self._closed = False
         #: when the loop will not need the GIL: the recorders' threads write then (realtime only)
@@ -373,9 +376,11 @@ class Host:
 
     def _spawn_bench(self) -> BenchProcess:
         cfg = self.config
+        placement = cfg.loop_cpus()
         return BenchProcess(self.bus_spec, sync=cfg.sync_mode, pacing=cfg.pacing,
                             lockstep_timeout=cfg.lockstep_timeout, inject=cfg.inject_bench,
-                            seed=cfg.seed, auth=cfg.auth)
+                            seed=cfg.seed, auth=cfg.auth,
+                            cpus=placement[1] if placement else None)
 
     def _open_outputs(self) -> OutputSet:
         cfg = self.config
@@ -698,8 +703,10 @@ class Host:
         gc.freeze()
         self.outputs.start_clock(time.time())  # the wall_time timeline of the Rerun recording
         interrupted: KeyboardInterrupt | None = None
+        placement = self.config.loop_cpus()
+        core = LoopCore(*placement) if placement else LoopCore(None)
         try:
-            with clock:
+            with core, clock:
                 self._exchanges(loop, clock, bar)
         except KeyboardInterrupt as err:  # Ctrl-C, SIGTERM: the partial run's result rides on it
             loop.reason, interrupted = str(err) or "interrupted", err
@@ -716,6 +723,7 @@ class Host:
             gc.unfreeze()
             if bar is not None:
                 bar.close()
+        self.cpu_placement = core.placement
         result = self._result(loop, clock)
         if interrupted is not None:
             interrupted.result = result  # type: ignore[attr-defined]
@@ -949,7 +957,7 @@ class Host:
                          "bench_watchdog_periods": cfg.bench_watchdog_periods,
                          "compensate": cfg.compensate},
             substructure_us=self.model.substructure_us(self.record[:rows]),
-            phases_us=self.phases.summary(),
+            phases_us=self.phases.summary(), cpu=self.cpu_placement,
             bench_summary=self.bench.summary if self.bench is not None else {},
             metadata=self.metadata, bus=self.link.bus_report())
 

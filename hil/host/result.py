@@ -55,6 +55,8 @@ class HostResult:
     #: where an exchange's time went: p50/p99 of each phase of the loop [us]
     #: (hil.host.loop.HOST_PHASES; ``total``: wake-up to the end of the bookkeeping)
     phases_us: dict[str, Any] = field(default_factory=dict)
+    #: where the loop thread ran (hil.link.affinity.LoopCore.placement)
+    cpu: str = "not pinned"
     #: the spawned bench's own ``--json`` summary (its phases included); empty otherwise
     bench_summary: dict[str, Any] = field(default_factory=dict)
     #: what made the run (hil.host.recording.metadata), the same as in every recording
@@ -88,6 +90,7 @@ class HostResult:
             "counters": self.counters,
             "substructure_us": self.substructure_us,
             "phases_us": self.phases_us,
+            "cpu": self.cpu,
             **({"bench_summary": self.bench_summary} if self.bench_summary else {}),
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,

@@ -20,8 +20,11 @@ logger = logging.getLogger(__name__)
 PACING = ("realtime", "fast")
 #: default spin window before each deadline [ns]; sleep covers the rest of the period
 DEFAULT_SPIN_NS = 100_000
-#: never spin longer than this fraction of the period (RT throttling guard)
-MAX_SPIN_FRACTION = 0.5
+#: never spin longer than this fraction of the period: a spin is CPU time taken from the other
+#: threads and nodes of a small machine (and, under SCHED_FIFO, a step towards RT throttling);
+#: a sleep under SCHED_FIFO overshoots by p50 4 / p99 16 us here (5 kHz, 15 000 ticks), so 10 %
+#: leaves the 1 kHz window at 100 us and still covers p99 at 5 kHz (20 us)
+MAX_SPIN_FRACTION = 0.1
 _PR_SET_TIMERSLACK = 29
 
 
@@ -83,7 +86,8 @@ class RealtimeClock:
     With ``realtime=True`` the calling thread asks for ``SCHED_FIFO`` (``priority``) on
     :meth:`start` and restores its previous policy on :meth:`close`; if refused it falls back to
     the normal scheduler with 1 ns timer slack, and ``sched`` says what was obtained. Pure
-    busy-waiting under SCHED_FIFO trips RT throttling, so the spin is capped at half a period.
+    busy-waiting under SCHED_FIFO trips RT throttling, so the spin is capped at a tenth of a period
+    (:data:`MAX_SPIN_FRACTION`).
 
     Parameters
     ----------

@@ -56,6 +56,7 @@ def _unwritable() -> str:
     (["--inject-vps", "drop=0.1"], "--inject-vps", "only for a spawned bench"),
     (["--max-feedback-loss", "0"], "--max-feedback-loss", "expected [1, 1000]"),
     (["--watchdog-periods", "300"], "--watchdog-periods", "expected [1, 255]"),
+    (["--cpu", "99"], "--cpu", "expected auto|none or one of the CPUs"),
     (["--brakes", "pce", "--roms", "/proc/hil-roms"], "--roms", "not writable"),
     (["--brakes", "pce", "--roms", "/etc/hostname"], "--roms", "expected a directory"),
 ])
@@ -95,6 +96,8 @@ def test_hil_rom_corrupt_file(tmp_path, capsys) -> None:
     (["--lockstep-timeout", "0"], "--lockstep-timeout", "expected (0, 60] s"),
     (["--ramp-periods", "0"], "--ramp-periods", "expected [1, 1000]"),
     (["--mode", "sometimes"], "--mode", "invalid choice"),
+    (["--cpus", "0,99"], "--cpus", "comma-separated list of the CPUs this process may use"),
+    (["--cpus", "zero"], "--cpus", "comma-separated list of the CPUs this process may use"),
 ])
 def test_vps_emulator_config_errors(argv, field, allowed, closed_port, capsys) -> None:
     argv = [a.format(port=closed_port) for a in argv]

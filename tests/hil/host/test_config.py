@@ -83,3 +83,13 @@ def test_a_simulated_bus_is_told_what_a_real_one_would_carry() -> None:
     load, real = HostConfig(bus="socketcan:can0,bitrate=500000", rate_hz=1250.0).bus_budget()
     assert real and load.kind == "0.5 Mbit/s classic CAN" and 0.7 < load.load <= 1.0
     assert "little margin" in load.verdict()
+
+
+def test_a_cpu_outside_the_allowed_ones_is_refused_naming_the_flag() -> None:
+    with pytest.raises(HostConfigError, match=r"--cpu: expected auto\|none or one of the CPUs"):
+        HostConfig(cpu="99").validate(names=FLAGS)
+    with pytest.raises(HostConfigError, match="--cpu"):
+        HostConfig(cpu="first").validate(names=FLAGS)
+    HostConfig(cpu="auto").validate()
+    assert HostConfig(cpu="none").loop_cpus() is None
+    assert HostConfig(cpu="auto", pacing="fast", sync="lockstep").loop_cpus() is None

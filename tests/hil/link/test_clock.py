@@ -79,9 +79,11 @@ def test_validation_lists_every_problem():
         assert fragment in text
 
 
-def test_spin_capped_at_half_period():
+def test_spin_capped_at_a_tenth_of_the_period():
     clock = RealtimeClock(100_000, spin_ns=1_000_000)
-    assert clock.spin_ns == 50_000
+    assert clock.spin_ns == 10_000
+    assert RealtimeClock(1_000_000).spin_ns == 100_000  # 1 kHz: the default window
+    assert RealtimeClock(200_000).spin_ns == 20_000  # 5 kHz
     clock.close()
     clock.close()  # idempotent
 
