@@ -202,6 +202,34 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
             self._tx.close()
         super().shutdown()
 
+    def recv(self, timeout: float | None = None) -> tuple[bytes, Any, float] | None:
+        """python-can's receive; a look without waiting (``timeout`` 0, the drains of both
+        loops) is one non-blocking ``recvmsg`` instead of ``select`` and then ``recvmsg``."""
+        if timeout != 0.0 or not self.timestamp_nanosecond:
+            return super().recv(timeout)
+        try:
+            data, ancillary, _flags, sender = self._socket.recvmsg(
+                self.max_buffer, self.received_ancillary_buffer_size, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
+        return data, sender, self._kernel_timestamp(ancillary)
+
+    def _kernel_timestamp(self, ancillary: list[tuple[int, int, bytes]]) -> float:
+        """The SO_TIMESTAMPNS receive time [s] (python-can's checks)."""
+        if len(ancillary) != 1:
+            raise can.CanOperationError(
+                "Only requested a single extra field but got a different amount")
+        level, kind, payload = ancillary[0]
+        if level != socket.SOL_SOCKET or kind != SO_TIMESTAMPNS:
+            raise can.CanOperationError("received control message type that was not requested")
+        seconds, nanoseconds = struct.unpack(self.received_timestamp_struct, payload)
+        if nanoseconds >= 1_000_000_000:
+            raise can.CanOperationError(
+                f"Timestamp nanoseconds field was out of range: {nanoseconds} not less than 1e9")
+        return float(seconds + nanoseconds * 1.0e-9)
+
 
 class OwnFrameFilterBus(UdpMulticastBus):
     """python-can ``udp_multicast`` bound to its group (:class:`_GroupBoundMulticast`) that does

@@ -104,3 +104,21 @@ def test_a_node_with_the_kernel_filter_meets_one_without_it(monkeypatch) -> None
             assert filtered.kernel_own_filter and not plain.kernel_own_filter
             seen_by_filtered, seen_by_plain = _exchange(filtered, plain)
     assert seen_by_filtered == [0x202] and seen_by_plain == [0x101]
+
+
+@pytest.mark.timeout(30)
+def test_a_look_without_waiting_reads_a_queued_frame_with_its_kernel_time() -> None:
+    import time
+
+    spec = _private_multicast()
+    with open_bus(spec) as a, open_bus(spec) as b:
+        assert b.recv(0.0) is None  # nothing queued: no frame, no wait
+        sent = time.time()
+        a.send(can.Message(arbitration_id=0x101, data=b"\x0a" * 8, is_extended_id=False))
+        deadline = time.monotonic() + 2.0
+        got = b.recv(0.0)
+        while got is None and time.monotonic() < deadline:
+            got = b.recv(0.0)
+        assert got is not None and got.arbitration_id == 0x101
+        assert sent - 0.01 <= got.timestamp <= time.time()  # the kernel's receive time
+        assert b.recv(0.0) is None
