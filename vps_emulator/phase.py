@@ -12,7 +12,8 @@ node synchronises to a master's cyclic frames (TTCAN reference messages; EtherCA
 *lead* of a command is the time from its arrival (the kernel's receive timestamp where the bus
 gives one) to the scheduled bench tick that consumed it, and the lock moves the bench's schedule,
 window by window, so that the median lead (modulo the period: a command read after a stall still
-tells the phase) sits at ``lead_fraction`` of a period. The median makes it immune to the
+tells the phase) sits at the target lead (:func:`target_lead_ns`: ``lead_fraction`` of a period,
+less at high rates, where the reply must still be back before the host's next tick). The median makes it immune to the
 platform's stalls and the host's catch-up bursts; a dead band keeps it from hunting on jitter.
 Both clocks count the same CLOCK_MONOTONIC, so after acquisition there is no drift to follow:
 corrections are rare and small, and each shift is far below the eCVT's time constants.
@@ -24,12 +25,19 @@ import time
 
 import numpy as np
 
-__all__ = ["COMMAND_LEAD", "PhaseLock", "arrival_ns"]
+__all__ = ["COMMAND_LEAD", "PhaseLock", "arrival_ns", "target_lead_ns"]
 
 #: target time from a command's arrival to the bench tick that uses it [fraction of a period]:
 #: the host sends ~30 us after its tick and a frame takes ~100 us each way here, so a lead of 0.4
 #: puts the bench tick near mid-period, ~0.35 periods of margin on either side
 COMMAND_LEAD = 0.4
+#: what one round of the exchange takes besides the bench's lead [ns], measured here (1-5 kHz,
+#: bench/exchange_breakdown.py): the host's command leaves ~30 us after its tick, a frame takes
+#: ~35 us each way between two processes, the bench's period (receive, eCVT, send) ~60 us. The
+#: reply is back before the host's next tick only if lead + reserve < period, so at high rates
+#: the lead is the middle of what is left (5 kHz: 20 us), never less than MIN_LEAD
+EXCHANGE_RESERVE_NS = 160_000
+MIN_LEAD = 0.1
 #: commands per correction: a short first window (the first command's phase is the worst), then
 #: longer ones (only the median moves the schedule)
 FIRST_WINDOW = 16
@@ -38,6 +46,19 @@ WINDOW = 128
 DEAD_BAND = 0.05
 #: a frame timestamp this far behind the read time is not a receive timestamp of this frame [s]
 MAX_TIMESTAMP_AGE_S = 0.1
+
+
+def target_lead_ns(period_ns: int, lead_fraction: float = COMMAND_LEAD) -> int:
+    """The lead the lock aims at [ns]: ``lead_fraction`` of the period, or at high rates the
+    middle of what the rest of the round (:data:`EXCHANGE_RESERVE_NS`) leaves of it.
+
+    Examples
+    --------
+    >>> [target_lead_ns(p) for p in (1_000_000, 500_000, 200_000, 100_000)]  # 1, 2, 5, 10 kHz
+    [400000, 170000, 20000, 10000]
+    """
+    spare = (period_ns - EXCHANGE_RESERVE_NS) // 2
+    return round(max(MIN_LEAD * period_ns, min(lead_fraction * period_ns, spare)))
 
 
 def arrival_ns(timestamp_s: float) -> int:
@@ -79,7 +100,7 @@ class PhaseLock:
         if not 0.0 < lead_fraction < 1.0:
             raise ValueError(f"lead_fraction: expected (0, 1) of a period, got {lead_fraction}")
         self.period_ns = int(period_ns)
-        self.lead_ns = round(lead_fraction * period_ns)
+        self.lead_ns = target_lead_ns(self.period_ns, lead_fraction)
         self._errors = np.empty(WINDOW, np.int64)
         self._n = 0
         self._window = FIRST_WINDOW

@@ -92,3 +92,13 @@ def test_clock_shift_moves_the_schedule_not_the_tick_count() -> None:
     clock.shift(250_000)
     assert clock.due_ns == due + 250_000 and clock.t0_ns == 250_000 and clock.k == 1
     clock.close()
+
+
+def test_at_high_rates_the_lead_leaves_room_for_the_reply() -> None:
+    from vps_emulator.phase import EXCHANGE_RESERVE_NS, target_lead_ns
+
+    assert PhaseLock(PERIOD).lead_ns == COMMAND_LEAD * PERIOD  # 1 kHz: a fraction of the period
+    for period in (500_000, 250_000, 200_000):  # 2, 4, 5 kHz
+        lead = PhaseLock(period).lead_ns
+        assert lead == target_lead_ns(period) and lead + EXCHANGE_RESERVE_NS < period
+    assert PhaseLock(100_000).lead_ns == 10_000  # 10 kHz: a tenth, the least
