@@ -13,8 +13,9 @@ node synchronises to a master's cyclic frames (TTCAN reference messages; EtherCA
 gives one) to the scheduled bench tick that consumed it, and the lock moves the bench's schedule,
 window by window, so that the median lead (modulo the period: a command read after a stall still
 tells the phase) sits at the target lead (:func:`target_lead_ns`: ``lead_fraction`` of a period,
-less at high rates, where the reply must still be back before the host's next tick). The median makes it immune to the
-platform's stalls and the host's catch-up bursts; a dead band keeps it from hunting on jitter.
+less at high rates, where the reply must still be back before the host's next tick). The median
+makes it immune to the platform's stalls and the host's catch-up bursts; a dead band keeps it
+from hunting on jitter.
 Both clocks count the same CLOCK_MONOTONIC, so after acquisition there is no drift to follow:
 corrections are rare and small, and each shift is far below the eCVT's time constants.
 """
