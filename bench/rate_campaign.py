@@ -18,7 +18,7 @@ of real time at that rate: every run complete, misses <= 0.5 %, unanswered <= 1 
 age p50 1, NRMSE v <= 0.05 % and tau_vd <= 0.5 %.
 
     python bench/rate_campaign.py [--rates 2000,5000] [--runs 10] [--duration 45]
-        [--brakes mixed] [--quick] [HOST ARGS after --]
+        [--brakes mixed] [--quick] [--strict] [HOST ARGS after --]
 
 Writes ``bench/results/rate_campaign.json`` (``results/bench-quick/`` with ``--quick``).
 """
@@ -104,6 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=45.0, help="seconds per run")
     p.add_argument("--brakes", default="mixed")
     p.add_argument("--quick", action="store_true", help="2 runs of 10 s, into results/bench-quick")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 unless every run of every rate met the acceptance (a gate; "
+                        "without it the exit code says only whether the runs could be measured)")
     p.add_argument("host_args", nargs="*", help="more hil-host arguments (after --)")
     args = p.parse_args(argv)
     if args.quick:
@@ -148,7 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     doc["meta"] = T.finish_meta(meta)
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out.relative_to(T.ROOT)}")
-    return 0 if all(e["met"] == args.runs for e in doc["rates"].values()) else 1
+    measured = all(e["reference"]["exit_code"] == 0 and all(r["exit_code"] is not None
+                                                            for r in e["results"])
+                   for e in doc["rates"].values())
+    met = all(e["met"] == args.runs for e in doc["rates"].values())
+    return 0 if measured and (met or not args.strict) else 1
 
 
 if __name__ == "__main__":

@@ -62,6 +62,11 @@ RESULTS: dict[str, list[str]] = {
     "noise": ["bench_noise.py", "--pairs", "5"],
     "noise_auth": ["bench_noise.py", "--pairs", "3", "--auth"],
     "fmu_realtime": ["fmu_realtime.py"],
+    # before: the revision that added the phase timing, the last before the leaner exchange
+    "exchange_breakdown": ["exchange_breakdown.py", "--against",
+                           "6e123cf9f3475f205a2e3a8443add0d325eb0ef2", "--runs", "3",
+                           "--variant", "after=", "--variant", "pinned=--cpu auto"],
+    "rate_campaign": ["rate_campaign.py", "--rates", "2000,5000", "--runs", "3"],
     "soak": ["soak.py"],
 }
 #: bench/README.md's tables: written by `make bench`
