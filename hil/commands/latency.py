@@ -16,6 +16,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="loop rate [Hz]")
     p.add_argument("--duration", type=positive_float("--duration", 0.0, 3600.0), default=10.0,
                    help="how long to measure [s]")
+    p.add_argument("--spin-us", type=float, default=None,
+                   help="the clock's spin window before each tick [us] (default: the nodes' "
+                        "own, 100 us capped at a tenth of the period; 0: sleep only, the "
+                        "overshoot the window must cover)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
 
 
@@ -31,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from hil.link.latency import probe
 
     try:
-        report = probe(args.rate, args.duration)
+        report = probe(args.rate, args.duration, spin_us=args.spin_us)
     except ValueError as err:
         raise ConfigError(str(err)) from err
     s = report.summary()

@@ -22,7 +22,8 @@ PACING = ("realtime", "fast")
 DEFAULT_SPIN_NS = 100_000
 #: never spin longer than this fraction of the period: a spin is CPU time taken from the other
 #: threads and nodes of a small machine (and, under SCHED_FIFO, a step towards RT throttling);
-#: a sleep under SCHED_FIFO overshoots by p50 4 / p99 16 us here (5 kHz, 15 000 ticks), so 10 %
+#: a sleep under SCHED_FIFO overshoots by p50 4 / p99 16 us here (`hil latency --rate 5000
+#: --spin-us 0`), so 10 %
 #: leaves the 1 kHz window at 100 us and still covers p99 at 5 kHz (20 us)
 MAX_SPIN_FRACTION = 0.1
 _PR_SET_TIMERSLACK = 29

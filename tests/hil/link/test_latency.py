@@ -28,3 +28,13 @@ def test_cli_json(capsys) -> None:
     assert main(["latency", "--rate", "1000", "--duration", "0.05", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert {"p50", "p99", "p999", "max"} <= set(s["lateness_us"]) and "sched" in s
+
+
+def test_the_spin_window_is_the_nodes_own_unless_given(capsys) -> None:
+    assert probe(5000.0, 0.01).spin_us == 20.0  # a tenth of the 5 kHz period
+    assert probe(1000.0, 0.01).spin_us == 100.0
+    assert main(["latency", "--rate", "5000", "--duration", "0.01", "--spin-us", "0",
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["spin_us"] == 0.0
+    assert main(["latency", "--rate", "5000", "--duration", "0.01", "--spin-us", "500"]) == 2
+    assert "--spin-us: expected [0, 200] us" in capsys.readouterr().err
