@@ -102,7 +102,8 @@ def run_host(tree: Path, arguments: list[str], duration: float, out: Path) -> di
             "frames_lost": s.get("frames_lost"), "rtt_us": s.get("rtt_us"),
             "feedback_age_periods": s.get("feedback_age_periods"),
             "compute_us": s.get("compute_us"), "lateness_us": s.get("lateness_us"),
-            "host_phases_us": s.get("phases_us"), "bench_phases_us": bench.get("phases_us")}
+            "host_phases_us": s.get("phases_us"), "bench_phases_us": bench.get("phases_us"),
+            "writer_calls_forced": s.get("writer_calls_forced")}
 
 
 def _median_of(runs: list[dict[str, Any]], node: str, phase: str, key: str) -> float | None:

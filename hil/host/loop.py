@@ -958,6 +958,7 @@ class Host:
                          "compensate": cfg.compensate},
             substructure_us=self.model.substructure_us(self.record[:rows]),
             phases_us=self.phases.summary(), cpu=self.cpu_placement,
+            writer_calls_forced=self.quiet.forced if self.quiet is not None else 0,
             bench_summary=self.bench.summary if self.bench is not None else {},
             metadata=self.metadata, bus=self.link.bus_report())
 

@@ -57,6 +57,9 @@ class HostResult:
     phases_us: dict[str, Any] = field(default_factory=dict)
     #: where the loop thread ran (hil.link.affinity.LoopCore.placement)
     cpu: str = "not pinned"
+    #: recorder calls that found no quiet window of the loop in time and went ahead anyway
+    #: (hil.host.quiet.QuietWindow.forced: each may delay a tick by the call's length)
+    writer_calls_forced: int = 0
     #: the spawned bench's own ``--json`` summary (its phases included); empty otherwise
     bench_summary: dict[str, Any] = field(default_factory=dict)
     #: what made the run (hil.host.recording.metadata), the same as in every recording
@@ -91,6 +94,7 @@ class HostResult:
             "substructure_us": self.substructure_us,
             "phases_us": self.phases_us,
             "cpu": self.cpu,
+            "writer_calls_forced": self.writer_calls_forced,
             **({"bench_summary": self.bench_summary} if self.bench_summary else {}),
             "bench_state": self.bench_state,
             "detection_periods": self.detection_periods,

@@ -79,6 +79,7 @@ def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
     assert list(phases) == [*HOST_PHASES, "total"]
     assert all(p["p50"] >= 0 and p["p99"] >= p["p50"] for p in phases.values()), phases
     assert phases["reply_wait"]["p50"] > 0
+    assert summary["writer_calls_forced"] == 0  # fast pacing: no quiet windows to wait for
     assert phases["total"]["p50"] >= phases["model"]["p50"] + phases["reply_wait"]["p50"]
     # the spawned bench's own summary: it stepped once per command and stopped on our STOP
     bench = summary["bench_summary"]
