@@ -739,6 +739,78 @@ def demo_runs(d: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def exchange_breakdown(d: dict[str, Any]) -> str:
+    """docs/realtime.md: where an exchange's time goes on both nodes, per tree (before/after)."""
+    trees = d["trees"]
+    labels = list(trees)
+    header = ["node", "phase"]
+    for label in labels:
+        header += [f"{label} p50 [µs]", f"{label} p99 [µs]"]
+    rows = []
+    for node in ("host", "bench"):
+        phases: list[str] = []
+        for label in labels:
+            phases += [p for p in trees[label]["breakdown_us"][node] if p not in phases]
+        for phase in phases:
+            row = [node, f"**{phase}**" if phase == "total" else phase]
+            for label in labels:
+                cell = trees[label]["breakdown_us"][node].get(phase) or {}
+                row += [_f(cell.get("p50")), _f(cell.get("p99"))]
+            rows.append(row)
+    lines = [f"`{d['command']}`, {d['runs_per_tree']} runs per tree, interleaved; each figure "
+             f"the median over the runs of the run's p50 / p99.", ""]
+    for label in labels:
+        t = trees[label]
+        extra = f" `{t['extra_args']}`" if t.get("extra_args") else ""
+        misses = ", ".join(map(str, t["deadline_misses"]))
+        lines.append(f"- **{label}**: revision `{t['revision'][:7]}`{extra}; {t['complete']} of "
+                     f"{t['runs']} complete; deadline misses {misses}; host compute p50 / p99 "
+                     f"{_f(t['compute_p50_us'])} / {_f(t['compute_p99_us'])} µs; round trip "
+                     f"p50 {_f(t['rtt_p50_us'], 0)} µs")
+    return "\n".join([*lines, "", _table(header, rows), "", _made_at(d)])
+
+
+def rate_campaign(d: dict[str, Any]) -> str:
+    """docs/realtime.md: real time at higher exchange rates against the acceptance."""
+    lim = d["limits"]
+    header = ["rate", "runs meeting all", "complete", "misses [%]", "unanswered [%]",
+              "age p50", "NRMSE v / tau_vd [%]", "host compute p50 / p99 [µs]",
+              "round trip p50 [µs]", "recorder calls forced", "what was missed"]
+    rows = []
+    for rate, e in d["rates"].items():
+        runs = e["results"]
+        done = [r for r in runs if r["complete"]]
+
+        def span(key: str, sub: str | None = None, runs: list = done) -> str:
+            values = [(r.get(key) or {}).get(sub) if sub else r.get(key) for r in runs]
+            values = [v for v in values if v is not None]
+            if not values:
+                return "-"
+            lo, hi = min(values), max(values)
+            return _f(lo, 2) if lo == hi else f"{_f(lo, 2)}-{_f(hi, 2)}"
+        nrmse = " / ".join(span("nrmse_pct", name) for name in ("v", "tau_vd"))
+        counts: dict[str, int] = {}
+        for r in runs:
+            for m in r["missed"]:
+                kind = " ".join(m.split(":")[0].split()[:2 if m.startswith(("NRMSE", "age"))
+                                                       else 1])
+                counts[kind] = counts.get(kind, 0) + 1
+        missed = [f"{kind} ({n} runs)" for kind, n in counts.items()]
+        rows.append([f"{rate} Hz", f"{e.get('met', 0)} of {len(runs)}",
+                     f"{len(done)} of {len(runs)}", span("misses_pct"), span("unanswered_pct"),
+                     span("feedback_age_periods", "p50"), nrmse,
+                     f"{span('compute_us', 'p50')} / {span('compute_us', 'p99')}",
+                     span("rtt_us", "p50"), span("writer_calls_forced"),
+                     ", ".join(missed) or "nothing"])
+    first = next(iter(d["rates"].values()))
+    head = (f"`{first['command']}` ({d['runs_per_rate']} x {d['duration_s']:g} s per rate, each "
+            f"after `hil latency` at its rate; against `{first['reference']['command']}` at "
+            f"the same period). Acceptance per run: complete, misses <= {lim['misses_pct']} %, "
+            f"unanswered <= {lim['unanswered_pct']} %, feedback age p50 {lim['age_p50']}, NRMSE "
+            f"v <= {lim['nrmse_v_pct']} %, tau_vd <= {lim['nrmse_tau_vd_pct']} %.")
+    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+
+
 # --------------------------------------------------------------------------- the registry
 @dataclass(frozen=True)
 class Table:
@@ -795,6 +867,10 @@ TABLES: tuple[Table, ...] = (
     Table("demo-runs", ("bench/results/demo_runs.json",), demo_runs, ("README.md",)),
     Table("realtime-runs", ("bench/results/acceptance_rt.json", "bench/results/campaign.json"),
           realtime_runs, ("README.md",)),
+    Table("exchange-breakdown", ("bench/results/exchange_breakdown.json",), exchange_breakdown,
+          ("docs/realtime.md",)),
+    Table("rate-campaign", ("bench/results/rate_campaign.json",), rate_campaign,
+          ("docs/realtime.md",)),
 )
 
 
