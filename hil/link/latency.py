@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.link.clock import RealtimeClock
+from hil.link.clock import DEFAULT_SPIN_NS, RealtimeClock
 
 __all__ = ["THRESHOLDS_MS", "LatencyReport", "probe"]
 
@@ -68,10 +68,11 @@ def probe(rate_hz: float, duration_s: float, *, priority: int = 50,
                          f"{spin_us}")
     n = max(1, round(rate_hz * duration_s))
     late = np.empty(n)
-    spin = {} if spin_us is None else {"spin_ns": round(spin_us * 1e3)}
-    with RealtimeClock(round(1e9 / rate_hz), realtime=True, priority=priority, **spin) as clock:
+    spin_ns = DEFAULT_SPIN_NS if spin_us is None else round(spin_us * 1e3)
+    with RealtimeClock(round(1e9 / rate_hz), realtime=True, priority=priority,
+                       spin_ns=spin_ns) as clock:
         for k in range(n):
             clock.wait()
             late[k] = clock.lateness_ns
-        sched, spin_ns = clock.sched, clock.spin_ns
-    return LatencyReport(rate_hz, duration_s, sched, late / 1e3, spin_ns / 1e3)
+        sched, window_ns = clock.sched, clock.spin_ns
+    return LatencyReport(rate_hz, duration_s, sched, late / 1e3, window_ns / 1e3)
