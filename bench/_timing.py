@@ -208,6 +208,26 @@ def parser(description: str) -> argparse.ArgumentParser:
     return p
 
 
+def host_runs_parser(description: str, *, runs: int) -> argparse.ArgumentParser:
+    """The command line of a script that runs ``hil-host`` N times: ``--runs``, ``--duration``,
+    ``--brakes``, ``--quick`` (:func:`host_runs_arguments` applies it)."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--runs", type=int, default=runs, help="runs per configuration")
+    p.add_argument("--duration", type=float, default=45.0, help="seconds per run")
+    p.add_argument("--brakes", default="mixed")
+    p.add_argument("--quick", action="store_true", help="2 runs of 10 s, into results/bench-quick")
+    return p
+
+
+def host_runs_arguments(p: argparse.ArgumentParser,
+                        argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The parsed command line of :func:`host_runs_parser` (``--quick``: 2 runs of 10 s)."""
+    args = p.parse_args(argv)
+    if args.quick:
+        args.runs, args.duration = 2, 10.0
+    return args
+
+
 def result_path(name: str, quick: bool, out: Path | None = None) -> Path:
     """Default output file of a bench."""
     if out is not None:

@@ -140,20 +140,14 @@ def totals(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = T.host_runs_parser(__doc__.splitlines()[0], runs=3)
     p.add_argument("--against", default=None, metavar="REV",
                    help="also run the code of this git revision, interleaved (before/after)")
     p.add_argument("--rate", type=float, default=1000.0, help="exchange rate [Hz]")
-    p.add_argument("--runs", type=int, default=3, help="runs per tree")
-    p.add_argument("--duration", type=float, default=45.0, help="seconds per run")
-    p.add_argument("--brakes", default="mixed")
     p.add_argument("--variant", action="append", default=[], metavar="LABEL=ARGS",
                    help="a run of this tree with more hil-host arguments, e.g. "
                         "'pinned=--cpu auto' (repeatable; default: one run as is, 'after')")
-    p.add_argument("--quick", action="store_true", help="2 runs of 10 s, into results/bench-quick")
-    args = p.parse_args(argv)
-    if args.quick:
-        args.runs, args.duration = 2, 10.0
+    args = T.host_runs_arguments(p, argv)
     meta = T.run_meta()
     head = _git("rev-parse", "HEAD")
     variants = [v.split("=", 1) for v in args.variant] or [["after", ""]]

@@ -98,19 +98,13 @@ def verdict(run: dict[str, Any], exchanges: int) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = T.host_runs_parser(__doc__.splitlines()[0], runs=10)
     p.add_argument("--rates", default="2000,5000", help="exchange rates [Hz], comma-separated")
-    p.add_argument("--runs", type=int, default=10, help="runs per rate")
-    p.add_argument("--duration", type=float, default=45.0, help="seconds per run")
-    p.add_argument("--brakes", default="mixed")
-    p.add_argument("--quick", action="store_true", help="2 runs of 10 s, into results/bench-quick")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 unless every run of every rate met the acceptance (a gate; "
                         "without it the exit code says only whether the runs could be measured)")
     p.add_argument("host_args", nargs="*", help="more hil-host arguments (after --)")
-    args = p.parse_args(argv)
-    if args.quick:
-        args.runs, args.duration = 2, 10.0
+    args = T.host_runs_arguments(p, argv)
     rates = [float(r) for r in args.rates.split(",")]
     meta = T.run_meta()
     doc: dict[str, Any] = {"meta": meta, "limits": LIMITS, "duration_s": args.duration,
