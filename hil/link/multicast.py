@@ -125,8 +125,9 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
     is never read as a frame (python-can binds every interface). IPv6 groups are pinned to the
     interface of :func:`multicast_ifindex` (bind scope, sending and membership alike).
 
-    Frames leave from a second socket (an ephemeral source port of this node's own, refusing
-    everything it could receive) and the receiving socket refuses that port in the kernel
+    Frames leave from a second socket (bound to the group too, on an ephemeral port of this
+    node's own, refusing everything it could receive) and the receiving socket refuses that
+    port in the kernel
     (:attr:`kernel_own_filter`; False where no socket filter can be attached: then both go
     through the one socket, as in python-can, and the bus recognises its copies itself).
     """
@@ -148,7 +149,7 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
                 sock.bind((self.group, self.port))
                 sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
                                 group + struct.pack("@I", socket.INADDR_ANY))
-                self._open_sender(sock, address_family, ("0.0.0.0", 0))
+                self._open_sender(sock, address_family, (self.group, 0))
                 return sock
             index = multicast_ifindex(self.group)
             sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, self.hop_limit)
@@ -156,7 +157,7 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
             sock.bind((self.group, self.port, 0, index))
             sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_JOIN_GROUP,
                             group + struct.pack("@I", index))
-            self._open_sender(sock, address_family, ("::", 0, 0, 0), index)
+            self._open_sender(sock, address_family, (self.group, 0, 0, index), index)
             return sock
         except OSError:
             sock.close()
