@@ -54,16 +54,25 @@ def tool_command(name: str) -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", _ENTRY_MODULES[name]]
 
 
+def last_json(text: str) -> dict[str, Any] | None:
+    """The last line of a command's stdout that is a JSON object (None: there is none)."""
+    for line in reversed(text.strip().splitlines()):
+        try:
+            found = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(found, dict):
+            return found
+    return None
+
+
 def tool_json(cmd: list[str], timeout: float) -> dict[str, Any]:
     """Run a project command that prints one JSON document last (``--json``) from the
     repository root; its document with ``exit_code``, or ``complete: False`` and the tail of
     its stderr when it printed none (a crash or a refusal is a result to report, not a stop)."""
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT,
                           timeout=timeout)
-    try:
-        out: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
-    except (json.JSONDecodeError, IndexError):
-        out = {"complete": False, "reason": proc.stderr.strip()[-400:]}
+    out = last_json(proc.stdout) or {"complete": False, "reason": proc.stderr.strip()[-400:]}
     out["exit_code"] = proc.returncode
     return out
 

@@ -52,24 +52,13 @@ def host_args(args: argparse.Namespace) -> list[str]:
             "--json", "--quiet"]
 
 
-def _json_tail(text: str) -> dict[str, Any] | None:
-    for line in reversed(text.strip().splitlines()):
-        try:
-            found = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(found, dict):
-            return found
-    return None
-
-
 def probe(tree: Path, rate: float) -> dict[str, Any] | None:
     """`hil latency` of this minute: the platform's own wake-up lateness at the run's rate."""
     cmd = [sys.executable, "-m", "hil.cli", "latency", "--rate", f"{rate:g}", "--duration",
            f"{PROBE_S:g}", "--json"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tree,
                           env=_env(tree), timeout=PROBE_S + 60)
-    s = _json_tail(proc.stdout)
+    s = T.last_json(proc.stdout)
     return None if s is None else {"lateness_us": s.get("lateness_us"),
                                    "over_ms": s.get("over_ms")}
 
@@ -92,7 +81,7 @@ def run_host(tree: Path, arguments: list[str], duration: float, out: Path) -> di
         code, stdout, stderr = proc.returncode, proc.stdout, proc.stderr
     except subprocess.TimeoutExpired:  # subprocess.run killed the child it started
         code, stdout, stderr = None, "", f"no result within {duration + SLACK_S:g} s"
-    s = _json_tail(stdout) or {}
+    s = T.last_json(stdout) or {}
     bench = s.get("bench_summary") or {}
     return {"exit_code": code, "complete": bool(s.get("complete")),
             "reason": s.get("reason", "" if s else stderr.strip()[-400:]),
