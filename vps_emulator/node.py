@@ -55,6 +55,8 @@ INITIAL_SEQ = -1
 BENCH_PHASES = ("receive", "model", "send")
 #: periods whose phases are kept (the latest: 52 s at 5 kHz)
 PHASE_CAPACITY = 1 << 18
+#: the name each check is counted under (looked up per received frame)
+_CHECK_NAMES = tuple(check.name.lower() for check in Check)
 #: commands a run may start on (more lost at the start of a run and the bench waits for the
 #: sequence number to wrap, 256 periods)
 OPENING_COMMANDS = 16
@@ -204,7 +206,7 @@ class EcvtNode:
             elif self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
                 check = Check.IMPLAUSIBLE
                 self.rx.revert(self._cmd_id)  # the genuine command keeps its counter slot
-        name = check.name.lower()
+        name = _CHECK_NAMES[check]
         self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
         is_command = msg.arbitration_id == self._cmd_id
         if is_command:

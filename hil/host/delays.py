@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -113,14 +114,16 @@ class DelayStats:
         """
         last = self.last_sent
         j = last - ((last - seq) % self.seq_modulus)
-        if j < 0 or j >= self.capacity or self.send_ns[j] < 0:
+        # scalar reads and writes, no row view or ufunc: this runs for every received feedback
+        sent = int(self.send_ns[j]) if 0 <= j < self.capacity else _NONE
+        if sent < 0:
             self.unmatched += 1
             return _NONE
-        row = self.series[j]
-        if not np.isnan(row[_RTT]):
+        series = self.series
+        if not math.isnan(series[j, _RTT]):
             self.duplicates += 1
             return _NONE
-        row[_RTT] = (t_ns - self.send_ns[j]) * 1e-3
+        series[j, _RTT] = (t_ns - sent) * 1e-3
         if j + 1 < k_now:
             self.late += 1
         return j
@@ -132,11 +135,11 @@ class DelayStats:
         if k >= self.n:
             self.n = k + 1
         if k < self.capacity:
-            row = self.series[k]
-            row[_LATENESS] = lateness_ns * 1e-3
-            row[_COMPUTE] = compute_ns * 1e-3
+            series = self.series
+            series[k, _LATENESS] = lateness_ns * 1e-3
+            series[k, _COMPUTE] = compute_ns * 1e-3
             if age >= 0:
-                row[_AGE] = age
+                series[k, _AGE] = age
 
     @property
     def age(self) -> npt.NDArray[np.float64]:

@@ -45,6 +45,9 @@ logger = logging.getLogger(__name__)
 DEFAULT_PORT = 47100
 #: own frames sent but not yet seen looped back; beyond it the oldest are forgotten
 OWN_FRAME_MEMORY = 256
+#: frame IDs whose filter verdict is remembered (the contract's few; random IDs from noise
+#: start the memory over rather than grow it)
+MAX_FILTER_VERDICTS = 64
 #: the kernel's IPv6 routes, multicast ones included (Linux)
 _IPV6_ROUTES = Path("/proc/net/ipv6_route")
 #: python-can's packed frame: a msgpack map whose first entries are the timestamp (a float64)
@@ -250,6 +253,7 @@ class OwnFrameFilterBus(UdpMulticastBus):
             raise can.CanInterfaceNotImplementedError(
                 "udp_multicast: receive_own_messages is not implemented")
         self._pass: tuple[tuple[int, int], ...] = ()
+        self._verdicts: dict[int, bool] = {}
         #: datagrams dropped by the frame filters before unpacking
         self.filtered = 0
         # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
@@ -269,6 +273,7 @@ class OwnFrameFilterBus(UdpMulticastBus):
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         # python-can's hook: kept as (id, mask) pairs for the check before unpacking
         self._pass = tuple((f["can_id"], f["can_mask"]) for f in filters or ())
+        self._verdicts: dict[int, bool] = {}
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
@@ -305,15 +310,24 @@ class OwnFrameFilterBus(UdpMulticastBus):
         if not self._pass:
             return False
         arb_id = peek_arbitration_id(data)
-        if arb_id is None or any((arb_id ^ can_id) & mask == 0 for can_id, mask in self._pass):
+        if arb_id is None or self._passes(arb_id):
             return False
         self.filtered += 1
         return True
 
     def _filtered_here(self, arb_id: int) -> bool:
         """True if the filters were applied to this frame already (BusABC need not again)."""
-        return not self._pass or any((arb_id ^ can_id) & mask == 0
-                                     for can_id, mask in self._pass)
+        return not self._pass or self._passes(arb_id)
+
+    def _passes(self, arb_id: int) -> bool:
+        """The filters' verdict on a frame ID, worked out once per ID (a bus carries a few)."""
+        verdict = self._verdicts.get(arb_id)
+        if verdict is None:
+            if len(self._verdicts) >= MAX_FILTER_VERDICTS:  # random IDs must not grow it
+                self._verdicts.clear()
+            verdict = self._verdicts[arb_id] = any(
+                (arb_id ^ can_id) & mask == 0 for can_id, mask in self._pass)
+        return verdict
 
     def _is_own_copy(self, data: bytes) -> bool:
         own = self._own

@@ -677,8 +677,11 @@ class E2EReceiver:
             stream.last, stream.last_data = alive, data
             stream.anchors = ((alive, data),) if used else ()
             return status
-        if data == stream.last_data or any(data == known for _, known in anchors):
+        if data == stream.last_data:
             return _STALE
+        for _, known in anchors:  # a loop, not any() over a generator: once per frame
+            if data == known:
+                return _STALE
         max_delta = self.max_delta
         delta = (alive - last) & 15
         if not 1 <= delta <= max_delta:

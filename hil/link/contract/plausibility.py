@@ -81,11 +81,7 @@ def check_range(frame: FrameCodec, values: Sequence[float]) -> str | None:
     >>> check_range(load_contract().command, (0, 150.0, 100.0, 0.5))
     'tau_en'
     """
-    for name, value in zip(frame.signals, values, strict=True):
-        lay = frame.layouts[name]
-        if lay.is_physical and not (lay.minimum <= value <= lay.maximum):
-            return name
-    return None
+    return _Bounds(frame, RateLimits()).outside_range(values)
 
 
 def check_rate(frame: FrameCodec, previous: Sequence[float], values: Sequence[float],
@@ -103,14 +99,36 @@ def check_rate(frame: FrameCodec, previous: Sequence[float], values: Sequence[fl
     >>> check_rate(fb, (0, 167.0, 10.0), (1, 900.0, 10.0), 1e-3, RateLimits())
     'w_en'
     """
-    for index, name in enumerate(frame.signals):
-        rate = limits.rates.get(name)
-        if rate is None:
-            continue
-        allowance = rate * dt + 2.0 * frame.layouts[name].scale
-        if not abs(values[index] - previous[index]) <= allowance:
-            return name
-    return None
+    return _Bounds(frame, limits).too_fast(previous, values, dt)
+
+
+class _Bounds:
+    """One frame's range and rate limits, looked up once: the checks run on every received
+    frame of both nodes, where a name lookup per signal and value was most of their cost."""
+
+    __slots__ = ("ranges", "rates")
+
+    def __init__(self, frame: FrameCodec, limits: RateLimits) -> None:
+        layouts = [(i, name, frame.layouts[name]) for i, name in enumerate(frame.signals)]
+        #: (index, name, minimum, maximum) of each physical signal, in signal order
+        self.ranges = tuple((i, name, lay.minimum, lay.maximum) for i, name, lay in layouts
+                            if lay.is_physical)
+        #: (index, name, rate limit, quantisation allowance) of each rate-checked signal
+        self.rates = tuple((i, name, limits.rates[name], 2.0 * lay.scale)
+                           for i, name, lay in layouts if name in limits.rates)
+
+    def outside_range(self, values: Sequence[float]) -> str | None:
+        for index, name, low, high in self.ranges:
+            if not low <= values[index] <= high:  # NaN too
+                return name
+        return None
+
+    def too_fast(self, previous: Sequence[float], values: Sequence[float],
+                 dt: float) -> str | None:
+        for index, name, rate, quantum in self.rates:
+            if not abs(values[index] - previous[index]) <= rate * dt + quantum:
+                return name
+        return None
 
 
 class Plausibility:
@@ -140,6 +158,7 @@ class Plausibility:
         self.limits = limits or RateLimits()
         self._seq_index = frame.signals.index("seq")
         self._seq_mod = 1 << frame.layouts["seq"].length
+        self._bounds = _Bounds(frame, self.limits)
         self._previous: Sequence[float] | None = None
         #: the accepted values before ``_previous``: the reference if ``_previous`` was a stray
         self._before: Sequence[float] | None = None
@@ -155,7 +174,7 @@ class Plausibility:
         # a longer gap is genuine after a stall of the sender (a host catching up sends a
         # burst, the bench answers the newest): allowed, but its allowance stays capped
         steps = min(max(steps, 1), MAX_SEQ_GAP)
-        return check_rate(self.frame, previous, values, steps * self.period_s, self.limits)
+        return self._bounds.too_fast(previous, values, steps * self.period_s)
 
     def check(self, values: Sequence[float]) -> tuple[Check, str | None]:
         """``(OK, None)`` or ``(IMPLAUSIBLE, signal)``; accepted values become the reference.
@@ -165,7 +184,7 @@ class Plausibility:
         enough to pass, as a third of feedback frames do against a 16-period allowance), and
         the genuine stream must not be refused from then on because a stray moved the
         reference (in lockstep, every refused answer stalls the host)."""
-        bad = check_range(self.frame, values)
+        bad = self._bounds.outside_range(values)
         previous, before = self._previous, self._before
         if bad is None and previous is not None:
             bad = self._rate(previous, values)

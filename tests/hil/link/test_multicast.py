@@ -7,7 +7,7 @@ import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
 from hil.link.bus import open_bus, private_spec
-from hil.link.multicast import OwnFrameFilterBus, peek_arbitration_id
+from hil.link.multicast import MAX_FILTER_VERDICTS, OwnFrameFilterBus, peek_arbitration_id
 
 
 @pytest.mark.parametrize("arb_id", [0, 0x7F, 0x80, 0xFF, 0x100, 0x7FF, 0xFFFF, 0x1FFFFFFF])
@@ -37,6 +37,21 @@ def test_filtered_frames_never_reach_the_receiver_and_are_counted() -> None:
         assert got is not None and got.arbitration_id == 0x101
         assert rx.recv(0.3) is None
         assert rx.filtered == 3
+
+
+@pytest.mark.timeout(30)
+def test_the_filter_verdicts_follow_new_filters_and_stay_bounded() -> None:
+    spec = private_spec()
+    if spec.interface != "udp_multicast":
+        pytest.skip("private bus is not udp_multicast here")
+    with open_bus(spec, can_filters=[{"can_id": 0x101, "can_mask": 0x7FF}]) as rx:
+        assert isinstance(rx, OwnFrameFilterBus)
+        assert rx._filtered_here(0x101) and not rx._filtered_here(0x102)
+        for arb_id in range(0x200, 0x200 + 5 * MAX_FILTER_VERDICTS):  # noise of random IDs
+            rx._filtered_here(arb_id)
+        assert len(rx._verdicts) <= MAX_FILTER_VERDICTS
+        rx.set_filters([{"can_id": 0x102, "can_mask": 0x7FF}])
+        assert rx._filtered_here(0x102) and not rx._filtered_here(0x101)
 
 
 def test_the_interfaces_are_python_can_plugins() -> None:
