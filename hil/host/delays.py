@@ -57,6 +57,9 @@ class DelayStats:
         Exchange period [ns].
     seq_modulus : int
         Modulus of the sequence number on the bus (256 for the 8-bit ``seq``).
+    series : ndarray of float64, shape (n_exchanges, 4), optional
+        Where to keep :attr:`series` (e.g. memory shared with a writer process); allocated
+        when None.
 
     Attributes
     ----------
@@ -70,7 +73,8 @@ class DelayStats:
         Received frames per E2E verdict.
     """
 
-    def __init__(self, n_exchanges: int, period_ns: int, *, seq_modulus: int = 256) -> None:
+    def __init__(self, n_exchanges: int, period_ns: int, *, seq_modulus: int = 256,
+                 series: npt.NDArray[np.float64] | None = None) -> None:
         if n_exchanges < 0:
             raise ValueError(f"n_exchanges: expected >= 0, got {n_exchanges}")
         if period_ns <= 0:
@@ -79,7 +83,12 @@ class DelayStats:
         self.period_ns = period_ns
         self.seq_modulus = seq_modulus
         self.send_ns = np.full(n_exchanges, _NONE, np.int64)
-        self.series = np.full((n_exchanges, len(DELAY_UNITS)), np.nan)
+        shape = (n_exchanges, len(DELAY_UNITS))
+        if series is not None and (series.shape != shape or series.dtype != np.float64):
+            raise ValueError(f"series: expected float64 of shape {shape}, got {series.dtype} "
+                             f"{series.shape}")
+        self.series = np.full(shape, np.nan) if series is None else series
+        self.series.fill(np.nan)
         self.checks = np.zeros(len(Check), np.int64)
         self.n = 0  # exchanges recorded (highest k + 1)
         self.last_sent = -1

@@ -11,8 +11,10 @@ uses at exchange k+1: the Jacobi scheme of the offline simulator, so a lockstep 
 reproduces `hil simulate` up to the contract's quantisation.
 
 Nothing in the tick allocates, logs or touches a file: recorders read the preallocated arrays
-behind a watermark (Rerun from its own thread; HDF5 blocks and the frame log from the
-``host-outputs`` thread), and make each GIL-holding library call in the loop's quiet window
+behind a watermark. In real-time pacing the recording and the Rerun stream are written by a
+process of their own from shared memory (:mod:`hil.host.recording.process`: no GIL shared with
+the loop); the frame log, and every writer of a run without deadlines, from threads
+(``host-outputs``, Rerun's), each GIL-holding library call in the loop's quiet window
 (:mod:`hil.host.quiet`: from the end of an exchange to the next tick, in real-time pacing).
 
 Fault handling (docs/faults.md): invalid frames are rejected and counted, never applied; in free
@@ -52,6 +54,7 @@ from hil.host.delays import DelayStats
 from hil.host.quiet import QuietWindow
 from hil.host.recording.metadata import run_metadata
 from hil.host.recording.outputs import OutputPaths, OutputSet
+from hil.host.recording.process import OutputProcess, SharedRun
 from hil.host.result import HostResult
 from hil.link.affinity import LoopCore
 from hil.link.auth import Authenticator, load_key
@@ -240,7 +243,7 @@ class Host:
         # the loop's handles on the outputs, bound once: the one place frames reach the frame
         # log (queued for the output thread), and the Rerun watermark
         self._log_frame: Callable[[can.Message], None] = self.outputs.log_frame
-        self._streamer = self.outputs.streamer
+        self._progress = self.outputs.progress
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
@@ -300,8 +303,15 @@ class Host:
         self.model.advance_host(0.0, 0.0, 0)
         self.model.reset()
         self.signals = SIGNALS
-        self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
-        self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod)
+        #: the run's arrays in memory the writer process maps (None: the writers are threads)
+        self._shared = SharedRun(self.n + 1, len(SIGNALS), self.n) \
+            if self._writes_in_a_process() else None
+        if self._shared is None:
+            self.record = np.full((self.n + 1, len(SIGNALS)), np.nan)
+        else:
+            self.record = self._shared.signals
+        self.stats = DelayStats(self.n, self.period_ns, seq_modulus=self._seq_mod,
+                                series=None if self._shared is None else self._shared.delays)
         self.phases = PhaseTimes(HOST_PHASES, max(self.n, 1))
         #: when each command's wait for its reply began [perf_counter_ns]: its send, moved on by
         #: any stall of the host itself since (see Host._excuse_own_stall)
@@ -382,11 +392,26 @@ class Host:
                             seed=cfg.seed, auth=cfg.auth,
                             cpus=placement[1] if placement else None)
 
-    def _open_outputs(self) -> OutputSet:
+    def _writes_in_a_process(self) -> bool:
+        """Real time with a recording or a Rerun stream: those writers hold the GIL for ms per
+        call, so they run in a process of their own (hil.host.recording.process); the frame
+        log, and every writer of a run without deadlines, run in threads."""
+        cfg = self.config
+        return cfg.pacing == "realtime" and any(
+            p is not None for p in (cfg.out, cfg.rerun_file, cfg.rerun_connect))
+
+    def _open_outputs(self) -> OutputSet | OutputProcess:
         cfg = self.config
         paths = OutputPaths(out=cfg.out, rerun_file=cfg.rerun_file,
                             rerun_connect=cfg.rerun_connect, log_frames=cfg.log_frames,
                             rerun_decimate=cfg.rerun_decimate)
+        if self._shared is not None:
+            placement = cfg.loop_cpus()
+            return OutputProcess(paths, shared=self._shared, signal_names=self.signals,
+                                 period_s=cfg.period_s, metadata=self.metadata,
+                                 recording_attrs={"prototype": cfg.prototype.to_json()},
+                                 gate=self.quiet.wait if self.quiet is not None else None,
+                                 cpus=placement[1] if placement else None)
         # rows < rows_done - 1 are final (row k - 1's round trip arrives during exchange k)
         return OutputSet(paths, signals=self.record, signal_names=self.signals,
                          delays=self.stats.series, period_s=cfg.period_s,
@@ -404,7 +429,7 @@ class Host:
         self._stop_bench()
         try:
             attrs = None
-            if self.outputs.recorder is not None:
+            if self.outputs.records:
                 attrs = {"delays": delays or self.stats.summary(),
                          "frames_sent": self.frames_sent,
                          "frames_received": self.frames_received}
@@ -914,8 +939,8 @@ class Host:
     def _bookkeeping(self, loop: _LoopState, k: int, lateness_ns: int, compute_ns: int) -> None:
         self.stats.on_exchange(k, lateness_ns=lateness_ns, compute_ns=compute_ns, age=loop.age)
         self.rows_done = k + 1
-        if self._streamer is not None:
-            self._streamer.publish(k)
+        if self._progress is not None:
+            self._progress(k)
 
     def _result(self, loop: _LoopState, clock: RealtimeClock) -> HostResult:
         reason = " ".join(loop.reason.split())  # one line

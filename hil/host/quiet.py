@@ -1,6 +1,8 @@
 """The loop's quiet window: writer threads make their GIL-holding calls while the loop waits.
 
-The recorders run in threads of the host process (HDF5 blocks, the frame log, Rerun batches).
+The recorders that run in threads of the host process (the frame log; in a run without
+deadlines every writer: HDF5 blocks, Rerun batches; in real time the recording and the Rerun
+stream are a process of their own, :mod:`hil.host.recording.process`) share its GIL.
 Each of their library calls holds the GIL: one ``rr.send_columns`` 90 us at the median and up to
 0.7 ms, one h5py dataset extension ~0.2 ms. A call that is under way when the tick comes delays
 the loop by the rest of it, however short the GIL switch interval (measured: compute p99 1.05 ms

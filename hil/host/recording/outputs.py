@@ -176,6 +176,7 @@ class OutputSet:
         self._writer: BackgroundLoop | None = None
         #: the loop's frame sink: queued for the frame log, or dropped when none is kept
         self.log_frame: Callable[[can.Message], None] = _discard
+        self.progress: Callable[[int], None] | None = None
         try:
             self._open(paths, period_s, metadata, recording_attrs)
         except BaseException:
@@ -198,6 +199,8 @@ class OutputSet:
                     Source(self._delays, list(DELAY_UNITS))],
                 path=paths.rerun_file, connect_url=paths.rerun_connect,
                 decimate=paths.rerun_decimate, metadata=dict(metadata), gate=self._gate)
+        #: the loop's watermark after each exchange k (None: nothing follows it)
+        self.progress = self.streamer.publish if self.streamer is not None else None
         if paths.log_frames is not None:
             self.frame_log = FrameLog(paths.log_frames)
             self.log_frame = self._frame_queue.append
@@ -205,6 +208,11 @@ class OutputSet:
             # One recording append costs ~4 ms (a resize and a write per dataset), four periods
             # at 1 kHz: written from this thread, each call in the loop's quiet window.
             self._writer = BackgroundLoop("host-outputs", self._write_block, OUTPUT_INTERVAL_S)
+
+    @property
+    def records(self) -> bool:
+        """A recording is written (the host adds its final attributes at close)."""
+        return self.recorder is not None
 
     def start_clock(self, wall_s: float) -> None:
         """The loop starts now (wall clock [s]): the Rerun recording's ``wall_time`` origin."""
