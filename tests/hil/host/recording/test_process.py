@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from hil.host.recording.hdf5 import read_group, read_recording
@@ -107,3 +110,32 @@ def test_an_output_that_cannot_be_opened_is_said_at_start(tmp_path) -> None:
                       signal_names=list(SIGNAL_UNITS), period_s=1e-3, metadata={},
                       recording_attrs={})
     assert not _left_in_shm(shared)
+
+
+@pytest.mark.timeout(180)
+def test_a_killed_host_leaves_a_finished_recording(tmp_path) -> None:
+    out = tmp_path / "run.h5"
+    host = subprocess.Popen(
+        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", "realtime",
+         "--brakes", "fom", "--duration", "45", "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    writer = None
+    while writer is None and time.monotonic() < deadline and host.poll() is None:
+        time.sleep(0.2)
+        writer = next((p for p in psutil.Process(host.pid).children()
+                       if "hil.host.recording.process" in " ".join(p.cmdline())), None)
+    assert writer is not None, "no writer process"
+    others = [p for p in psutil.Process(host.pid).children() if p.pid != writer.pid]
+    time.sleep(4.0)  # the run goes on for a few seconds
+    host.kill()
+    host.wait()
+    for bench in others:  # it would end on the host's silence, after its idle timeout
+        bench.kill()
+    psutil.wait_procs(others, timeout=30)
+    writer.wait(60)
+    data, attrs = read_recording(out)
+    assert attrs["complete"] is False and attrs["incomplete_reason"] == HOST_GONE
+    assert data["t"].shape[0] > 1000
+    np.testing.assert_allclose(np.diff(data["t"]), 1e-3, rtol=1e-9)
+    assert np.isfinite(data["v"]).all()
