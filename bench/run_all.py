@@ -62,11 +62,12 @@ RESULTS: dict[str, list[str]] = {
     "noise": ["bench_noise.py", "--pairs", "5"],
     "noise_auth": ["bench_noise.py", "--pairs", "3", "--auth"],
     "fmu_realtime": ["fmu_realtime.py"],
-    # before: the revision that added the phase timing, the last before the leaner exchange
+    # before: the last revision with the recorders in threads of the host and the per-frame
+    # checks as they were (docs/realtime.md says what changed since)
     "exchange_breakdown": ["exchange_breakdown.py", "--against",
-                           "6e123cf9f3475f205a2e3a8443add0d325eb0ef2", "--runs", "3",
+                           "860ea2ea3a6806f752d23d22e18b3c9a9e9ea98b", "--runs", "3",
                            "--variant", "after=", "--variant", "pinned=--cpu auto"],
-    "rate_campaign": ["rate_campaign.py", "--rates", "2000,5000", "--runs", "3"],
+    "rate_campaign": ["rate_campaign.py", "--rates", "2000,5000", "--runs", "10"],
     "soak": ["soak.py"],
 }
 #: bench/README.md's tables: written by `make bench`

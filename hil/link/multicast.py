@@ -273,7 +273,7 @@ class OwnFrameFilterBus(UdpMulticastBus):
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         # python-can's hook: kept as (id, mask) pairs for the check before unpacking
         self._pass = tuple((f["can_id"], f["can_mask"]) for f in filters or ())
-        self._verdicts: dict[int, bool] = {}
+        self._verdicts = {}
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
