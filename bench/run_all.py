@@ -68,6 +68,7 @@ RESULTS: dict[str, list[str]] = {
                            "860ea2ea3a6806f752d23d22e18b3c9a9e9ea98b", "--runs", "3",
                            "--variant", "after=", "--variant", "pinned=--cpu auto"],
     "rate_campaign": ["rate_campaign.py", "--rates", "2000,5000", "--runs", "10"],
+    "frame_path": ["frame_path.py"],
     "soak": ["soak.py"],
 }
 #: bench/README.md's tables: written by `make bench`

@@ -770,6 +770,24 @@ def exchange_breakdown(d: dict[str, Any]) -> str:
     return "\n".join([*lines, "", _table(header, rows), "", _made_at(d)])
 
 
+def frame_path(d: dict[str, Any]) -> str:
+    """docs/realtime.md: what each piece of the per-frame path costs, warm and after a sleep."""
+    r = d["results"]
+    header = ["piece", "warm p50 [µs]", "warm p99 [µs]", "after a sleep p50 [µs]",
+              "after a sleep p99 [µs]"]
+    rows = []
+    for entry in r["pieces"].values():
+        warm, cold = entry["warm"]["us"], entry["after_sleep"]["us"]
+        rows.append([entry["what"], _f(warm["p50"]), _f(warm["p99"]), _f(cold["p50"]),
+                     _f(cold["p99"])])
+    n_warm = next(iter(r["pieces"].values()))["warm"]["us"]["n"]
+    n_cold = next(iter(r["pieces"].values()))["after_sleep"]["us"]["n"]
+    head = (f"`python bench/frame_path.py`: each piece timed alone, {n_warm} calls in a row "
+            f"(warm) and {n_cold} calls each after a {r['sleep_s'] * 1e3:g} ms sleep, on the "
+            f"{r['bus']} bus.")
+    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+
+
 def rate_campaign(d: dict[str, Any]) -> str:
     """docs/realtime.md: real time at higher exchange rates against the acceptance."""
     lim = d["limits"]
@@ -871,6 +889,7 @@ TABLES: tuple[Table, ...] = (
           ("docs/realtime.md",)),
     Table("rate-campaign", ("bench/results/rate_campaign.json",), rate_campaign,
           ("docs/realtime.md",)),
+    Table("frame-path", ("bench/results/frame_path.json",), frame_path, ("docs/realtime.md",)),
 )
 
 
