@@ -157,12 +157,15 @@ def main() -> None:
                 # a frame queued before each receive
                 prepare = (lambda i: tx.send(frame)) if name == "bus_receive" else None
                 if prepare is not None:
-                    prepare(n)
-                fn(n)  # first call (imports, caches) not timed
-                samples = _time_each(fn, n, sleep_s=sleep_s, prepare=prepare)
+                    prepare(0)
+                fn(0)  # the first frame (imports, caches): not timed, nor counted
+                if name in accepted:
+                    accepted[name] = 0
+                samples = _time_each(lambda i, fn=fn: fn(i + 1), n, sleep_s=sleep_s,
+                                     prepare=prepare)
                 entry = results["pieces"].setdefault(name, {"what": DESCRIPTIONS[name]})
                 entry[mode] = T.figure(samples, T.loadavg())
-                if name in accepted:  # every timed call did the real work (the untimed first too)
+                if name in accepted:  # how many timed calls did the real work
                     entry[mode]["accepted"] = accepted[name]
                 print(f"{name:20s} {mode:12s} p50 {entry[mode]['us']['p50']:7.2f} us  "
                       f"p99 {entry[mode]['us']['p99']:7.2f} us", flush=True)

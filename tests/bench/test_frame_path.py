@@ -30,8 +30,8 @@ def test_a_quick_run_times_every_piece_both_ways(tmp_path) -> None:
             us = entry[mode]["us"]
             assert us["n"] == n, (name, mode)
             assert 0 < us["p50"] <= us["p99"], (name, mode, us)
-            if "accepted" in entry[mode]:  # the first, untimed call counts too
-                assert entry[mode]["accepted"] == n + 1, (name, mode)
+            if "accepted" in entry[mode]:  # every timed call did the real work
+                assert entry[mode]["accepted"] == n, (name, mode)
     sys.path.insert(0, str(ROOT / "bench"))
     try:
         import tables
