@@ -175,6 +175,18 @@ class OutputProcess:
                                 delays=shared.delays, period_s=period_s, metadata=metadata,
                                 recording_attrs=recording_attrs, final_rows=lambda: 0, gate=gate)
         self.log_frame = self._local.log_frame
+        try:
+            self._start(paths, signal_names, period_s, metadata, recording_attrs, cpus)
+        except BaseException:
+            with contextlib.suppress(Exception):  # the frame log's thread and file too
+                self._local.close(rows=0)
+            raise
+        shared.unlink()  # mapped by both now: nothing is left behind, whoever ends first
+
+    def _start(self, paths: OutputPaths, signal_names: Sequence[str], period_s: float,
+               metadata: Mapping[str, Any], recording_attrs: Mapping[str, Any],
+               cpus: Iterable[int] | None) -> None:
+        """The writer process, started and its outputs open (or an error saying why not)."""
         # a plain child interpreter, not multiprocessing's: no re-import of the host's main
         # module, no resource-tracker process left running beside the host
         ours, theirs = socket.socketpair()
@@ -186,20 +198,20 @@ class OutputProcess:
                 stdout=subprocess.DEVNULL)
         except BaseException:
             self._conn.close()
+            self._shared.unlink()
             raise
         finally:
             theirs.close()
         try:
             if cpus:
                 os.sched_setaffinity(self._process.pid, set(cpus))
-            self._conn.send(("open", shared.spec, replace(paths, log_frames=None),
+            self._conn.send(("open", self._shared.spec, replace(paths, log_frames=None),
                              list(signal_names), period_s, dict(metadata),
                              dict(recording_attrs)))
             self._await_ready()
         except BaseException:
             self._abandon(wait_s=5.0)
             raise
-        shared.unlink()  # mapped by both now: nothing is left behind, whoever ends first
 
     def _await_ready(self) -> None:
         if not self._conn.poll(START_TIMEOUT_S):

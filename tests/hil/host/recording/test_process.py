@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -106,10 +107,12 @@ def test_an_output_that_cannot_be_opened_is_said_at_start(tmp_path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(OSError, match="File exists"):
-        OutputProcess(OutputPaths(out=blocker / "run.h5"), shared=shared,
-                      signal_names=list(SIGNAL_UNITS), period_s=1e-3, metadata={},
-                      recording_attrs={})
+        OutputProcess(OutputPaths(out=blocker / "run.h5", log_frames=tmp_path / "frames.blf"),
+                      shared=shared, signal_names=list(SIGNAL_UNITS), period_s=1e-3,
+                      metadata={}, recording_attrs={})
     assert not _left_in_shm(shared)
+    # the frame log kept in this process is closed too
+    assert not [t for t in threading.enumerate() if t.name == "host-outputs"]
 
 
 @pytest.mark.timeout(180)
