@@ -241,7 +241,8 @@ class Host:
             self._release_bench_and_bus()
             raise
         # the loop's handles on the outputs, bound once: the one place frames reach the frame
-        # log (queued for the output thread), and the Rerun watermark
+        # log (queued for the output thread), and the watermark (the Rerun streamer's, or the
+        # writer process's shared counter)
         self._log_frame: Callable[[can.Message], None] = self.outputs.log_frame
         self._progress = self.outputs.progress
 
