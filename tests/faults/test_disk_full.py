@@ -64,11 +64,14 @@ def test_simulate_on_a_full_disk(small_disk) -> None:
 
 
 @pytest.mark.timeout(300)
-def test_host_on_a_full_disk(small_disk) -> None:
+@pytest.mark.parametrize("pacing, duration", [("fast", "20"), ("realtime", "12")])
+def test_host_on_a_full_disk(small_disk, pacing, duration) -> None:
+    """In real time the recording is written by a process of its own: its failure ends the run
+    the same way as a writer thread's."""
     out = small_disk / "run.h5"
     proc = subprocess.run(
-        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", "fast",
-         "--brakes", "fom", "--duration", "20", "--out", str(out), "--json", "--quiet"],
+        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", pacing,
+         "--brakes", "fom", "--duration", duration, "--out", str(out), "--json", "--quiet"],
         capture_output=True, text=True, timeout=280, check=False)
     assert proc.returncode == 1, proc.stderr
     summary = json.loads(proc.stdout)
@@ -77,22 +80,6 @@ def test_host_on_a_full_disk(small_disk) -> None:
     # stopped within a few exchanges of the error, not at the end
     assert n <= summary["steps"] <= n + 1000
     assert read_group(out, "delays")["t"].shape[0] <= n
-
-
-@pytest.mark.timeout(300)
-def test_realtime_host_on_a_full_disk(small_disk) -> None:
-    """In real time the recording is written by a process of its own: its failure still ends
-    the run with the reason, and the file holds exactly the rows it wrote."""
-    out = small_disk / "run.h5"
-    proc = subprocess.run(
-        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", "realtime",
-         "--brakes", "fom", "--duration", "12", "--out", str(out), "--json", "--quiet"],
-        capture_output=True, text=True, timeout=280, check=False)
-    assert proc.returncode == 1, proc.stderr
-    summary = json.loads(proc.stdout)
-    assert summary["complete"] is False and "No space left" in summary["reason"]
-    n = _assert_exact_rows(out)
-    assert n <= summary["steps"] < 12000  # stopped soon after the error, not at the end
 
 
 def _failing(monkeypatch, module, name, after: int) -> None:
