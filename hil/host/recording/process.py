@@ -169,7 +169,6 @@ class OutputProcess:
         self._closed = False
         #: a recording is written (the host adds its final attributes)
         self.records = paths.out is not None
-        self.streamer = None
         self._local = OutputSet(OutputPaths(log_frames=paths.log_frames),
                                 signals=shared.signals, signal_names=signal_names,
                                 delays=shared.delays, period_s=period_s, metadata=metadata,

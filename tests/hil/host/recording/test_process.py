@@ -130,7 +130,12 @@ def test_a_killed_host_leaves_a_finished_recording(tmp_path) -> None:
                        if "hil.host.recording.process" in " ".join(p.cmdline())), None)
     assert writer is not None, "no writer process"
     others = [p for p in psutil.Process(host.pid).children() if p.pid != writer.pid]
-    time.sleep(4.0)  # the run goes on for a few seconds
+    # the loop has run once the writer's first block of rows reached the file: its datasets'
+    # first chunks (32 KiB each) make it grow by far more than its attributes do
+    while not (out.exists() and out.stat().st_size > 200_000) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert out.stat().st_size > 200_000, "the run wrote no rows"
+    time.sleep(1.0)  # and goes on for a while
     host.kill()
     host.wait()
     for bench in others:  # it would end on the host's silence, after its idle timeout
