@@ -8,10 +8,12 @@ bench times each piece on its own, in one process, two ways:
 
 Pieces, in the order a command travels: the host's E2E pack of a command
 (``E2ESender.pack``), its ``can.Message``, the python-can ``udp_multicast`` datagram
-(``pack_message``), the send of a frame on the default bus (pack and ``sendto``), its receive
-(``recvmsg`` and unpack), the datagram's unpack alone (``unpack_message``), the bench's handling of
-a received command (``EcvtNode.on_message``: E2E check, plausibility, application) and the host's
-check of a feedback (E2E check and plausibility).
+(``pack_message``) and the same datagram from its template (``DatagramTemplate.pack``), the send
+of a frame on the default bus (``send``: pack and ``sendto``; ``send_frame``: from the template,
+without a ``can.Message``, as both nodes send when no frame log is kept), its receive
+(``recvmsg`` and unpack), the datagram's unpack alone (``unpack_message``), the bench's handling
+of a received command (``EcvtNode.on_message``: E2E check, plausibility, application) and the
+host's check of a feedback (E2E check and plausibility).
 
     python bench/frame_path.py [--quick]
 
@@ -32,6 +34,7 @@ from hil.link.bus import open_bus, private_spec
 from hil.link.contract import Check, Request, load_contract
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS
+from hil.link.datagram import DatagramTemplate
 from vps_emulator.node import EcvtNode
 
 import _timing as T  # noqa: N812  (bench/ is on sys.path when run as a script)
@@ -81,6 +84,7 @@ def _pieces(contract: Any, tx: Any, rx: Any, total: int
     pdu = cmd.pack(1, 10.0, 20.0, 0.5)
     msg = can.Message(arbitration_id=cmd_id, data=pdu, is_extended_id=False, timestamp=1.0)
     datagram = pack_message(msg)
+    template = DatagramTemplate(cmd_id, len(pdu))
 
     node, node_bus, bench_cmd = _running_bench(contract)
     commands = [can.Message(arbitration_id=cmd_id, is_extended_id=False,
@@ -117,7 +121,9 @@ def _pieces(contract: Any, tx: Any, rx: Any, total: int
         "can_message": lambda i: can.Message(arbitration_id=cmd_id, data=pdu,
                                              is_extended_id=False, timestamp=1.0),
         "datagram_pack": lambda i: pack_message(msg),
+        "datagram_template": lambda i: template.pack(pdu, 1.0),
         "bus_send": send,
+        "bus_send_frame": lambda i: tx.send_frame(cmd_id, pdu, 1.0),
         "bus_receive": receive,
         "datagram_unpack": lambda i: unpack_message(datagram, replace={"timestamp": 1.0},
                                                     check=True),
@@ -132,7 +138,9 @@ DESCRIPTIONS = {
     "e2e_pack": "E2E pack of a command (E2ESender.pack)",
     "can_message": "its can.Message",
     "datagram_pack": "the udp_multicast datagram (pack_message)",
+    "datagram_template": "the same datagram from its template (DatagramTemplate.pack)",
     "bus_send": "send on the default bus (pack and sendto)",
+    "bus_send_frame": "the same send from the template (send_frame)",
     "bus_receive": "receive of a frame sent just before (recvmsg and unpack)",
     "datagram_unpack": "the datagram's unpack alone (unpack_message)",
     "bench_on_command": "the bench's handling of a command (E2E check, plausibility, apply)",

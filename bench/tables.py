@@ -788,6 +788,30 @@ def frame_path(d: dict[str, Any]) -> str:
     return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
 
 
+def platform_floor(d: dict[str, Any]) -> str:
+    """docs/realtime.md: the exchange with nothing but the exchange, in C and in Python."""
+    r = d["results"]
+    header = ["rate", "implementation", "spin window", "runs meeting", "misses [%]",
+              "unanswered [%]", "host p50 / p99 [µs]", "round trip p50 / p99 [µs]"]
+    rows = []
+    for rate, variants in r["rates"].items():
+        for name, e in variants.items():
+            impl, spin = name.split("-")
+            m = e["median"]
+            rows.append([f"{int(rate) // 1000} kHz", "C" if impl == "c" else "Python",
+                         "polls the bus" if spin == "poll" else "reads the clock",
+                         f"{e['meeting']} / {len(e['runs'])}", _f(m["miss_pct"], 3),
+                         _f(m["unanswered_pct"], 3),
+                         f"{_f(m['host_us_p50'])} / {_f(m['host_us_p99'])}",
+                         f"{_f(m['rtt_us_p50'])} / {_f(m['rtt_us_p99'])}"])
+    runs = next(iter(next(iter(r["rates"].values())).values()))["runs"]
+    head = (f"`python bench/platform_floor.py`: {len(runs)} runs of {r['seconds']:g} s per "
+            f"row, interleaved, spin window {r['spin_us']} µs (capped at a tenth of the "
+            f"period); medians over the runs of each run's figure; \"meeting\": misses "
+            f"<= 0.5 %, unanswered <= 1 %, feedback age p50 1.")
+    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+
+
 def rate_campaign(d: dict[str, Any]) -> str:
     """docs/realtime.md: real time at higher exchange rates against the acceptance."""
     lim = d["limits"]
@@ -890,6 +914,8 @@ TABLES: tuple[Table, ...] = (
     Table("rate-campaign", ("bench/results/rate_campaign.json",), rate_campaign,
           ("docs/realtime.md",)),
     Table("frame-path", ("bench/results/frame_path.json",), frame_path, ("docs/realtime.md",)),
+    Table("platform-floor", ("bench/results/platform_floor.json",), platform_floor,
+          ("docs/realtime.md",)),
 )
 
 

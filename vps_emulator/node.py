@@ -38,6 +38,7 @@ from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
+from hil.link.datagram import direct_sender
 from hil.link.faults import FaultInjectingBus
 from hil.link.phases import PhaseTimes
 from hil.link.session import SessionLink, offer_is_fresh
@@ -122,6 +123,8 @@ class EcvtNode:
         self.bus: can.BusABC = bus if injector is None else \
             FaultInjectingBus(bus, injector, self.sim_time, incoming=False)
         self._raw_bus = bus
+        #: frames sent without a can.Message where the bus can (hil.link.datagram)
+        self._send_frame = direct_sender(self.bus)
         self.mode = mode
         self._init_contract(auth)
         self.ecvt_params = ecvt_params or EcvtParameters()
@@ -171,7 +174,11 @@ class EcvtNode:
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes) -> None:
-        self.bus.send(self.link.message(frame_id, data))
+        if self._send_frame is not None:
+            payload, is_fd = self.link.frame_data(frame_id, data)
+            self._send_frame(frame_id, payload, 0.0, is_fd=is_fd)
+        else:
+            self.bus.send(self.link.message(frame_id, data))
         self.counters.sent += 1
 
     def sim_time(self) -> float:

@@ -123,7 +123,9 @@ class _Serving:
             self.clock.start(self.phase.first_tick(self.first_arrival_ns
                                                    or time.perf_counter_ns()))
         due = self.clock.due_ns
-        self.clock.wait()
+        recv = node.bus.recv
+        # commands landing in the spin window are taken there (hil.link.clock: poll)
+        self.clock.wait(lambda: self.take(recv(0.0), due))
         woke = time.perf_counter_ns()
         msg = node.bus.recv(0.0)
         while msg is not None:

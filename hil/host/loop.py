@@ -71,6 +71,7 @@ from hil.link.contract import (
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
+from hil.link.datagram import direct_sender
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.phases import PhaseTimes
@@ -245,6 +246,8 @@ class Host:
         # writer process's shared counter)
         self._log_frame: Callable[[can.Message], None] = self.outputs.log_frame
         self._progress = self.outputs.progress
+        #: frames sent without a can.Message, where the bus can and no frame log wants one
+        self._send_frame = direct_sender(self.bus) if config.log_frames is None else None
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
@@ -468,9 +471,18 @@ class Host:
 
     # -- frames -----------------------------------------------------------------------------
     def _send(self, frame_id: int, data: bytes, t_sim: float) -> None:
+        self._t_sim = t_sim
+        send_frame = self._send_frame
+        if send_frame is not None:
+            payload, is_fd = self.link.frame_data(frame_id, data)
+            try:
+                send_frame(frame_id, payload, time.time(), is_fd=is_fd)
+            except Exception as err:  # socket error: the bus is gone
+                raise self._bus_lost("send", err) from err
+            self.frames_sent += 1
+            return
         msg = self.link.message(frame_id, data, timestamp=time.time(),
                                 is_rx=False)  # logged as Tx
-        self._t_sim = t_sim
         try:
             self.bus.send(msg)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
@@ -762,13 +774,14 @@ class Host:
         quiet = self.quiet
         marks, row = self.phases.marks, self.phases.row
         now = time.perf_counter_ns
+        poll = self._poller(loop) if free else None
         for k in range(self.n):
             loop.k = k
             if quiet is not None:  # the recorders' threads may hold the GIL until the tick
                 quiet.quiet_until(clock.due_ns - clock.spin_ns)
             if free:
                 self._intake_until_tick(loop, clock, k)
-            clock.wait()
+            clock.wait(poll)
             if quiet is not None:
                 quiet.busy()
             t_start = now()
@@ -814,6 +827,18 @@ class Host:
             if remaining <= 0:
                 return
             self._take(loop, self._receive(remaining * 1e-9, k))
+
+    def _poller(self, loop: _LoopState) -> Callable[[], None]:
+        """Free sync's look at the bus in the clock's spin window: a feedback that lands there
+        is taken (and timed) at once, not after the tick, and the intake's code is warm when
+        the exchange runs it (the spin alone keeps nothing warm: docs/realtime.md)."""
+        receive, take = self._receive, self._take
+
+        def poll() -> None:
+            got = receive(0.0, loop.k)
+            if got.arrived:
+                take(loop, got)
+        return poll
 
     def _drain(self, loop: _LoopState, k: int) -> None:
         """Everything queued is checked and counted; the newest valid feedback wins."""

@@ -9,7 +9,7 @@ import logging
 import os
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import TracebackType
 
 __all__ = ["PACING", "RealtimeClock"]
@@ -249,9 +249,13 @@ class RealtimeClock:
         """Sim time of tick ``k`` [s]."""
         return k * self.period_ns / 1e9
 
-    def wait(self) -> int:
+    def wait(self, poll: Callable[[], object] | None = None) -> int:
         """Block until the next deadline and return its tick index ``k`` (a tick later than
-        one period counts in :attr:`misses`)."""
+        one period counts in :attr:`misses`).
+
+        ``poll``: called over and over in the spin window instead of only reading the clock (a
+        look at the bus without waiting): the next exchange's intake begins there, and the code
+        it runs is warm at the tick; the time a call runs past the deadline is lateness."""
         if not self._started:
             self.start()
         k = self.k
@@ -264,8 +268,13 @@ class RealtimeClock:
             if sleep_ns > 0:
                 time.sleep(sleep_ns * 1e-9)
             now = time.perf_counter_ns()
-            while now < due:
-                now = time.perf_counter_ns()
+            if poll is None:
+                while now < due:
+                    now = time.perf_counter_ns()
+            else:
+                while now < due:
+                    poll()
+                    now = time.perf_counter_ns()
             lateness = now - due
         self.lateness_ns = lateness
         if lateness > self.max_lateness_ns:

@@ -35,6 +35,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
+from hil.link.datagram import DatagramTemplate
 from hil.link.errors import BusConfigError
 
 __all__ = ["OwnFrameFilterBus", "multicast_ifindex", "peek_arbitration_id"]
@@ -48,6 +49,8 @@ OWN_FRAME_MEMORY = 256
 #: frame IDs whose filter verdict is remembered (the contract's few; random IDs from noise
 #: start the memory over rather than grow it)
 MAX_FILTER_VERDICTS = 64
+#: datagram templates kept by a bus (a node sends a few frame IDs; more start over)
+MAX_TEMPLATES = 64
 #: the kernel's IPv6 routes, multicast ones included (Linux)
 _IPV6_ROUTES = Path("/proc/net/ipv6_route")
 #: python-can's packed frame: a msgpack map whose first entries are the timestamp (a float64)
@@ -254,6 +257,8 @@ class OwnFrameFilterBus(UdpMulticastBus):
                 "udp_multicast: receive_own_messages is not implemented")
         self._pass: tuple[tuple[int, int], ...] = ()
         self._verdicts: dict[int, bool] = {}
+        #: (frame ID, length, FD) -> the datagram template of :meth:`send_frame`
+        self._templates: dict[tuple[int, int, bool], DatagramTemplate] = {}
         #: datagrams dropped by the frame filters before unpacking
         self.filtered = 0
         # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
@@ -278,10 +283,28 @@ class OwnFrameFilterBus(UdpMulticastBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
             raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
-        data = pack_message(msg)
+        self._send_datagram(pack_message(msg), timeout)
+
+    def send_frame(self, arbitration_id: int, data: bytes, timestamp: float, *,
+                   is_fd: bool = False) -> None:
+        """Send a standard-ID data frame as :meth:`send` sends its :class:`can.Message`, the
+        same datagram, packed from a template of its ID and length (hil.link.datagram)."""
+        key = (arbitration_id, len(data), is_fd)
+        template = self._templates.get(key)
+        if template is None:
+            if self._can_protocol is not can.CanProtocol.CAN_FD and is_fd:
+                raise can.CanOperationError(
+                    "cannot send FD message over bus with CAN FD disabled")
+            if len(self._templates) >= MAX_TEMPLATES:
+                self._templates.clear()
+            template = self._templates[key] = DatagramTemplate(arbitration_id, len(data),
+                                                               is_fd=is_fd)
+        self._send_datagram(template.pack(data, timestamp), None)
+
+    def _send_datagram(self, datagram: bytes, timeout: float | None) -> None:
         if not self.kernel_own_filter:
-            self._own.append(data)
-        self._multicast.send(data, timeout)
+            self._own.append(datagram)
+        self._multicast.send(datagram, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # python-can's own receive, with the looped-back copies of own frames recognised as the

@@ -109,10 +109,16 @@ class SessionLink:
     def message(self, frame: FrameCodec | int, pdu: bytes, **kw: Any) -> can.Message:
         """The bus frame for an 8-byte PDU (a 20-byte CAN FD frame when authenticated)."""
         frame_id = frame if isinstance(frame, int) else frame.frame_id
+        data, is_fd = self.frame_data(frame_id, pdu)
+        return can.Message(arbitration_id=frame_id, data=data, is_fd=is_fd,
+                           is_extended_id=False, **kw)
+
+    def frame_data(self, frame_id: int, pdu: bytes) -> tuple[bytes, bool]:
+        """The data of the bus frame for a PDU and whether it is CAN FD (authenticated: the PDU
+        with its MAC and freshness, in an FD frame)."""
         if self.auth is None:
-            return can.Message(arbitration_id=frame_id, data=pdu, is_extended_id=False, **kw)
-        return can.Message(arbitration_id=frame_id, data=self.auth.protect(frame_id, pdu),
-                           is_fd=True, is_extended_id=False, **kw)
+            return pdu, False
+        return self.auth.protect(frame_id, pdu), True
 
     def check(self, frame_id: int,
               data: bytes) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:

@@ -22,7 +22,8 @@ def test_a_quick_run_times_every_piece_both_ways(tmp_path) -> None:
     assert done.returncode == 0, done.stderr
     d = json.loads(out.read_text())
     pieces = d["results"]["pieces"]
-    assert set(pieces) == {"e2e_pack", "can_message", "datagram_pack", "bus_send",
+    assert set(pieces) == {"e2e_pack", "can_message", "datagram_pack", "datagram_template",
+                           "bus_send", "bus_send_frame",
                            "bus_receive", "datagram_unpack", "bench_on_command",
                            "host_feedback_check"}
     for name, entry in pieces.items():

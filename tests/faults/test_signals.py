@@ -151,6 +151,7 @@ def test_a_signal_swallowed_by_a_finaliser_is_delivered_again():
         restore()
 
 
+@pytest.mark.slow  # builds ROMs first (~16 s); the signals in the loop are checked quickly
 @pytest.mark.timeout(120)
 def test_hil_host_signalled_while_building_a_missing_rom_exits_143_without_traceback(tmp_path):
     """The ROMs a host needs are built before its bus opens (tens of seconds): a SIGTERM there

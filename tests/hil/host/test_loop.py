@@ -31,6 +31,7 @@ def offline_launch():
     return simulate(PrototypeParameters.nominal(), "fom", duration=LAUNCH_S, slots=FOM)
 
 
+@pytest.mark.slow  # the whole 45 s scenario (~20 s); tests/hil/test_testing.py runs 6 s of it
 @pytest.mark.timeout(300)
 def test_lockstep_over_virtual_bus_reproduces_offline(virtual_channel, tmp_path,
                                                       linear_rom_slots) -> None:

@@ -60,6 +60,28 @@ def test_short_realtime_run(realtime):
 
 
 @pytest.mark.timeout(30)
+def test_the_poll_runs_in_the_spin_window_only():
+    """``poll`` is called while spinning, inside the window before each deadline (a tick that
+    is late has none), never in fast pacing; the ticks are released as without it."""
+    calls: list[int] = []
+    polled = 0
+    with RealtimeClock(PERIOD_NS, realtime=False) as clock:
+        clock.start()
+        for i in range(50):
+            due = clock.due_ns
+            calls.clear()
+            k = clock.wait(lambda: calls.append(time.perf_counter_ns()))
+            assert k == i and time.perf_counter_ns() >= due
+            assert all(t >= due - clock.spin_ns for t in calls)
+            polled += len(calls)
+    assert polled > 0
+    calls.clear()
+    with RealtimeClock(PERIOD_NS, pacing="fast") as fast:
+        fast.wait(lambda: calls.append(0))
+    assert calls == []
+
+
+@pytest.mark.timeout(30)
 def test_late_ticks_fire_immediately_and_count_misses():
     with RealtimeClock(PERIOD_NS, realtime=False) as clock:
         clock.wait()

@@ -65,10 +65,14 @@ def _private_multicast():
     return spec
 
 
-def _exchange(a: OwnFrameFilterBus, b: OwnFrameFilterBus) -> tuple[list, list]:
-    """Each bus sends one frame; what each receives."""
-    a.send(can.Message(arbitration_id=0x101, data=b"\x0a" * 8, is_extended_id=False))
-    b.send(can.Message(arbitration_id=0x202, data=b"\x0b" * 8, is_extended_id=False))
+def _exchange(a: OwnFrameFilterBus, b: OwnFrameFilterBus, *,
+              direct: bool = False) -> tuple[list, list]:
+    """Each bus sends one frame (``direct``: by ``send_frame``); what each receives."""
+    for bus, arb_id, fill in ((a, 0x101, b"\x0a"), (b, 0x202, b"\x0b")):
+        if direct:
+            bus.send_frame(arb_id, fill * 8, 0.0)
+        else:
+            bus.send(can.Message(arbitration_id=arb_id, data=fill * 8, is_extended_id=False))
     seen: tuple[list, list] = ([], [])
     for bus, got in zip((a, b), seen, strict=True):
         msg = bus.recv(2.0)
@@ -79,18 +83,21 @@ def _exchange(a: OwnFrameFilterBus, b: OwnFrameFilterBus) -> tuple[list, list]:
 
 
 @pytest.mark.timeout(30)
-def test_the_kernel_drops_a_nodes_own_frames() -> None:
+@pytest.mark.parametrize("direct", [False, True])
+def test_the_kernel_drops_a_nodes_own_frames(direct) -> None:
     spec = _private_multicast()
     with open_bus(spec) as a, open_bus(spec) as b:
         assert a.kernel_own_filter and b.kernel_own_filter
-        seen_by_a, seen_by_b = _exchange(a, b)
+        seen_by_a, seen_by_b = _exchange(a, b, direct=direct)
         assert seen_by_a == [0x202] and seen_by_b == [0x101]
         # the copies never reached user space: nothing was recognised there
         assert a.own_dropped == 0 and b.own_dropped == 0
 
 
 @pytest.mark.timeout(30)
-def test_without_socket_filters_the_copies_are_dropped_in_user_space(monkeypatch) -> None:
+@pytest.mark.parametrize("direct", [False, True])
+def test_without_socket_filters_the_copies_are_dropped_in_user_space(monkeypatch,
+                                                                     direct) -> None:
     from hil.link import multicast
 
     def no_filters(sock, port):
@@ -100,7 +107,7 @@ def test_without_socket_filters_the_copies_are_dropped_in_user_space(monkeypatch
     spec = _private_multicast()
     with open_bus(spec) as a, open_bus(spec) as b:
         assert not a.kernel_own_filter
-        seen_by_a, seen_by_b = _exchange(a, b)
+        seen_by_a, seen_by_b = _exchange(a, b, direct=direct)
         assert seen_by_a == [0x202] and seen_by_b == [0x101]
         assert a.own_dropped == 1 and b.own_dropped == 1
 

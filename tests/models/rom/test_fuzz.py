@@ -183,6 +183,7 @@ def _assert_promises_kept(lines: list[str], outcomes: dict[int, str], stopped: i
           f"0 crashes ({worker_s:.1f} s in the worker)")
 
 
+@pytest.mark.slow  # ~20 s; test_store and test_evaluator refuse hand-made bad artifacts
 @pytest.mark.timeout(900)
 def test_mutated_artifacts_are_refused_or_evaluated_correctly(originals, tmp_path) -> None:
     rng = np.random.default_rng(SEED)
@@ -223,6 +224,7 @@ def blackbox_originals(tmp_path_factory) -> dict[str, Path]:
     return paths
 
 
+@pytest.mark.slow  # ~8 s of mutated black-box artifacts
 @pytest.mark.timeout(600)
 def test_mutated_blackbox_artifacts_are_refused_or_run(blackbox_originals, tmp_path) -> None:
     """Neither the compiled step nor its C port checks an index: every mutant passing the
