@@ -103,6 +103,18 @@ static struct sockaddr_in6 group_address(const char *group, unsigned ifindex, in
     return a;
 }
 
+/* One queued feedback taken, its kernel receive time noted (the first only); 0: none queued. */
+static int take_feedback(int s, int64_t *rec, int64_t n, int64_t *latest) {
+    frame_t f;
+    int64_t stamp;
+    if (!recv_stamped(s, &f, &stamp)) return 0;
+    if (f.k >= 0 && f.k < n) {
+        if (rec[f.k * 5 + 4] == 0) rec[f.k * 5 + 4] = stamp;
+        if (f.k > *latest) *latest = f.k;
+    }
+    return 1;
+}
+
 static void bench(const char *group, unsigned ifindex, int cmd_port, int fb_port, int cpu) {
     enter_fifo(49, cpu);
     int s = group_socket(group, ifindex, cmd_port);
@@ -169,19 +181,10 @@ int main(int argc, char **argv) {
             struct timespec ts = {.tv_sec = at / 1000000000LL, .tv_nsec = at % 1000000000LL};
             clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
         }
-        while ((t = now_ns()) < due) {
-            if (poll && recv_stamped(host, &f, &stamp) && f.k >= 0 && f.k < n) {
-                rec[f.k * 5 + 4] = stamp;
-                if (f.k > latest) latest = f.k;
-            }
-        }
+        while ((t = now_ns()) < due)
+            if (poll) take_feedback(host, rec, n, &latest);
         int64_t wake = t;
-        while (recv_stamped(host, &f, &stamp)) {
-            if (f.k >= 0 && f.k < n) {
-                rec[f.k * 5 + 4] = stamp;
-                if (f.k > latest) latest = f.k;
-            }
-        }
+        while (take_feedback(host, rec, n, &latest)) {}
         f.k = k;
         f.t_send_ns = clock_ns(CLOCK_REALTIME);
         sendto(host, &f, sizeof f, 0, (struct sockaddr *)&to, sizeof to);
@@ -192,8 +195,7 @@ int main(int argc, char **argv) {
         rec[k * 5 + 3] = f.t_send_ns;
     }
     usleep(20000);  /* the last answers */
-    while (recv_stamped(host, &f, &stamp))
-        if (f.k >= 0 && f.k < n && rec[f.k * 5 + 4] == 0) rec[f.k * 5 + 4] = stamp;
+    while (take_feedback(host, rec, n, &latest)) {}
     f.k = END;
     sendto(host, &f, sizeof f, 0, (struct sockaddr *)&to, sizeof to);
     int status;

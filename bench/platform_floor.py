@@ -147,6 +147,17 @@ def python_host(rate: int, seconds: float, spin_us: int, spin_mode: str, ifindex
                 return sec * 1_000_000_000 + nsec
         return 0
 
+    def take() -> int:
+        """The next queued feedback, its kernel receive time noted: the command it answers (-1:
+        none of this run's; BlockingIOError: none queued)."""
+        data, ancillary, _, _ = recvmsg(64, space)
+        j = unpack(data)[0]
+        if not 0 <= j < n:
+            return -1
+        if t_fb[j] == 0:
+            t_fb[j] = stamp(ancillary)
+        return j
+
     latest = -1
     due = clock() + 10 * period
     for k in range(n):
@@ -157,24 +168,14 @@ def python_host(rate: int, seconds: float, spin_us: int, spin_mode: str, ifindex
         while t < due:
             if poll:
                 try:
-                    data, ancillary, _, _ = recvmsg(64, space)
-                    j = unpack(data)[0]
-                    if 0 <= j < n:
-                        t_fb[j] = stamp(ancillary)
-                        if j > latest:
-                            latest = j
+                    latest = max(latest, take())
                 except BlockingIOError:
                     pass
             t = clock()
         wake = t
         try:
             while True:
-                data, ancillary, _, _ = recvmsg(64, space)
-                j = unpack(data)[0]
-                if 0 <= j < n:
-                    t_fb[j] = stamp(ancillary)
-                    if j > latest:
-                        latest = j
+                latest = max(latest, take())
         except BlockingIOError:
             pass
         sent = real()
@@ -185,13 +186,10 @@ def python_host(rate: int, seconds: float, spin_us: int, spin_mode: str, ifindex
         age[k] = -1 if latest < 0 else k - latest
         t_send[k] = sent
         due += period
-    time.sleep(0.02)
+    time.sleep(0.02)  # the last answers
     try:
         while True:
-            data, ancillary, _, _ = recvmsg(64, space)
-            j = unpack(data)[0]
-            if 0 <= j < n and t_fb[j] == 0:
-                t_fb[j] = stamp(ancillary)
+            take()
     except BlockingIOError:
         pass
     sendto(pack(END, 0), to)

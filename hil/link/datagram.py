@@ -6,8 +6,9 @@ ID, data length and kind (classic or FD) only two fields of that map change from
 the timestamp (a msgpack float 64, 8 bytes) and the data (a msgpack bin of fixed length). A
 :class:`DatagramTemplate` packs the map once, at construction, through python-can itself, and
 then packs a frame as one ``struct`` call over the constant pieces and the two fields: the same
-bytes as ``pack_message``, without a :class:`can.Message` and a dict per frame (a third of the
-cost of a send on the real-time path, docs/realtime.md).
+bytes as ``pack_message``, without a :class:`can.Message` and a dict per frame (after a sleep,
+as on the real-time path, the message and its packing cost ~35 µs here and the template ~5 µs:
+``bench/frame_path.py``, docs/realtime.md).
 """
 
 from __future__ import annotations
