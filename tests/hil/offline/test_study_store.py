@@ -37,6 +37,7 @@ def _runs(tmp_path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted((tmp_path / "s" / "runs").iterdir())}
 
 
+@pytest.mark.slow  # four studies (~15 s); the refusal of another seed: the test below
 def test_another_seed_is_refused_without_overwrite(study, tmp_path, capsys) -> None:
     assert study(capsys=capsys)[0] == 0
     before, report = _runs(tmp_path), (tmp_path / "s" / "report.md").read_bytes()
@@ -60,6 +61,7 @@ def test_a_directory_without_its_configuration_file_is_read_from_its_runs(study,
     assert rc == 2 and "from runs/p00-fom.h5" in err, err
 
 
+@pytest.mark.slow  # two studies (~12 s); reuse: test_second_invocation_reuses_stored_runs
 def test_an_added_configuration_resumes_the_stored_study(study, tmp_path, capsys) -> None:
     assert study(capsys=capsys)[0] == 0
     rc, out, err = study("--configs", "fom,pce,ffnn", capsys=capsys)
