@@ -58,6 +58,12 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
+def _captioned(caption: list[str], header: list[str], rows: list[list[str]],
+               d: dict[str, Any]) -> str:
+    """A table under its caption lines, with where its result was made below it."""
+    return "\n".join([*caption, "", _table(header, rows), "", _made_at(d)])
+
+
 def _meta_line(meta: dict[str, Any]) -> str:
     commit = (meta.get("git_commit") or "?")[:10] + (" (dirty tree)" if meta.get("git_dirty")
                                                      else "")
@@ -767,7 +773,7 @@ def exchange_breakdown(d: dict[str, Any]) -> str:
                      f"{t['runs']} complete; deadline misses {misses}; host compute p50 / p99 "
                      f"{_f(t['compute_p50_us'])} / {_f(t['compute_p99_us'])} µs; round trip "
                      f"p50 {_f(t['rtt_p50_us'], 0)} µs")
-    return "\n".join([*lines, "", _table(header, rows), "", _made_at(d)])
+    return _captioned(lines, header, rows, d)
 
 
 def frame_path(d: dict[str, Any]) -> str:
@@ -785,7 +791,7 @@ def frame_path(d: dict[str, Any]) -> str:
     head = (f"`python bench/frame_path.py`: each piece timed alone, {n_warm} calls in a row "
             f"(warm) and {n_cold} calls each after a {r['sleep_s'] * 1e3:g} ms sleep, on the "
             f"{r['bus']} bus.")
-    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+    return _captioned([head], header, rows, d)
 
 
 def platform_floor(d: dict[str, Any]) -> str:
@@ -809,7 +815,7 @@ def platform_floor(d: dict[str, Any]) -> str:
             f"row, interleaved, spin window {r['spin_us']} µs (capped at a tenth of the "
             f"period); medians over the runs of each run's figure; \"meeting\": misses "
             f"<= 0.5 %, unanswered <= 1 %, feedback age p50 1.")
-    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+    return _captioned([head], header, rows, d)
 
 
 def rate_campaign(d: dict[str, Any]) -> str:
@@ -850,7 +856,7 @@ def rate_campaign(d: dict[str, Any]) -> str:
             f"the same period). Acceptance per run: complete, misses <= {lim['misses_pct']} %, "
             f"unanswered <= {lim['unanswered_pct']} %, feedback age p50 {lim['age_p50']}, NRMSE "
             f"v <= {lim['nrmse_v_pct']} %, tau_vd <= {lim['nrmse_tau_vd_pct']} %.")
-    return "\n".join([head, "", _table(header, rows), "", _made_at(d)])
+    return _captioned([head], header, rows, d)
 
 
 # --------------------------------------------------------------------------- the registry

@@ -71,7 +71,8 @@ def test_the_poll_runs_in_the_spin_window_only():
             due = clock.due_ns
             calls.clear()
             k = clock.wait(lambda: calls.append(time.perf_counter_ns()))
-            assert k == i and time.perf_counter_ns() >= due
+            released = time.perf_counter_ns()
+            assert k == i and released >= due  # order, not speed: never before the deadline
             assert all(t >= due - clock.spin_ns for t in calls)
             polled += len(calls)
     assert polled > 0
