@@ -97,7 +97,8 @@ def _pieces(contract: Any, tx: Any, rx: Any, total: int
     plausible = Plausibility(contract.feedback, 1e-3)
     fb_id = contract.feedback.frame_id
 
-    accepted = {"bench_on_command": 0, "host_feedback_check": 0, "bus_receive": 0}
+    accepted = {"bench_on_command": 0, "host_feedback_check": 0, "bus_receive": 0,
+                "bus_recv_frame": 0}
 
     def feedback_check(i: int) -> None:
         check, _, values = receiver.check(fb_id, feedbacks[i])
@@ -110,6 +111,9 @@ def _pieces(contract: Any, tx: Any, rx: Any, total: int
     def receive(i: int) -> None:
         # the frame sent just before (by ``prepare``): queued already
         accepted["bus_receive"] += rx.recv(0.01) is not None
+
+    def recv_frame(i: int) -> None:
+        accepted["bus_recv_frame"] += rx.recv_frame(0.01) is not None
 
     def on_command(i: int) -> None:
         applied = node.counters.applied
@@ -125,6 +129,7 @@ def _pieces(contract: Any, tx: Any, rx: Any, total: int
         "bus_send": send,
         "bus_send_frame": lambda i: tx.send_frame(cmd_id, pdu, 1.0),
         "bus_receive": receive,
+        "bus_recv_frame": recv_frame,
         "datagram_unpack": lambda i: unpack_message(datagram, replace={"timestamp": 1.0},
                                                     check=True),
         "bench_on_command": on_command,
@@ -142,6 +147,7 @@ DESCRIPTIONS = {
     "bus_send": "send on the default bus (pack and sendto)",
     "bus_send_frame": "the same send from the template (send_frame)",
     "bus_receive": "receive of a frame sent just before (recvmsg and unpack)",
+    "bus_recv_frame": "the same receive without a can.Message (recv_frame)",
     "datagram_unpack": "the datagram's unpack alone (unpack_message)",
     "bench_on_command": "the bench's handling of a command (E2E check, plausibility, apply)",
     "host_feedback_check": "the host's check of a feedback (E2E check, plausibility)",
@@ -163,7 +169,7 @@ def main() -> None:
                 if name.startswith("_"):
                     continue
                 # a frame queued before each receive
-                prepare = (lambda i: tx.send(frame)) if name == "bus_receive" else None
+                prepare = (lambda i: tx.send(frame)) if name.startswith("bus_rec") else None
                 if prepare is not None:
                     prepare(0)
                 fn(0)  # the first frame (imports, caches): not timed, nor counted

@@ -62,10 +62,10 @@ RESULTS: dict[str, list[str]] = {
     "noise": ["bench_noise.py", "--pairs", "5"],
     "noise_auth": ["bench_noise.py", "--pairs", "3", "--auth"],
     "fmu_realtime": ["fmu_realtime.py"],
-    # before: the last revision whose clocks only read the time in their spin window and whose
-    # nodes sent every frame as a can.Message (docs/realtime.md says what changed since)
+    # before: the last revision whose nodes received every frame as a can.Message
+    # (docs/realtime.md says what changed since)
     "exchange_breakdown": ["exchange_breakdown.py", "--against",
-                           "7ad19c4c455fda56a3cb4f4830f79ff93264295b", "--runs", "3"],
+                           "188b321de83b246cff00f7a5d565322bc88c1520", "--runs", "3"],
     "rate_campaign": ["rate_campaign.py", "--rates", "2000,5000", "--runs", "10"],
     "frame_path": ["frame_path.py"],
     "platform_floor": ["platform_floor.py"],

@@ -38,7 +38,7 @@ from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
-from hil.link.datagram import direct_sender
+from hil.link.datagram import direct_sender, frame_receiver
 from hil.link.faults import FaultInjectingBus
 from hil.link.phases import PhaseTimes
 from hil.link.session import SessionLink, offer_is_fresh
@@ -125,6 +125,9 @@ class EcvtNode:
         self._raw_bus = bus
         #: frames sent without a can.Message where the bus can (hil.link.datagram)
         self._send_frame = direct_sender(self.bus)
+        #: a frame's ID, data and receive timestamp within a timeout (or None), received
+        #: without a can.Message where the bus can
+        self.receive = frame_receiver(self.bus)
         self.mode = mode
         self._init_contract(auth)
         self.ecvt_params = ecvt_params or EcvtParameters()
@@ -203,11 +206,15 @@ class EcvtNode:
 
     def on_message(self, msg: can.Message) -> None:
         """Check one received frame and act on it (rejected frames are only counted)."""
+        self.on_frame(msg.arbitration_id, bytes(msg.data))
+
+    def on_frame(self, frame_id: int, data: bytes) -> None:
+        """:meth:`on_message` of a frame's ID and data (the bus's direct receive)."""
         self.counters.received += 1
-        check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
+        check, codec, values = self.link.check(frame_id, data)
         if codec is self.contract.command and check <= Check.SKIPPED_COUNTER \
                 and self.state == State.RUNNING:
-            if self._latest is None and not _opens_a_run(values, alive_counter(msg.data)):
+            if self._latest is None and not _opens_a_run(values, alive_counter(data)):
                 check = Check.IMPLAUSIBLE
                 self.rx.forget(self._cmd_id)  # the host's first command starts the stream
             elif self._plausible.check(values)[0] == Check.IMPLAUSIBLE:
@@ -215,18 +222,18 @@ class EcvtNode:
                 self.rx.revert(self._cmd_id)  # the genuine command keeps its counter slot
         name = _CHECK_NAMES[check]
         self.counters.checks[name] = self.counters.checks.get(name, 0) + 1
-        is_command = msg.arbitration_id == self._cmd_id
+        is_command = frame_id == self._cmd_id
         if is_command:
             self.counters.commands_received += 1
         if check > Check.SKIPPED_COUNTER:
-            self._on_rejected(msg.arbitration_id, check, is_command)
+            self._on_rejected(frame_id, check, is_command)
             return
         if codec is self._offer:
             self._on_session_offer(*values)
         elif codec is self.contract.command:
             self._on_command(values)
         elif codec is self.contract.control:
-            if self._requests.agrees(alive_counter(msg.data), tuple(values)):
+            if self._requests.agrees(alive_counter(data), tuple(values)):
                 self._on_control(values)
         # HostStatus: informative (the host's own view); nothing to apply.
 

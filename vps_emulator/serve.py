@@ -5,8 +5,6 @@ from __future__ import annotations
 import logging
 import time
 
-import can
-
 from hil.link.clock import RealtimeClock
 from hil.link.contract import State
 from vps_emulator.node import EcvtNode
@@ -87,19 +85,19 @@ class _Serving:
         self.next_tick = 0.0
         self.last_valid = time.monotonic()
 
-    def take(self, msg: can.Message | None, due_ns: int | None = None) -> None:
-        """Hand a received frame to the node; note when a valid one arrived (idle timeout) and,
-        in free mode, when an applied command arrived (the phase lock; ``due_ns``: the tick
-        consuming it)."""
-        if msg is None:
+    def take(self, frame: tuple[int, bytes, float] | None, due_ns: int | None = None) -> None:
+        """Hand a received frame (ID, data, receive timestamp) to the node; note when a valid
+        one arrived (idle timeout) and, in free mode, when an applied command arrived (the phase
+        lock; ``due_ns``: the tick consuming it)."""
+        if frame is None:
             return
         counters = self.node.counters
         rejected, applied = counters.rejected, counters.applied
-        self.node.on_message(msg)
+        self.node.on_frame(frame[0], frame[1])
         if counters.rejected == rejected:
             self.last_valid = time.monotonic()
         if counters.applied != applied and self.node.mode == "free":
-            arrived = arrival_ns(msg.timestamp)
+            arrived = arrival_ns(frame[2])
             if self.phase is not None and due_ns is not None:
                 self.phase.observe(due_ns, arrived)
             elif self.first_arrival_ns == 0:
@@ -112,7 +110,7 @@ class _Serving:
         node = self.node
         if self.clock is None:
             if node.awaiting_first_command:
-                self.take(node.bus.recv(min(0.05, node.period_s)))
+                self.take(node.receive(min(0.05, node.period_s)))
                 if node.awaiting_first_command:
                     node.check_watchdog()
                     return
@@ -123,14 +121,14 @@ class _Serving:
             self.clock.start(self.phase.first_tick(self.first_arrival_ns
                                                    or time.perf_counter_ns()))
         due = self.clock.due_ns
-        recv = node.bus.recv
+        receive = node.receive
         # commands landing in the spin window are taken there (hil.link.clock: poll)
-        self.clock.wait(lambda: self.take(recv(0.0), due))
+        self.clock.wait(lambda: self.take(receive(0.0), due))
         woke = time.perf_counter_ns()
-        msg = node.bus.recv(0.0)
-        while msg is not None:
-            self.take(msg, due)
-            msg = node.bus.recv(0.0)
+        frame = receive(0.0)
+        while frame is not None:
+            self.take(frame, due)
+            frame = receive(0.0)
         shift = self.phase.correction() if self.phase is not None else 0
         if shift:
             self.clock.shift(shift)
@@ -154,7 +152,7 @@ class _Serving:
                 node.safe_stop_tick()
                 self.next_tick = now + node.period_s
             timeout = max(0.0, self.next_tick - now)
-        self.take(node.bus.recv(timeout))
+        self.take(node.receive(timeout))
         if node.check_watchdog():
             self.next_tick = 0.0
 

@@ -71,7 +71,7 @@ from hil.link.contract import (
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
-from hil.link.datagram import direct_sender
+from hil.link.datagram import direct_receiver, direct_sender
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.phases import PhaseTimes
@@ -248,6 +248,8 @@ class Host:
         self._progress = self.outputs.progress
         #: frames sent without a can.Message, where the bus can and no frame log wants one
         self._send_frame = direct_sender(self.bus) if config.log_frames is None else None
+        #: and received without one
+        self._recv_frame = direct_receiver(self.bus) if config.log_frames is None else None
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
@@ -516,19 +518,28 @@ class Host:
         feedback answering command ``j``, :data:`OTHER` for any other frame."""
         self._t_sim = k_now * self._period_s
         try:
-            msg = self.bus.recv(timeout)
+            recv_frame = self._recv_frame
+            if recv_frame is not None:
+                frame = recv_frame(timeout)
+                if frame is None:
+                    return NOTHING
+                frame_id, data, _ = frame
+            else:
+                msg = self.bus.recv(timeout)
+                if msg is None:
+                    return NOTHING
+                self._log_frame(msg)
+                frame_id, data = msg.arbitration_id, bytes(msg.data)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
             raise self._bus_lost("receive", err) from err
-        if msg is None:
-            return NOTHING
         now = time.perf_counter_ns()
         self.frames_received += 1
-        self._log_frame(msg)
-        if msg.arbitration_id in self._host_ids:  # our own never come back (hil.link.bus)
-            self._count_host_frame(msg)
+        if frame_id in self._host_ids:  # our own never come back (hil.link.bus)
+            self._count_host_frame(frame_id, data)
             return OTHER
-        check, codec, values = self.link.check(msg.arbitration_id, bytes(msg.data))
-        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and self._power_on_announced(msg):
+        check, codec, values = self.link.check(frame_id, data)
+        if check in (Check.BAD_CRC, Check.WRONG_SESSION) and \
+                self._power_on_announced(frame_id, data):
             return OTHER  # not an invalid frame: a bench that just started
         if check == Check.SECOND_SENDER:
             self.second_bench_frames += 1
@@ -538,7 +549,7 @@ class Host:
             self.fb_implausible += 1
             self.rx.revert(self._fb_id)
         self.stats.on_check(check)
-        is_feedback = msg.arbitration_id == self._fb_id
+        is_feedback = frame_id == self._fb_id
         self.fb_received += is_feedback
         if check > Check.SKIPPED_COUNTER:
             self.fb_rejected += is_feedback
@@ -550,14 +561,13 @@ class Host:
                 return self._initial_feedback(values, now, k_now)
             return self._accept_feedback(values, now, k_now)
         if codec is self.contract.bench_status:
-            self._on_bench_status(values, alive_counter(msg.data), now)
+            self._on_bench_status(values, alive_counter(data), now)
         return OTHER
 
-    def _count_host_frame(self, msg: can.Message) -> None:
+    def _count_host_frame(self, frame_id: int, data: bytes) -> None:
         """A host frame from another node, weighed as evidence (hil.link.contract.e2e): one that
         passes our session's checks is noise until enough of one sender's say otherwise."""
-        verdict = self.link.weigh_own_id(msg.arbitration_id, bytes(msg.data),
-                                         self._in_our_session(msg))
+        verdict = self.link.weigh_own_id(frame_id, data, self._in_our_session(frame_id, data))
         if verdict == Check.SECOND_SENDER:
             self.foreign_host_frames += 1  # a node that sends host frames in the current session
         elif verdict != Check.FOREIGN_FRAME:
@@ -582,21 +592,21 @@ class Host:
         return BusLostError(f"bus {self.bus_spec}: {operation} failed: "
                             f"{type(err).__name__}: {err}")
 
-    def _power_on_announced(self, msg: can.Message) -> bool:
+    def _power_on_announced(self, frame_id: int, data: bytes) -> bool:
         """A BenchStatus of no session (plain mode) before the bench answered: a bench that
         started after our offer (noted: the offer is repeated at once). Later, such a frame is
         a forgery and counted as rejected."""
         codec = self.contract.bench_status
-        if self.bench_state != State.INIT or msg.arbitration_id != codec.frame_id \
+        if self.bench_state != State.INIT or frame_id != codec.frame_id \
                 or self.link.auth is not None:
             return False
-        if codec.decode(bytes(msg.data), codec.crc_start(NO_SESSION))[0] >= Check.BAD_CRC:
+        if codec.decode(data, codec.crc_start(NO_SESSION))[0] >= Check.BAD_CRC:
             return False
         self._bench_announced = True
         self.rx.outside_session.pop(codec.frame_id, None)  # ours, not a stranger
         return True
 
-    def _in_our_session(self, msg: can.Message) -> bool:
+    def _in_our_session(self, frame_id: int, data: bytes) -> bool:
         """True if a host frame from another node passes this run's session checks (CRC under
         our session, and the MAC in authenticated mode): someone commands *our* bench."""
         if not self._offered:
@@ -604,10 +614,9 @@ class Host:
             # another host's run under another session's MACs is still another host, and a bench
             # in authenticated mode cannot answer our offer with a refusal we could verify
             return True
-        codec = self.contract.by_id[msg.arbitration_id]
-        data = bytes(msg.data)
+        codec = self.contract.by_id[frame_id]
         if self.link.auth is not None:
-            verdict, pdu = self.link.auth.verify(msg.arbitration_id, data)
+            verdict, pdu = self.link.auth.verify(frame_id, data)
             if verdict != Check.OK or pdu is None:
                 return False
             data = pdu

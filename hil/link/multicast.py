@@ -25,8 +25,10 @@ import collections
 import ctypes
 import ipaddress
 import logging
+import select
 import socket
 import struct
+import time
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +37,7 @@ from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 
-from hil.link.datagram import DatagramTemplate
+from hil.link.datagram import DatagramTemplates
 from hil.link.errors import BusConfigError
 
 __all__ = ["OwnFrameFilterBus", "multicast_ifindex", "peek_arbitration_id"]
@@ -223,6 +225,13 @@ class _GroupBoundMulticast(GeneralPurposeUdpMulticastBus):
             raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") from exc
         return data, sender, self._kernel_timestamp(ancillary)
 
+    def readable(self, timeout: float) -> bool:
+        """True once a datagram is queued, False after ``timeout`` [s] without one."""
+        try:
+            return bool(select.select((self._socket,), (), (), timeout)[0])
+        except OSError as exc:
+            raise can.CanOperationError(f"Failed to wait on IP/UDP socket: {exc}") from exc
+
     def _kernel_timestamp(self, ancillary: list[tuple[int, int, bytes]]) -> float:
         """The SO_TIMESTAMPNS receive time [s] (python-can's checks)."""
         if len(ancillary) != 1:
@@ -257,8 +266,8 @@ class OwnFrameFilterBus(UdpMulticastBus):
                 "udp_multicast: receive_own_messages is not implemented")
         self._pass: tuple[tuple[int, int], ...] = ()
         self._verdicts: dict[int, bool] = {}
-        #: (frame ID, length, FD) -> the datagram template of :meth:`send_frame`
-        self._templates: dict[tuple[int, int, bool], DatagramTemplate] = {}
+        #: the datagram templates of :meth:`send_frame` and :meth:`recv_frame`
+        self._templates = DatagramTemplates(MAX_TEMPLATES)
         #: datagrams dropped by the frame filters before unpacking
         self.filtered = 0
         # UdpMulticastBus.__init__ would open python-can's own socket bound to ("", port)
@@ -289,16 +298,9 @@ class OwnFrameFilterBus(UdpMulticastBus):
                    is_fd: bool = False) -> None:
         """Send a standard-ID data frame as :meth:`send` sends its :class:`can.Message`, the
         same datagram, packed from a template of its ID and length (hil.link.datagram)."""
-        key = (arbitration_id, len(data), is_fd)
-        template = self._templates.get(key)
-        if template is None:
-            if self._can_protocol is not can.CanProtocol.CAN_FD and is_fd:
-                raise can.CanOperationError(
-                    "cannot send FD message over bus with CAN FD disabled")
-            if len(self._templates) >= MAX_TEMPLATES:
-                self._templates.clear()
-            template = self._templates[key] = DatagramTemplate(arbitration_id, len(data),
-                                                               is_fd=is_fd)
+        if is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
+            raise can.CanOperationError("cannot send FD message over bus with CAN FD disabled")
+        template = self._templates.for_frame(arbitration_id, len(data), is_fd)
         self._send_datagram(template.pack(data, timestamp), None)
 
     def _send_datagram(self, datagram: bytes, timeout: float | None) -> None:
@@ -320,13 +322,63 @@ class OwnFrameFilterBus(UdpMulticastBus):
                 # BusABC.recv waits out the rest of the caller's timeout
                 timeout = 0.0
                 continue
-            try:
-                msg = unpack_message(data, replace={"timestamp": timestamp}, check=True)
-            except Exception as err:
-                raise can.CanOperationError("could not unpack received message") from err
-            if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+            msg = self._unpack(data, timestamp)
+            if msg is None:
                 return None, False
             return msg, self._filtered_here(msg.arbitration_id)
+
+    def recv_frame(self, timeout: float = 0.0) -> tuple[int, bytes, float] | None:
+        """A peer's frame within ``timeout`` [s] (0: a look without waiting): its ID, data and
+        receive timestamp [s] (the kernel's), or None.
+
+        The frames :meth:`recv` hands over (own copies and filtered IDs dropped alike), without
+        a :class:`can.Message`: a datagram of a layout seen before is sliced by its template
+        (:class:`~hil.link.datagram.DatagramTemplates`); only the first of each layout (and any
+        other) is unpacked by python-can (``bench/frame_path.py``).
+        """
+        frame = self._look()
+        if frame is not None or timeout <= 0.0:
+            return frame
+        deadline = time.monotonic() + timeout
+        readable = self._group_bound.readable
+        while frame is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or not readable(remaining):
+                return None
+            frame = self._look()
+        return frame
+
+    def _look(self) -> tuple[int, bytes, float] | None:
+        """The first queued peer frame (own copies and filtered IDs dropped), or None."""
+        multicast, templates = self._multicast, self._templates
+        while True:
+            result = multicast.recv(0.0)
+            if not result:
+                return None
+            datagram, _, timestamp = result
+            if self._is_own_copy(datagram) or self._refused(datagram):
+                continue
+            parsed = templates.parse(datagram)
+            if parsed is not None:
+                template, data = parsed
+                if template.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
+                    continue
+                return template.arbitration_id, data, timestamp
+            msg = self._unpack(datagram, timestamp)
+            if msg is None or not self._filtered_here(msg.arbitration_id):
+                continue
+            templates.learn(msg, datagram)
+            return msg.arbitration_id, bytes(msg.data), timestamp
+
+    def _unpack(self, datagram: bytes, timestamp: float) -> can.Message | None:
+        """python-can's unpacking of a received datagram (None: an FD frame on a classic bus)."""
+        try:
+            msg = unpack_message(datagram, replace={"timestamp": timestamp}, check=True)
+        except Exception as err:
+            raise can.CanOperationError("could not unpack received message") from err
+        if self._can_protocol is not can.CanProtocol.CAN_FD and msg.is_fd:
+            return None
+        return msg
 
     def _refused(self, data: bytes) -> bool:
         """True if the filters refuse the datagram's frame ID (counted in :attr:`filtered`)."""

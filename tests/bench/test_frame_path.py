@@ -24,7 +24,7 @@ def test_a_quick_run_times_every_piece_both_ways(tmp_path) -> None:
     pieces = d["results"]["pieces"]
     assert set(pieces) == {"e2e_pack", "can_message", "datagram_pack", "datagram_template",
                            "bus_send", "bus_send_frame",
-                           "bus_receive", "datagram_unpack", "bench_on_command",
+                           "bus_receive", "bus_recv_frame", "datagram_unpack", "bench_on_command",
                            "host_feedback_check"}
     for name, entry in pieces.items():
         for mode, n in (("warm", 1000), ("after_sleep", 200)):
