@@ -169,7 +169,8 @@ def main() -> None:
                 if name.startswith("_"):
                     continue
                 # a frame queued before each receive
-                prepare = (lambda i: tx.send(frame)) if name.startswith("bus_rec") else None
+                prepare = ((lambda i: tx.send(frame)) if name in ("bus_receive", "bus_recv_frame")
+                           else None)
                 if prepare is not None:
                     prepare(0)
                 fn(0)  # the first frame (imports, caches): not timed, nor counted

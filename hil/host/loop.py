@@ -71,7 +71,7 @@ from hil.link.contract import (
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
 from hil.link.contract.repetition import REQUEST_REPEATS, STATE_CHANGE_REPEATS, Agreement
-from hil.link.datagram import direct_receiver, direct_sender
+from hil.link.datagram import direct_sender, frame_receiver
 from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.phases import PhaseTimes
@@ -248,8 +248,9 @@ class Host:
         self._progress = self.outputs.progress
         #: frames sent without a can.Message, where the bus can and no frame log wants one
         self._send_frame = direct_sender(self.bus) if config.log_frames is None else None
-        #: and received without one
-        self._recv_frame = direct_receiver(self.bus) if config.log_frames is None else None
+        #: and received without one (hil.link.datagram.frame_receiver: the frame log sees each)
+        self._receive_frame = frame_receiver(
+            self.bus, None if config.log_frames is None else self._log_frame)
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
@@ -518,20 +519,12 @@ class Host:
         feedback answering command ``j``, :data:`OTHER` for any other frame."""
         self._t_sim = k_now * self._period_s
         try:
-            recv_frame = self._recv_frame
-            if recv_frame is not None:
-                frame = recv_frame(timeout)
-                if frame is None:
-                    return NOTHING
-                frame_id, data, _ = frame
-            else:
-                msg = self.bus.recv(timeout)
-                if msg is None:
-                    return NOTHING
-                self._log_frame(msg)
-                frame_id, data = msg.arbitration_id, bytes(msg.data)
+            frame = self._receive_frame(timeout)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
             raise self._bus_lost("receive", err) from err
+        if frame is None:
+            return NOTHING
+        frame_id, data, _ = frame
         now = time.perf_counter_ns()
         self.frames_received += 1
         if frame_id in self._host_ids:  # our own never come back (hil.link.bus)

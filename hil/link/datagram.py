@@ -20,6 +20,7 @@ frame of each), so that a receive needs no ``msgpack`` map and no :class:`can.Me
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Protocol, cast
 
 import can
@@ -175,13 +176,20 @@ def direct_receiver(bus: can.BusABC) -> FrameReceiver | None:
     return None
 
 
-def frame_receiver(bus: can.BusABC) -> FrameReceiver:
-    """The bus's direct receiver, or one over ``bus.recv`` that hands over the same."""
-    direct = direct_receiver(bus)
+def frame_receiver(bus: can.BusABC,
+                   on_message: Callable[[can.Message], None] | None = None) -> FrameReceiver:
+    """The bus's direct receiver; or, where the bus has none or ``on_message`` must see each
+    received :class:`can.Message` (a frame log), one over ``bus.recv`` that hands over the
+    same."""
+    direct = direct_receiver(bus) if on_message is None else None
     if direct is not None:
         return direct
 
     def receive(timeout: float = 0.0) -> tuple[int, bytes, float] | None:
         msg = bus.recv(timeout)
-        return None if msg is None else (msg.arbitration_id, bytes(msg.data), msg.timestamp)
+        if msg is None:
+            return None
+        if on_message is not None:
+            on_message(msg)
+        return msg.arbitration_id, bytes(msg.data), msg.timestamp
     return receive

@@ -18,6 +18,7 @@ from hil.link.datagram import (
     DatagramTemplates,
     direct_receiver,
     direct_sender,
+    frame_receiver,
 )
 from hil.link.faults import FaultInjectingBus, FaultInjector
 
@@ -177,3 +178,22 @@ def test_the_direct_receiver_keeps_the_filters_and_a_classic_bus_refuses_fd() ->
         while frame is None and time.monotonic() < deadline:
             frame = recv_frame()
         assert frame is not None and frame[0] == 0x301
+
+
+@pytest.mark.timeout(30)
+def test_a_frame_log_gets_every_message_and_the_same_frames() -> None:
+    spec = private_spec()
+    if spec.interface != "udp_multicast":
+        pytest.skip("private bus is not udp_multicast here")
+    with open_bus(spec) as tx, open_bus(spec) as rx, open_bus("virtual:frames") as virtual, \
+            open_bus("virtual:frames") as peer:
+        assert frame_receiver(rx) == direct_receiver(rx)  # nothing to log: the direct one
+        logged: list[can.Message] = []
+        receive = frame_receiver(rx, logged.append)
+        tx.send_frame(0x123, bytes(range(8)), 0.0)
+        frame = receive(2.0)
+        assert frame is not None and frame[:2] == (0x123, bytes(range(8)))
+        assert [(m.arbitration_id, bytes(m.data)) for m in logged] == [frame[:2]]
+        assert receive(0.0) is None and len(logged) == 1
+        peer.send(can.Message(arbitration_id=0x7, data=b"ab", is_extended_id=False))
+        assert frame_receiver(virtual)(2.0)[:2] == (0x7, b"ab")  # a bus without one: recv

@@ -8,7 +8,8 @@ import os
 import signal
 import socket
 import threading
-import time
+from collections.abc import Callable
+from typing import Any
 
 import can
 import pytest
@@ -141,13 +142,28 @@ def _silent_server() -> tuple[socket.socket, int, threading.Event]:
     return srv, srv.getsockname()[1], done
 
 
+def _returns_within(bound_s: float, fn: Callable[[], Any]) -> BaseException | None:
+    """Run ``fn`` in a thread; fail if it has not returned after ``bound_s`` (a hang, not a
+    speed check: the bounds are several times the timeouts under test). Returns what it raised."""
+    raised: list[BaseException] = []
+
+    def call() -> None:
+        try:
+            fn()
+        except BaseException as err:  # handed to the test
+            raised.append(err)
+    worker = threading.Thread(target=call, daemon=True)
+    worker.start()
+    worker.join(bound_s)
+    assert not worker.is_alive(), f"still running after {bound_s} s"
+    return raised[0] if raised else None
+
+
 def test_silent_peer_connect_bounded():
     srv, port, done = _silent_server()
     try:
-        t0 = time.monotonic()
-        with pytest.raises((TimeoutError, OSError)):
-            open_bus(f"remote:ws://127.0.0.1:{port}/,timeout=0.5")
-        assert time.monotonic() - t0 < 3.0
+        err = _returns_within(3.0, lambda: open_bus(f"remote:ws://127.0.0.1:{port}/,timeout=0.5"))
+        assert isinstance(err, (TimeoutError, OSError))
     finally:
         done.set()
         srv.close()
@@ -158,9 +174,7 @@ def test_frozen_transport_shutdown_bounded():
     try:
         bus = RemoteBus(transport.url, shutdown_timeout=0.5)
         os.kill(transport.pid, signal.SIGSTOP)
-        t0 = time.monotonic()
-        bus.shutdown()
-        assert time.monotonic() - t0 < 2.0
+        assert _returns_within(2.0, bus.shutdown) is None
     finally:
         os.kill(transport.pid, signal.SIGCONT)
         transport.close()
@@ -173,12 +187,13 @@ def test_client_that_sends_no_bus_request_is_dropped(transport):
     wait = mod.HANDSHAKE_TIMEOUT_S + 5
     with socket.create_connection(("127.0.0.1", transport.port), timeout=wait) as s:
         s.sendall(_upgrade())
-        t0 = time.monotonic()
-        data = b""
-        while chunk := s.recv(4096):
-            data += chunk
-        assert data.startswith(b"HTTP/1.1 101")
-        assert time.monotonic() - t0 < mod.HANDSHAKE_TIMEOUT_S + 3
+        received = bytearray()
+
+        def read_until_closed() -> None:
+            while chunk := s.recv(4096):
+                received.extend(chunk)
+        assert _returns_within(mod.HANDSHAKE_TIMEOUT_S + 3, read_until_closed) is None
+        assert received.startswith(b"HTTP/1.1 101")
 
 
 def test_hil_remote_is_a_python_can_interface(transport):
