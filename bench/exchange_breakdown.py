@@ -92,7 +92,9 @@ def run_host(tree: Path, arguments: list[str], duration: float, out: Path) -> di
             "feedback_age_periods": s.get("feedback_age_periods"),
             "compute_us": s.get("compute_us"), "lateness_us": s.get("lateness_us"),
             "host_phases_us": s.get("phases_us"), "bench_phases_us": bench.get("phases_us"),
-            "writer_calls_forced": s.get("writer_calls_forced")}
+            "writer_calls_forced": s.get("writer_calls_forced"),
+            "own_stall_ms": s.get("own_stall_ms"), "cpu_steal_ms": s.get("cpu_steal_ms"),
+            "supervision": s.get("supervision")}
 
 
 def _median_of(runs: list[dict[str, Any]], node: str, phase: str, key: str) -> float | None:

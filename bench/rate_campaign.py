@@ -15,7 +15,10 @@ Per run: completeness and reason, deadline misses and commands unanswered (also 
 exchanges), feedback age p50/max, round trip, host compute, the phases of both nodes, and the
 NRMSE of ``v`` and ``tau_vd`` against the reference. The verdict per rate is the acceptance
 of real time at that rate: every run complete, misses <= 0.5 %, unanswered <= 1 %, feedback
-age p50 1, NRMSE v <= 0.05 % and tau_vd <= 0.5 %.
+age p50 1, NRMSE v <= 0.05 % and tau_vd <= 0.5 %. A stop is a *false stop* unless the host
+itself had not run for the bench's watchdog before it (``stopped_by_own_stall``: a stall of the
+host's CPU alone, the hypervisor's where ``cpu_steal_ms`` shows it; such a run still counts as
+not met).
 
     python bench/rate_campaign.py [--rates 2000,5000] [--runs 10] [--duration 45]
         [--brakes mixed] [--quick] [--strict] [HOST ARGS after --]
@@ -74,6 +77,15 @@ def nrmse(reference_path: Path, run_path: Path) -> dict[str, float | None]:
         a, b = ref[name], got[name]
         out[name] = round(float(nrmse_pct(a, b)), 5) if len(a) == len(b) else None
     return out
+
+
+def stopped_by_own_stall(run: dict[str, Any], rate: float) -> bool:
+    """An incomplete run whose host had itself not run for the bench's watchdog before it
+    stopped (``own_stall_ms``): the silence the bench's watchdog saw was real, a stall of the
+    host's CPU alone (``cpu_steal_ms`` says whether the hypervisor took it), not a false stop."""
+    periods = (run.get("supervision") or {}).get("bench_watchdog_periods")
+    gap = run.get("own_stall_ms") or 0.0
+    return not run["complete"] and periods is not None and gap >= periods * 1e3 / rate
 
 
 def verdict(run: dict[str, Any], exchanges: int) -> list[str]:
@@ -140,7 +152,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"{(run['feedback_age_periods'] or {}).get('p50')}, NRMSE "
                       f"{run.get('nrmse_pct')}; {'; '.join(run['missed']) or 'met'}",
                       flush=True)
+                run["stopped_by_own_stall"] = stopped_by_own_stall(run, rate)
                 entry["met"] = sum(not r["missed"] for r in runs)
+                entry["false_stops"] = sum(not r["complete"] and not r["stopped_by_own_stall"]
+                                           for r in runs)
                 out.write_text(json.dumps(doc, indent=1) + "\n")  # an interrupted one counts
     doc["meta"] = T.finish_meta(meta)
     out.write_text(json.dumps(doc, indent=1) + "\n")

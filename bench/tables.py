@@ -821,7 +821,8 @@ def platform_floor(d: dict[str, Any]) -> str:
 def rate_campaign(d: dict[str, Any]) -> str:
     """docs/realtime.md: real time at higher exchange rates against the acceptance."""
     lim = d["limits"]
-    header = ["rate", "runs meeting all", "complete", "misses [%]", "unanswered [%]",
+    header = ["rate", "runs meeting all", "complete", "false stops", "misses [%]",
+              "unanswered [%]",
               "age p50", "NRMSE v / tau_vd [%]", "host compute p50 / p99 [µs]",
               "round trip p50 [µs]", "recorder calls forced", "what was missed"]
     rows = []
@@ -845,7 +846,8 @@ def rate_campaign(d: dict[str, Any]) -> str:
                 counts[kind] = counts.get(kind, 0) + 1
         missed = [f"{kind} ({n} runs)" for kind, n in counts.items()]
         rows.append([f"{rate} Hz", f"{e.get('met', 0)} of {len(runs)}",
-                     f"{len(done)} of {len(runs)}", span("misses_pct"), span("unanswered_pct"),
+                     f"{len(done)} of {len(runs)}", str(e.get("false_stops", "-")),
+                     span("misses_pct"), span("unanswered_pct"),
                      span("feedback_age_periods", "p50"), nrmse,
                      f"{span('compute_us', 'p50')} / {span('compute_us', 'p99')}",
                      span("rtt_us", "p50"), span("writer_calls_forced"),
@@ -855,7 +857,8 @@ def rate_campaign(d: dict[str, Any]) -> str:
             f"after `hil latency` at its rate; against `{first['reference']['command']}` at "
             f"the same period). Acceptance per run: complete, misses <= {lim['misses_pct']} %, "
             f"unanswered <= {lim['unanswered_pct']} %, feedback age p50 {lim['age_p50']}, NRMSE "
-            f"v <= {lim['nrmse_v_pct']} %, tau_vd <= {lim['nrmse_tau_vd_pct']} %.")
+            f"v <= {lim['nrmse_v_pct']} %, tau_vd <= {lim['nrmse_tau_vd_pct']} %. A stop is "
+            f"false unless the host itself had not run for the bench's watchdog before it.")
     return _captioned([head], header, rows, d)
 
 

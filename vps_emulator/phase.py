@@ -18,6 +18,15 @@ makes it immune to the platform's stalls and the host's catch-up bursts; a dead 
 from hunting on jitter.
 Both clocks count the same CLOCK_MONOTONIC, so after acquisition there is no drift to follow:
 corrections are rare and small, and each shift is far below the eCVT's time constants.
+
+The lock sets the median; a single command can still land after the tick meant for it (the
+host's wake-up and send jitter are tens of µs here, of the order of the lead at 5 kHz). Then
+that tick would step on the previous command again and the next one take two, the first never
+answered. So a tick whose command is not in waits for it on the bus up to a *sync window* past
+its due time (:func:`sync_window_ns`), the way a time-triggered CAN node opens its cycle on the
+reference message or, if none comes, at its own time: the model still advances exactly one
+period per tick, only the instant it samples the command moves, and never by more than the
+window. A host that stopped sending costs each tick the window (asleep on the bus), no more.
 """
 
 from __future__ import annotations
@@ -26,18 +35,19 @@ import time
 
 import numpy as np
 
-__all__ = ["COMMAND_LEAD", "PhaseLock", "arrival_ns", "target_lead_ns"]
+__all__ = ["COMMAND_LEAD", "PhaseLock", "arrival_ns", "sync_window_ns", "target_lead_ns"]
 
 #: target time from a command's arrival to the bench tick that uses it [fraction of a period]:
 #: the host sends ~30 us after its tick and a frame takes ~100 us each way here, so a lead of 0.4
 #: puts the bench tick near mid-period, ~0.35 periods of margin on either side
 COMMAND_LEAD = 0.4
-#: what one round of the exchange takes besides the bench's lead [ns], measured here (1-5 kHz,
-#: bench/exchange_breakdown.py): the host's command leaves ~30 us after its tick, a frame takes
-#: ~35 us each way between two processes, the bench's period (receive, eCVT, send) ~60 us. The
+#: what one round of the exchange takes besides the bench's lead [ns], measured here at 5 kHz
+#: (frames' kernel receive timestamps; bench/exchange_breakdown.py): the host's command leaves
+#: ~15-20 us after its tick, the bench's period to its feedback's send is ~50-65 us, the host
+#: has read and checked the feedback ~25-35 us after it landed; ~100 us, and 20 us to spare. The
 #: reply is back before the host's next tick only if lead + reserve < period, so at high rates
-#: the lead is the middle of what is left (5 kHz: 20 us), never less than MIN_LEAD
-EXCHANGE_RESERVE_NS = 160_000
+#: the lead is the middle of what is left (5 kHz: 40 us), never less than MIN_LEAD
+EXCHANGE_RESERVE_NS = 120_000
 MIN_LEAD = 0.1
 #: commands per correction: a short first window (the first command's phase is the worst), then
 #: longer ones (only the median moves the schedule)
@@ -56,10 +66,23 @@ def target_lead_ns(period_ns: int, lead_fraction: float = COMMAND_LEAD) -> int:
     Examples
     --------
     >>> [target_lead_ns(p) for p in (1_000_000, 500_000, 200_000, 100_000)]  # 1, 2, 5, 10 kHz
-    [400000, 170000, 20000, 10000]
+    [400000, 190000, 40000, 10000]
     """
     spare = (period_ns - EXCHANGE_RESERVE_NS) // 2
     return round(max(MIN_LEAD * period_ns, min(lead_fraction * period_ns, spare)))
+
+
+def sync_window_ns(period_ns: int, lead_fraction: float = COMMAND_LEAD) -> int:
+    """How long past its due time a tick waits for a command not yet in [ns]: half the time to
+    the next command's expected arrival (a period after this one's, the lead before the next
+    tick), so that a late command is still this tick's and the next one is never taken early.
+
+    Examples
+    --------
+    >>> [sync_window_ns(p) for p in (1_000_000, 500_000, 200_000)]  # 1, 2, 5 kHz
+    [300000, 155000, 80000]
+    """
+    return (period_ns - target_lead_ns(period_ns, lead_fraction)) // 2
 
 
 def arrival_ns(timestamp_s: float) -> int:
@@ -102,6 +125,11 @@ class PhaseLock:
             raise ValueError(f"lead_fraction: expected (0, 1) of a period, got {lead_fraction}")
         self.period_ns = int(period_ns)
         self.lead_ns = target_lead_ns(self.period_ns, lead_fraction)
+        #: how long past its due time a tick waits for its command [ns]
+        self.window_ns = sync_window_ns(self.period_ns, lead_fraction)
+        #: ticks whose command came in the sync window, and ticks that waited it out in vain
+        self.caught_in_window = 0
+        self.window_expired = 0
         self._errors = np.empty(WINDOW, np.int64)
         self._n = 0
         self._window = FIRST_WINDOW
@@ -143,6 +171,8 @@ class PhaseLock:
 
     def summary(self) -> dict[str, float | int | None]:
         """JSON-ready figures of the lock (in us)."""
-        return {"lead_target_us": self.lead_ns / 1e3, "corrections": self.corrections,
+        return {"lead_target_us": self.lead_ns / 1e3, "sync_window_us": self.window_ns / 1e3,
+                "caught_in_window": self.caught_in_window,
+                "window_expired": self.window_expired, "corrections": self.corrections,
                 "shifted_us": self.shifted_ns / 1e3,
                 "last_error_us": None if self.last_error_ns is None else self.last_error_ns / 1e3}

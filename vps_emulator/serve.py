@@ -82,6 +82,8 @@ class _Serving:
         #: the phase lock of the last free-mode session (its figures for --json)
         self.last_phase: PhaseLock | None = None
         self.first_arrival_ns = 0
+        #: commands applied when the last free-mode tick stepped (a new one is this tick's)
+        self.applied_at_tick = 0
         self.next_tick = 0.0
         self.last_valid = time.monotonic()
 
@@ -124,6 +126,7 @@ class _Serving:
         receive = node.receive
         # commands landing in the spin window are taken there (hil.link.clock: poll)
         self.clock.wait(lambda: self.take(receive(0.0), due))
+        self._await_command(due)  # the wait's end: a late command is still this tick's
         woke = time.perf_counter_ns()
         frame = receive(0.0)
         while frame is not None:
@@ -133,6 +136,7 @@ class _Serving:
         if shift:
             self.clock.shift(shift)
         received = time.perf_counter_ns()
+        self.applied_at_tick = node.counters.applied  # what this tick steps on
         node.model_done_ns = 0
         node.free_tick()
         if node.model_done_ns:  # it stepped: the period's phases
@@ -141,6 +145,28 @@ class _Serving:
             marks = times.marks
             marks[m], marks[m + 1], marks[m + 2] = woke, received, node.model_done_ns
             marks[m + 3] = time.perf_counter_ns()
+
+    def _await_command(self, due_ns: int) -> None:
+        """A running tick whose command is not in yet waits for it on the bus up to the sync
+        window past its due time (:mod:`vps_emulator.phase`)."""
+        node, phase = self.node, self.phase
+        counters = node.counters
+        if phase is None or node.state != State.RUNNING or node.awaiting_first_command \
+                or counters.applied != self.applied_at_tick:
+            return
+        until = due_ns + phase.window_ns
+        receive, now = node.receive, time.perf_counter_ns
+        while counters.applied == self.applied_at_tick:
+            remaining = until - now()
+            if remaining <= 0:
+                break
+            # a blocking wait: a spin here would add the window to the bench's CPU time in
+            # every period the host is late, under SCHED_FIFO, beside the host's loop
+            self.take(receive(remaining * 1e-9), due_ns)
+        if counters.applied == self.applied_at_tick:
+            phase.window_expired += 1
+        else:
+            phase.caught_in_window += 1
 
     def bus_wait(self) -> None:
         """Idle states and lockstep: wait on the bus; in SAFE_STOP ramp once per period."""

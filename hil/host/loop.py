@@ -76,6 +76,7 @@ from hil.link.errors import ConfigError, HilError, HilTimeoutError
 from hil.link.faults import FaultInjectingBus, FaultInjector
 from hil.link.phases import PhaseTimes
 from hil.link.session import SessionLink, offer_stamp
+from hil.link.steal import cpu_steal_ms, steal_since
 from models.errors import NumericalFault
 from models.progress import progress_bar
 
@@ -159,6 +160,10 @@ class _LoopState:
     excused_ns: int = 0
     #: the host's previous wake-up [perf_counter_ns] (0: none yet)
     woke_ns: int = 0
+    #: the host's last stall of its own (a wake-up gap over two periods) [ns], and the exchange
+    #: that woke from it
+    stall_ns: int = 0
+    stall_k: int = -1
 
 
 def feedback_overdue_ns(send_ns: np.ndarray, answered: int, k: int, now_ns: int) -> int:
@@ -225,6 +230,8 @@ class Host:
         self.rows_done = 0
         #: where the loop ran (hil.link.affinity.LoopCore.placement), once it ran
         self.cpu_placement = "not pinned"
+        #: steal time per CPU over the exchanges [ms] (hil.link.steal)
+        self.cpu_steal: dict[str, float] = {}
         self._stop_sent = False
         self._closed = False
         #: when the loop will not need the GIL: the recorders' threads write then (realtime only)
@@ -745,6 +752,7 @@ class Host:
         interrupted: KeyboardInterrupt | None = None
         placement = self.config.loop_cpus()
         core = LoopCore(*placement) if placement else LoopCore(None)
+        steal_before = cpu_steal_ms()
         try:
             with core, clock:
                 self._exchanges(loop, clock, bar)
@@ -764,6 +772,7 @@ class Host:
             if bar is not None:
                 bar.close()
         self.cpu_placement = core.placement
+        self.cpu_steal = steal_since(steal_before)
         result = self._result(loop, clock)
         if interrupted is not None:
             interrupted.result = result  # type: ignore[attr-defined]
@@ -859,6 +868,7 @@ class Host:
         gap = now_ns - loop.woke_ns if loop.woke_ns else 0
         loop.woke_ns = now_ns
         if gap > 2 * self.period_ns:
+            loop.stall_ns, loop.stall_k = gap, k
             self._wait_from_ns[loop.answered + 1:k] += gap - self.period_ns
 
     def _supervise(self, loop: _LoopState, k: int, lateness_ns: int) -> str:
@@ -867,7 +877,7 @@ class Host:
         problem = self._other_nodes(k) or self._bench_left_running(k)
         if problem:
             loop.detection = k - 1 - loop.answered
-            return problem
+            return problem + self._own_stall_note(loop)
         if k % OUTPUT_CHECK_EVERY == 0:
             problem = self.outputs.problem()
             if problem:
@@ -887,6 +897,23 @@ class Host:
         loop.excused_ns = int(self._wait_from_ns[oldest] - self.stats.send_ns[oldest])
         return (f"no valid feedback for {overdue / 1e6:.1f} ms ({loop.detection} periods) at "
                 f"exchange {k} (t = {k * self.config.period_s:.3f} s): bench lost")
+
+    def _own_stall_before_stop_ns(self, loop: _LoopState) -> int:
+        """The host's own stall a stop followed [ns], when it lasted the bench's watchdog and
+        the bench answered none of the commands sent after it (the silence the bench's watchdog
+        saw was this host's: a stall of its CPU alone, hil.link.steal); else 0."""
+        watchdog_ns = self.config.bench_watchdog_periods * self.period_ns
+        if loop.stall_ns >= watchdog_ns and loop.answered < loop.stall_k:
+            return loop.stall_ns
+        return 0
+
+    def _own_stall_note(self, loop: _LoopState) -> str:
+        stall_ns = self._own_stall_before_stop_ns(loop)
+        if not stall_ns:
+            return ""
+        watchdog_ms = self.config.bench_watchdog_periods * self.period_ns / 1e6
+        return (f", after this host had not run for {stall_ns / 1e6:.1f} ms (the bench's "
+                f"watchdog is {watchdog_ms:g} ms: the silence it saw was this host's)")
 
     def _other_nodes(self, k: int) -> str:
         """A second bench answering, or another host sending, on this bus."""
@@ -1001,7 +1028,10 @@ class Host:
             counters=self.model.counter_dict(),
             signals={s: self.record[:rows, j].copy() for j, s in enumerate(self.signals)},
             detection_periods=int(loop.detection), detection_ms=loop.overdue_ns / 1e6,
-            stall_excused_ms=loop.excused_ns / 1e6, bench_state=self.bench_state.name.lower(),
+            stall_excused_ms=loop.excused_ns / 1e6,
+            own_stall_ms=0.0 if complete else round(self._own_stall_before_stop_ns(loop) / 1e6,
+                                                    3),
+            cpu_steal_ms=self.cpu_steal, bench_state=self.bench_state.name.lower(),
             last_answered=int(loop.answered), stop_exchange=int(loop.k),
             feedback={"received": self.fb_received, "accepted": self.fb_accepted,
                       "rejected": self.fb_rejected, "refaulted": self.fb_refaulted},

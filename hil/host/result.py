@@ -39,6 +39,12 @@ class HostResult:
     #: host's own stalls excused) [ms], and the stall time it excused [ms]; 0 otherwise
     detection_ms: float = 0.0
     stall_excused_ms: float = 0.0
+    #: an incomplete run: the host's own stall the stop followed [ms], when it lasted the
+    #: bench's watchdog and the bench answered nothing sent after it (the silence was the
+    #: host's); 0 otherwise
+    own_stall_ms: float = 0.0
+    #: steal time per CPU over the exchanges [ms] (hil.link.steal: the hypervisor's, on a VM)
+    cpu_steal_ms: dict[str, float] = field(default_factory=dict)
     bench_state: str = ""
     #: last exchange whose command got a valid feedback (-1: none)
     last_answered: int = -1
@@ -100,6 +106,8 @@ class HostResult:
             "detection_periods": self.detection_periods,
             "detection_ms": self.detection_ms,
             "stall_excused_ms": self.stall_excused_ms,
+            "own_stall_ms": self.own_stall_ms,
+            "cpu_steal_ms": self.cpu_steal_ms,
             "last_answered_exchange": self.last_answered,
             "stop_exchange": self.stop_exchange,
             "feedback": self.feedback,

@@ -72,6 +72,8 @@ def test_bench_safe_stops_when_host_lost(fault, loopback, emulator) -> None:
                 assert host.returncode == 1
                 lines = stderr.strip().splitlines()
                 assert "bench entered safe_stop (watchdog)" in lines[-1]
+                # the silence was the host's own: it says so, with its wake-up gap
+                assert "after this host had not run for" in lines[-1]
         finally:
             if host.poll() is None:
                 host.send_signal(signal.SIGCONT)
