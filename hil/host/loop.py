@@ -160,8 +160,8 @@ class _LoopState:
     excused_ns: int = 0
     #: the host's previous wake-up [perf_counter_ns] (0: none yet)
     woke_ns: int = 0
-    #: the host's last stall of its own (a wake-up gap over two periods) [ns], and the exchange
-    #: that woke from it
+    #: the host's longest stall of its own (a wake-up gap over two periods) since the bench last
+    #: answered [ns], and the exchange that woke from it
     stall_ns: int = 0
     stall_k: int = -1
 
@@ -868,7 +868,10 @@ class Host:
         gap = now_ns - loop.woke_ns if loop.woke_ns else 0
         loop.woke_ns = now_ns
         if gap > 2 * self.period_ns:
-            loop.stall_ns, loop.stall_k = gap, k
+            # the longest since the bench last answered: a shorter stall in the catch-up after
+            # a long one does not hide it
+            if gap > loop.stall_ns or loop.answered >= loop.stall_k:
+                loop.stall_ns, loop.stall_k = gap, k
             self._wait_from_ns[loop.answered + 1:k] += gap - self.period_ns
 
     def _supervise(self, loop: _LoopState, k: int, lateness_ns: int) -> str:

@@ -177,3 +177,48 @@ def test_delayed_feedback_is_aged_exactly_in_lockstep(virtual_channel, linear_ro
         assert result.complete, result.reason
         assert (host.stats.age[3:300] == 3).all()
         assert result.summary()["supervision"]["compensate"] == compensate
+
+
+
+class _StallHost:
+    """The pieces of a Host its own-stall bookkeeping reads, with Host's methods."""
+
+    _excuse_own_stall = Host._excuse_own_stall
+    _own_stall_before_stop_ns = Host._own_stall_before_stop_ns
+    _own_stall_note = Host._own_stall_note
+
+    def __init__(self, period_ns: int = 200_000, watchdog_periods: int = 250) -> None:
+        from types import SimpleNamespace
+
+        import numpy as np
+
+        self.period_ns = period_ns
+        self._wait_from_ns = np.zeros(100, np.int64)
+        self.config = SimpleNamespace(bench_watchdog_periods=watchdog_periods)
+
+
+@pytest.mark.parametrize(("events", "stall_ms"), [
+    # (wake-up gap [ms] | "answered": the bench answered the newest command sent)
+    ((0.2, 60.0, 0.2), 60.0),                    # over the watchdog (50 ms), nothing answered
+    ((0.2, 60.0, 5.0, 0.2), 60.0),               # a shorter stall in the catch-up hides nothing
+    ((0.2, 49.0, 0.2), 0.0),                     # under the watchdog: not why the bench stopped
+    ((0.2, 60.0, 0.2, "answered"), 0.0),         # the bench answered a command sent after it
+    ((60.0, 0.2, "answered", 5.0, 0.2), 0.0),    # ... and a later, short stall is not it either
+])
+def test_a_stop_names_the_hosts_own_stall_only_when_it_explains_the_silence(
+        events, stall_ms) -> None:
+    from hil.host.loop import _LoopState
+
+    host, loop = _StallHost(), _LoopState(w_en=0.0, tau_vd=0.0)
+    now, k = 1_000_000_000, 0
+    host._excuse_own_stall(loop, k, now)
+    for event in events:
+        if event == "answered":
+            loop.answered = k
+            continue
+        k += 1
+        now += round(event * 1e6)
+        host._excuse_own_stall(loop, k, now)
+    assert host._own_stall_before_stop_ns(loop) == round(stall_ms * 1e6)
+    note = host._own_stall_note(loop)
+    assert (f"had not run for {stall_ms:.1f} ms" in note) if stall_ms else note == ""
