@@ -129,12 +129,11 @@ class Hdf5Recorder:
         n = block.shape[0]
         if n == 0:
             return
+        start = self.rows
         self._kept.append(block)
         self.rows += n
         try:
-            for j, name in enumerate(self._names):
-                self._gate()
-                _extend(self._datasets[name], block[:, j])
+            self._write_rows(start, block)
             self._since_flush += n
             if self._since_flush >= self._flush_every:
                 self._gate()
@@ -142,6 +141,19 @@ class Hdf5Recorder:
                 self._since_flush = 0
         except Exception as err:
             raise self._fail(err) from err
+        except BaseException:
+            # a signal (Ctrl-C; SIGTERM as KeyboardInterrupt) between two columns: the rows are
+            # counted, so finish writing them before it goes on (the file closes incomplete with
+            # every counted row whole, never with zeros in the columns not yet written)
+            self._write_rows(start, block)
+            raise
+
+    def _write_rows(self, start: int, block: FloatArray) -> None:
+        """Rows ``start ..`` of every column from ``block`` (again after an interruption: it
+        writes at the rows' place, not at each dataset's end)."""
+        for j, name in enumerate(self._names):
+            self._gate()
+            _put(self._datasets[name], start, block[:, j])
 
     def append_group(self, group: str, columns: Mapping[str, FloatArray]) -> None:
         """Append equal-length columns to a group made by :meth:`add_group`."""
@@ -362,10 +374,16 @@ def _open_gate() -> None:
     """No real-time loop to give way to."""
 
 
+def _put(ds: h5py.Dataset, start: int, values: FloatArray) -> None:
+    """``values`` at rows ``start ..`` of ``ds``, grown to hold them."""
+    stop = start + values.shape[0]
+    if ds.shape[0] < stop:
+        ds.resize((stop,))
+    ds[start:stop] = values
+
+
 def _extend(ds: h5py.Dataset, values: FloatArray) -> None:
-    start = ds.shape[0]
-    ds.resize((start + values.shape[0],))
-    ds[start:] = values
+    _put(ds, ds.shape[0], values)
 
 
 def _set_attrs(target: h5py.File, attrs: Mapping[str, Any]) -> None:

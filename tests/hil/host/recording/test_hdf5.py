@@ -86,15 +86,15 @@ class _FailingWrites:
         import hil.host.recording.hdf5 as mod
 
         self.calls = 0
-        original = mod._extend
+        original = mod._put
 
-        def extend(ds, values):
+        def put(ds, start, values):
             self.calls += 1
             if self.calls > after:
                 raise OSError(5, "Input/output error")
-            original(ds, values)
+            original(ds, start, values)
 
-        monkeypatch.setattr(mod, "_extend", extend)
+        monkeypatch.setattr(mod, "_put", put)
 
 
 def test_write_error_keeps_exactly_the_rows_appended_before_it(tmp_path, monkeypatch) -> None:
@@ -133,3 +133,27 @@ def test_rewrite_failure_leaves_no_file(tmp_path, monkeypatch) -> None:
     with pytest.raises(RecorderError, match="no file left"):
         rec.close(complete=False, reason="bench lost")
     assert not path.exists()
+
+
+@pytest.mark.parametrize("interrupted_call", [1, 2])  # before the first column, between two
+def test_a_ctrl_c_inside_an_append_leaves_every_counted_row_whole(tmp_path,
+                                                                  interrupted_call) -> None:
+    path = tmp_path / "run.h5"
+    calls = {"n": 0}
+
+    def gate() -> None:  # the recorder calls it before each column's write
+        calls["n"] += 1
+        if calls["n"] == 2 + interrupted_call:  # the second append, at that column
+            raise KeyboardInterrupt
+
+    block = np.column_stack([np.arange(10) * 1e-3 + 1e-3, np.linspace(1, 2, 10)])
+    rec = Hdf5Recorder(path, UNITS, {}, gate=gate)
+    rec.append(block[:4])
+    with pytest.raises(KeyboardInterrupt):
+        rec.append(block[4:])
+    assert rec.rows == 10
+    rec.close(complete=False, reason="KeyboardInterrupt: SIGINT")
+    data, attrs = read_recording(path)
+    np.testing.assert_array_equal(data["t"], block[:, 0])  # no zeros where t was not written
+    np.testing.assert_array_equal(data["v"], block[:, 1])
+    assert attrs["complete"] is False and "SIGINT" in attrs["incomplete_reason"]
