@@ -122,6 +122,22 @@ class _RtSampler(threading.Thread):
             time.sleep(RT_SAMPLE_S)
 
 
+def process_label(command: str) -> str:
+    """The program of a command line: the module after ``-m``, else the script's name.
+
+    Examples
+    --------
+    >>> process_label("/opt/venv/bin/python /opt/venv/bin/hil-host --spawn-vps")
+    'hil-host'
+    >>> process_label("python -m vps_emulator --bus auto")
+    'vps_emulator'
+    """
+    words = command.split()[1:]  # after the interpreter
+    if words[:1] == ["-m"] and len(words) > 1:
+        return words[1]
+    return Path(words[0]).name if words else "?"
+
+
 def _thread_figures(samples: list[tuple[float, dict[str, tuple[int, int, int, int, str]]]]
                     ) -> list[dict[str, Any]]:
     """Per thread that ran under SCHED_FIFO: CPU share and runqueue wait over the samples that
@@ -138,8 +154,7 @@ def _thread_figures(samples: list[tuple[float, dict[str, tuple[int, int, int, in
         span_ns = (fifo[-1][0] - fifo[0][0]) * 1e9
         steps = [(b[1] - a[1]) / ((b[0] - a[0]) * 1e9) for a, b in itertools.pairwise(fifo)
                  if b[0] > a[0]]
-        command = fifo[-1][5].split()
-        out.append({"thread": key, "process": " ".join(command[1:4]) if command else "?",
+        out.append({"thread": key, "process": process_label(fifo[-1][5]),
                     "cpu_share_pct": round(100 * (fifo[-1][1] - fifo[0][1]) / span_ns, 1),
                     "runqueue_wait_pct": round(100 * (fifo[-1][2] - fifo[0][2]) / span_ns, 2),
                     "worst_interval_pct": round(100 * max(steps), 1),

@@ -45,4 +45,4 @@ def test_thread_figures_cover_only_the_samples_under_sched_fifo() -> None:
     f = figures[0]
     assert f["cpu_share_pct"] == 70.0  # (3000 - 1600) ms over 2 s, the start-up's 90 % left out
     assert f["worst_interval_pct"] == 80.0 and f["runqueue_wait_pct"] == 1.0
-    assert f["cpus"] == [0, 1] and f["process"] == "-m hil.commands.host --spawn-vps"
+    assert f["cpus"] == [0, 1] and f["process"] == "hil.commands.host"
