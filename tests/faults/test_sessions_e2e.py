@@ -158,9 +158,13 @@ def test_a_lone_ready_from_a_third_node_is_counted_and_not_taken_for_ours(linear
     assert node.counters.checks.get("foreign_frame") == 1 and node.state == State.READY
 
 
-def test_a_second_bench_s_ready_stream_is_a_second_bench(linear_rom_slots):
+def test_a_second_bench_s_ready_stream_is_a_second_bench(linear_rom_slots, monkeypatch):
     """Enough frames of one sender in our session: our bench reports second_node; the host
     waits for that instead of stopping at once with "left running"."""
+    # the bench here is a thread of the host's process, behind the host's GIL on a shared
+    # machine: the host's 20 ms wait for the bench's word lost that race under a loaded test
+    # run, so the wait is long here; what is tested is that the host waits and then names it
+    monkeypatch.setattr("hil.host.loop.LEFT_RUNNING_CONFIRM_NS", 2_000_000_000)
     threshold = load_contract().bench_receiver().evidence.rule.threshold
     result, node, _ = _run_with_a_third_node("e2e-late-readies", 100, _late_ready(threshold),
                                           linear_rom_slots)
