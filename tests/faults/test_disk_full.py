@@ -106,7 +106,7 @@ def test_writer_error_stops_the_host(output, virtual_channel, tmp_path, monkeypa
                         log_frames=tmp_path / "frames.blf", rerun_file=tmp_path / "run.rrd")
     with bench_in_thread(virtual_channel), Host(config, FOM) as host:
         if output == "hdf5":
-            _failing(monkeypatch, hdf5, "_extend", after=18)  # the second block (13 + 5 per block)
+            _failing(monkeypatch, hdf5, "_put", after=18)  # the second block (13 + 5 per block)
         elif output == "frames":
             _failing(monkeypatch, host.outputs.frame_log._writer, "on_message_received", after=2500)
         else:
