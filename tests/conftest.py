@@ -51,7 +51,11 @@ def _no_leaks():
         try:
             p.wait(timeout=5.0)
         except psutil.TimeoutExpired:
-            leaked.append(f"{p.pid} {' '.join(p.cmdline()[:3])}")
+            try:
+                if p.status() != psutil.STATUS_ZOMBIE:  # a dead grandchild init has to reap
+                    leaked.append(f"{p.pid} {' '.join(p.cmdline()[:3])}")
+            except psutil.NoSuchProcess:  # ZombieProcess included
+                pass
         except psutil.NoSuchProcess:
             pass
     assert not leaked, f"child processes leaked by the test: {leaked}"

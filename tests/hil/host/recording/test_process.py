@@ -118,32 +118,62 @@ def test_an_output_that_cannot_be_opened_is_said_at_start(tmp_path) -> None:
 @pytest.mark.timeout(180)
 def test_a_killed_host_leaves_a_finished_recording(tmp_path) -> None:
     out = tmp_path / "run.h5"
-    host = subprocess.Popen(
-        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", "realtime",
-         "--brakes", "fom", "--duration", "45", "--out", str(out), "--quiet"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    writer = None
-    while writer is None and time.monotonic() < deadline and host.poll() is None:
-        time.sleep(0.2)
-        writer = next((p for p in psutil.Process(host.pid).children()
-                       if "hil.host.recording.process" in " ".join(p.cmdline())), None)
-    assert writer is not None, "no writer process"
-    others = [p for p in psutil.Process(host.pid).children() if p.pid != writer.pid]
-    # the loop has run once the writer's first block of rows reached the file: its datasets'
-    # first chunks (32 KiB each) make it grow by far more than its attributes do
-    while not (out.exists() and out.stat().st_size > 200_000) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert out.stat().st_size > 200_000, "the run wrote no rows"
-    time.sleep(1.0)  # and goes on for a while
-    host.kill()
-    host.wait()
-    for bench in others:  # it would end on the host's silence, after its idle timeout
-        bench.kill()
-    psutil.wait_procs(others, timeout=30)
-    writer.wait(60)
+    log = tmp_path / "host.log"
+    with log.open("wb") as stderr:
+        host = subprocess.Popen(
+            [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--pacing", "realtime",
+             "--brakes", "fom", "--duration", "45", "--out", str(out), "--quiet"],
+            stdout=subprocess.DEVNULL, stderr=stderr)
+    family: list[psutil.Process] = []
+    try:
+        deadline = time.monotonic() + 120
+        writer = None
+        while writer is None and time.monotonic() < deadline and host.poll() is None:
+            time.sleep(0.2)
+            family = psutil.Process(host.pid).children()
+            writer = next((p for p in family
+                           if "hil.host.recording.process" in " ".join(p.cmdline())), None)
+        assert writer is not None, f"no writer process; host: {_ended(host, log)}"
+        # the loop has run once the writer's first block of rows reached the file: its
+        # datasets' first chunks (32 KiB each) make it grow by far more than its attributes do
+        while (not (out.exists() and out.stat().st_size > 200_000)
+               and time.monotonic() < deadline and host.poll() is None):
+            time.sleep(0.1)
+        assert out.exists() and out.stat().st_size > 200_000, \
+            f"the run wrote no rows; host: {_ended(host, log)}"
+        time.sleep(1.0)  # and goes on for a while
+        assert host.poll() is None, f"the host ended before it was killed: {_ended(host, log)}"
+        host.kill()
+        host.wait()
+        others = [p for p in family if p.pid != writer.pid]
+        for bench in others:  # it would end on the host's silence, after its idle timeout
+            bench.kill()
+        psutil.wait_procs(others, timeout=30)
+        writer.wait(60)
+    finally:
+        _end_all(host, family)
     data, attrs = read_recording(out)
     assert attrs["complete"] is False and attrs["incomplete_reason"] == HOST_GONE
     assert data["t"].shape[0] > 1000
     np.testing.assert_allclose(np.diff(data["t"]), 1e-3, rtol=1e-9)
     assert np.isfinite(data["v"]).all()
+
+
+def _ended(host: subprocess.Popen, log: Path) -> str:
+    """How the host stands, with the end of what it wrote to stderr."""
+    code = host.poll()
+    tail = log.read_text(errors="replace")[-800:].strip()
+    return f"{'running' if code is None else f'exit {code}'}; stderr: {tail or '(none)'}"
+
+
+def _end_all(host: subprocess.Popen, family: list[psutil.Process]) -> None:
+    """Kill and reap the host and the children it had, whatever the test's path was."""
+    if host.poll() is None:
+        host.kill()
+    host.wait()
+    for child in family:
+        try:
+            child.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(family, timeout=30)
