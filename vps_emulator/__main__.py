@@ -84,6 +84,7 @@ def summary(node: EcvtNode, injector: FaultInjector | None = None) -> dict[str, 
         "feedback_sent": c.feedback_sent, "commands_received": c.commands_received,
         "commands_rejected": c.commands_rejected,
         "lost": node.rx.lost, "checks": c.checks,
+        "containers": {"sent": c.containers_sent, "received": node.receive.containers},
         "phases_us": node.phases.summary()}
     if injector is not None:
         out["faults"] = injector.summary()

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import can
 
 from hil.link.auth import Authenticator
+from hil.link.container import BENCH_CONTAINER_ID, ContainerReceiver
 from hil.link.contract import Check, Reason, Request, State, load_contract
 from hil.link.contract.codec import alive_counter
 from hil.link.contract.plausibility import Plausibility
@@ -95,6 +96,8 @@ class NodeCounters:
     ramp_done_periods: int = -1
     #: session offers refused (while running, or stale)
     offers_refused: int = 0
+    #: container frames sent (an exchange's feedback and status in one: hil.link.container)
+    containers_sent: int = 0
 
 
 class EcvtNode:
@@ -126,8 +129,9 @@ class EcvtNode:
         #: frames sent without a can.Message where the bus can (hil.link.datagram)
         self._send_frame = direct_sender(self.bus)
         #: a frame's ID, data and receive timestamp within a timeout (or None), received
-        #: without a can.Message where the bus can
-        self.receive = frame_receiver(self.bus)
+        #: without a can.Message where the bus can, the frames in a container handed over one
+        #: by one
+        self.receive = ContainerReceiver(frame_receiver(self.bus))
         self.mode = mode
         self._init_contract(auth)
         self.ecvt_params = ecvt_params or EcvtParameters()
@@ -172,6 +176,8 @@ class EcvtNode:
         self._plausible = Plausibility(self.contract.command, 1e-3)
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._cmd_id = self.contract.command.frame_id
+        self._fb_id = self.contract.feedback.frame_id
+        self._status_id = self.contract.bench_status.frame_id
         #: a control request is acted on when two of its repeated frames agree
         self._requests = Agreement(REQUEST_REPEATS)
 
@@ -188,12 +194,25 @@ class EcvtNode:
         """Bench time [s] from its step counter."""
         return self.counters.steps * self.period_s
 
+    def _send_contained(self, frames: tuple[tuple[int, bytes], ...]) -> None:
+        """Frames of one exchange in one container frame (hil.link.container)."""
+        data = self.link.container_data(frames)
+        if self._send_frame is not None:
+            self._send_frame(BENCH_CONTAINER_ID, data, 0.0, is_fd=True)
+        else:
+            self.bus.send(can.Message(arbitration_id=BENCH_CONTAINER_ID, data=data, is_fd=True,
+                                      is_extended_id=False))
+        self.counters.sent += len(frames)
+        self.counters.containers_sent += 1
+
     def send_status(self) -> None:
         """Heartbeat/status frame (state, reason, counters modulo 256)."""
+        self._send(self.contract.bench_status.frame_id, self._status_data())
+
+    def _status_data(self) -> bytes:
         self._heartbeat = (self._heartbeat + 1) & 0xFFFF
-        data = self._tx_status.pack(int(self.state), int(self.reason), self._heartbeat,
+        return self._tx_status.pack(int(self.state), int(self.reason), self._heartbeat,
                                     self.counters.rejected & 0xFF, 0, self.rx.lost & 0xFF)
-        self._send(self.contract.bench_status.frame_id, data)
 
     def _set_state(self, state: State, reason: Reason) -> None:
         if state != self.state or reason != self.reason:
@@ -380,18 +399,32 @@ class EcvtNode:
         self.model_done_ns = time.perf_counter_ns()
         self.counters.steps += 1
         self._periods += 1
-        self._send_feedback(seq, w_en, tau_vd)
-        if self._periods % self.status_every == 0:
+        if self._periods % self.status_every:
+            self._send_feedback(seq, w_en, tau_vd)
+        elif self.receive.containers and self.bus is self._raw_bus:
+            # the host sends containers: its bus carries FD frames, so this one does too (the
+            # fault injector faults the contract's frames one by one: faulted, they go apart)
+            self._send_contained(((self._fb_id, self._feedback_data(seq, w_en, tau_vd)),
+                                  (self._status_id, self._status_data())))
+            self._feedback_sent()
+        else:
+            self._send_feedback(seq, w_en, tau_vd)
             self.send_status()
 
-    def _send_feedback(self, seq: int, w_en: float | None = None,
-                       tau_vd: float | None = None) -> None:
+    def _feedback_data(self, seq: int, w_en: float | None = None,
+                       tau_vd: float | None = None) -> bytes:
         assert self.ecvt is not None
         if w_en is None or tau_vd is None:
             w_en, tau_vd = self.ecvt.outputs()
-        data = self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
+        return self._tx_feedback.pack(seq % self._seq_mod, w_en, tau_vd * self._torque_scale)
+
+    def _send_feedback(self, seq: int, w_en: float | None = None,
+                       tau_vd: float | None = None) -> None:
+        self._send(self._fb_id, self._feedback_data(seq, w_en, tau_vd))
+        self._feedback_sent()
+
+    def _feedback_sent(self) -> None:
         self.counters.feedback_sent += 1
-        self._send(self.contract.feedback.frame_id, data)
         if self.watchdog is not None:
             self.watchdog.sent()  # the watchdog's silence starts at the first reply
 

@@ -3,7 +3,8 @@
 Worst-case frame lengths with bit stuffing on a real CAN bus (hil.link.busload): classic CAN at
 the bit rate, or CAN FD with the data phase at ``--data-bitrate``. The other kind is printed
 too, so the choice is visible: at 5 kHz classic CAN at 1 Mbit/s cannot carry the exchange and
-CAN FD can.
+CAN FD can. On CAN FD each node's status rides with its exchange frame in one container frame
+(hil.link.container), as the nodes send them; ``--separate`` prints the frames each apart.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="CAN FD with bit-rate switch (data phase at --data-bitrate)")
     p.add_argument("--data-bitrate", type=positive_float("--data-bitrate", 0.0, 8e6),
                    default=5e6, help="CAN FD data-phase bit rate [bit/s] (default 5e6)")
+    p.add_argument("--separate", action="store_true",
+                   help="CAN FD: every frame in its own, no container frames")
     p.add_argument("--auth", action="store_true",
                    help="authenticated mode: every frame 20 bytes (CAN FD only)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -38,7 +41,7 @@ def _budgets(args: argparse.Namespace) -> tuple[Any, Any]:
 
     contract = load_contract()
     fd = budget(contract, args.rate, bitrate=args.bitrate, data_bitrate=args.data_bitrate,
-                n_bytes=AUTH_FRAME_LENGTH if args.auth else None)
+                n_bytes=AUTH_FRAME_LENGTH if args.auth else None, containers=not args.separate)
     classic = None if args.auth else budget(contract, args.rate, bitrate=args.bitrate)
     return (fd, classic) if args.fd or args.auth else (classic, fd)
 
@@ -51,9 +54,10 @@ def run(args: argparse.Namespace) -> int:
                                                    "verdict": other.verdict()}})
         return 0
     print(f"frames on {chosen.kind} at {args.rate:g} exchanges/s (worst-case bit stuffing):")
-    print(f"  {'frame':<14}{'id':>6}{'bytes':>7}{'per s':>9}{'us each':>9}{'load':>8}")
+    width = max(14, *(len(f.name) + 1 for f in chosen.frames))
+    print(f"  {'frame':<{width}}{'id':>6}{'bytes':>7}{'per s':>9}{'us each':>9}{'load':>8}")
     for f in chosen.frames:
-        print(f"  {f.name:<14}{f'0x{f.frame_id:03X}':>6}{f.n_bytes:>7}{f.per_s:>9.0f}"
+        print(f"  {f.name:<{width}}{f'0x{f.frame_id:03X}':>6}{f.n_bytes:>7}{f.per_s:>9.0f}"
               f"{f.time_us:>9.1f}{f.load * 100:>7.1f}%")
     print(chosen.verdict())
     if other is not None:

@@ -59,6 +59,7 @@ from hil.host.result import HostResult
 from hil.link.affinity import LoopCore
 from hil.link.auth import Authenticator, load_key
 from hil.link.clock import RealtimeClock, realtime_io
+from hil.link.container import HOST_CONTAINER_ID, ContainerReceiver
 from hil.link.contract import (
     NO_SESSION,
     Check,
@@ -255,15 +256,21 @@ class Host:
         self._progress = self.outputs.progress
         #: frames sent without a can.Message, where the bus can and no frame log wants one
         self._send_frame = direct_sender(self.bus) if config.log_frames is None else None
-        #: and received without one (hil.link.datagram.frame_receiver: the frame log sees each)
-        self._receive_frame = frame_receiver(
-            self.bus, None if config.log_frames is None else self._log_frame)
+        #: and received without one (hil.link.datagram.frame_receiver: the frame log sees each),
+        #: the frames in a container frame handed over one by one
+        self._receive_frame = ContainerReceiver(frame_receiver(
+            self.bus, None if config.log_frames is None else self._log_frame))
+        #: an exchange's frames in one container frame (hil.link.container), on an FD bus (the
+        #: fault injector's bus is not one: it faults the contract's frames one by one)
+        self._contain = self.bus.protocol is can.CanProtocol.CAN_FD
+        self.containers_sent = 0
 
     def _init_contract(self) -> None:
         self.contract = load_contract()
         self._seq_mod = 1 << self.contract.command.layouts["seq"].length
         self._fb_id = self.contract.feedback.frame_id
         self._cmd_id = self.contract.command.frame_id
+        self._status_id = self.contract.host_status.frame_id
         #: frames only a host sends: received, they come from another host on this bus
         self._host_ids = frozenset(self.contract[name].frame_id
                                    for name in self.contract.frames_of("Host"))
@@ -493,11 +500,31 @@ class Host:
             return
         msg = self.link.message(frame_id, data, timestamp=time.time(),
                                 is_rx=False)  # logged as Tx
+        self._send_message(msg)
+        self.frames_sent += 1
+
+    def _send_contained(self, frames: tuple[tuple[int, bytes], ...], t_sim: float) -> None:
+        """Frames of one exchange in one container frame (hil.link.container)."""
+        self._t_sim = t_sim
+        data = self.link.container_data(frames)
+        send_frame = self._send_frame
+        if send_frame is not None:
+            try:
+                send_frame(HOST_CONTAINER_ID, data, time.time(), is_fd=True)
+            except Exception as err:  # socket error: the bus is gone
+                raise self._bus_lost("send", err) from err
+        else:
+            self._send_message(can.Message(arbitration_id=HOST_CONTAINER_ID, data=data,
+                                           is_fd=True, is_extended_id=False,
+                                           timestamp=time.time(), is_rx=False))
+        self.frames_sent += len(frames)
+        self.containers_sent += 1
+
+    def _send_message(self, msg: can.Message) -> None:
         try:
             self.bus.send(msg)
         except Exception as err:  # python-can, socket or websocket error: the bus is gone
             raise self._bus_lost("send", err) from err
-        self.frames_sent += 1
         self._log_frame(msg)
 
     def _send_control(self, request: Request) -> None:
@@ -511,14 +538,13 @@ class Host:
                                      cfg.bench_watchdog_periods, self.contract.version)
             self._send(self.contract.control.frame_id, data, 0.0)
 
-    def _send_status(self, k: int) -> None:
+    def _status_data(self) -> bytes:
         """HostStatus (0x710): the host's heartbeat, as the DBC promises every 10 exchanges."""
         stats = self.stats
         self._heartbeat = (self._heartbeat + 1) & 0xFFFF
-        data = self._tx_status.pack(int(State.RUNNING), int(Reason.NONE), self._heartbeat,
+        return self._tx_status.pack(int(State.RUNNING), int(Reason.NONE), self._heartbeat,
                                     self.fb_rejected & 0xFF, stats.deadline_misses & 0xFF,
                                     self.rx.lost & 0xFF)
-        self._send(self.contract.host_status.frame_id, data, k * self._period_s)
 
     def _receive(self, timeout: float, k_now: int) -> Intake:
         """Receive and check one frame within ``timeout`` (the feedback intake, in one place):
@@ -966,12 +992,18 @@ class Host:
         tau_en, w_vd, thr = self.model.host_command(w_en)
         t_send = time.perf_counter_ns()
         marks[m + 3] = t_send
-        self._send(self._cmd_id, self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr),
-                   k * self._period_s)
+        command = self._tx_cmd.pack(k % self._seq_mod, tau_en, w_vd, thr)
+        t_sim = k * self._period_s
+        if k % STATUS_EVERY:
+            self._send(self._cmd_id, command, t_sim)
+        elif self._contain:
+            self._send_contained(((self._cmd_id, command), (self._status_id, self._status_data())),
+                                 t_sim)
+        else:
+            self._send(self._cmd_id, command, t_sim)
+            self._send(self._status_id, self._status_data(), t_sim)
         self.stats.on_send(k, t_send)
         self._wait_from_ns[k] = t_send
-        if k % STATUS_EVERY == 0:
-            self._send_status(k)
         marks[m + 4] = time.perf_counter_ns()
         wait_ns = 0
         reply = NOTHING
@@ -1046,7 +1078,10 @@ class Host:
             phases_us=self.phases.summary(), cpu=self.cpu_placement,
             writer_calls_forced=self.quiet.forced if self.quiet is not None else 0,
             bench_summary=self.bench.summary if self.bench is not None else {},
-            metadata=self.metadata, bus=self.link.bus_report())
+            metadata=self.metadata,
+            bus={**self.link.bus_report(),
+                 "containers": {"sent": self.containers_sent,
+                                "received": self._receive_frame.containers}})
 
     def _await_reply(self, k: int, timeout: float) -> Intake:
         deadline = time.perf_counter() + timeout

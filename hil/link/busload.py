@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from hil.link.auth import AUTH_FRAME_LENGTH
+from hil.link.container import CONTAINER_ID_OF, FD_LENGTHS, container_length
 
 if TYPE_CHECKING:
     from hil.link.contract import Contract
@@ -31,8 +32,6 @@ if TYPE_CHECKING:
 __all__ = ["FD_LENGTHS", "SIMULATED_INTERFACES", "BusBudget", "FrameLoad", "budget",
            "bus_budget", "classic_bits", "fd_bits", "is_real_can"]
 
-#: the data lengths a CAN FD frame can have [bytes]
-FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 #: load above which a configuration is warned about [fraction of the bit rate]
 WARN_LOAD = 0.7
 #: python-can interfaces with no bit timing: what a real bus would carry is told, not enforced
@@ -156,16 +155,18 @@ def bus_budget(contract: Contract, rate_hz: float, options: Mapping[str, Any], *
                auth: bool = False) -> BusBudget:
     """The budget on the bus a spec's options describe: ``bitrate`` (default 1 Mbit/s),
     ``fd`` and ``data_bitrate`` (CAN FD, default 5 Mbit/s) as python-can names them;
-    authenticated mode's 20-byte frames need CAN FD."""
+    authenticated mode's 20-byte frames need CAN FD. On CAN FD the nodes send an exchange's
+    frames in one container frame (hil.link.container)."""
     bitrate = float(options.get("bitrate", 1e6))
     fd = bool(options.get("fd", False)) or auth or "data_bitrate" in options
     data_bitrate = float(options.get("data_bitrate", DEFAULT_DATA_BITRATE)) if fd else None
     return budget(contract, rate_hz, bitrate=bitrate, data_bitrate=data_bitrate,
-                  n_bytes=AUTH_FRAME_LENGTH if auth else None)
+                  n_bytes=AUTH_FRAME_LENGTH if auth else None, containers=fd)
 
 
 def budget(contract: Contract, rate_hz: float, *, bitrate: float = 1e6,
-           data_bitrate: float | None = None, n_bytes: int | None = None) -> BusBudget:
+           data_bitrate: float | None = None, n_bytes: int | None = None,
+           containers: bool = False) -> BusBudget:
     """The bus-load budget of ``contract`` at ``rate_hz`` exchanges per second.
 
     Parameters
@@ -181,30 +182,60 @@ def budget(contract: Contract, rate_hz: float, *, bitrate: float = 1e6,
     n_bytes : int, optional
         Data length on the bus of every frame (20 in authenticated mode, an FD length); default
         the DBC's.
+    containers : bool
+        CAN FD only: a node's slower frames ride in one container frame with its exchange frame
+        whenever both are due (hil.link.container), instead of each in its own.
 
     Examples
     --------
     >>> from hil.link.contract import load_contract
     >>> budget(load_contract(), 1000.0).verdict()
     'bus load 30 % of 1 Mbit/s classic CAN at 1000 Hz'
+    >>> for f in budget(load_contract(), 1000.0, data_bitrate=5e6, containers=True).frames:
+    ...     print(f"{f.name} 0x{f.frame_id:X} {f.n_bytes} bytes {f.per_s:g}/s")
+    HostCommand 0x100 8 bytes 900/s
+    BenchFeedback 0x101 8 bytes 900/s
+    HostCommand+HostStatus 0x102 24 bytes 100/s
+    BenchFeedback+BenchStatus 0x103 24 bytes 100/s
     """
     if not rate_hz > 0 or not bitrate > 0 or (data_bitrate is not None and not data_bitrate > 0):
         raise ValueError(f"rate, bitrate and data bitrate: expected > 0, got {rate_hz}, "
                          f"{bitrate}, {data_bitrate}")
-    frames = []
-    for codec in contract.frames.values():
-        cycle = codec.cycle_time_ms or 0
-        if cycle <= 0:
-            continue
-        length = contract.db.get_message_by_name(codec.name).length if n_bytes is None \
-            else n_bytes
+
+    def frame_time_s(length: int) -> float:
         if data_bitrate is None:
-            seconds = classic_bits(length) / bitrate
-        else:
-            nominal, data = fd_bits(length)
-            seconds = nominal / bitrate + data / data_bitrate
-        per_s = rate_hz / cycle
-        frames.append(FrameLoad(codec.name, codec.frame_id, length, per_s, seconds * 1e6,
-                                per_s * seconds))
+            return classic_bits(length) / bitrate
+        nominal, data = fd_bits(length)
+        return nominal / bitrate + data / data_bitrate
+
+    rows = _frame_rows(contract, rate_hz, n_bytes, containers and data_bitrate is not None)
+    frames = [FrameLoad(name, frame_id, length, per_s, frame_time_s(length) * 1e6,
+                        per_s * frame_time_s(length)) for name, frame_id, length, per_s in rows]
     return BusBudget(rate_hz, bitrate, data_bitrate, tuple(frames),
                      sum(f.load for f in frames))
+
+
+def _frame_rows(contract: Contract, rate_hz: float, n_bytes: int | None,
+                containers: bool) -> list[tuple[str, int, int, float]]:
+    """The cyclic frames on the bus, by ID: (name, frame ID, data length, frames per second);
+    with ``containers``, a node's slower frames ride with its exchange frame."""
+    def length_of(name: str) -> int:
+        return contract.db.get_message_by_name(name).length if n_bytes is None else n_bytes
+
+    cyclic = [(codec, codec.cycle_time_ms or 0) for codec in contract.frames.values()
+              if (codec.cycle_time_ms or 0) > 0]
+    per_s = {codec.name: rate_hz / cycle for codec, cycle in cyclic}
+    rows = []  # (name, frame ID, length)
+    exchange_frame = {codec.sender: codec for codec, cycle in cyclic if cycle == 1}
+    for codec, cycle in cyclic:
+        partner = exchange_frame.get(codec.sender)
+        if containers and cycle > 1 and partner is not None:
+            name = f"{partner.name}+{codec.name}"
+            per_s[name] = rate_hz / cycle
+            per_s[partner.name] -= rate_hz / cycle
+            rows.append((name, CONTAINER_ID_OF[codec.sender],
+                         container_length((length_of(partner.name), length_of(codec.name)))))
+        else:
+            rows.append((codec.name, codec.frame_id, length_of(codec.name)))
+    return [(name, frame_id, length, per_s[name])
+            for name, frame_id, length in sorted(rows, key=lambda row: row[1])]

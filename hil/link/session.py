@@ -19,6 +19,7 @@ from typing import Any
 import can
 
 from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
+from hil.link.container import pack_container
 from hil.link.contract import (
     NO_SESSION,
     Check,
@@ -119,6 +120,10 @@ class SessionLink:
         if self.auth is None:
             return pdu, False
         return self.auth.protect(frame_id, pdu), True
+
+    def container_data(self, frames: tuple[tuple[int, bytes], ...]) -> bytes:
+        """The data of a container frame carrying these PDUs' bus frames (hil.link.container)."""
+        return pack_container([(fid, self.frame_data(fid, pdu)[0]) for fid, pdu in frames])
 
     def check(self, frame_id: int,
               data: bytes) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:

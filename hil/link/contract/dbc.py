@@ -11,6 +11,7 @@ from typing import Any
 
 import cantools
 
+from hil.link.container import CONTAINER_IDS
 from hil.link.contract.codec import (
     ALIVE_SIGNAL,
     CRC_SIGNAL,
@@ -175,7 +176,8 @@ class Contract:
         return lay.minimum / 1e6, lay.maximum / 1e6
 
     def can_filters(self) -> list[dict[str, int]]:
-        """python-can ``can_filters`` passing exactly the contract's frame IDs: a node that opens
+        """python-can ``can_filters`` passing exactly the contract's frame IDs (and the container
+        frames that carry them, hil.link.container): a node that opens
         its bus with them never handles another ID (kernel filters on socketcan; before
         unpacking on udp_multicast; in the relay on ``remote:``).
 
@@ -184,7 +186,8 @@ class Contract:
         >>> [hex(f["can_id"]) for f in load_contract().can_filters()][:2]
         ['0x80', '0x81']
         """
-        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in sorted(self.by_id)]
+        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False}
+                for fid in sorted({*self.by_id, *CONTAINER_IDS})]
 
     def frames_of(self, node: str) -> tuple[str, ...]:
         """Names of the frames ``node`` (``Host`` or ``Bench``) sends, in DBC order."""

@@ -86,6 +86,10 @@ def test_two_processes_over_the_auto_bus(offline_launch, tmp_path) -> None:
     bench = summary["bench_summary"]
     assert bench["steps"] == round(LAUNCH_S * 1000) and bench["state"] == "ready", bench
     assert bench["exit_code"] == 0
+    # the auto bus carries CAN FD: every tenth exchange's two frames went as one each way
+    containers = round(LAUNCH_S * 1000) // 10
+    assert summary["bus"]["containers"] == {"sent": containers, "received": containers}
+    assert bench["containers"] == {"sent": containers, "received": containers}
     data, attrs = read_recording(out)
     assert attrs["complete"] is True and attrs["source"] == "hil-host"
     assert attrs["bus"].startswith(f"udp_multicast:{AUTO_GROUP},port=")
@@ -151,6 +155,66 @@ def test_lockstep_run_accounts_for_every_frame(virtual_channel, tmp_path,
     frames = list(can.BLFReader(str(tmp_path / "frames.blf")))
     assert len(frames) >= s["frames_sent"]
     assert len([f for f in frames if f.arbitration_id == 0x710]) == 100
+
+
+@pytest.mark.timeout(120)
+def test_on_an_fd_bus_each_direction_is_one_frame_per_exchange(tmp_path) -> None:
+    """The frame log of a run on the auto bus (CAN FD): while running, the host's status rides
+    in a container frame with every tenth command, and the bench's with every tenth feedback;
+    what the containers carry is the contract's frames, valid."""
+    import can
+
+    from hil.link.container import BENCH_CONTAINER_ID, HOST_CONTAINER_ID, unpack_container
+    from hil.link.contract import Check, load_contract
+
+    log = tmp_path / "frames.blf"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.commands.host", "--spawn-vps", "--sync", "lockstep",
+         "--pacing", "fast", "--brakes", "fom", "--duration", "1", "--log-frames", str(log),
+         "--json", "--quiet"], capture_output=True, text=True, timeout=100, check=False)
+    assert proc.returncode == 0, proc.stderr
+    frames = list(can.BLFReader(str(log)))
+    by_id: dict[int, list[can.Message]] = {}
+    for f in frames:
+        by_id.setdefault(f.arbitration_id, []).append(f)
+    contract = load_contract()
+    assert 0x710 not in by_id  # no HostStatus of its own while running
+    assert len(by_id[0x100]) == 900 and len(by_id[HOST_CONTAINER_ID]) == 100
+    summary = json.loads(proc.stdout)
+    assert len(by_id[BENCH_CONTAINER_ID]) == 100  # and a feedback or two apart: start, stop
+    assert len(by_id[0x101]) + 100 == summary["bench_summary"]["feedback_sent"]
+    assert all(f.is_fd and len(f.data) == 24 for f in by_id[HOST_CONTAINER_ID])
+    # the frames are checked in the run's session, as the nodes checked them
+    _, _, offer = contract.session_offer.decode_dict(bytes(by_id[0x81][-1].data))
+    assert offer is not None
+    host_rx = contract.host_receiver(session=offer["session"])
+    bench_rx = contract.bench_receiver(session=offer["session"])
+    inner = [unpack_container(bytes(f.data)) for f in by_id[HOST_CONTAINER_ID]]
+    assert {tuple(fid for fid, _ in frames) for frames in inner} == {(0x100, 0x710)}
+    bench_inner = [unpack_container(bytes(f.data)) for f in by_id[BENCH_CONTAINER_ID]]
+    assert {tuple(fid for fid, _ in frames) for frames in bench_inner} == {(0x101, 0x711)}
+
+    def stream(ids: set[int], container_id: int) -> list[tuple[int, bytes]]:
+        """The frames of ``ids`` in the order they were on the bus, containers opened, from the
+        first of the lowest ID on (the exchange frame: before it, the bench's power-on status
+        has no session yet)."""
+        first = next(i for i, f in enumerate(frames) if f.arbitration_id == min(ids))
+        out: list[tuple[int, bytes]] = []
+        for f in frames[first:]:
+            if f.arbitration_id == container_id:
+                out += unpack_container(bytes(f.data))
+            elif f.arbitration_id in ids:
+                out.append((f.arbitration_id, bytes(f.data)))
+        return out
+
+    # every frame of the running streams passes the receiving node's checks, alive counters
+    # included: a contained frame is the frame it would have been apart
+    assert {bench_rx.check(*frame)[0] for frame in stream({0x100}, HOST_CONTAINER_ID)} \
+        == {Check.OK}
+    assert {host_rx.check(*frame)[0] for frame in stream({0x101, 0x711}, BENCH_CONTAINER_ID)} \
+        == {Check.OK}
+    # the host took the bench's status from the containers and refused nothing
+    assert summary["bench_state"] == "running" and set(summary["checks"]) == {"ok"}
 
 
 def test_host_cli_exit_code_2_on_bad_bus(tmp_path) -> None:

@@ -49,7 +49,7 @@ def test_hil_contract_states_that_classic_can_cannot_carry_5_khz_and_fd_can(caps
     assert main(["contract", "--rate", "5000"]) == 0
     out = capsys.readouterr().out
     assert "bus load 148 % of 1 Mbit/s classic CAN at 5000 Hz: it cannot carry" in out
-    assert "bus load 62 % of CAN FD 1/5 Mbit/s at 5000 Hz)" in out
+    assert "bus load 60 % of CAN FD 1/5 Mbit/s at 5000 Hz)" in out
     assert "HostCommand    0x100      8     5000    135.0" in out
 
 
@@ -61,7 +61,8 @@ def test_hil_contract_json_in_authenticated_mode(capsys) -> None:
     assert main(["contract", "--rate", "1000", "--auth", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["chosen"]["kind"] == "CAN FD 1/5 Mbit/s" and doc["other"] is None
-    assert {f["n_bytes"] for f in doc["chosen"]["frames"]} == {20}
+    # the frames, and the containers of two with their headers
+    assert {f["n_bytes"] for f in doc["chosen"]["frames"]} == {20, 48}
 
 
 def test_hil_contract_refuses_a_bad_rate(capsys) -> None:
@@ -71,3 +72,35 @@ def test_hil_contract_refuses_a_bad_rate(capsys) -> None:
         main(["contract", "--rate", "-5"])
     assert info.value.code == 2 and "--rate: expected a value in (0, 20000]" in \
         capsys.readouterr().err
+
+
+def test_on_can_fd_the_status_frames_ride_in_containers_with_the_exchange_frames() -> None:
+    contract = load_contract()
+    apart = budget(contract, 5000.0, data_bitrate=5e6)
+    together = budget(contract, 5000.0, data_bitrate=5e6, containers=True)
+    rows = {f.name: f for f in together.frames}
+    assert set(rows) == {"HostCommand", "BenchFeedback", "HostCommand+HostStatus",
+                         "BenchFeedback+BenchStatus"}
+    assert rows["HostCommand"].per_s + rows["HostCommand+HostStatus"].per_s == 5000.0
+    assert rows["HostCommand+HostStatus"].n_bytes == 24  # 2 x (4-byte header + 8)
+    assert rows["BenchFeedback+BenchStatus"].frame_id == 0x103
+    # one frame's overhead fewer on every tenth exchange of each node
+    assert together.load < apart.load
+    assert round(apart.load * 100) == 62 and round(together.load * 100) == 60
+
+
+def test_classic_can_has_no_containers() -> None:
+    plain = budget(load_contract(), 1000.0)
+    asked = budget(load_contract(), 1000.0, containers=True)
+    assert plain == asked
+
+
+def test_hil_contract_prints_the_containers_on_fd_and_not_with_separate(capsys) -> None:
+    from hil.cli import main
+
+    assert main(["contract", "--rate", "5000", "--fd"]) == 0
+    out = capsys.readouterr().out
+    assert "HostCommand+HostStatus" in out and "bus load 60 % of CAN FD" in out
+    assert main(["contract", "--rate", "5000", "--fd", "--separate"]) == 0
+    out = capsys.readouterr().out
+    assert "+" not in out.split("bus load")[0] and "bus load 62 % of CAN FD" in out
