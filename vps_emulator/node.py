@@ -178,6 +178,7 @@ class EcvtNode:
         self._cmd_id = self.contract.command.frame_id
         self._fb_id = self.contract.feedback.frame_id
         self._status_id = self.contract.bench_status.frame_id
+        self._exchange_container = self.link.container_layout((self._fb_id, self._status_id))
         #: a control request is acted on when two of its repeated frames agree
         self._requests = Agreement(REQUEST_REPEATS)
 
@@ -194,15 +195,16 @@ class EcvtNode:
         """Bench time [s] from its step counter."""
         return self.counters.steps * self.period_s
 
-    def _send_contained(self, frames: tuple[tuple[int, bytes], ...]) -> None:
-        """Frames of one exchange in one container frame (hil.link.container)."""
-        data = self.link.container_data(frames)
+    def _send_contained(self, feedback: bytes, status: bytes) -> None:
+        """The feedback and the status of one exchange in one container frame
+        (hil.link.container)."""
+        data = self.link.container_data(self._exchange_container, feedback, status)
         if self._send_frame is not None:
             self._send_frame(BENCH_CONTAINER_ID, data, 0.0, is_fd=True)
         else:
             self.bus.send(can.Message(arbitration_id=BENCH_CONTAINER_ID, data=data, is_fd=True,
                                       is_extended_id=False))
-        self.counters.sent += len(frames)
+        self.counters.sent += 2
         self.counters.containers_sent += 1
 
     def send_status(self) -> None:
@@ -404,8 +406,7 @@ class EcvtNode:
         elif self.receive.containers and self.bus is self._raw_bus:
             # the host sends containers: its bus carries FD frames, so this one does too (the
             # fault injector faults the contract's frames one by one: faulted, they go apart)
-            self._send_contained(((self._fb_id, self._feedback_data(seq, w_en, tau_vd)),
-                                  (self._status_id, self._status_data())))
+            self._send_contained(self._feedback_data(seq, w_en, tau_vd), self._status_data())
             self._feedback_sent()
         else:
             self._send_feedback(seq, w_en, tau_vd)

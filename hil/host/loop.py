@@ -382,6 +382,7 @@ class Host:
         if config.auth is not None:
             auth = Authenticator(load_key(config.auth), contract)
         self.link = SessionLink(self.rx, (self._tx_cmd, self._tx_ctl, self._tx_status), auth)
+        self._exchange_container = self.link.container_layout((self._cmd_id, self._status_id))
         self.link.set_session(new_session_id(contract.frames.values()))
         self._fb_crc = contract.feedback.crc_start(self.link.session)
         self._plausible = Plausibility(contract.feedback, config.period_s)
@@ -503,10 +504,11 @@ class Host:
         self._send_message(msg)
         self.frames_sent += 1
 
-    def _send_contained(self, frames: tuple[tuple[int, bytes], ...], t_sim: float) -> None:
-        """Frames of one exchange in one container frame (hil.link.container)."""
+    def _send_contained(self, command: bytes, status: bytes, t_sim: float) -> None:
+        """The command and the status of one exchange in one container frame
+        (hil.link.container)."""
         self._t_sim = t_sim
-        data = self.link.container_data(frames)
+        data = self.link.container_data(self._exchange_container, command, status)
         send_frame = self._send_frame
         if send_frame is not None:
             try:
@@ -517,7 +519,7 @@ class Host:
             self._send_message(can.Message(arbitration_id=HOST_CONTAINER_ID, data=data,
                                            is_fd=True, is_extended_id=False,
                                            timestamp=time.time(), is_rx=False))
-        self.frames_sent += len(frames)
+        self.frames_sent += 2
         self.containers_sent += 1
 
     def _send_message(self, msg: can.Message) -> None:
@@ -997,8 +999,7 @@ class Host:
         if k % STATUS_EVERY:
             self._send(self._cmd_id, command, t_sim)
         elif self._contain:
-            self._send_contained(((self._cmd_id, command), (self._status_id, self._status_data())),
-                                 t_sim)
+            self._send_contained(command, self._status_data(), t_sim)
         else:
             self._send(self._cmd_id, command, t_sim)
             self._send(self._status_id, self._status_data(), t_sim)

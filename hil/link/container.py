@@ -25,14 +25,16 @@ Examples
 from __future__ import annotations
 
 import collections
+import functools
+import struct
 from collections.abc import Iterable, Sequence
 
 from hil.link.datagram import FrameReceiver
 from hil.link.errors import ContractError
 
-__all__ = ["BENCH_CONTAINER_ID", "CONTAINER_IDS", "CONTAINER_ID_OF", "FD_LENGTHS", "HEADER_LENGTH",
-           "HOST_CONTAINER_ID", "MAX_CONTAINER_LENGTH", "ContainerReceiver", "container_length",
-           "pack_container", "unpack_container"]
+__all__ = ["BENCH_CONTAINER_ID", "CONTAINER_IDS", "CONTAINER_ID_OF", "FD_LENGTHS",
+           "HEADER_LENGTH", "HOST_CONTAINER_ID", "MAX_CONTAINER_LENGTH", "ContainerLayout",
+           "ContainerReceiver", "container_length", "pack_container", "unpack_container"]
 
 #: the frame IDs of the host's and the bench's container frames (beside their command and
 #: feedback, 0x100 and 0x101: the same priority band)
@@ -55,24 +57,69 @@ def container_length(frame_lengths: Iterable[int]) -> int:
     >>> container_length([8, 8]), container_length([20, 20])
     (24, 48)
     """
-    used = sum(HEADER_LENGTH + n for n in frame_lengths)
-    length = next((n for n in FD_LENGTHS if n >= used), None)
-    if length is None:
+    return _fd_length(sum(HEADER_LENGTH + n for n in frame_lengths))
+
+
+def _fd_length(used: int) -> int:
+    if used > MAX_CONTAINER_LENGTH:
         raise ContractError(f"container: {used} bytes of frames and headers, more than a CAN FD "
                             f"frame carries ({MAX_CONTAINER_LENGTH})")
-    return length
+    return _FD_LENGTH_OF[used]
+
+
+#: the CAN FD data length that holds n bytes, n = 0..64
+_FD_LENGTH_OF = tuple(next(n for n in FD_LENGTHS if n >= used)
+                      for used in range(MAX_CONTAINER_LENGTH + 1))
+
+
+@functools.lru_cache(maxsize=64)
+def _header(frame_id: int, length: int) -> bytes:
+    if not 0 < frame_id < 1 << 24 or not 0 < length < 256:
+        raise ContractError(f"container: frame 0x{frame_id:X} of {length} bytes: expected an ID "
+                            f"in 1..0xFFFFFF and 1..255 bytes")
+    return frame_id.to_bytes(3, "big") + bytes((length,))
 
 
 def pack_container(frames: Sequence[tuple[int, bytes]]) -> bytes:
-    """The container frame's data carrying ``frames`` (frame ID, data), in order."""
-    parts = []
-    for frame_id, data in frames:
-        if not 0 < frame_id < 1 << 24 or not 0 < len(data) < 256:
-            raise ContractError(f"container: frame 0x{frame_id:X} of {len(data)} bytes: expected "
-                                f"an ID in 1..0xFFFFFF and 1..255 bytes")
-        parts.append(frame_id.to_bytes(3, "big") + bytes((len(data),)) + data)
-    body = b"".join(parts)
-    return body.ljust(container_length(len(d) for _, d in frames), b"\0")
+    """The container frame's data carrying ``frames`` (frame ID, data), in order.
+
+    On the exchange's path, after a sleep with the caches cold: the headers are made once per
+    frame ID and length, and the frame is one join.
+    """
+    body = b"".join([_header(frame_id, len(data)) + data for frame_id, data in frames])
+    return body + bytes(_fd_length(len(body)) - len(body))
+
+
+class ContainerLayout:
+    """The container of frames of fixed IDs and lengths (an exchange's), packed by one
+    ``struct`` call: the same bytes as :func:`pack_container`, with less to run after a sleep.
+
+    >>> layout = ContainerLayout(((0x100, 8), (0x710, 8)))
+    >>> layout.pack(bytes(8), bytes(range(8))) == pack_container([(0x100, bytes(8)),
+    ...                                                            (0x710, bytes(range(8)))])
+    True
+    """
+
+    def __init__(self, frames: Sequence[tuple[int, int]]) -> None:
+        self.frames = tuple(frames)
+        used = sum(HEADER_LENGTH + n for _, n in self.frames)
+        #: the container's data length [bytes]
+        self.length = _fd_length(used)
+        self._layout = struct.Struct(">" + "".join(f"I{n}s" for _, n in self.frames)
+                                     + f"{self.length - used}x")
+        #: the struct's arguments: each header, then a slot for its frame's data
+        self._args: list[int | bytes] = []
+        for frame_id, n in self.frames:
+            self._args += [int.from_bytes(_header(frame_id, n), "big"), b""]
+
+    def pack(self, *data: bytes) -> bytes:
+        """The container's data: the frames' data, in the layout's order and lengths."""
+        if len(data) != len(self.frames):
+            raise ContractError(f"container: expected {len(self.frames)} frames, got "
+                                f"{len(data)}")
+        args = self._args
+        args[1::2] = data
+        return self._layout.pack(*args)
 
 
 def unpack_container(data: bytes) -> list[tuple[int, bytes]]:

@@ -19,7 +19,7 @@ from typing import Any
 import can
 
 from hil.link.auth import AUTH_FRAME_LENGTH, PDU_LENGTH, Authenticator
-from hil.link.container import pack_container
+from hil.link.container import ContainerLayout
 from hil.link.contract import (
     NO_SESSION,
     Check,
@@ -121,9 +121,19 @@ class SessionLink:
             return pdu, False
         return self.auth.protect(frame_id, pdu), True
 
-    def container_data(self, frames: tuple[tuple[int, bytes], ...]) -> bytes:
-        """The data of a container frame carrying these PDUs' bus frames (hil.link.container)."""
-        return pack_container([(fid, self.frame_data(fid, pdu)[0]) for fid, pdu in frames])
+    def container_layout(self, frame_ids: tuple[int, ...]) -> ContainerLayout:
+        """The container frame of these frames as this link sends them (hil.link.container):
+        8 bytes each, or their authenticated 20."""
+        length = PDU_LENGTH if self.auth is None else AUTH_FRAME_LENGTH
+        return ContainerLayout(tuple((frame_id, length) for frame_id in frame_ids))
+
+    def container_data(self, layout: ContainerLayout, *pdus: bytes) -> bytes:
+        """The data of the container frame carrying these PDUs' bus frames, in its order."""
+        if self.auth is None:  # the bus frames are the PDUs
+            return layout.pack(*pdus)
+        protect = self.auth.protect
+        return layout.pack(*(protect(frame_id, pdu)
+                             for (frame_id, _), pdu in zip(layout.frames, pdus, strict=True)))
 
     def check(self, frame_id: int,
               data: bytes) -> tuple[Check, FrameCodec | None, tuple[Any, ...] | None]:
