@@ -82,6 +82,9 @@ class _Serving:
         #: the phase lock of the last free-mode session (its figures for --json)
         self.last_phase: PhaseLock | None = None
         self.first_arrival_ns = 0
+        #: the host's status, informative only, is checked after the tick's step: in a
+        #: container it comes with the command, and it would delay the reply
+        self._status_id = node.contract.host_status.frame_id
         #: commands applied when the last free-mode tick stepped (a new one is this tick's)
         self.applied_at_tick = 0
         self.next_tick = 0.0
@@ -129,8 +132,12 @@ class _Serving:
         self._await_command(due)  # the wait's end: a late command is still this tick's
         woke = time.perf_counter_ns()
         frame = receive(0.0)
+        after_step = []
         while frame is not None:
-            self.take(frame, due)
+            if frame[0] == self._status_id:
+                after_step.append(frame)
+            else:
+                self.take(frame, due)
             frame = receive(0.0)
         shift = self.phase.correction() if self.phase is not None else 0
         if shift:
@@ -145,6 +152,8 @@ class _Serving:
             marks = times.marks
             marks[m], marks[m + 1], marks[m + 2] = woke, received, node.model_done_ns
             marks[m + 3] = time.perf_counter_ns()
+        for frame in after_step:
+            self.take(frame, due)
 
     def _await_command(self, due_ns: int) -> None:
         """A running tick whose command is not in yet waits for it on the bus up to the sync
