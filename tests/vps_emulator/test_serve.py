@@ -98,3 +98,33 @@ def test_a_tick_waits_the_window_out_and_no_longer(serving) -> None:
     before = polls["n"]
     serve._await_command(time.perf_counter_ns())
     assert polls["n"] == before and serve.phase.window_expired == 1
+
+
+def test_the_hosts_status_that_came_with_the_command_is_checked_after_the_step(serving) -> None:
+    """In a container the host's status arrives with the command; informative only, it waits
+    until the tick has stepped and replied."""
+    serve, node, frames = serving
+    c = load_contract()
+    serve.phase = None
+    serve.first_arrival_ns = time.perf_counter_ns()
+    status = (c.host_status.frame_id,
+              c.host_status.sender_state().pack(int(State.RUNNING), 0, 1, 0, 0, 0), time.time())
+    # the container lands late, after the tick's due time: in its sync window
+    queue = [frames[0], status]
+    late = {"now": False}
+    node.receive = lambda timeout=0.0: queue.pop(0) if late["now"] and queue else None
+    await_command = serve._await_command
+
+    def window(due_ns: int) -> None:
+        late["now"] = True
+        await_command(due_ns)
+    serve._await_command = window  # type: ignore[method-assign]
+    order = []
+    step, on_frame = node.free_tick, node.on_frame
+    node.free_tick = lambda: (order.append("step"), step())[1]  # type: ignore[method-assign]
+    node.on_frame = lambda fid, data: (order.append(hex(fid)),  # type: ignore[method-assign]
+                                       on_frame(fid, data))[1]
+    serve.free_period()
+    assert order == ["0x100", "step", "0x710"]
+    assert node.counters.checks.get("ok", 0) >= 2  # both checked, nothing refused
+    serve.close_clock()
