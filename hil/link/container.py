@@ -81,32 +81,25 @@ def _header(frame_id: int, length: int) -> bytes:
 
 
 def pack_container(frames: Sequence[tuple[int, bytes]]) -> bytes:
-    """The container frame's data carrying ``frames`` (frame ID, data), in order.
-
-    On the exchange's path, after a sleep with the caches cold: the headers are made once per
-    frame ID and length, and the frame is one join.
-    """
-    body = b"".join([_header(frame_id, len(data)) + data for frame_id, data in frames])
-    return body + bytes(_fd_length(len(body)) - len(body))
+    """The container frame's data carrying ``frames`` (frame ID, data), in order (a node
+    sending the same frames over and over keeps their :class:`ContainerLayout`)."""
+    return ContainerLayout([(frame_id, len(data)) for frame_id, data in frames]).pack(
+        *(data for _, data in frames))
 
 
 class ContainerLayout:
     """The container of frames of fixed IDs and lengths (an exchange's), packed by one
-    ``struct`` call: the same bytes as :func:`pack_container`, with less to run after a sleep.
+    ``struct`` call over the headers made once: little to run after a sleep.
 
-    >>> layout = ContainerLayout(((0x100, 8), (0x710, 8)))
-    >>> layout.pack(bytes(8), bytes(range(8))) == pack_container([(0x100, bytes(8)),
-    ...                                                            (0x710, bytes(range(8)))])
-    True
+    >>> ContainerLayout(((0x100, 2), (0x710, 1))).pack(b"ab", b"c")
+    b'\\x00\\x01\\x00\\x02ab\\x00\\x07\\x10\\x01c\\x00'
     """
 
     def __init__(self, frames: Sequence[tuple[int, int]]) -> None:
         self.frames = tuple(frames)
         used = sum(HEADER_LENGTH + n for _, n in self.frames)
-        #: the container's data length [bytes]
-        self.length = _fd_length(used)
         self._layout = struct.Struct(">" + "".join(f"I{n}s" for _, n in self.frames)
-                                     + f"{self.length - used}x")
+                                     + f"{_fd_length(used) - used}x")
         #: the struct's arguments: each header, then a slot for its frame's data
         self._args: list[int | bytes] = []
         for frame_id, n in self.frames:
